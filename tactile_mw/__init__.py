@@ -1,0 +1,3 @@
+"""tactile-mw: a YARP-style robot middleware over Zenoh."""
+
+__version__ = "0.1.0"
