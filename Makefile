@@ -27,7 +27,7 @@ lint: install ## ruff and mypy
 	$(VENV)/bin/mypy
 
 bench: install ## run the benchmarks; results in bench/results/
-	$(PY) -m bench.transport
+	$(PY) -m bench
 
 demo: install ## the main job on the embedded single-machine default
 	$(VENV)/bin/tmw demo
