@@ -1,0 +1,352 @@
+"""Typed messages and their wire codec.
+
+A message type is a pydantic model deriving from :class:`Message`. Plain fields (numbers, strings, lists,
+nested models) travel as JSON; numpy array fields, declared with :class:`Array`, travel as raw bytes with
+their dtype and shape. Every sample carries its schema name and version, a sequence number and a
+timestamp. The format is documented in ``docs/wire-format.md`` so that any Zenoh client can read it.
+
+Frame layout::
+
+    b"TMW1" | u32 header length (little endian) | header (UTF-8 JSON) | array bytes ...
+
+Header: ``{"schema": str, "version": int, "seq": int, "stamp": float, "fields": {...},
+"arrays": {name: {"dtype": str, "shape": [int, ...], "offset": int, "nbytes": int}}}``; offsets count
+from the first byte after the header.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import pydantic_core
+from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic_core import core_schema
+
+from tactile_mw.errors import DecodeError, MessageError, RegistryError
+
+MAGIC = b"TMW1"
+_HEADER_LEN = struct.Struct("<I")
+_PREFIX = len(MAGIC) + _HEADER_LEN.size
+MAX_HEADER_BYTES = 1 << 20
+_JSON_SCALARS = (str, int, float, bool)
+
+
+@dataclass(frozen=True)
+class Array:
+    """Constraint for a numpy array field: ``Annotated[np.ndarray, Array("uint8", (12, None))]``.
+
+    ``shape`` entries of ``None`` accept any length on that axis; ``shape=None`` accepts any rank.
+    Float arrays reject NaN and infinity unless ``allow_nonfinite`` is set.
+    """
+
+    dtype: str
+    shape: tuple[int | None, ...] | None = None
+    allow_nonfinite: bool = False
+
+    @property
+    def np_dtype(self) -> np.dtype[Any]:
+        # Little endian on the wire whatever the host, so other languages read it without guessing.
+        return np.dtype(self.dtype).newbyteorder("<")
+
+    def check(self, value: Any, field: str) -> np.ndarray:
+        if not isinstance(value, np.ndarray):
+            try:
+                value = np.asarray(value, dtype=self.np_dtype)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"field {field!r} needs an array of {self.dtype}: {exc}") from exc
+        if value.dtype != self.np_dtype:
+            if not np.can_cast(value.dtype, self.np_dtype, casting="same_kind"):
+                raise ValueError(f"field {field!r} needs dtype {self.dtype}, got {value.dtype}")
+            value = value.astype(self.np_dtype)
+        if self.shape is not None:
+            if value.ndim != len(self.shape) or any(
+                want is not None and want != got for want, got in zip(self.shape, value.shape, strict=True)
+            ):
+                raise ValueError(
+                    f"field {field!r} needs shape {_shape_text(self.shape)}, got {tuple(value.shape)}"
+                )
+        if (
+            not self.allow_nonfinite
+            and value.dtype.kind in "fc"
+            and value.size
+            and not np.isfinite(value).all()
+        ):
+            raise ValueError(f"field {field!r} holds NaN or infinity")
+        return value
+
+    def __get_pydantic_core_schema__(self, source: Any, handler: Any) -> core_schema.CoreSchema:
+        def validate(value: Any, info: core_schema.ValidationInfo) -> np.ndarray:
+            return self.check(value, info.field_name or "array")
+
+        return core_schema.with_info_plain_validator_function(
+            validate,
+            serialization=core_schema.plain_serializer_function_ser_schema(
+                lambda a: a.tolist(), when_used="json"
+            ),
+        )
+
+    def __get_pydantic_json_schema__(self, schema: Any, handler: Any) -> dict[str, Any]:
+        return {
+            "type": "array",
+            "x-dtype": self.dtype,
+            "x-shape": None if self.shape is None else list(self.shape),
+        }
+
+
+def _shape_text(shape: Sequence[int | None]) -> str:
+    return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
+
+
+class Message(BaseModel):
+    """Base of every message type.
+
+    Subclasses set ``schema_name`` (dotted, e.g. ``"tactile.Tap"``) and ``schema_version``. ``seq`` and
+    ``stamp`` are filled by the publisher (sequence per port, wall-clock seconds) unless set by the user.
+    """
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True)
+
+    schema_name: ClassVar[str] = ""
+    schema_version: ClassVar[int] = 1
+    _array_fields: ClassVar[dict[str, Array]] = {}
+
+    seq: int = 0
+    stamp: float = 0.0
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if not cls.__dict__.get("schema_name"):
+            cls.schema_name = f"{cls.__module__}.{cls.__qualname__}"
+
+    @classmethod
+    def __pydantic_init_subclass__(cls, **kwargs: Any) -> None:
+        super().__pydantic_init_subclass__(**kwargs)
+        arrays: dict[str, Array] = {}
+        for name, info in cls.model_fields.items():
+            for meta in info.metadata:
+                if isinstance(meta, Array):
+                    arrays[name] = meta
+        cls._array_fields = arrays
+        register_message(cls)
+
+    @classmethod
+    def schema_id(cls) -> str:
+        """``name/version``, the string that travels in the Zenoh encoding of every sample."""
+        return f"{cls.schema_name}/{cls.schema_version}"
+
+    def to_jsonable(self) -> dict[str, Any]:
+        """The message as plain JSON-compatible data (arrays become nested lists)."""
+        return self.model_dump(mode="json")
+
+
+M = TypeVar("M", bound=Message)
+
+_REGISTRY: dict[str, type[Message]] = {}
+
+
+def register_message(cls: type[Message]) -> None:
+    """Make a type findable by schema name (decoders of unknown ports, ``tmw echo``)."""
+    _REGISTRY[cls.schema_name] = cls
+
+
+def message_type(schema_name: str) -> type[Message]:
+    """The registered type for ``schema_name``; raises with the close matches when unknown."""
+    try:
+        return _REGISTRY[schema_name]
+    except KeyError:
+        import difflib
+
+        close = difflib.get_close_matches(schema_name, list(_REGISTRY), n=3)
+        hint = f" Did you mean: {', '.join(close)}?" if close else ""
+        raise RegistryError(
+            f"message type {schema_name!r} is not known in this process.{hint} "
+            "Import the package that defines it."
+        ) from None
+
+
+def known_message_types() -> dict[str, type[Message]]:
+    return dict(_REGISTRY)
+
+
+def encode(msg: Message, *, seq: int | None = None, stamp: float | None = None) -> bytes:
+    """Encode ``msg`` into one frame; ``seq`` and ``stamp`` replace the message's own when given."""
+    cls = type(msg)
+    arrays = cls._array_fields
+    values = msg.__dict__
+    fields = {name: values[name] for name in cls.model_fields if name not in arrays}
+    fields.pop("seq")
+    fields.pop("stamp")
+    if not all(v is None or type(v) in _JSON_SCALARS for v in fields.values()):
+        fields = msg.model_dump(mode="json", exclude={"seq", "stamp", *arrays})
+    array_meta: dict[str, dict[str, Any]] = {}
+    blobs: list[bytes] = []
+    offset = 0
+    for name, spec in arrays.items():
+        arr = values[name]
+        if arr.dtype != spec.np_dtype:  # assigned after validation
+            arr = spec.check(arr, name)
+        blob = arr.tobytes()
+        array_meta[name] = {
+            "dtype": arr.dtype.str,
+            "shape": list(arr.shape),
+            "offset": offset,
+            "nbytes": len(blob),
+        }
+        blobs.append(blob)
+        offset += len(blob)
+    header = {
+        "schema": cls.schema_name,
+        "version": cls.schema_version,
+        "seq": msg.seq if seq is None else seq,
+        "stamp": msg.stamp if stamp is None else stamp,
+        "fields": fields,
+        "arrays": array_meta,
+    }
+    try:
+        # NaN becomes null, which no float field accepts: a non-finite value never passes silently.
+        head = pydantic_core.to_json(header, inf_nan_mode="null")
+    except (TypeError, ValueError, pydantic_core.PydanticSerializationError) as exc:
+        raise MessageError(f"{cls.__name__} cannot be encoded: {exc}") from exc
+    return b"".join([MAGIC, _HEADER_LEN.pack(len(head)), head, *blobs])
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A decoded frame before it is bound to a type: what ``tmw echo`` shows for any sample."""
+
+    schema: str
+    version: int
+    seq: int
+    stamp: float
+    fields: dict[str, Any]
+    arrays: dict[str, np.ndarray]
+
+
+def decode_frame(data: bytes | bytearray | memoryview) -> Frame:
+    """Parse a frame without knowing its type; every check of sizes and layout happens here."""
+    buf = memoryview(data)
+    if len(buf) < _PREFIX:
+        raise DecodeError("truncated", f"{len(buf)} bytes is shorter than the {_PREFIX}-byte prefix")
+    if bytes(buf[:4]) != MAGIC:
+        raise DecodeError("not-a-frame", f"starts with {bytes(buf[:4])!r}, not {MAGIC!r}")
+    (head_len,) = _HEADER_LEN.unpack_from(buf, 4)
+    if head_len > MAX_HEADER_BYTES or _PREFIX + head_len > len(buf):
+        raise DecodeError("truncated", f"header of {head_len} bytes does not fit in {len(buf)} bytes")
+    try:
+        header = pydantic_core.from_json(buf[_PREFIX : _PREFIX + head_len].tobytes(), allow_inf_nan=False)
+    except ValueError as exc:
+        raise DecodeError("bad-header", f"header is not JSON: {exc}") from None
+    if not isinstance(header, dict):
+        raise DecodeError("bad-header", "header is not a JSON object")
+    try:
+        schema = header["schema"]
+        version = header["version"]
+        seq = header["seq"]
+        stamp = header["stamp"]
+        fields = header["fields"]
+        array_meta = header["arrays"]
+    except KeyError as exc:
+        raise DecodeError("bad-header", f"header misses {exc.args[0]!r}") from None
+    if not (
+        isinstance(schema, str)
+        and isinstance(version, int)
+        and isinstance(seq, int)
+        and isinstance(stamp, int | float)
+        and isinstance(fields, dict)
+        and isinstance(array_meta, dict)
+    ):
+        raise DecodeError("bad-header", "header fields have the wrong JSON types")
+    if not math.isfinite(stamp):
+        raise DecodeError("bad-header", "stamp is not finite")
+    body = buf[_PREFIX + head_len :]
+    arrays: dict[str, np.ndarray] = {}
+    for name, meta in array_meta.items():
+        arrays[name] = _decode_array(name, meta, body)
+    return Frame(schema, version, seq, float(stamp), fields, arrays)
+
+
+def _decode_array(name: str, meta: Any, body: memoryview) -> np.ndarray:
+    try:
+        dtype = _dtype(meta["dtype"])
+        shape = tuple(int(s) for s in meta["shape"])
+        offset = int(meta["offset"])
+        nbytes = int(meta["nbytes"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise DecodeError("bad-array", f"array {name!r} has a bad descriptor: {exc}") from None
+    if dtype.hasobject or dtype.kind not in "biufc":
+        raise DecodeError("bad-array", f"array {name!r} has unsupported dtype {dtype}")
+    if any(s < 0 for s in shape) or offset < 0:
+        raise DecodeError("bad-array", f"array {name!r} has a negative size or offset")
+    if math.prod(shape) * dtype.itemsize != nbytes:
+        raise DecodeError("bad-array", f"array {name!r}: {nbytes} bytes do not make shape {shape} of {dtype}")
+    if offset + nbytes > len(body):
+        raise DecodeError("truncated", f"array {name!r} runs past the end of the sample")
+    return np.frombuffer(body, dtype=dtype, count=math.prod(shape), offset=offset).reshape(shape)
+
+
+_DTYPES: dict[str, np.dtype[Any]] = {}
+
+
+def _dtype(text: str) -> np.dtype[Any]:
+    dtype = _DTYPES.get(text)
+    if dtype is None:
+        if not isinstance(text, str):
+            raise TypeError("dtype must be a string")
+        dtype = np.dtype(text)
+        if len(_DTYPES) < 64:  # bounded: senders choose these strings
+            _DTYPES[text] = dtype
+    return dtype
+
+
+def decode(data: bytes | bytearray | memoryview, cls: type[M]) -> M:
+    """Decode a frame into ``cls``; raises :class:`DecodeError` with a stable ``reason`` on any mismatch."""
+    frame = decode_frame(data)
+    return bind(frame, cls)
+
+
+def bind(frame: Frame, cls: type[M]) -> M:
+    """Validate a parsed frame against ``cls``."""
+    if frame.schema != cls.schema_name:
+        raise DecodeError("wrong-schema", f"got {frame.schema!r}, this port carries {cls.schema_name!r}")
+    if frame.version != cls.schema_version:
+        raise DecodeError(
+            "wrong-version",
+            f"{frame.schema} version {frame.version}, this port reads version {cls.schema_version}",
+        )
+    expected_arrays = cls._array_fields.keys()
+    if frame.arrays.keys() != expected_arrays:
+        raise DecodeError(
+            "wrong-fields",
+            f"arrays {sorted(frame.arrays)} do not match {sorted(expected_arrays)}",
+        )
+    data: dict[str, Any] = dict(frame.fields)
+    data.update(frame.arrays)
+    data["seq"] = frame.seq
+    data["stamp"] = frame.stamp
+    try:
+        return cls.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        where = ".".join(str(p) for p in first["loc"]) or "message"
+        raise DecodeError("invalid", f"{where}: {first['msg']}") from None
+
+
+def from_jsonable(cls: type[M], data: Mapping[str, Any]) -> M:
+    """Build a message from JSON-like data (``tmw pub --json``); raises :class:`MessageError`."""
+    try:
+        return cls.model_validate(dict(data))
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc']) or 'message'}: {e['msg']}" for e in exc.errors()
+        )
+        raise MessageError(f"not a valid {cls.schema_name}: {problems}") from None
+
+
+def now() -> float:
+    return time.time()

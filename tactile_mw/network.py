@@ -1,0 +1,157 @@
+"""One config model for the Zenoh session, and opening sessions from it.
+
+The single-machine default is a hub: every process is a *client* of a router on
+``tcp/127.0.0.1:7447`` (``tmw launch`` starts one for you; ``tmw router`` runs one by hand). Multicast
+scouting stays off: it is slow and unreliable in containers, and explicit endpoints make multi-machine
+set-ups predictable. Peers are supported too; give them dialable listen endpoints and gossip.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+import zenoh
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from tactile_mw.errors import ConfigError, NetworkError
+from tactile_mw.names import check_namespace
+
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class TlsConfig(_Strict):
+    """TLS for ``tls/host:port`` endpoints; paths to PEM files."""
+
+    root_ca_certificate: Path
+    listen_certificate: Path | None = None
+    listen_private_key: Path | None = None
+    connect_certificate: Path | None = None
+    connect_private_key: Path | None = None
+    enable_mtls: bool = False
+    verify_name_on_connect: bool = True
+
+
+class UserPasswordConfig(_Strict):
+    """User/password authentication: ``user``/``password`` to present, ``dictionary_file`` to check."""
+
+    user: str | None = None
+    password: str | None = None
+    dictionary_file: Path | None = None
+
+
+class NetworkConfig(_Strict):
+    """How a process joins the system.
+
+    ``zenoh`` holds raw overrides by config path (``{"transport/link/tx/lease": 3000}``) for anything not
+    modelled here; an unknown path fails at load.
+    """
+
+    mode: Literal["client", "peer", "router"] = "client"
+    connect: list[str] = Field(default_factory=lambda: [DEFAULT_ROUTER])
+    listen: list[str] = Field(default_factory=list)
+    namespace: str = "tmw"
+    multicast_scouting: bool = False
+    gossip: bool = False
+    connect_timeout_s: float = Field(default=3.0, gt=0)
+    tls: TlsConfig | None = None
+    auth: UserPasswordConfig | None = None
+    access_control: dict[str, Any] | None = None
+    zenoh: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("namespace")
+    @classmethod
+    def _namespace(cls, value: str) -> str:
+        return check_namespace(value)
+
+    @field_validator("connect", "listen")
+    @classmethod
+    def _endpoints(cls, value: list[str]) -> list[str]:
+        for endpoint in value:
+            proto, sep, rest = endpoint.partition("/")
+            if not sep or not rest or proto not in {"tcp", "udp", "tls", "quic", "ws", "unixsock-stream"}:
+                raise ValueError(
+                    f"endpoint {endpoint!r} is not of the form 'tcp/HOST:PORT' (or tls/, udp/, quic/, ws/)"
+                )
+        return value
+
+    def to_zenoh(self) -> zenoh.Config:
+        """The equivalent ``zenoh.Config``; raises :class:`ConfigError` naming a key Zenoh refuses."""
+        base: dict[str, Any] = {
+            "mode": self.mode,
+            "connect": {"endpoints": self.connect},
+            "listen": {"endpoints": self.listen},
+            "scouting": {
+                "multicast": {"enabled": self.multicast_scouting},
+                "gossip": {"enabled": self.gossip},
+            },
+        }
+        if self.mode == "client":
+            base["connect"]["timeout_ms"] = int(self.connect_timeout_s * 1000)
+        try:
+            config = zenoh.Config.from_json5(json.dumps(base))
+        except zenoh.ZError as exc:
+            raise ConfigError(f"network: zenoh refused the config: {exc}") from None
+        overrides: dict[str, Any] = {}
+        if self.tls is not None:
+            for key, value in self.tls.model_dump(exclude_none=True).items():
+                overrides[f"transport/link/tls/{key}"] = str(value) if isinstance(value, Path) else value
+        if self.auth is not None:
+            for key, value in self.auth.model_dump(exclude_none=True).items():
+                overrides[f"transport/auth/usrpwd/{key}"] = str(value) if isinstance(value, Path) else value
+        if self.access_control is not None:
+            overrides["access_control"] = self.access_control
+        overrides.update(self.zenoh)
+        for path, value in overrides.items():
+            try:
+                config.insert_json5(path, json.dumps(value))
+            except zenoh.ZError as exc:
+                raise ConfigError(f"network: zenoh key {path!r} refused ({exc}); check its spelling") from None
+        return config
+
+    def with_overrides(
+        self,
+        *,
+        mode: str | None = None,
+        connect: list[str] | None = None,
+        listen: list[str] | None = None,
+        namespace: str | None = None,
+    ) -> NetworkConfig:
+        """A copy with command-line flags applied (the zenoh examples' shared flag set)."""
+        data = self.model_dump()
+        if mode is not None:
+            data["mode"] = mode
+        if connect:
+            data["connect"] = connect
+        if listen:
+            data["listen"] = listen
+        if namespace is not None:
+            data["namespace"] = namespace
+        return load_network(data)
+
+
+def load_network(data: dict[str, Any] | None = None) -> NetworkConfig:
+    from tactile_mw.config import validate_model
+
+    return validate_model(NetworkConfig, data or {}, where="network")
+
+
+def open_session(network: NetworkConfig) -> zenoh.Session:
+    """Open a session, turning Zenoh's connection failures into an error that says what to do."""
+    config = network.to_zenoh()
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:
+        text = str(exc).split(" at /")[0]
+        if network.mode == "client":
+            raise NetworkError(
+                f"could not reach a router at {', '.join(network.connect)} ({text}). "
+                "Start one with `tmw router`, or launch the application with `tmw launch`, "
+                "or point --connect at a running router."
+            ) from None
+        raise NetworkError(f"could not open a {network.mode} session: {text}") from None

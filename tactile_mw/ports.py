@@ -1,0 +1,341 @@
+"""Typed ports over Zenoh: publishers, buffered subscribers, and their quality of service.
+
+Like YARP's BufferedPort, a subscriber keeps what arrives in a bounded buffer filled by Zenoh's thread,
+and the reader (a blocking ``read``, a callback thread, or the module runtime) decodes it on its own
+thread. Zenoh's callback only copies bytes and appends them, so a slow reader never stalls the session.
+
+Two buffer policies:
+
+- :class:`Latest` (default, for sensor streams): keep the newest ``depth`` samples, drop the oldest;
+- :class:`Fifo` (for commands): keep every sample in order up to ``depth``; when full, Zenoh's thread waits
+  up to ``block_s`` for room (back-pressure towards a blocking publisher) before dropping and counting.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Generic, Literal
+
+import zenoh
+
+from tactile_mw.errors import DecodeError, PortError, ReadTimeout
+from tactile_mw.messages import M, decode, encode, now
+
+log = logging.getLogger("tactile_mw.ports")
+
+ENCODING_PREFIX = "application/x-tmw"
+
+_PRIORITIES = {
+    "realtime": zenoh.Priority.REAL_TIME,
+    "interactive_high": zenoh.Priority.INTERACTIVE_HIGH,
+    "interactive_low": zenoh.Priority.INTERACTIVE_LOW,
+    "data_high": zenoh.Priority.DATA_HIGH,
+    "data": zenoh.Priority.DATA,
+    "data_low": zenoh.Priority.DATA_LOW,
+    "background": zenoh.Priority.BACKGROUND,
+}
+Priority = Literal["realtime", "interactive_high", "interactive_low", "data_high", "data", "data_low", "background"]
+
+
+@dataclass(frozen=True)
+class QoS:
+    """Per-port delivery: priority, what to do under congestion, reliability, batching."""
+
+    priority: Priority = "data"
+    congestion: Literal["drop", "block"] = "drop"
+    reliable: bool = True
+    express: bool = False
+
+    def publisher_options(self) -> dict[str, Any]:
+        return {
+            "priority": _PRIORITIES[self.priority],
+            "congestion_control": zenoh.CongestionControl.BLOCK
+            if self.congestion == "block"
+            else zenoh.CongestionControl.DROP,
+            "reliability": zenoh.Reliability.RELIABLE if self.reliable else zenoh.Reliability.BEST_EFFORT,
+            "express": self.express,
+        }
+
+
+#: Sensor streams: newest wins, never block the producer, skip batching for latency.
+SENSOR = QoS(priority="data_high", congestion="drop", express=True)
+#: Commands: never lost, ahead of data.
+COMMAND = QoS(priority="interactive_high", congestion="block", express=True)
+#: Reflexes and safety stops: ahead of everything.
+SAFETY = QoS(priority="realtime", congestion="block", express=True)
+DEFAULT = QoS()
+
+
+@dataclass(frozen=True)
+class Latest:
+    """Keep the newest ``depth`` samples; older ones are dropped and counted."""
+
+    depth: int = 1
+
+    def __post_init__(self) -> None:
+        if self.depth < 1:
+            raise PortError("Latest(depth) needs depth >= 1")
+
+
+@dataclass(frozen=True)
+class Fifo:
+    """Keep every sample in order, up to ``depth``; Zenoh's thread waits ``block_s`` for room when full."""
+
+    depth: int = 256
+    block_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.depth < 1:
+            raise PortError("Fifo(depth) needs depth >= 1")
+
+
+Buffering = Latest | Fifo
+
+
+@dataclass
+class PortStats:
+    """What a port has seen; ``rejected`` counts undecodable samples by reason."""
+
+    received: int = 0
+    delivered: int = 0
+    dropped: int = 0
+    published: int = 0
+    rejected: Counter[str] = field(default_factory=Counter)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "received": self.received,
+            "delivered": self.delivered,
+            "dropped": self.dropped,
+            "published": self.published,
+            "rejected": dict(self.rejected),
+        }
+
+
+class Publisher(Generic[M]):
+    """Publishes messages of exactly one type on one port."""
+
+    def __init__(
+        self, session: zenoh.Session, key: str, port: str, msg_type: type[M], qos: QoS = DEFAULT
+    ) -> None:
+        self.port = port
+        self.key = key
+        self.msg_type = msg_type
+        self.qos = qos
+        self.stats = PortStats()
+        self._seq = 0
+        self._lock = threading.Lock()
+        self._closed = False
+        self._publisher = session.declare_publisher(
+            key, encoding=zenoh.Encoding(f"{ENCODING_PREFIX};{msg_type.schema_id()}"), **qos.publisher_options()
+        )
+
+    def publish(self, msg: M) -> int:
+        """Send ``msg``; returns its sequence number. ``stamp`` is now unless the message sets one."""
+        if type(msg) is not self.msg_type:
+            raise PortError(
+                f"port {self.port} carries {self.msg_type.schema_name}, not {type(msg).__name__}; "
+                f"build a {self.msg_type.__name__}"
+            )
+        if self._closed:
+            raise PortError(f"port {self.port} is closed")
+        with self._lock:
+            self._seq += 1
+            seq = self._seq
+        payload = encode(msg, seq=seq, stamp=msg.stamp or now())
+        self._publisher.put(payload)
+        self.stats.published += 1
+        return seq
+
+    def publish_bytes(self, payload: bytes) -> None:
+        """Send an already encoded frame (replay of recordings); no type check."""
+        self._publisher.put(payload)
+        self.stats.published += 1
+
+    @property
+    def has_subscribers(self) -> bool:
+        return bool(self._publisher.matching_status.matching)
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._publisher.undeclare()
+
+
+class _SampleBuffer:
+    """Bounded buffer of raw payloads, filled on Zenoh's thread, drained by readers."""
+
+    def __init__(self, buffering: Buffering, stats: PortStats, port: str) -> None:
+        self._buffering = buffering
+        self._items: deque[bytes] = deque()
+        self._cond = threading.Condition()
+        self._stats = stats
+        self._port = port
+        self._closed = False
+        self.on_ready: Callable[[], None] | None = None
+
+    def push(self, payload: bytes) -> None:
+        buffering = self._buffering
+        with self._cond:
+            self._stats.received += 1
+            if isinstance(buffering, Latest):
+                if len(self._items) >= buffering.depth:
+                    self._items.popleft()
+                    self._stats.dropped += 1
+            else:
+                deadline = time.monotonic() + buffering.block_s
+                while len(self._items) >= buffering.depth and not self._closed:
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        self._stats.dropped += 1
+                        if self._stats.dropped == 1:
+                            log.warning(
+                                "port %s: FIFO full for %.1f s, dropping samples (read faster or raise depth)",
+                                self._port,
+                                buffering.block_s,
+                            )
+                        return
+                    self._cond.wait(remaining)
+            self._items.append(payload)
+            self._cond.notify_all()
+        callback = self.on_ready
+        if callback is not None:
+            callback()
+
+    def pop(self, timeout: float | None) -> bytes | None:
+        """The oldest payload; waits up to ``timeout`` (None: forever, 0: not at all)."""
+        with self._cond:
+            if timeout is None:
+                while not self._items and not self._closed:
+                    self._cond.wait()
+            elif not self._items and timeout > 0:
+                deadline = time.monotonic() + timeout
+                while not self._items and not self._closed:
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        break
+                    self._cond.wait(remaining)
+            if not self._items:
+                return None
+            item = self._items.popleft()
+            self._cond.notify_all()
+            return item
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+
+class Subscriber(Generic[M]):
+    """Receives messages of one type on one port, decoding and validating each sample.
+
+    A sample that fails to decode is never passed on: it is counted in ``stats.rejected`` by reason and
+    logged once per reason, and the subscriber keeps running.
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        port: str,
+        msg_type: type[M],
+        buffering: Buffering | None = None,
+        callback: Callable[[M], None] | None = None,
+    ) -> None:
+        self.port = port
+        self.key = key
+        self.msg_type = msg_type
+        self.buffering = buffering or Latest()
+        self.stats = PortStats()
+        self._buffer = _SampleBuffer(self.buffering, self.stats, port)
+        self._logged_reasons: set[str] = set()
+        self._closed = False
+        self._dispatcher: threading.Thread | None = None
+        self._subscriber = session.declare_subscriber(key, self._on_sample)
+        if callback is not None:
+            self._dispatcher = threading.Thread(
+                target=self._dispatch, args=(callback,), name=f"tmw-sub{port}", daemon=True
+            )
+            self._dispatcher.start()
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        # Runs on Zenoh's thread: copy the bytes and leave.
+        self._buffer.push(sample.payload.to_bytes())
+
+    def set_ready_callback(self, callback: Callable[[], None] | None) -> None:
+        """Called (on Zenoh's thread, so it must be quick) each time a sample is buffered."""
+        self._buffer.on_ready = callback
+
+    def read(self, timeout: float | None = None) -> M:
+        """The next valid message, waiting up to ``timeout`` seconds; raises :class:`ReadTimeout`."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
+            payload = self._buffer.pop(remaining)
+            if payload is None:
+                if self._closed:
+                    raise PortError(f"port {self.port} is closed")
+                raise ReadTimeout(f"no message on {self.port} within {timeout} s")
+            msg = self._decode(payload)
+            if msg is not None:
+                return msg
+
+    def try_read(self) -> M | None:
+        """The next valid message if one is buffered, else None; never waits."""
+        while True:
+            payload = self._buffer.pop(0)
+            if payload is None:
+                return None
+            msg = self._decode(payload)
+            if msg is not None:
+                return msg
+
+    def pending(self) -> int:
+        return len(self._buffer)
+
+    def _decode(self, payload: bytes) -> M | None:
+        try:
+            msg = decode(payload, self.msg_type)
+        except DecodeError as exc:
+            self.stats.rejected[exc.reason] += 1
+            if exc.reason not in self._logged_reasons:
+                self._logged_reasons.add(exc.reason)
+                log.warning(
+                    "port %s rejected a sample (%s); further rejects of this kind are counted, not logged",
+                    self.port,
+                    exc,
+                )
+            return None
+        self.stats.delivered += 1
+        return msg
+
+    def _dispatch(self, callback: Callable[[M], None]) -> None:
+        while not self._closed:
+            payload = self._buffer.pop(None)
+            if payload is None:
+                continue
+            msg = self._decode(payload)
+            if msg is None:
+                continue
+            try:
+                callback(msg)
+            except Exception:
+                log.exception("port %s: callback failed; the subscriber keeps running", self.port)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._subscriber.undeclare()
+        self._buffer.close()
+        if self._dispatcher is not None and self._dispatcher is not threading.current_thread():
+            self._dispatcher.join(timeout=2.0)
