@@ -64,13 +64,15 @@ class Array:
             if not np.can_cast(value.dtype, self.np_dtype, casting="same_kind"):
                 raise ValueError(f"field {field!r} needs dtype {self.dtype}, got {value.dtype}")
             value = value.astype(self.np_dtype)
-        if self.shape is not None:
-            if value.ndim != len(self.shape) or any(
+        if self.shape is not None and (
+            value.ndim != len(self.shape)
+            or any(
                 want is not None and want != got for want, got in zip(self.shape, value.shape, strict=True)
-            ):
-                raise ValueError(
-                    f"field {field!r} needs shape {_shape_text(self.shape)}, got {tuple(value.shape)}"
-                )
+            )
+        ):
+            raise ValueError(
+                f"field {field!r} needs shape {_shape_text(self.shape)}, got {tuple(value.shape)}"
+            )
         if (
             not self.allow_nonfinite
             and value.dtype.kind in "fc"

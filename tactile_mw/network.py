@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 from typing import Any, Literal
 
-import zenoh
+import zenoh as zn
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from tactile_mw.errors import ConfigError, NetworkError
@@ -80,8 +80,8 @@ class NetworkConfig(_Strict):
                 )
         return value
 
-    def to_zenoh(self) -> zenoh.Config:
-        """The equivalent ``zenoh.Config``; raises :class:`ConfigError` naming a key Zenoh refuses."""
+    def to_zenoh(self) -> zn.Config:
+        """The equivalent ``zn.Config``; raises :class:`ConfigError` naming a key Zenoh refuses."""
         base: dict[str, Any] = {
             "mode": self.mode,
             "connect": {"endpoints": self.connect},
@@ -94,8 +94,8 @@ class NetworkConfig(_Strict):
         if self.mode == "client":
             base["connect"]["timeout_ms"] = int(self.connect_timeout_s * 1000)
         try:
-            config = zenoh.Config.from_json5(json.dumps(base))
-        except zenoh.ZError as exc:
+            config = zn.Config.from_json5(json.dumps(base))
+        except zn.ZError as exc:
             raise ConfigError(f"network: zenoh refused the config: {exc}") from None
         overrides: dict[str, Any] = {}
         if self.tls is not None:
@@ -110,8 +110,10 @@ class NetworkConfig(_Strict):
         for path, value in overrides.items():
             try:
                 config.insert_json5(path, json.dumps(value))
-            except zenoh.ZError as exc:
-                raise ConfigError(f"network: zenoh key {path!r} refused ({exc}); check its spelling") from None
+            except zn.ZError as exc:
+                raise ConfigError(
+                    f"network: zenoh key {path!r} refused ({exc}); check its spelling"
+                ) from None
         return config
 
     def with_overrides(
@@ -141,12 +143,12 @@ def load_network(data: dict[str, Any] | None = None) -> NetworkConfig:
     return validate_model(NetworkConfig, data or {}, where="network")
 
 
-def open_session(network: NetworkConfig) -> zenoh.Session:
+def open_session(network: NetworkConfig) -> zn.Session:
     """Open a session, turning Zenoh's connection failures into an error that says what to do."""
     config = network.to_zenoh()
     try:
-        return zenoh.open(config)
-    except zenoh.ZError as exc:
+        return zn.open(config)
+    except zn.ZError as exc:
         text = str(exc).split(" at /")[0]
         if network.mode == "client":
             raise NetworkError(

@@ -39,7 +39,9 @@ _PRIORITIES = {
     "data_low": zenoh.Priority.DATA_LOW,
     "background": zenoh.Priority.BACKGROUND,
 }
-Priority = Literal["realtime", "interactive_high", "interactive_low", "data_high", "data", "data_low", "background"]
+Priority = Literal[
+    "realtime", "interactive_high", "interactive_low", "data_high", "data", "data_low", "background"
+]
 
 
 @dataclass(frozen=True)
@@ -132,7 +134,9 @@ class Publisher(Generic[M]):
         self._lock = threading.Lock()
         self._closed = False
         self._publisher = session.declare_publisher(
-            key, encoding=zenoh.Encoding(f"{ENCODING_PREFIX};{msg_type.schema_id()}"), **qos.publisher_options()
+            key,
+            encoding=zenoh.Encoding(f"{ENCODING_PREFIX};{msg_type.schema_id()}"),
+            **qos.publisher_options(),
         )
 
     def publish(self, msg: M) -> int:
@@ -159,12 +163,17 @@ class Publisher(Generic[M]):
 
     @property
     def has_subscribers(self) -> bool:
-        return bool(self._publisher.matching_status.matching)
+        return matching(self._publisher.matching_status)
 
     def close(self) -> None:
         if not self._closed:
             self._closed = True
             self._publisher.undeclare()
+
+
+def matching(status: Any) -> bool:
+    # The type stubs say bool; at run time it is a MatchingStatus with a ``matching`` field.
+    return bool(getattr(status, "matching", status))
 
 
 class _SampleBuffer:
@@ -195,7 +204,7 @@ class _SampleBuffer:
                         self._stats.dropped += 1
                         if self._stats.dropped == 1:
                             log.warning(
-                                "port %s: FIFO full for %.1f s, dropping samples (read faster or raise depth)",
+                                "port %s: FIFO full for %.1f s, dropping (read faster or raise the depth)",
                                 self._port,
                                 buffering.block_s,
                             )

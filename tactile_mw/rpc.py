@@ -21,7 +21,7 @@ import zenoh
 
 from tactile_mw.errors import DecodeError, RpcError, RpcNoServer, RpcRemoteError, RpcTimeout, TmwError
 from tactile_mw.messages import Message, decode, encode
-from tactile_mw.ports import ENCODING_PREFIX, PortStats
+from tactile_mw.ports import ENCODING_PREFIX, PortStats, matching
 
 log = logging.getLogger("tactile_mw.rpc")
 
@@ -86,7 +86,9 @@ class RpcServer(Generic[Req, Rep]):
                 request = decode(payload.to_bytes() if payload is not None else b"", self.request_type)
             except DecodeError as exc:
                 self.stats.rejected[exc.reason] += 1
-                _reply_error(query, "bad-request", f"{self.port} expects {self.request_type.schema_name}: {exc}")
+                _reply_error(
+                    query, "bad-request", f"{self.port} expects {self.request_type.schema_name}: {exc}"
+                )
                 return
             try:
                 reply = self._handler(request)
@@ -159,7 +161,7 @@ class RpcClient(Generic[Req, Rep]):
             if reply.err is not None:
                 raise _remote_error(self.port, reply.err.payload.to_bytes())
         elapsed = time.monotonic() - started
-        if elapsed < 0.9 * wait or not self._querier.matching_status.matching:
+        if elapsed < 0.9 * wait or not matching(self._querier.matching_status):
             raise RpcNoServer(
                 f"nobody serves {self.port}: is the module running? `tmw list` shows what is alive"
             )

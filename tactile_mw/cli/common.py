@@ -1,0 +1,92 @@
+"""What every ``tmw`` command shares: network flags, logging, and one-line user errors."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import sys
+from collections.abc import Iterator
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from tactile_mw.config import read_yaml
+from tactile_mw.errors import TmwError
+from tactile_mw.network import NetworkConfig, load_network
+
+NetworkFile = Annotated[
+    Path | None,
+    typer.Option(
+        "--network",
+        help="YAML file with a network profile (mode, endpoints, TLS, auth); see configs/network/",
+        envvar="TMW_NETWORK",
+        exists=True,
+        dir_okay=False,
+    ),
+]
+Mode = Annotated[str | None, typer.Option("--mode", "-m", help="client | peer | router", envvar="TMW_MODE")]
+Connect = Annotated[
+    list[str] | None,
+    typer.Option("--connect", "-e", help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)"),
+]
+Listen = Annotated[
+    list[str] | None, typer.Option("--listen", "-l", help="endpoint to listen on (repeatable)")
+]
+Namespace = Annotated[
+    str | None,
+    typer.Option("--namespace", help="key namespace shared by the application", envvar="TMW_NAMESPACE"),
+]
+LogLevel = Annotated[str, typer.Option("--log-level", help="debug | info | warning | error")]
+
+
+def network_from(
+    network_file: Path | None,
+    mode: str | None = None,
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    namespace: str | None = None,
+) -> NetworkConfig:
+    """The network profile (file or default) with the command-line flags applied over it."""
+    data: dict[str, Any] = read_yaml(network_file) if network_file is not None else {}
+    if "network" in data and isinstance(data["network"], dict):
+        data = data["network"]
+    env_connect = os.environ.get("TMW_CONNECT")
+    if not connect and env_connect:
+        connect = [e for e in env_connect.split(",") if e]
+    return load_network(data).with_overrides(mode=mode, connect=connect, listen=listen, namespace=namespace)
+
+
+def setup_logging(level: str = "info") -> None:
+    numeric = logging.getLevelName(level.upper())
+    if not isinstance(numeric, int):
+        raise typer.BadParameter(f"unknown log level {level!r}; use debug, info, warning or error")
+    logging.basicConfig(
+        level=numeric,
+        format="%(asctime)s.%(msecs)03d %(levelname)-7s %(name)s: %(message)s",
+        datefmt="%H:%M:%S",
+        stream=sys.stderr,
+    )
+
+
+@contextlib.contextmanager
+def user_errors() -> Iterator[None]:
+    """Turn the project's errors into one line on stderr and exit code 1."""
+    try:
+        yield
+    except TmwError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=1) from None
+
+
+def import_message_packages() -> None:
+    """Import every package that declares message types (entry points ``tactile_mw.messages``)."""
+    for ep in entry_points(group="tactile_mw.messages"):
+        try:
+            ep.load()
+        except ImportError as exc:
+            logging.getLogger("tactile_mw.cli").warning(
+                "message package %s failed to import: %s", ep.value, exc
+            )

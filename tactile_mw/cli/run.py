@@ -1,0 +1,84 @@
+"""``tmw run`` (one module in the foreground) and ``tmw router`` (a Zenoh router in Python)."""
+
+from __future__ import annotations
+
+import signal
+import threading
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from tactile_mw.cli.common import (
+    Connect,
+    Listen,
+    LogLevel,
+    Mode,
+    Namespace,
+    NetworkFile,
+    network_from,
+    setup_logging,
+    user_errors,
+)
+from tactile_mw.config import apply_overrides, read_yaml
+from tactile_mw.module import build_module
+from tactile_mw.network import DEFAULT_ROUTER, open_session
+
+Sets = Annotated[
+    list[str] | None, typer.Option("--set", "-s", help="override a config value: key.sub=value (repeatable)")
+]
+
+
+def run_command(
+    module: Annotated[str, typer.Argument(help="module type (see `tmw run --list`) or package.module:Class")],
+    config: Annotated[
+        Path | None,
+        typer.Option("--config", "-c", help="YAML config of the module", exists=True, dir_okay=False),
+    ] = None,
+    sets: Sets = None,
+    name: Annotated[str | None, typer.Option("--name", help="instance name (default: the module's)")] = None,
+    log_level: LogLevel = "info",
+    network: NetworkFile = None,
+    mode: Mode = None,
+    connect: Connect = None,
+    listen: Listen = None,
+    namespace: Namespace = None,
+) -> None:
+    """Run one module in the foreground until Ctrl-C, `tmw rpc NAME quit`, or it finishes."""
+    setup_logging(log_level)
+    with user_errors():
+        data = read_yaml(config) if config is not None else {}
+        data = apply_overrides(data, sets or [])
+        if name is not None:
+            data["name"] = name
+        instance = build_module(module, data)
+        net = network_from(network, mode, connect, listen, namespace)
+        code = instance.run(net)
+    raise typer.Exit(code=code)
+
+
+def router_command(
+    listen: Listen = None,
+    network: NetworkFile = None,
+    connect: Connect = None,
+    log_level: LogLevel = "info",
+) -> None:
+    """Run a Zenoh router (no separate binary needed) until Ctrl-C; modules connect to it as clients."""
+    setup_logging(log_level)
+    with user_errors():
+        net = network_from(network, "router", connect or [], listen or [DEFAULT_ROUTER])
+        data = net.model_dump()
+        if not connect:
+            data["connect"] = [e for e in data["connect"] if e not in net.listen]
+        net = type(net).model_validate(data)
+        stop = threading.Event()
+        previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+        session = open_session(net)
+        try:
+            typer.echo(f"router listening on {', '.join(net.listen)} (namespace-agnostic); Ctrl-C stops it")
+            while not stop.wait(1.0):
+                pass
+        finally:
+            session.close()
+            for s, handler in previous.items():
+                signal.signal(s, handler)

@@ -1,0 +1,501 @@
+"""The module runtime, like YARP's RFModule.
+
+A module is a class with a pydantic config model and typed ports declared on the class::
+
+    class Echo(Module[EchoConfig]):
+        config_model = EchoConfig
+        default_name = "echo"
+        taps = Input(Tap, "/sensor/taps", handler="on_tap")
+        out = Output(Tap, "taps")            # relative: /<name>/taps
+
+        def on_tap(self, tap: Tap) -> None:
+            self.out.publish(tap)
+
+The runtime owns the loop. Message handlers, the periodic ``update``, RPC commands and ``on_stop`` all
+run on one thread, so module code never needs locks. It also gives every module an RPC port
+``/<name>/rpc`` with ``help``, ``status``, ``describe``, ``get``, ``set`` and ``quit``, announces the
+module and its ports for discovery, and on SIGINT/SIGTERM closes everything and returns within 2 s.
+"""
+
+from __future__ import annotations
+
+import inspect
+import logging
+import queue
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from types import FrameType
+from typing import Any, ClassVar, Generic, Literal, TypeVar, overload
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from tactile_mw.config import format_validation_error
+from tactile_mw.errors import ConfigError, ModuleError, TmwError
+from tactile_mw.messages import Message
+from tactile_mw.names import check_module_name, resolve_port
+from tactile_mw.network import NetworkConfig
+from tactile_mw.node import Node, message_schema
+from tactile_mw.ports import DEFAULT, Buffering, Latest, Publisher, QoS, Subscriber
+from tactile_mw.registry import Registry
+
+log = logging.getLogger("tactile_mw.module")
+
+MsgT = TypeVar("MsgT", bound=Message)
+
+
+class ModuleConfig(BaseModel):
+    """Settings every module has; a module's own config model derives from it.
+
+    ``ports`` remaps port names: keys are the declared names (``taps`` or ``/sensor/taps``), values the
+    names to use instead.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str | None = Field(default=None, description="instance name; default: the module's own")
+    period_s: float | None = Field(default=None, gt=0, description="period of update(); default: module's")
+    ports: dict[str, str] = Field(default_factory=dict, description="port remapping, declared -> used")
+
+
+ConfigT = TypeVar("ConfigT", bound=ModuleConfig)
+
+
+class Command(Message):
+    """A request to a module's RPC port: ``command`` and its arguments, as on a YARP rpc port."""
+
+    schema_name = "tmw.Command"
+    command: str
+    args: list[str] = Field(default_factory=list)
+
+
+class CommandReply(Message):
+    schema_name = "tmw.CommandReply"
+    ok: bool
+    text: str = ""
+    data: Any = None
+
+
+class _PortDecl:
+    def __init__(self, msg_type: type[Message], name: str | None) -> None:
+        self.msg_type = msg_type
+        self.name = name
+        self.attr = ""
+
+    def __set_name__(self, owner: type, attr: str) -> None:
+        self.attr = attr
+        if self.name is None:
+            self.name = attr
+
+    @property
+    def declared(self) -> str:
+        return self.name or self.attr
+
+
+class Input(_PortDecl, Generic[MsgT]):
+    """An input port. ``handler`` names a method called for each message on the module's thread."""
+
+    direction: ClassVar[str] = "in"
+
+    def __init__(
+        self,
+        msg_type: type[MsgT],
+        name: str | None = None,
+        *,
+        buffering: Buffering | None = None,
+        handler: str | None = None,
+    ) -> None:
+        super().__init__(msg_type, name)
+        self.buffering = buffering or Latest()
+        self.handler = handler
+
+    @overload
+    def __get__(self, obj: None, owner: type) -> Input[MsgT]: ...
+    @overload
+    def __get__(self, obj: object, owner: type) -> Subscriber[MsgT]: ...
+    def __get__(self, obj: object | None, owner: type) -> Any:
+        if obj is None:
+            return self
+        raise ModuleError(f"input {self.attr!r} is used before the module started")
+
+
+class Output(_PortDecl, Generic[MsgT]):
+    """An output port with its quality of service."""
+
+    direction: ClassVar[str] = "out"
+
+    def __init__(self, msg_type: type[MsgT], name: str | None = None, *, qos: QoS = DEFAULT) -> None:
+        super().__init__(msg_type, name)
+        self.qos = qos
+
+    @overload
+    def __get__(self, obj: None, owner: type) -> Output[MsgT]: ...
+    @overload
+    def __get__(self, obj: object, owner: type) -> Publisher[MsgT]: ...
+    def __get__(self, obj: object | None, owner: type) -> Any:
+        if obj is None:
+            return self
+        raise ModuleError(f"output {self.attr!r} is used before the module started")
+
+
+def rpc_command(name: str, help: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Mark a method ``(self, *args: str) -> Any`` as an extra command of the module's RPC port."""
+
+    def mark(func: Callable[..., Any]) -> Callable[..., Any]:
+        func.__tmw_command__ = (name, help)  # type: ignore[attr-defined]
+        return func
+
+    return mark
+
+
+State = Literal["created", "starting", "running", "stopping", "stopped"]
+
+
+@dataclass
+class _Counters:
+    handler_errors: int = 0
+    updates: int = 0
+    overruns: int = 0
+
+
+class Module(Generic[ConfigT]):
+    """Base class of modules. Override ``on_start``, ``update``, handlers and ``on_stop`` as needed.
+
+    Class attributes: ``config_model`` (the pydantic config), ``default_name``, ``default_period_s``
+    (``None``: no periodic update), ``runtime_params`` (config fields ``set`` may change while running;
+    ``on_set`` is called after each).
+    """
+
+    config_model: ClassVar[type[ModuleConfig]] = ModuleConfig
+    default_name: ClassVar[str] = "module"
+    default_period_s: ClassVar[float | None] = None
+    runtime_params: ClassVar[tuple[str, ...]] = ()
+    description: ClassVar[str] = ""
+
+    def __init__(self, config: ConfigT) -> None:
+        self.config = config
+        self.name = check_module_name(config.name or self.default_name)
+        self.period_s = config.period_s if config.period_s is not None else self.default_period_s
+        self.state: State = "created"
+        self.node: Node | None = None
+        self.exit_code = 0
+        self.started_at = 0.0
+        self._counters = _Counters()
+        self._events: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
+        self._stop_reason = ""
+        self._stop_requested = threading.Event()
+        self._ports: dict[str, Subscriber[Any] | Publisher[Any]] = {}
+        self._logged_errors: set[str] = set()
+
+    # -- what modules override ----------------------------------------------------------------------
+    def on_start(self) -> None:
+        """Called once ports are open, before any message or update."""
+
+    def update(self) -> None:
+        """Called every ``period_s`` seconds when a period is set."""
+
+    def on_stop(self) -> None:
+        """Called once before ports close."""
+
+    def on_set(self, param: str, value: Any) -> None:
+        """Called after ``set`` changed a runtime parameter."""
+
+    def status(self) -> dict[str, Any]:
+        """Extra fields for the ``status`` command."""
+        return {}
+
+    # -- what modules call ----------------------------------------------------------------------------
+    def request_stop(self, reason: str = "", exit_code: int = 0) -> None:
+        """Ask the runtime to stop after the current callback (thread-safe)."""
+        self._stop_reason = reason or self._stop_reason
+        self.exit_code = exit_code or self.exit_code
+        self._stop_requested.set()
+        self._events.put(None)
+
+    def call_soon(self, func: Callable[[], None]) -> None:
+        """Run ``func`` on the module's thread (thread-safe), e.g. from a backend's own thread."""
+        self._events.put(func)
+
+    # -- declarations ---------------------------------------------------------------------------------
+    @classmethod
+    def port_declarations(cls) -> Iterator[Input[Any] | Output[Any]]:
+        seen: set[str] = set()
+        for klass in cls.__mro__:
+            for attr, value in vars(klass).items():
+                if isinstance(value, Input | Output) and attr not in seen:
+                    seen.add(attr)
+                    yield value
+
+    @classmethod
+    def commands(cls) -> dict[str, tuple[str, Callable[..., Any]]]:
+        found: dict[str, tuple[str, Callable[..., Any]]] = {}
+        for attr in dir(cls):
+            func = getattr(cls, attr, None)
+            mark = getattr(func, "__tmw_command__", None)
+            if mark is not None and func is not None:
+                found[mark[0]] = (mark[1], func)
+        return found
+
+    def resolved_ports(self) -> list[dict[str, Any]]:
+        return [
+            {
+                "attr": decl.attr,
+                "declared": decl.declared,
+                "port": resolve_port(decl.declared, self.name, self.config.ports),
+                "direction": decl.direction,
+                "schema": decl.msg_type.schema_id(),
+            }
+            for decl in self.port_declarations()
+        ]
+
+    @classmethod
+    def describe(cls) -> dict[str, Any]:
+        """Ports and parameters from the schemas, without running (``tmw describe``)."""
+        return {
+            "module": cls.__name__,
+            "default_name": cls.default_name,
+            "description": cls.description or inspect.getdoc(cls) or "",
+            "period_s": cls.default_period_s,
+            "ports": [
+                {
+                    "attr": decl.attr,
+                    "declared": decl.declared,
+                    "direction": decl.direction,
+                    "schema": decl.msg_type.schema_id(),
+                    "message": message_schema(decl.msg_type),
+                }
+                for decl in cls.port_declarations()
+            ],
+            "parameters": cls.config_model.model_json_schema(),
+            "runtime_params": list(cls.runtime_params),
+            "commands": {name: text for name, (text, _) in cls.commands().items()},
+        }
+
+    # -- the runtime ----------------------------------------------------------------------------------
+    def run(self, network: NetworkConfig | None = None, *, install_signals: bool = True) -> int:
+        """Open the node, run until stopped, close everything. Returns the exit code."""
+        previous = self._install_signals() if install_signals else {}
+        self.state = "starting"
+        try:
+            with Node(self.name, network) as node:
+                self.node = node
+                self._open_ports(node)
+                node.rpc_server(f"/{self.name}/rpc", Command, CommandReply, self._on_command, self.call_soon)
+                self.started_at = time.time()
+                try:
+                    self.on_start()
+                except TmwError as exc:
+                    log.error("%s failed to start: %s", self.name, exc)
+                    self.exit_code = 1
+                    return 1
+                self.state = "running"
+                log.info("%s running (%d ports)", self.name, len(self._ports))
+                try:
+                    self._loop()
+                finally:
+                    self.state = "stopping"
+                    self._safely("on_stop", self.on_stop)
+            self.state = "stopped"
+            if self._stop_reason:
+                log.info("%s stopped: %s", self.name, self._stop_reason)
+            return self.exit_code
+        finally:
+            self.node = None
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
+
+    def _open_ports(self, node: Node) -> None:
+        for decl in self.port_declarations():
+            port_name = resolve_port(decl.declared, self.name, self.config.ports)
+            port: Subscriber[Any] | Publisher[Any]
+            if isinstance(decl, Input):
+                port = node.subscriber(port_name, decl.msg_type, decl.buffering)
+                if decl.handler is not None:
+                    handler = getattr(self, decl.handler, None)
+                    if not callable(handler):
+                        raise ModuleError(
+                            f"{type(self).__name__}: input {decl.attr} names no method {decl.handler}"
+                        )
+                    port.set_ready_callback(self._drainer(port, handler))
+            else:
+                port = node.publisher(port_name, decl.msg_type, decl.qos)
+            self._ports[decl.attr] = port
+            self.__dict__[decl.attr] = port
+
+    def _drainer(self, port: Subscriber[Any], handler: Callable[[Any], None]) -> Callable[[], None]:
+        scheduled = threading.Event()
+
+        def drain() -> None:
+            scheduled.clear()
+            while (msg := port.try_read()) is not None:
+                self._safely(f"handler {handler.__name__}", handler, msg)
+                if self._stop_requested.is_set():
+                    return
+
+        def notify() -> None:
+            # On Zenoh's thread: schedule one drain, however many samples arrive before it runs.
+            if not scheduled.is_set():
+                scheduled.set()
+                self._events.put(drain)
+
+        return notify
+
+    def _loop(self) -> None:
+        period = self.period_s
+        next_update = time.monotonic() + period if period else float("inf")
+        while not self._stop_requested.is_set():
+            wait = min(next_update - time.monotonic(), 1.0)
+            event: Callable[[], None] | None = None
+            if wait > 0:
+                try:
+                    event = self._events.get(timeout=wait)
+                except queue.Empty:
+                    event = None
+            if event is not None:
+                event()
+            if period and time.monotonic() >= next_update and not self._stop_requested.is_set():
+                self._counters.updates += 1
+                self._safely("update", self.update)
+                next_update += period
+                now = time.monotonic()
+                if next_update < now:  # fell behind: skip the missed ticks rather than burst
+                    self._counters.overruns += 1
+                    next_update = now + period
+
+    def _safely(self, what: str, func: Callable[..., Any], *args: Any) -> None:
+        try:
+            func(*args)
+        except Exception as exc:
+            self._counters.handler_errors += 1
+            key = f"{what}:{type(exc).__name__}"
+            if key not in self._logged_errors:
+                self._logged_errors.add(key)
+                log.exception(
+                    "%s: %s failed; the module keeps running (repeats are counted)", self.name, what
+                )
+
+    def _install_signals(self) -> dict[int, Any]:
+        if threading.current_thread() is not threading.main_thread():
+            return {}
+
+        def on_signal(signum: int, frame: FrameType | None) -> None:
+            self.request_stop(f"signal {signal.Signals(signum).name}")
+
+        previous: dict[int, Any] = {}
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, on_signal)
+        return previous
+
+    # -- built-in RPC ---------------------------------------------------------------------------------
+    def _on_command(self, request: Command) -> CommandReply:
+        builtins: dict[str, Callable[[list[str]], CommandReply]] = {
+            "help": self._cmd_help,
+            "status": lambda args: CommandReply(ok=True, data=self.status_report()),
+            "describe": lambda args: CommandReply(
+                ok=True, data={**self.describe(), "ports": self.resolved_ports()}
+            ),
+            "get": self._cmd_get,
+            "set": self._cmd_set,
+            "quit": self._cmd_quit,
+        }
+        if request.command in builtins:
+            return builtins[request.command](request.args)
+        extra = self.commands().get(request.command)
+        if extra is None:
+            return CommandReply(ok=False, text=f"unknown command {request.command!r}; try 'help'")
+        try:
+            result = extra[1](self, *request.args)
+        except TypeError as exc:
+            return CommandReply(ok=False, text=f"{request.command}: {exc}")
+        except TmwError as exc:
+            return CommandReply(ok=False, text=str(exc))
+        return CommandReply(ok=True, data=result)
+
+    def _cmd_help(self, args: list[str]) -> CommandReply:
+        lines = {
+            "help": "this list",
+            "status": "state, uptime, message counts per port, rejected samples",
+            "describe": "ports and parameters with their schemas",
+            "get [PARAM]": f"read a parameter ({', '.join(self.runtime_params) or 'none settable'})",
+            "set PARAM VALUE": "change a runtime parameter",
+            "quit": "stop the module",
+        }
+        lines.update({name: text for name, (text, _) in self.commands().items()})
+        return CommandReply(ok=True, text="\n".join(f"{k:18} {v}" for k, v in lines.items()), data=lines)
+
+    def status_report(self) -> dict[str, Any]:
+        ports = {
+            attr: {
+                "port": port.port,
+                "direction": "in" if isinstance(port, Subscriber) else "out",
+                **port.stats.as_dict(),
+            }
+            for attr, port in self._ports.items()
+        }
+        rejected = sum(sum(p["rejected"].values()) for p in ports.values())
+        return {
+            "name": self.name,
+            "module": type(self).__name__,
+            "state": self.state,
+            "uptime_s": round(time.time() - self.started_at, 3) if self.started_at else 0.0,
+            "ports": ports,
+            "rejected_total": rejected,
+            "handler_errors": self._counters.handler_errors,
+            "updates": self._counters.updates,
+            "overruns": self._counters.overruns,
+            **self.status(),
+        }
+
+    def _cmd_get(self, args: list[str]) -> CommandReply:
+        values = self.config.model_dump(mode="json")
+        if not args:
+            return CommandReply(ok=True, data=values)
+        missing = [a for a in args if a not in values]
+        if missing:
+            return CommandReply(ok=False, text=f"no parameter {missing[0]!r}; known: {', '.join(values)}")
+        return CommandReply(ok=True, data={a: values[a] for a in args})
+
+    def _cmd_set(self, args: list[str]) -> CommandReply:
+        if len(args) != 2:
+            return CommandReply(ok=False, text="usage: set PARAM VALUE")
+        param, raw = args
+        if param not in self.runtime_params:
+            settable = ", ".join(self.runtime_params) or "none"
+            return CommandReply(ok=False, text=f"{param!r} cannot change at run time; settable: {settable}")
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            value = raw
+        data = self.config.model_dump()
+        data[param] = value
+        try:
+            new_config = type(self.config).model_validate(data)
+        except ValidationError as exc:
+            return CommandReply(ok=False, text=format_validation_error(exc, ""))
+        self.config = new_config
+        new_value = getattr(new_config, param)
+        self._safely("on_set", self.on_set, param, new_value)
+        return CommandReply(ok=True, text=f"{param} = {new_value!r}", data={param: new_value})
+
+    def _cmd_quit(self, args: list[str]) -> CommandReply:
+        self.request_stop("quit requested over rpc")
+        return CommandReply(ok=True, text=f"{self.name} stopping")
+
+
+#: Modules known to ``tmw run``: entry points of group ``tactile_mw.modules`` and any registered here.
+modules: Registry[Module[Any]] = Registry("module", group="tactile_mw.modules")
+
+
+def build_module(target: str | type[Module[Any]], config_data: dict[str, Any] | None = None) -> Module[Any]:
+    """Resolve a module by registry name, ``package.module:Class`` path or class, and configure it."""
+    cls = modules.load(target) if isinstance(target, str) else target
+    if not (isinstance(cls, type) and issubclass(cls, Module)):
+        raise ConfigError(f"{target!r} is not a Module subclass")
+    try:
+        config = cls.config_model.model_validate(config_data or {})
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc, cls.default_name)) from None
+    return cls(config)
