@@ -159,7 +159,7 @@ class RpcClient(Generic[Req, Rep]):
                 except DecodeError as exc:
                     raise RpcError(f"{self.port} answered with a malformed reply: {exc}") from None
             if reply.err is not None:
-                raise _remote_error(self.port, reply.err.payload.to_bytes())
+                raise _remote_error(self.port, reply.err.payload.to_bytes(), wait)
         elapsed = time.monotonic() - started
         if elapsed < 0.9 * wait or not matching(self._querier.matching_status):
             raise RpcNoServer(
@@ -171,10 +171,12 @@ class RpcClient(Generic[Req, Rep]):
         self._querier.undeclare()
 
 
-def _remote_error(port: str, payload: bytes) -> RpcRemoteError:
+def _remote_error(port: str, payload: bytes, wait: float) -> RpcError:
     try:
         data: Any = json.loads(payload)
         message = f"{data['kind']}: {data['message']}"
     except (ValueError, KeyError, TypeError):
         message = payload.decode(errors="replace")
+        if message == "Timeout":  # Zenoh's own error reply when a matched queryable is too slow
+            return RpcTimeout(f"{port} did not answer within {wait:g} s")
     return RpcRemoteError(f"{port} answered with an error: {message}")

@@ -1,0 +1,109 @@
+"""Shared fixtures: a loopback router per test, unique namespaces, and processes ended by PID."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from tactile_mw.network import NetworkConfig, open_session
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def wait_until(predicate: Callable[[], object], timeout: float, interval: float = 0.02) -> bool:
+    """Poll ``predicate`` until true or ``timeout``; bounded in time, returns whether it held."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(interval)
+    return bool(predicate())
+
+
+@pytest.fixture
+def router() -> Iterator[str]:
+    """An in-process Zenoh router on a free loopback port; yields its endpoint."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    session: zenoh.Session = open_session(NetworkConfig(mode="router", listen=[endpoint], connect=[]))
+    try:
+        yield endpoint
+    finally:
+        session.close()
+
+
+@pytest.fixture
+def network(router: str) -> NetworkConfig:
+    return NetworkConfig(connect=[router], namespace=f"t{uuid.uuid4().hex[:8]}")
+
+
+class Processes:
+    """Starts ``tmw`` sub-commands as real processes and ends every one of them by PID."""
+
+    def __init__(self, network: NetworkConfig) -> None:
+        self.network = network
+        self.started: list[subprocess.Popen[str]] = []
+
+    def env(self) -> dict[str, str]:
+        env = dict(os.environ)
+        env["TMW_CONNECT"] = ",".join(self.network.connect)
+        env["TMW_NAMESPACE"] = self.network.namespace
+        env["PYTHONUNBUFFERED"] = "1"
+        return env
+
+    def tmw(self, *args: str, **kwargs: object) -> subprocess.Popen[str]:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "tactile_mw.cli.main", *args],
+            cwd=REPO,
+            env=self.env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            **kwargs,  # type: ignore[call-overload]
+        )
+        self.started.append(proc)
+        return proc
+
+    def run_tool(self, *args: str, timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-m", "tactile_mw.cli.main", *args],
+            cwd=REPO,
+            env=self.env(),
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            check=False,
+        )
+
+    def end_all(self) -> None:
+        for proc in self.started:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGKILL)
+            try:
+                proc.communicate(timeout=5)
+            except subprocess.TimeoutExpired:
+                os.kill(proc.pid, signal.SIGKILL)
+
+
+@pytest.fixture
+def processes(network: NetworkConfig) -> Iterator[Processes]:
+    procs = Processes(network)
+    try:
+        yield procs
+    finally:
+        procs.end_all()

@@ -1,0 +1,208 @@
+"""The codec: round trips, and every kind of bad sample rejected with a stable reason."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import struct
+from typing import Annotated
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+from pydantic import BaseModel, ValidationError
+
+from tactile_mw.errors import DecodeError, MessageError, RegistryError
+from tactile_mw.messages import (
+    Array,
+    Message,
+    decode,
+    decode_frame,
+    encode,
+    from_jsonable,
+    message_type,
+)
+
+
+class Grid(Message):
+    schema_name = "test.Grid"
+    schema_version = 2
+    taxels: Annotated[np.ndarray, Array("uint8", (12, None))]
+    pose: Annotated[np.ndarray, Array("float64", (3,))]
+    label: str = ""
+    gain: float = 1.0
+
+
+class Nested(BaseModel):
+    a: int
+    b: list[float]
+
+
+class WithNested(Message):
+    schema_name = "test.WithNested"
+    inner: Nested
+    tags: list[str] = []
+
+
+def grid(n: int = 100, fill: int = 7) -> Grid:
+    return Grid(taxels=np.full((12, n), fill, np.uint8), pose=np.array([1.0, 2.0, 3.0]), label="x")
+
+
+def test_round_trip_keeps_values_types_seq_and_stamp() -> None:
+    msg = grid()
+    out = decode(encode(msg, seq=42, stamp=12.5), Grid)
+    assert out.seq == 42 and out.stamp == 12.5
+    assert out.taxels.dtype == np.uint8 and out.taxels.shape == (12, 100)
+    assert np.array_equal(out.taxels, msg.taxels)
+    assert np.array_equal(out.pose, msg.pose)
+    assert out.label == "x" and out.gain == 1.0
+
+
+def test_nested_models_and_lists_travel_as_json() -> None:
+    msg = WithNested(inner=Nested(a=1, b=[0.5, 1.5]), tags=["p", "q"])
+    out = decode(encode(msg), WithNested)
+    assert out.inner == msg.inner and out.tags == ["p", "q"]
+
+
+def test_shape_and_dtype_are_checked_when_building() -> None:
+    with pytest.raises(ValidationError, match="shape"):
+        Grid(taxels=np.zeros((11, 100), np.uint8), pose=np.zeros(3))
+    with pytest.raises(ValidationError, match="dtype"):
+        Grid(taxels=np.zeros((12, 100), np.float64), pose=np.zeros(3))
+    with pytest.raises(ValidationError, match="NaN"):
+        Grid(taxels=np.zeros((12, 100), np.uint8), pose=np.array([0.0, np.nan, 0.0]))
+    with pytest.raises(ValidationError):
+        Grid(taxels=np.zeros((12, 100), np.uint8), pose=np.zeros(3), gain=float("nan"))
+
+
+def test_wire_format_is_readable_without_the_library() -> None:
+    """What docs/wire-format.md promises: magic, u32 length, JSON header, raw little-endian arrays."""
+    payload = encode(grid(n=4, fill=9), seq=3, stamp=1.0)
+    assert payload[:4] == b"TMW1"
+    (head_len,) = struct.unpack_from("<I", payload, 4)
+    header = json.loads(payload[8 : 8 + head_len])
+    assert header["schema"] == "test.Grid" and header["version"] == 2 and header["seq"] == 3
+    assert header["fields"] == {"label": "x", "gain": 1.0}
+    body = payload[8 + head_len :]
+    meta = header["arrays"]["taxels"]
+    taxels = np.frombuffer(body[meta["offset"] : meta["offset"] + meta["nbytes"]], meta["dtype"])
+    assert taxels.reshape(meta["shape"]).shape == (12, 4) and set(taxels) == {9}
+    pose = header["arrays"]["pose"]
+    assert pose["dtype"] == "<f8"
+    assert np.frombuffer(body[pose["offset"] :], "<f8").tolist() == [1.0, 2.0, 3.0]
+
+
+def _tamper(payload: bytes, change) -> bytes:  # type: ignore[no-untyped-def]
+    (head_len,) = struct.unpack_from("<I", payload, 4)
+    header = json.loads(payload[8 : 8 + head_len])
+    change(header)
+    head = json.dumps(header).encode()
+    return b"TMW1" + struct.pack("<I", len(head)) + head + payload[8 + head_len :]
+
+
+GOOD = encode(grid())
+
+
+@pytest.mark.parametrize(
+    ("payload", "reason"),
+    [
+        (b"", "truncated"),
+        (b"garbage!", "not-a-frame"),
+        (GOOD[:-10], "truncated"),
+        (GOOD[:20], "truncated"),
+        (b"TMW1" + struct.pack("<I", 5) + b"{nope", "bad-header"),
+        (b"TMW1" + struct.pack("<I", 2) + b"[]", "bad-header"),
+        (_tamper(GOOD, lambda h: h.update(schema="test.Other")), "wrong-schema"),
+        (_tamper(GOOD, lambda h: h.update(version=1)), "wrong-version"),
+        (_tamper(GOOD, lambda h: h.pop("seq")), "bad-header"),
+        (_tamper(GOOD, lambda h: h["arrays"]["taxels"].update(shape=[12, 99])), "bad-array"),
+        (_tamper(GOOD, lambda h: h["arrays"]["taxels"].update(dtype="|O")), "bad-array"),
+        (
+            _tamper(GOOD, lambda h: h["arrays"]["taxels"].update(dtype="<f8", shape=[12, 12], nbytes=1152)),
+            "invalid",
+        ),
+        (
+            _tamper(GOOD, lambda h: h["arrays"]["taxels"].update(shape=[11, 100], nbytes=1100)),
+            "invalid",
+        ),
+        (_tamper(GOOD, lambda h: h["arrays"].pop("pose")), "wrong-fields"),
+        (_tamper(GOOD, lambda h: h["fields"].update(gain="loud")), "invalid"),
+        (_tamper(GOOD, lambda h: h["fields"].update(gain=None)), "invalid"),
+        (_tamper(GOOD, lambda h: h["fields"].update(extra=1)), "invalid"),
+    ],
+)
+def test_bad_samples_are_rejected_with_a_reason(payload: bytes, reason: str) -> None:
+    with pytest.raises(DecodeError) as info:
+        decode(payload, Grid)
+    assert info.value.reason == reason
+
+
+def test_nan_in_an_array_is_rejected_on_decode() -> None:
+    msg = grid()
+    msg.pose = np.array([0.0, np.nan, 1.0])  # assignment skips validation; the encoder re-checks dtype only
+    with pytest.raises(DecodeError) as info:
+        decode(encode(msg), Grid)
+    assert info.value.reason == "invalid"
+
+
+def test_nan_in_a_float_field_never_passes() -> None:
+    msg = grid()
+    msg.gain = float("nan")
+    with pytest.raises(DecodeError):
+        decode(encode(msg), Grid)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    taxels=hnp.arrays(np.uint8, st.tuples(st.just(12), st.integers(0, 120))),
+    pose=hnp.arrays(np.float64, 3, elements=st.floats(-1e9, 1e9)),
+    label=st.text(max_size=40),
+    seq=st.integers(0, 2**53),
+    stamp=st.floats(0, 2e9),
+)
+def test_codec_round_trip_property(
+    taxels: np.ndarray, pose: np.ndarray, label: str, seq: int, stamp: float
+) -> None:
+    msg = Grid(taxels=taxels, pose=pose, label=label)
+    out = decode(encode(msg, seq=seq, stamp=stamp), Grid)
+    assert np.array_equal(out.taxels, taxels) and np.array_equal(out.pose, pose)
+    assert out.label == label and out.seq == seq and out.stamp == stamp
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=300))
+def test_random_bytes_never_escape_as_anything_but_decode_error(data: bytes) -> None:
+    with contextlib.suppress(DecodeError):
+        decode(data, Grid)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, len(GOOD) - 1), st.integers(0, 255))
+def test_flipped_bytes_are_rejected_or_decode_to_a_valid_message(index: int, value: int) -> None:
+    corrupted = bytearray(GOOD)
+    corrupted[index] = value
+    try:
+        out = decode(bytes(corrupted), Grid)
+    except DecodeError:
+        return
+    assert out.taxels.shape[0] == 12 and np.isfinite(out.pose).all()
+
+
+def test_registry_finds_types_and_suggests_close_names() -> None:
+    assert message_type("test.Grid") is Grid
+    with pytest.raises(RegistryError, match="Did you mean: test.Grid"):
+        message_type("test.Gird")
+
+
+def test_from_jsonable_names_the_bad_field() -> None:
+    assert from_jsonable(Grid, {"taxels": [[1] * 3] * 12, "pose": [0, 0, 1]}).taxels.shape == (12, 3)
+    with pytest.raises(MessageError, match="pose"):
+        from_jsonable(Grid, {"taxels": [[1] * 3] * 12, "pose": [0, 1]})
+
+
+def test_frame_is_readable_without_knowing_the_type() -> None:
+    frame = decode_frame(encode(grid(n=2)))
+    assert frame.schema == "test.Grid" and frame.arrays["taxels"].shape == (12, 2)
+    assert frame.fields["label"] == "x"
