@@ -121,6 +121,11 @@ class NodeWatcher:
         if self._on_change is not None:
             self._on_change(node, alive)
 
+    def poke(self) -> None:
+        """Wake ``wait_for`` callers so they re-check a predicate that depends on something else too."""
+        with self._cond:
+            self._cond.notify_all()
+
     def wait_for(self, predicate: Callable[[set[str]], bool], timeout: float) -> bool:
         with self._cond:
             return self._cond.wait_for(lambda: predicate(self.alive), timeout=timeout)

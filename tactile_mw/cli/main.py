@@ -12,6 +12,7 @@ from importlib.metadata import entry_points
 import typer
 
 from tactile_mw.cli import tools
+from tactile_mw.cli.launch import launch_command
 from tactile_mw.cli.run import router_command, run_command
 
 app = typer.Typer(
@@ -24,6 +25,7 @@ app = typer.Typer(
 
 app.command("run")(run_command)
 app.command("router")(router_command)
+app.command("launch")(launch_command)
 app.command("list")(tools.list_command)
 app.command("echo")(tools.echo_command)
 app.command("hz")(tools.hz_command)

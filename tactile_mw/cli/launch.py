@@ -1,0 +1,31 @@
+"""``tmw launch``: run an application file across processes (and, with --host, across machines)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from tactile_mw.cli.common import setup_logging, user_errors
+from tactile_mw.cli.run import Sets
+from tactile_mw.launcher import LOCAL, launch
+
+
+def launch_command(
+    app_file: Annotated[
+        Path, typer.Argument(help="application YAML (see configs/)", exists=True, dir_okay=False)
+    ],
+    sets: Sets = None,
+    host: Annotated[str, typer.Option("--host", help="start only the modules placed on this host")] = LOCAL,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="output folder, passed to the app as ${out}")
+    ] = None,
+    log_level: Annotated[str, typer.Option("--log-level", help="the launcher's own log level")] = "warning",
+) -> None:
+    """Start every module of an application as its own process; Ctrl-C stops them all."""
+    setup_logging(log_level)
+    params = {"out": str(out.resolve())} if out is not None else None
+    with user_errors():
+        code = launch(app_file, sets or [], host=host, params=params)
+    raise typer.Exit(code=code)

@@ -1,0 +1,221 @@
+"""The launcher as a real process: start order, logs, ends, restarts, failures, Ctrl-C, hosts."""
+
+from __future__ import annotations
+
+import os
+import queue
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tactile_mw.errors import ConfigError
+from tactile_mw.launcher import load_application
+from tests.conftest import REPO, free_port
+
+
+def write_app(tmp_path: Path, **changes: object) -> tuple[Path, str]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    app = {
+        "name": "t",
+        "params": {"ticks": 10, "period_s": 0.05},
+        "network": {"namespace": f"t{uuid.uuid4().hex[:8]}"},
+        "router": {"listen": [endpoint]},
+        "modules": {
+            "relay": {"module": "relay", "config": {"gain": 2.0}, "restart": "on-failure", "max_restarts": 2},
+            "ticker": {
+                "module": "ticker",
+                "config": {"limit": "${ticks}", "period_s": "${period_s}"},
+                "ends_application": True,
+            },
+        },
+    }
+    app.update(changes)
+    path = tmp_path / "app.yaml"
+    path.write_text(yaml.safe_dump(app))
+    return path, endpoint
+
+
+class LaunchedApp:
+    """A `tmw launch` process whose output is read line by line on a thread, ended by PID."""
+
+    def __init__(self, *args: str) -> None:
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "tactile_mw.cli.main", "launch", *args],
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        )
+        self.lines: list[str] = []
+        self._new: queue.Queue[str] = queue.Queue()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line.rstrip())
+            self._new.put(line.rstrip())
+
+    def wait_line(self, pattern: str, timeout: float = 30.0) -> re.Match[str]:
+        deadline = time.monotonic() + timeout
+        for line in list(self.lines):
+            if m := re.search(pattern, line):
+                return m
+        while time.monotonic() < deadline:
+            try:
+                line = self._new.get(timeout=max(0.01, deadline - time.monotonic()))
+            except queue.Empty:
+                break
+            if m := re.search(pattern, line):
+                return m
+        raise AssertionError(f"no line matching {pattern!r} in:\n" + "\n".join(self.lines))
+
+    def pids(self) -> dict[str, int]:
+        found = {}
+        for line in self.lines:
+            if m := re.search(r"(\w+) alive \(pid (\d+)\)", line):
+                found[m.group(1)] = int(m.group(2))
+            if m := re.search(r"router started on .* \(pid (\d+)\)", line):
+                found["router"] = int(m.group(1))
+        return found
+
+    def end(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+        self.proc.wait(timeout=10)
+        self._reader.join(timeout=10)
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+        for pid in self.pids().values():
+            if _alive(pid):
+                os.kill(pid, signal.SIGKILL)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie child of an exited launcher is reaped by init; treat it as gone.
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.fixture
+def launched():  # type: ignore[no-untyped-def]
+    apps: list[LaunchedApp] = []
+
+    def start(*args: str) -> LaunchedApp:
+        app = LaunchedApp(*args)
+        apps.append(app)
+        return app
+
+    yield start
+    for app in apps:
+        app.end()
+
+
+def test_application_runs_to_its_end_with_prefixed_logs(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
+    path, _ = write_app(tmp_path)
+    app = launched(str(path), "--set", "params.ticks=5")
+    assert app.proc.wait(timeout=60) == 0
+    app.wait_line(r"ticker \| .*stopped: published 5 ticks")
+    app.wait_line(r"relay \| .*relay running")
+    app.wait_line(r"ticker ends the application")
+    order = [line for line in app.lines if " alive (pid" in line]
+    assert "relay" in order[0] and "ticker" in order[1], "modules start in the order listed"
+    assert not any(_alive(pid) for pid in app.pids().values())
+
+
+def test_ctrl_c_stops_everything_within_five_seconds(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
+    path, _ = write_app(tmp_path)
+    app = launched(str(path), "--set", "params.ticks=0")
+    app.wait_line("all modules alive")
+    pids = app.pids()
+    assert set(pids) == {"relay", "ticker", "router"}
+    sent = time.monotonic()
+    app.proc.send_signal(signal.SIGINT)
+    assert app.proc.wait(timeout=10) == 0
+    assert time.monotonic() - sent < 5.0
+    assert not any(_alive(pid) for pid in pids.values())
+    app.wait_line(r"relay +stopped")
+
+
+def test_on_failure_restarts_a_killed_module(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
+    path, _ = write_app(tmp_path)
+    app = launched(str(path), "--set", "params.ticks=0")
+    app.wait_line("all modules alive")
+    first = app.pids()["relay"]
+    os.kill(first, signal.SIGKILL)
+    app.wait_line(r"relay failed \(killed by SIGKILL\)")
+    app.wait_line(r"restarting relay \(1/2\)")
+    app.wait_line(rf"relay alive \(pid (?!{first}\))\d+\)")
+    second = app.pids()["relay"]
+    assert second != first and _alive(second)
+    app.proc.send_signal(signal.SIGINT)
+    assert app.proc.wait(timeout=10) == 0
+    app.wait_line(r"relay +stopped .*1 restart")
+
+
+def test_never_policy_stops_the_application_with_a_report(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
+    path, _ = write_app(tmp_path)
+    app = launched(str(path), "--set", "params.ticks=0", "--set", "modules.relay.restart=never")
+    app.wait_line("all modules alive")
+    pids = app.pids()
+    os.kill(pids["relay"], signal.SIGKILL)
+    assert app.proc.wait(timeout=15) == 1
+    app.wait_line(r"application failed: module relay \(relay\) failed: killed by SIGKILL")
+    assert not any(_alive(pid) for pid in pids.values())
+
+
+def test_a_module_that_cannot_start_is_reported(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
+    path, _ = write_app(tmp_path)
+    app = launched(str(path), "--set", "modules.relay.config.gain=loud")
+    assert app.proc.wait(timeout=30) == 1
+    app.wait_line(r"relay \| error: invalid config: relay.gain")
+    app.wait_line(r"module relay \(relay\) exited while starting \(exit code 1\)")
+
+
+def test_hosts_split_one_application_over_two_launchers(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
+    path, _ = write_app(
+        tmp_path,
+        hosts={"hub": {}, "edge": {}},
+        router={"host": "hub", "listen": [f"tcp/127.0.0.1:{free_port()}"]},
+    )
+    data = yaml.safe_load(path.read_text())
+    data["modules"]["relay"]["host"] = "hub"
+    data["modules"]["ticker"]["host"] = "edge"
+    data["modules"]["ticker"]["ends_application"] = True
+    path.write_text(yaml.safe_dump(data))
+    hub = launched(str(path), "--host", "hub")
+    hub.wait_line("all modules alive")
+    edge = launched(str(path), "--host", "edge", "--set", "params.ticks=5")
+    assert edge.proc.wait(timeout=60) == 0
+    edge.wait_line(r"ticker \| .*published 5 ticks")
+    assert "relay" not in edge.pids() and "ticker" not in hub.pids()
+    hub.proc.send_signal(signal.SIGINT)
+    assert hub.proc.wait(timeout=10) == 0
+
+
+def test_application_files_are_validated_with_field_names(tmp_path: Path) -> None:
+    path, _ = write_app(tmp_path)
+    with pytest.raises(ConfigError, match=r"app.modules.relay.restart"):
+        load_application(path, ["modules.relay.restart=sometimes"])
+    with pytest.raises(ConfigError, match=r"\$\{nope\} is used"):
+        load_application(path, ["modules.relay.config.gain=${nope}"])
+    with pytest.raises(ConfigError, match=r"modules.relay.host: 'mars'"):
+        load_application(path, ["modules.relay.host=mars"])
+    app = load_application(path, ["params.ticks=7"])
+    assert app.modules["ticker"].config["limit"] == 7
