@@ -260,7 +260,7 @@ def save_dataset(dataset: TactileDataset, path: str | os.PathLike[str]) -> Path:
         meta_json = json.dumps(dataset.meta, sort_keys=True)
     except (TypeError, ValueError) as error:
         raise DataError(f"meta: not JSON-serialisable ({error})") from error
-    arrays: dict[str, npt.NDArray[Any]] = {
+    arrays: dict[str, Any] = {
         "taps": dataset.taps,
         "angles_deg": dataset.angles_deg,
         "offsets_mm": dataset.offsets_mm,
