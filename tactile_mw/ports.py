@@ -123,7 +123,13 @@ class Publisher(Generic[M]):
     """Publishes messages of exactly one type on one port."""
 
     def __init__(
-        self, session: zenoh.Session, key: str, port: str, msg_type: type[M], qos: QoS = DEFAULT
+        self,
+        session: zenoh.Session | None,
+        key: str,
+        port: str,
+        msg_type: type[M],
+        qos: QoS = DEFAULT,
+        sink: Callable[[bytes], None] | None = None,
     ) -> None:
         self.port = port
         self.key = key
@@ -133,10 +139,16 @@ class Publisher(Generic[M]):
         self._seq = 0
         self._lock = threading.Lock()
         self._closed = False
-        self._publisher = session.declare_publisher(
-            key,
-            encoding=zenoh.Encoding(f"{ENCODING_PREFIX};{msg_type.schema_id()}"),
-            **qos.publisher_options(),
+        # Without a session, frames go to ``sink`` instead of the network (tests, tactile_mw.testing).
+        self._sink = sink
+        self._publisher = (
+            session.declare_publisher(
+                key,
+                encoding=zenoh.Encoding(f"{ENCODING_PREFIX};{msg_type.schema_id()}"),
+                **qos.publisher_options(),
+            )
+            if session is not None
+            else None
         )
 
     def publish(self, msg: M) -> int:
@@ -151,24 +163,28 @@ class Publisher(Generic[M]):
         with self._lock:
             self._seq += 1
             seq = self._seq
-        payload = encode(msg, seq=seq, stamp=msg.stamp or now())
-        self._publisher.put(payload)
-        self.stats.published += 1
+        self.publish_bytes(encode(msg, seq=seq, stamp=msg.stamp or now()))
         return seq
 
     def publish_bytes(self, payload: bytes) -> None:
         """Send an already encoded frame (replay of recordings); no type check."""
-        self._publisher.put(payload)
+        if self._publisher is not None:
+            self._publisher.put(payload)
+        elif self._sink is not None:
+            self._sink(payload)
         self.stats.published += 1
 
     @property
     def has_subscribers(self) -> bool:
+        if self._publisher is None:
+            return self._sink is not None
         return matching(self._publisher.matching_status)
 
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            self._publisher.undeclare()
+            if self._publisher is not None:
+                self._publisher.undeclare()
 
 
 def matching(status: Any) -> bool:
@@ -253,7 +269,7 @@ class Subscriber(Generic[M]):
 
     def __init__(
         self,
-        session: zenoh.Session,
+        session: zenoh.Session | None,
         key: str,
         port: str,
         msg_type: type[M],
@@ -269,7 +285,8 @@ class Subscriber(Generic[M]):
         self._logged_reasons: set[str] = set()
         self._closed = False
         self._dispatcher: threading.Thread | None = None
-        self._subscriber = session.declare_subscriber(key, self._on_sample)
+        # Without a session the subscriber is in-memory: ``inject`` feeds it (tests, tactile_mw.testing).
+        self._subscriber = session.declare_subscriber(key, self._on_sample) if session is not None else None
         if callback is not None:
             self._dispatcher = threading.Thread(
                 target=self._dispatch, args=(callback,), name=f"tmw-sub{port}", daemon=True
@@ -279,6 +296,10 @@ class Subscriber(Generic[M]):
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on Zenoh's thread: copy the bytes and leave.
         self._buffer.push(sample.payload.to_bytes())
+
+    def inject(self, payload: bytes) -> None:
+        """Buffer a raw sample as if it had arrived from the network."""
+        self._buffer.push(payload)
 
     def set_ready_callback(self, callback: Callable[[], None] | None) -> None:
         """Called (on Zenoh's thread, so it must be quick) each time a sample is buffered."""
@@ -344,7 +365,8 @@ class Subscriber(Generic[M]):
         if self._closed:
             return
         self._closed = True
-        self._subscriber.undeclare()
+        if self._subscriber is not None:
+            self._subscriber.undeclare()
         self._buffer.close()
         if self._dispatcher is not None and self._dispatcher is not threading.current_thread():
             self._dispatcher.join(timeout=2.0)

@@ -1,0 +1,184 @@
+"""Test a module's logic without a network, like dora's MockNode.
+
+``MockRuntime(module)`` opens the module's ports in memory: ``feed`` delivers a message to an input (through
+the real codec and buffer, so bad samples are rejected exactly as on the network), ``outputs`` lists what
+the module published, ``tick`` runs ``update``, ``command`` talks to its RPC port. Several runtimes can
+share one :class:`MockBus`, so modules wired by port name talk to each other in-process.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from collections.abc import Callable
+from typing import Any
+
+from tactile_mw.errors import ModuleError, RpcNoServer
+from tactile_mw.messages import M, Message, decode, encode
+from tactile_mw.module import Command, CommandReply, Module
+from tactile_mw.ports import DEFAULT, Buffering, Publisher, QoS, Subscriber
+from tactile_mw.rpc import Rep, Req
+
+MAX_EVENTS_PER_PUMP = 100_000
+
+
+class MockBus:
+    """In-memory transport shared by mock nodes: publishing on a port delivers to its subscribers."""
+
+    def __init__(self) -> None:
+        self.subscribers: dict[str, list[Subscriber[Any]]] = defaultdict(list)
+        self.frames: dict[str, list[bytes]] = defaultdict(list)
+        self.rpc: dict[str, Callable[[Any], Any]] = {}
+        self.runtimes: list[MockRuntime] = []
+
+    def deliver(self, port: str, payload: bytes) -> None:
+        self.frames[port].append(payload)
+        for sub in self.subscribers[port]:
+            sub.inject(payload)
+
+    def pump(self) -> int:
+        """Run every runtime's pending events until all are idle; returns how many ran."""
+        total = 0
+        while True:
+            ran = sum(runtime.pump() for runtime in self.runtimes)
+            total += ran
+            if ran == 0 or total > MAX_EVENTS_PER_PUMP:
+                return total
+
+
+class _MockRpcServer:
+    def __init__(self, bus: MockBus, port: str) -> None:
+        self._bus = bus
+        self._port = port
+
+    def close(self) -> None:
+        self._bus.rpc.pop(self._port, None)
+
+
+class _MockRpcClient:
+    def __init__(self, bus: MockBus, port: str, reply_type: type[Message]) -> None:
+        self._bus = bus
+        self.port = port
+        self.reply_type = reply_type
+
+    def call(self, request: Message, timeout: float | None = None) -> Any:
+        handler = self._bus.rpc.get(self.port)
+        if handler is None:
+            raise RpcNoServer(f"nobody serves {self.port}")
+        return decode(encode(handler(request)), self.reply_type)
+
+    def close(self) -> None:
+        pass
+
+
+class MockNode:
+    """Stands in for :class:`tactile_mw.node.Node`; frames still go through the codec."""
+
+    def __init__(self, name: str, bus: MockBus | None = None, namespace: str = "tmw") -> None:
+        self.name = name
+        self.namespace = namespace
+        self.bus = bus or MockBus()
+
+    def key(self, port: str) -> str:
+        return f"{self.namespace}{port}"
+
+    def publisher(self, port: str, msg_type: type[M], qos: QoS = DEFAULT) -> Publisher[M]:
+        return Publisher(None, self.key(port), port, msg_type, qos, sink=lambda b: self.bus.deliver(port, b))
+
+    def subscriber(
+        self,
+        port: str,
+        msg_type: type[M],
+        buffering: Buffering | None = None,
+        callback: Callable[[M], None] | None = None,
+    ) -> Subscriber[M]:
+        sub = Subscriber(None, self.key(port), port, msg_type, buffering, callback)
+        self.bus.subscribers[port].append(sub)
+        return sub
+
+    def rpc_server(
+        self,
+        port: str,
+        request_type: type[Req],
+        reply_type: type[Rep],
+        handler: Callable[[Req], Rep],
+        executor: Any = None,
+    ) -> _MockRpcServer:
+        self.bus.rpc[port] = handler
+        return _MockRpcServer(self.bus, port)
+
+    def rpc_client(
+        self, port: str, request_type: type[Req], reply_type: type[Rep], timeout: float = 2.0
+    ) -> _MockRpcClient:
+        return _MockRpcClient(self.bus, port, reply_type)
+
+    def close(self) -> None:
+        pass
+
+
+class MockRuntime:
+    """Runs one module's callbacks synchronously on the caller's thread."""
+
+    def __init__(self, module: Module[Any], bus: MockBus | None = None) -> None:
+        self.module = module
+        self.bus = bus or MockBus()
+        self.node = MockNode(module.name, self.bus)
+        module.node = self.node  # type: ignore[assignment]
+        module._open_ports(self.node)  # type: ignore[arg-type]
+        self.node.rpc_server(f"/{module.name}/rpc", Command, CommandReply, module._on_command)
+        module.started_at = time.time()
+        module.on_start()
+        module.state = "running"
+        self.bus.runtimes.append(self)
+
+    def port_of(self, attr: str) -> str:
+        port = self.module._ports.get(attr)
+        if port is None:
+            raise ModuleError(f"{type(self.module).__name__} has no port attribute {attr!r}")
+        return port.port
+
+    def feed(self, attr: str, msg: Message) -> None:
+        """Deliver ``msg`` to the input ``attr`` and run the handlers it triggers."""
+        self.feed_raw(attr, encode(msg, seq=msg.seq or 1, stamp=msg.stamp or time.time()))
+
+    def feed_raw(self, attr: str, payload: bytes) -> None:
+        port = self.module._ports.get(attr)
+        if not isinstance(port, Subscriber):
+            raise ModuleError(f"{attr!r} is not an input of {type(self.module).__name__}")
+        port.inject(payload)
+        self.bus.pump()
+
+    def pump(self) -> int:
+        ran = 0
+        events = self.module._events
+        while not events.empty() and ran < MAX_EVENTS_PER_PUMP:
+            event = events.get_nowait()
+            if event is not None:
+                event()
+            ran += 1
+        return ran
+
+    def tick(self, times: int = 1) -> None:
+        for _ in range(times):
+            self.module._safely("update", self.module.update)
+            self.bus.pump()
+
+    def outputs(self, attr: str) -> list[Any]:
+        """Every message the module published on output ``attr``, decoded."""
+        port = self.module._ports.get(attr)
+        if not isinstance(port, Publisher):
+            raise ModuleError(f"{attr!r} is not an output of {type(self.module).__name__}")
+        return [decode(frame, port.msg_type) for frame in self.bus.frames[port.port]]
+
+    def command(self, command: str, *args: str) -> CommandReply:
+        reply = self.module._on_command(Command(command=command, args=list(args)))
+        self.bus.pump()
+        return reply
+
+    @property
+    def stop_requested(self) -> bool:
+        return self.module._stop_requested.is_set()
+
+    def stop(self) -> None:
+        self.module.on_stop()
+        self.module.state = "stopped"
