@@ -151,6 +151,9 @@ def rpc_command(name: str, help: str) -> Callable[[Callable[..., Any]], Callable
     return mark
 
 
+#: Attributes every module instance has; a port of the same name would hide one.
+_INSTANCE_ATTRS = frozenset({"config", "name", "period_s", "lifecycle", "node", "exit_code", "started_at"})
+
 State = Literal["created", "starting", "running", "stopping", "stopped"]
 
 
@@ -175,11 +178,19 @@ class Module(Generic[ConfigT]):
     runtime_params: ClassVar[tuple[str, ...]] = ()
     description: ClassVar[str] = ""
 
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        for attr, value in vars(cls).items():
+            if isinstance(value, Input | Output) and (hasattr(Module, attr) or attr in _INSTANCE_ATTRS):
+                raise ModuleError(
+                    f"{cls.__name__}.{attr}: a port may not be named like Module.{attr}; rename it"
+                )
+
     def __init__(self, config: ConfigT) -> None:
         self.config = config
         self.name = check_module_name(config.name or self.default_name)
         self.period_s = config.period_s if config.period_s is not None else self.default_period_s
-        self.state: State = "created"
+        self.lifecycle: State = "created"
         self.node: Node | None = None
         self.exit_code = 0
         self.started_at = 0.0
@@ -230,7 +241,7 @@ class Module(Generic[ConfigT]):
                     yield value
 
     @classmethod
-    def commands(cls) -> dict[str, tuple[str, Callable[..., Any]]]:
+    def rpc_commands(cls) -> dict[str, tuple[str, Callable[..., Any]]]:
         found: dict[str, tuple[str, Callable[..., Any]]] = {}
         for attr in dir(cls):
             func = getattr(cls, attr, None)
@@ -271,14 +282,14 @@ class Module(Generic[ConfigT]):
             ],
             "parameters": cls.config_model.model_json_schema(),
             "runtime_params": list(cls.runtime_params),
-            "commands": {name: text for name, (text, _) in cls.commands().items()},
+            "commands": {name: text for name, (text, _) in cls.rpc_commands().items()},
         }
 
     # -- the runtime ----------------------------------------------------------------------------------
     def run(self, network: NetworkConfig | None = None, *, install_signals: bool = True) -> int:
         """Open the node, run until stopped, close everything. Returns the exit code."""
         previous = self._install_signals() if install_signals else {}
-        self.state = "starting"
+        self.lifecycle = "starting"
         try:
             with Node(self.name, network) as node:
                 self.node = node
@@ -291,14 +302,14 @@ class Module(Generic[ConfigT]):
                     log.error("%s failed to start: %s", self.name, exc)
                     self.exit_code = 1
                     return 1
-                self.state = "running"
+                self.lifecycle = "running"
                 log.info("%s running (%d ports)", self.name, len(self._ports))
                 try:
                     self._loop()
                 finally:
-                    self.state = "stopping"
+                    self.lifecycle = "stopping"
                     self._safely("on_stop", self.on_stop)
-            self.state = "stopped"
+            self.lifecycle = "stopped"
             if self._stop_reason:
                 log.info("%s stopped: %s", self.name, self._stop_reason)
             return self.exit_code
@@ -403,7 +414,7 @@ class Module(Generic[ConfigT]):
         }
         if request.command in builtins:
             return builtins[request.command](request.args)
-        extra = self.commands().get(request.command)
+        extra = self.rpc_commands().get(request.command)
         if extra is None:
             return CommandReply(ok=False, text=f"unknown command {request.command!r}; try 'help'")
         try:
@@ -423,7 +434,7 @@ class Module(Generic[ConfigT]):
             "set PARAM VALUE": "change a runtime parameter",
             "quit": "stop the module",
         }
-        lines.update({name: text for name, (text, _) in self.commands().items()})
+        lines.update({name: text for name, (text, _) in self.rpc_commands().items()})
         return CommandReply(ok=True, text="\n".join(f"{k:18} {v}" for k, v in lines.items()), data=lines)
 
     def status_report(self) -> dict[str, Any]:
@@ -439,7 +450,7 @@ class Module(Generic[ConfigT]):
         return {
             "name": self.name,
             "module": type(self).__name__,
-            "state": self.state,
+            "state": self.lifecycle,
             "uptime_s": round(time.time() - self.started_at, 3) if self.started_at else 0.0,
             "ports": ports,
             "rejected_total": rejected,

@@ -28,11 +28,13 @@ class MockBus:
     def __init__(self) -> None:
         self.subscribers: dict[str, list[Subscriber[Any]]] = defaultdict(list)
         self.frames: dict[str, list[bytes]] = defaultdict(list)
+        self.order: list[str] = []  # the port of every frame, in publication order
         self.rpc: dict[str, Callable[[Any], Any]] = {}
         self.runtimes: list[MockRuntime] = []
 
     def deliver(self, port: str, payload: bytes) -> None:
         self.frames[port].append(payload)
+        self.order.append(port)
         for sub in self.subscribers[port]:
             sub.inject(payload)
 
@@ -128,7 +130,7 @@ class MockRuntime:
         self.node.rpc_server(f"/{module.name}/rpc", Command, CommandReply, module._on_command)
         module.started_at = time.time()
         module.on_start()
-        module.state = "running"
+        module.lifecycle = "running"
         self.bus.runtimes.append(self)
 
     def port_of(self, attr: str) -> str:
@@ -181,4 +183,4 @@ class MockRuntime:
 
     def stop(self) -> None:
         self.module.on_stop()
-        self.module.state = "stopped"
+        self.module.lifecycle = "stopped"

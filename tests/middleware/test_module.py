@@ -69,7 +69,7 @@ def test_handler_errors_are_counted_and_the_module_keeps_running(network: Networ
         finally:
             module.request_stop("test over")
             runner.join(timeout=10)
-    assert not runner.is_alive() and module.state == "stopped"
+    assert not runner.is_alive() and module.lifecycle == "stopped"
 
 
 def test_an_input_naming_a_missing_handler_fails_clearly(network: NetworkConfig) -> None:

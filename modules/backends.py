@@ -1,0 +1,118 @@
+"""Hardware behind swappable backends, chosen in config as ``backend: {id: NAME, params: {...}}``.
+
+Each kind has a registry keyed by name with lazy ``"module:Class"`` entry points; a backend is a class with
+a pydantic ``Params`` model. Adding one needs its own file and one ``register`` line here. An unknown name
+fails at config load with the known names; a backend whose SDK is missing fails with the install line.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable
+from typing import Any, ClassVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from modules.messages import SkinTap
+from tactile_mw.config import format_validation_error
+from tactile_mw.errors import ConfigError
+from tactile_mw.registry import Registry
+
+
+class BackendParams(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class Backend(abc.ABC):
+    """What every backend has: validated params, ``open`` with the module's node, ``close``."""
+
+    Params: ClassVar[type[BackendParams]] = BackendParams
+
+    def __init__(self, params: BackendParams) -> None:
+        self.params = params
+
+    def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:  # noqa: B027
+        """Connect to the hardware. ``call_soon`` runs a function on the module's thread."""
+
+    def close(self) -> None:  # noqa: B027
+        """Release the hardware; called once, also after errors."""
+
+
+class SensorBackend(Backend):
+    """Delivers taps: calls ``deliver(tap)`` (on the module's thread, via ``call_soon``) for each one."""
+
+    deliver: Callable[[SkinTap], None]
+
+    def bind(self, deliver: Callable[[SkinTap], None]) -> None:
+        self.deliver = deliver
+
+
+#: ``done(x_mm, y_mm, tapped, problem)``: where the motion ended; ``problem`` is empty on success.
+MoveDone = Callable[[float, float, bool, str], None]
+
+
+class RobotBackend(Backend):
+    """Moves the fingertip. Motions run on the backend's own thread and report through ``done``."""
+
+    @abc.abstractmethod
+    def start_move(self, x_mm: float, y_mm: float, tap: bool, command_id: int, done: MoveDone) -> None:
+        """Begin moving to (x, y) and tapping there; call ``done`` when finished, aborted or failed."""
+
+    @abc.abstractmethod
+    def withdraw(self) -> None:
+        """Lift the fingertip off at once, aborting any motion (reflex)."""
+
+    @abc.abstractmethod
+    def stop(self) -> None:
+        """Stop any motion where it is (watchdog)."""
+
+    @property
+    @abc.abstractmethod
+    def busy(self) -> bool:
+        """Whether a motion is in flight."""
+
+
+sensor_backends: Registry[SensorBackend] = Registry("sensor backend")
+sensor_backends.register("sim", "modules.tactile_sensor.backends:SimSensor")
+sensor_backends.register(
+    "yarp",
+    "modules.tactile_sensor.yarp_skin:YarpSkin",
+    install_hint="the YARP Python bindings (conda install -c robotology yarp)",
+)
+
+robot_backends: Registry[RobotBackend] = Registry("robot backend")
+robot_backends.register("sim", "modules.motor_command.backends:SimRobot")
+
+
+class BackendConfig(BaseModel):
+    """``{id: NAME, params: {...}}``; the registry a field uses is given by its ``kind``."""
+
+    model_config = ConfigDict(extra="forbid")
+    registry: ClassVar[Registry[Any]]
+
+    id: str
+    params: dict[str, Any] = Field(default_factory=dict)
+
+    @model_validator(mode="after")
+    def _known(self) -> BackendConfig:
+        cls = self.registry.load(self.id)  # unknown id: RegistryError lists the known ones
+        try:
+            cls.Params.model_validate(self.params)
+        except ValidationError as exc:
+            raise ValueError(format_validation_error(exc, f"params ({self.id})")) from None
+        return self
+
+    def build(self) -> Any:
+        cls = self.registry.load(self.id)
+        try:
+            return cls(cls.Params.model_validate(self.params))
+        except ValidationError as exc:
+            raise ConfigError(format_validation_error(exc, f"backend {self.id} params")) from None
+
+
+class SensorBackendConfig(BackendConfig):
+    registry = sensor_backends
+
+
+class RobotBackendConfig(BackendConfig):
+    registry = robot_backends

@@ -1,0 +1,146 @@
+"""The messages the sensorimotor modules exchange (thesis Fig. 4.10).
+
+Positions are in millimetres in the plane of the object (the robot's x, y); angles in degrees. An edge
+angle is the direction of the edge's outward normal (from the object into the air); the *offset* is the
+fingertip's displacement along that normal in the data-collection protocol's frame (0 = full contact on
+the flat, increasing toward the air). Every message is a :class:`tactile_mw.messages.Message`, so it travels
+in the documented wire format and is validated on arrival (NaN, shape, dtype).
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import Field
+
+from tactile_mw.messages import Array, Message
+
+Taxels = Annotated[np.ndarray, Array("uint8", (None, None))]
+Vector = Annotated[np.ndarray, Array("float64", (None,))]
+
+
+class SkinTap(Message):
+    """One tap as a sensor backend delivers it: taxels x samples, 0 = no contact, higher = more pressure."""
+
+    schema_name = "tactile.SkinTap"
+    taxels: Taxels
+    command_id: int = Field(default=0, ge=0, description="the motor command whose tap this is, 0 if unknown")
+    sample_rate_hz: float = Field(default=50.0, gt=0)
+
+
+class Tap(Message):
+    """A tap with the pose it was taken at, after contact detection: sensory feedback for perception."""
+
+    schema_name = "tactile.Tap"
+    taxels: Taxels
+    x_mm: float
+    y_mm: float
+    command_id: int = Field(default=0, ge=0)
+    contact: bool
+    max_pressure: float = Field(ge=0)
+
+
+class Reflex(Message):
+    """Dangerous pressure: motor command must withdraw before anything else."""
+
+    schema_name = "tactile.Reflex"
+    pressure: float = Field(ge=0)
+    taxel: int = Field(ge=0)
+    command_id: int = Field(default=0, ge=0)
+    reason: str = ""
+
+
+Purpose = Literal["start", "tap", "reposition", "explore", "withdraw"]
+
+
+class MoveCommand(Message):
+    """Move the fingertip by (dx, dy) in the plane, then tap if asked. ``command_id`` must increase."""
+
+    schema_name = "motor.Move"
+    command_id: int = Field(ge=1)
+    dx_mm: float
+    dy_mm: float
+    absolute: bool = Field(default=False, description="(dx, dy) is a position, not a displacement")
+    tap: bool = True
+    purpose: Purpose = "tap"
+    step: int = Field(default=0, ge=0, description="exploration step this move belongs to")
+
+
+MotorStatus = Literal["moving", "arrived", "tapped", "refused", "stopped", "withdrawn"]
+
+
+class MotorState(Message):
+    """What motor command did: where the fingertip is now and what became of a command."""
+
+    schema_name = "motor.State"
+    command_id: int = Field(ge=0)
+    status: MotorStatus
+    x_mm: float
+    y_mm: float
+    detail: str = ""
+
+
+class Belief(Message):
+    """Marginal beliefs after a tap (eqs. 3.8-3.9)."""
+
+    schema_name = "perception.Belief"
+    step: int = Field(ge=0)
+    taps: int = Field(ge=0, description="taps accumulated in this perception")
+    angle_marginal: Vector
+    position_marginal: Vector
+
+
+DecisionKind = Literal["decided", "reposition", "tap_again"]
+
+
+class Decision(Message):
+    """What active perception concluded from a tap: a decision, or a request to tap again (moved or not)."""
+
+    schema_name = "perception.Decision"
+    step: int = Field(ge=0)
+    taps: int = Field(ge=1)
+    kind: DecisionKind
+    angle_deg: float = Field(description="MAP angle (eq. 3.10)")
+    position_mm: float = Field(description="MAP offset along the perceived normal")
+    angle_belief: float = Field(ge=0, le=1)
+    position_belief: float = Field(ge=0, le=1)
+    move_mm: float = Field(default=0.0, description="repositioning along the perceived normal (eq. 3.12)")
+    command_id: int = Field(default=0, ge=0, description="the command whose tap this decision answers")
+
+
+class WorldState(Message):
+    """Ground truth from the simulated world (never used by perception; for results and plots)."""
+
+    schema_name = "world.State"
+    x_mm: float
+    y_mm: float
+    true_angle_deg: float
+    true_offset_mm: float
+    on_object: bool
+    taps: int = Field(ge=0)
+    sim_time_s: float = Field(ge=0)
+
+
+class Clock(Message):
+    """Simulated time, published by the world at each tap."""
+
+    schema_name = "world.Clock"
+    sim_time_s: float = Field(ge=0)
+
+
+class RobotRequest(Message):
+    """Robot backend ``sim`` to the world: move to (x, y), then tap if asked."""
+
+    schema_name = "world.RobotRequest"
+    x_mm: float
+    y_mm: float
+    tap: bool
+    command_id: int = Field(ge=0)
+
+
+class RobotReply(Message):
+    schema_name = "world.RobotReply"
+    x_mm: float
+    y_mm: float
+    tapped: bool

@@ -1,0 +1,85 @@
+"""Robot backends for motor command."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from pydantic import Field
+
+from modules.backends import BackendParams, MoveDone, RobotBackend
+from modules.messages import RobotReply, RobotRequest
+from tactile_mw.errors import ModuleError, RpcError
+
+
+class SimRobotParams(BackendParams):
+    world_port: str = Field(default="/sim_world/robot", description="the simulated world's robot RPC port")
+    speed_mm_s: float | None = Field(default=None, gt=0, description="travel speed; None: instantaneous")
+    tap_duration_s: float = Field(default=0.0, ge=0, description="time a tap takes (2.0 at real speed)")
+    timeout_s: float = Field(default=5.0, gt=0)
+
+
+class SimRobot(RobotBackend):
+    """The thesis's XY table and z axis, simulated: motions go to the ``sim_world`` module over RPC.
+
+    Travel and tap times are waited out on the backend's thread with an abortable wait, so a reflex or the
+    watchdog can stop a motion in flight, as on the real robot.
+    """
+
+    Params = SimRobotParams
+    params: SimRobotParams
+
+    def __init__(self, params: SimRobotParams) -> None:
+        super().__init__(params)
+        self._abort = threading.Event()
+        self._worker: threading.Thread | None = None
+        self._client: Any = None
+        self._x = 0.0
+        self._y = 0.0
+
+    def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
+        self._client = node.rpc_client(
+            self.params.world_port, RobotRequest, RobotReply, timeout=self.params.timeout_s
+        )
+        self._call_soon = call_soon
+
+    @property
+    def busy(self) -> bool:
+        return self._worker is not None and self._worker.is_alive()
+
+    def start_move(self, x_mm: float, y_mm: float, tap: bool, command_id: int, done: MoveDone) -> None:
+        if self.busy:
+            raise ModuleError("the robot is already moving; wait for the current motion to finish")
+        self._abort.clear()
+        self._worker = threading.Thread(
+            target=self._move, args=(x_mm, y_mm, tap, command_id, done), name="sim-robot", daemon=True
+        )
+        self._worker.start()
+
+    def _move(self, x_mm: float, y_mm: float, tap: bool, command_id: int, done: MoveDone) -> None:
+        travel = ((x_mm - self._x) ** 2 + (y_mm - self._y) ** 2) ** 0.5
+        duration = (travel / self.params.speed_mm_s if self.params.speed_mm_s else 0.0) + (
+            self.params.tap_duration_s if tap else 0.0
+        )
+        if duration > 0 and self._abort.wait(duration):
+            done(self._x, self._y, False, "aborted")
+            return
+        try:
+            reply = self._client.call(RobotRequest(x_mm=x_mm, y_mm=y_mm, tap=tap, command_id=command_id))
+        except RpcError as exc:
+            done(self._x, self._y, False, f"the simulated world did not execute the move: {exc}")
+            return
+        self._x, self._y = reply.x_mm, reply.y_mm
+        done(reply.x_mm, reply.y_mm, reply.tapped, "")
+
+    def withdraw(self) -> None:
+        self._abort.set()
+
+    def stop(self) -> None:
+        self._abort.set()
+
+    def close(self) -> None:
+        self._abort.set()
+        if self._worker is not None:
+            self._worker.join(timeout=self.params.timeout_s + 1)

@@ -1,0 +1,154 @@
+"""Motor command: executes movements on the robot backend, safely.
+
+- Reflexes pre-empt everything: a reflex aborts the motion in flight, drops queued commands and lifts the
+  fingertip.
+- Workspace limits: a move whose target lies outside is refused with a clear state, never executed.
+- Commands carry increasing ids; a repeated or older id is ignored, so no command runs twice (e.g. when a
+  publisher re-sends after a router restart).
+- Watchdog: while a motion is in flight, if no command has arrived for ``watchdog_s``, the robot stops.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from modules.backends import RobotBackend, RobotBackendConfig
+from modules.messages import MotorState, MotorStatus, MoveCommand, Reflex
+from tactile_mw.module import Input, Module, ModuleConfig, Output
+from tactile_mw.ports import COMMAND, Fifo
+
+
+class Workspace(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    x_min_mm: float = -100.0
+    x_max_mm: float = 100.0
+    y_min_mm: float = -100.0
+    y_max_mm: float = 100.0
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Workspace:
+        if self.x_min_mm >= self.x_max_mm or self.y_min_mm >= self.y_max_mm:
+            raise ValueError("workspace minimums must be below maximums")
+        return self
+
+    def contains(self, x: float, y: float) -> bool:
+        return self.x_min_mm <= x <= self.x_max_mm and self.y_min_mm <= y <= self.y_max_mm
+
+    def describe(self) -> str:
+        return (
+            f"x in [{self.x_min_mm:g}, {self.x_max_mm:g}] mm, y in [{self.y_min_mm:g}, {self.y_max_mm:g}] mm"
+        )
+
+
+class MotorCommandConfig(ModuleConfig):
+    period_s: float | None = 0.05
+    backend: RobotBackendConfig = Field(default_factory=lambda: RobotBackendConfig(id="sim"))
+    workspace: Workspace = Field(default_factory=Workspace)
+    watchdog_s: float = Field(
+        default=5.0, gt=0, description="stop a motion when no command came for this long"
+    )
+    start_x_mm: float = 0.0
+    start_y_mm: float = 0.0
+
+
+class MotorCommand(Module[MotorCommandConfig]):
+    """Moves the fingertip through the robot backend; reflexes first, limits always."""
+
+    config_model = MotorCommandConfig
+    default_name = "motor_command"
+    runtime_params = ("watchdog_s",)
+
+    commands = Input(MoveCommand, "commands", buffering=Fifo(256), handler="on_command")
+    reflexes = Input(Reflex, "/tactile_sensor/reflex", buffering=Fifo(64), handler="on_reflex")
+    state = Output(MotorState, "state", qos=COMMAND)
+
+    def on_start(self) -> None:
+        self.robot: RobotBackend = self.config.backend.build()
+        self.robot.open(self.node, self.call_soon)
+        self.x = self.config.start_x_mm
+        self.y = self.config.start_y_mm
+        self.last_id = 0
+        self.queue: deque[MoveCommand] = deque()
+        self.in_flight: MoveCommand | None = None
+        self.last_command_at = time.monotonic()
+        self.counts = {"executed": 0, "refused": 0, "duplicates": 0, "reflexes": 0, "watchdog_stops": 0}
+
+    def on_stop(self) -> None:
+        self.robot.stop()
+        self.robot.close()
+
+    def on_command(self, cmd: MoveCommand) -> None:
+        self.last_command_at = time.monotonic()
+        if cmd.command_id <= self.last_id:
+            self.counts["duplicates"] += 1
+            return
+        self.last_id = cmd.command_id
+        self.queue.append(cmd)
+        self._next()
+
+    def _next(self) -> None:
+        # A motion aborted a moment ago may still be winding down; its done() calls _next again.
+        while self.in_flight is None and self.queue and not self.robot.busy:
+            cmd = self.queue.popleft()
+            x, y = (cmd.dx_mm, cmd.dy_mm) if cmd.absolute else (self.x + cmd.dx_mm, self.y + cmd.dy_mm)
+            if not self.config.workspace.contains(x, y):
+                self.counts["refused"] += 1
+                self._publish(
+                    cmd.command_id,
+                    "refused",
+                    f"target ({x:.2f}, {y:.2f}) mm is outside the workspace "
+                    f"({self.config.workspace.describe()}); the move was not executed",
+                )
+                continue
+            self.in_flight = cmd
+            self._publish(cmd.command_id, "moving")
+            self.robot.start_move(x, y, cmd.tap, cmd.command_id, self._done_from_backend(cmd))
+
+    def _done_from_backend(self, cmd: MoveCommand) -> Any:
+        def done(x: float, y: float, tapped: bool, problem: str) -> None:
+            self.call_soon(lambda: self._finished(cmd, x, y, tapped, problem))
+
+        return done
+
+    def _finished(self, cmd: MoveCommand, x: float, y: float, tapped: bool, problem: str) -> None:
+        if self.in_flight is not cmd:  # pre-empted by a reflex or the watchdog, already reported
+            self._next()
+            return
+        self.in_flight = None
+        self.x, self.y = x, y
+        if problem:
+            self._publish(cmd.command_id, "stopped", problem)
+        else:
+            self.counts["executed"] += 1
+            self._publish(cmd.command_id, "tapped" if tapped else "arrived")
+        self._next()
+
+    def on_reflex(self, reflex: Reflex) -> None:
+        self.counts["reflexes"] += 1
+        self.robot.withdraw()
+        self.queue.clear()
+        interrupted = self.in_flight
+        self.in_flight = None
+        cid = interrupted.command_id if interrupted is not None else reflex.command_id
+        self._publish(cid, "withdrawn", f"reflex: pressure {reflex.pressure:g} on taxel {reflex.taxel}")
+
+    def update(self) -> None:
+        if self.in_flight is not None and time.monotonic() - self.last_command_at > self.config.watchdog_s:
+            self.counts["watchdog_stops"] += 1
+            self.robot.stop()
+            cmd = self.in_flight
+            self.in_flight = None
+            self.queue.clear()
+            self._publish(cmd.command_id, "stopped", f"watchdog: no command for {self.config.watchdog_s:g} s")
+
+    def _publish(self, command_id: int, status: MotorStatus, detail: str = "") -> None:
+        self.state.publish(
+            MotorState(command_id=command_id, status=status, x_mm=self.x, y_mm=self.y, detail=detail)
+        )
+
+    def status(self) -> dict[str, Any]:
+        return {"x_mm": self.x, "y_mm": self.y, "busy": self.in_flight is not None, **self.counts}
