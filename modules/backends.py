@@ -23,7 +23,7 @@ class BackendParams(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
-class Backend(abc.ABC):
+class Backend:
     """What every backend has: validated params, ``open`` with the module's node, ``close``."""
 
     Params: ClassVar[type[BackendParams]] = BackendParams
@@ -31,10 +31,10 @@ class Backend(abc.ABC):
     def __init__(self, params: BackendParams) -> None:
         self.params = params
 
-    def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:  # noqa: B027
+    def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
         """Connect to the hardware. ``call_soon`` runs a function on the module's thread."""
 
-    def close(self) -> None:  # noqa: B027
+    def close(self) -> None:
         """Release the hardware; called once, also after errors."""
 
 
@@ -51,7 +51,7 @@ class SensorBackend(Backend):
 MoveDone = Callable[[float, float, bool, str], None]
 
 
-class RobotBackend(Backend):
+class RobotBackend(Backend, abc.ABC):
     """Moves the fingertip. Motions run on the backend's own thread and report through ``done``."""
 
     @abc.abstractmethod

@@ -66,19 +66,10 @@ class Array:
             value = value.astype(self.np_dtype)
         if self.shape is not None and (
             value.ndim != len(self.shape)
-            or any(
-                want is not None and want != got for want, got in zip(self.shape, value.shape, strict=True)
-            )
+            or any(want is not None and want != got for want, got in zip(self.shape, value.shape, strict=True))
         ):
-            raise ValueError(
-                f"field {field!r} needs shape {_shape_text(self.shape)}, got {tuple(value.shape)}"
-            )
-        if (
-            not self.allow_nonfinite
-            and value.dtype.kind in "fc"
-            and value.size
-            and not np.isfinite(value).all()
-        ):
+            raise ValueError(f"field {field!r} needs shape {_shape_text(self.shape)}, got {tuple(value.shape)}")
+        if not self.allow_nonfinite and value.dtype.kind in "fc" and value.size and not np.isfinite(value).all():
             raise ValueError(f"field {field!r} holds NaN or infinity")
         return value
 
@@ -88,9 +79,7 @@ class Array:
 
         return core_schema.with_info_plain_validator_function(
             validate,
-            serialization=core_schema.plain_serializer_function_ser_schema(
-                lambda a: a.tolist(), when_used="json"
-            ),
+            serialization=core_schema.plain_serializer_function_ser_schema(lambda a: a.tolist(), when_used="json"),
         )
 
     def __get_pydantic_json_schema__(self, schema: Any, handler: Any) -> dict[str, Any]:
@@ -167,8 +156,7 @@ def message_type(schema_name: str) -> type[Message]:
         close = difflib.get_close_matches(schema_name, list(_REGISTRY), n=3)
         hint = f" Did you mean: {', '.join(close)}?" if close else ""
         raise RegistryError(
-            f"message type {schema_name!r} is not known in this process.{hint} "
-            "Import the package that defines it."
+            f"message type {schema_name!r} is not known in this process.{hint} Import the package that defines it."
         ) from None
 
 
@@ -344,9 +332,7 @@ def from_jsonable(cls: type[M], data: Mapping[str, Any]) -> M:
     try:
         return cls.model_validate(dict(data))
     except ValidationError as exc:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in e['loc']) or 'message'}: {e['msg']}" for e in exc.errors()
-        )
+        problems = "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'message'}: {e['msg']}" for e in exc.errors())
         raise MessageError(f"not a valid {cls.schema_name}: {problems}") from None
 
 
