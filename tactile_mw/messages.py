@@ -218,18 +218,28 @@ class Frame:
     arrays: dict[str, np.ndarray]
 
 
+_Parsed = tuple[str, int, int, float, dict[str, Any], dict[str, np.ndarray]]
+
+
 def decode_frame(data: bytes | bytearray | memoryview) -> Frame:
     """Parse a frame without knowing its type; every check of sizes and layout happens here."""
-    buf = memoryview(data)
-    if len(buf) < _PREFIX:
-        raise DecodeError("truncated", f"{len(buf)} bytes is shorter than the {_PREFIX}-byte prefix")
-    if bytes(buf[:4]) != MAGIC:
-        raise DecodeError("not-a-frame", f"starts with {bytes(buf[:4])!r}, not {MAGIC!r}")
-    (head_len,) = _HEADER_LEN.unpack_from(buf, 4)
-    if head_len > MAX_HEADER_BYTES or _PREFIX + head_len > len(buf):
-        raise DecodeError("truncated", f"header of {head_len} bytes does not fit in {len(buf)} bytes")
+    return Frame(*_parse(data))
+
+
+def _parse(data: bytes | bytearray | memoryview) -> _Parsed:
+    if not isinstance(data, bytes):
+        data = bytes(data)
+    size = len(data)
+    if size < _PREFIX:
+        raise DecodeError("truncated", f"{size} bytes is shorter than the {_PREFIX}-byte prefix")
+    if data[:4] != MAGIC:
+        raise DecodeError("not-a-frame", f"starts with {data[:4]!r}, not {MAGIC!r}")
+    (head_len,) = _HEADER_LEN.unpack_from(data, 4)
+    body_start = _PREFIX + head_len
+    if head_len > MAX_HEADER_BYTES or body_start > size:
+        raise DecodeError("truncated", f"header of {head_len} bytes does not fit in {size} bytes")
     try:
-        header = pydantic_core.from_json(buf[_PREFIX : _PREFIX + head_len].tobytes(), allow_inf_nan=False)
+        header = pydantic_core.from_json(data[_PREFIX:body_start], allow_inf_nan=False)
     except ValueError as exc:
         raise DecodeError("bad-header", f"header is not JSON: {exc}") from None
     if not isinstance(header, dict):
@@ -244,40 +254,40 @@ def decode_frame(data: bytes | bytearray | memoryview) -> Frame:
     except KeyError as exc:
         raise DecodeError("bad-header", f"header misses {exc.args[0]!r}") from None
     if not (
-        isinstance(schema, str)
-        and isinstance(version, int)
-        and isinstance(seq, int)
-        and isinstance(stamp, int | float)
-        and isinstance(fields, dict)
-        and isinstance(array_meta, dict)
+        type(schema) is str
+        and type(version) is int
+        and type(seq) is int
+        and type(stamp) in (int, float)
+        and type(fields) is dict
+        and type(array_meta) is dict
     ):
         raise DecodeError("bad-header", "header fields have the wrong JSON types")
     if not math.isfinite(stamp):
         raise DecodeError("bad-header", "stamp is not finite")
-    body = buf[_PREFIX + head_len :]
     arrays: dict[str, np.ndarray] = {}
     for name, meta in array_meta.items():
-        arrays[name] = _decode_array(name, meta, body)
-    return Frame(schema, version, seq, float(stamp), fields, arrays)
+        arrays[name] = _decode_array(name, meta, data, body_start)
+    return schema, version, seq, float(stamp), fields, arrays
 
 
-def _decode_array(name: str, meta: Any, body: memoryview) -> np.ndarray:
+def _decode_array(name: str, meta: Any, data: bytes, body_start: int) -> np.ndarray:
     try:
         dtype = _dtype(meta["dtype"])
-        shape = tuple(int(s) for s in meta["shape"])
+        shape = tuple([int(s) for s in meta["shape"]])
         offset = int(meta["offset"])
         nbytes = int(meta["nbytes"])
     except (KeyError, TypeError, ValueError) as exc:
         raise DecodeError("bad-array", f"array {name!r} has a bad descriptor: {exc}") from None
-    if dtype.hasobject or dtype.kind not in "biufc":
+    if dtype.kind not in "biufc":
         raise DecodeError("bad-array", f"array {name!r} has unsupported dtype {dtype}")
-    if any(s < 0 for s in shape) or offset < 0:
+    count = math.prod(shape)
+    if offset < 0 or min(shape, default=0) < 0:
         raise DecodeError("bad-array", f"array {name!r} has a negative size or offset")
-    if math.prod(shape) * dtype.itemsize != nbytes:
+    if count * dtype.itemsize != nbytes:
         raise DecodeError("bad-array", f"array {name!r}: {nbytes} bytes do not make shape {shape} of {dtype}")
-    if offset + nbytes > len(body):
+    if body_start + offset + nbytes > len(data):
         raise DecodeError("truncated", f"array {name!r} runs past the end of the sample")
-    return np.frombuffer(body, dtype=dtype, count=math.prod(shape), offset=offset).reshape(shape)
+    return np.frombuffer(data, dtype=dtype, count=count, offset=body_start + offset).reshape(shape)
 
 
 _DTYPES: dict[str, np.dtype[Any]] = {}
@@ -296,29 +306,34 @@ def _dtype(text: str) -> np.dtype[Any]:
 
 def decode(data: bytes | bytearray | memoryview, cls: type[M]) -> M:
     """Decode a frame into ``cls``; raises :class:`DecodeError` with a stable ``reason`` on any mismatch."""
-    frame = decode_frame(data)
-    return bind(frame, cls)
+    return _bind(cls, *_parse(data))
 
 
 def bind(frame: Frame, cls: type[M]) -> M:
     """Validate a parsed frame against ``cls``."""
-    if frame.schema != cls.schema_name:
-        raise DecodeError("wrong-schema", f"got {frame.schema!r}, this port carries {cls.schema_name!r}")
-    if frame.version != cls.schema_version:
-        raise DecodeError(
-            "wrong-version",
-            f"{frame.schema} version {frame.version}, this port reads version {cls.schema_version}",
-        )
+    return _bind(cls, frame.schema, frame.version, frame.seq, frame.stamp, dict(frame.fields), frame.arrays)
+
+
+def _bind(
+    cls: type[M],
+    schema: str,
+    version: int,
+    seq: int,
+    stamp: float,
+    fields: dict[str, Any],
+    arrays: dict[str, np.ndarray],
+) -> M:
+    if schema != cls.schema_name:
+        raise DecodeError("wrong-schema", f"got {schema!r}, this port carries {cls.schema_name!r}")
+    if version != cls.schema_version:
+        raise DecodeError("wrong-version", f"{schema} version {version}, this port reads version {cls.schema_version}")
     expected_arrays = cls._array_fields.keys()
-    if frame.arrays.keys() != expected_arrays:
-        raise DecodeError(
-            "wrong-fields",
-            f"arrays {sorted(frame.arrays)} do not match {sorted(expected_arrays)}",
-        )
-    data: dict[str, Any] = dict(frame.fields)
-    data.update(frame.arrays)
-    data["seq"] = frame.seq
-    data["stamp"] = frame.stamp
+    if arrays.keys() != expected_arrays:
+        raise DecodeError("wrong-fields", f"arrays {sorted(arrays)} do not match {sorted(expected_arrays)}")
+    data = fields  # freshly parsed (or copied by bind): ours to fill
+    data.update(arrays)
+    data["seq"] = seq
+    data["stamp"] = stamp
     try:
         return cls.model_validate(data)
     except ValidationError as exc:
