@@ -109,10 +109,20 @@ class Decision(Message):
     command_id: int = Field(default=0, ge=0, description="the command whose tap this decision answers")
 
 
+class StepControl(Message):
+    """The controller's word after a decision: go on to the next exploration step, or stop."""
+
+    schema_name = "controller.StepControl"
+    step: int = Field(ge=0)
+    proceed: bool
+    reason: str = ""
+
+
 class WorldState(Message):
     """Ground truth from the simulated world (never used by perception; for results and plots)."""
 
     schema_name = "world.State"
+    command_id: int = Field(default=0, ge=0, description="the command whose tap this state describes")
     x_mm: float
     y_mm: float
     true_angle_deg: float

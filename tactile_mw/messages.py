@@ -174,36 +174,45 @@ def encode(msg: Message, *, seq: int | None = None, stamp: float | None = None) 
     fields.pop("stamp")
     if not all(v is None or type(v) in _JSON_SCALARS for v in fields.values()):
         fields = msg.model_dump(mode="json", exclude={"seq", "stamp", *arrays})
+    checked = {}
+    for name, spec in arrays.items():
+        arr = values[name]
+        checked[name] = arr if arr.dtype == spec.np_dtype else spec.check(arr, name)  # assigned after validation
+    return _pack(
+        cls.schema_name,
+        cls.schema_version,
+        msg.seq if seq is None else seq,
+        msg.stamp if stamp is None else stamp,
+        fields,
+        checked,
+    )
+
+
+def _pack(
+    schema: str, version: int, seq: int, stamp: float, fields: dict[str, Any], arrays: dict[str, np.ndarray]
+) -> bytes:
+    """The frame layout of docs/wire-format.md; ``arrays`` are little endian already."""
     array_meta: dict[str, dict[str, Any]] = {}
     blobs: list[bytes] = []
     offset = 0
-    for name, spec in arrays.items():
-        arr = values[name]
-        if arr.dtype != spec.np_dtype:  # assigned after validation
-            arr = spec.check(arr, name)
+    for name, arr in arrays.items():
         blob = arr.tobytes()
-        array_meta[name] = {
-            "dtype": arr.dtype.str,
-            "shape": list(arr.shape),
-            "offset": offset,
-            "nbytes": len(blob),
-        }
+        array_meta[name] = {"dtype": arr.dtype.str, "shape": list(arr.shape), "offset": offset, "nbytes": len(blob)}
         blobs.append(blob)
         offset += len(blob)
-    header = {
-        "schema": cls.schema_name,
-        "version": cls.schema_version,
-        "seq": msg.seq if seq is None else seq,
-        "stamp": msg.stamp if stamp is None else stamp,
-        "fields": fields,
-        "arrays": array_meta,
-    }
+    header = {"schema": schema, "version": version, "seq": seq, "stamp": stamp, "fields": fields, "arrays": array_meta}
     try:
         # NaN becomes null, which no float field accepts: a non-finite value never passes silently.
         head = pydantic_core.to_json(header, inf_nan_mode="null")
     except (TypeError, ValueError, pydantic_core.PydanticSerializationError) as exc:
-        raise MessageError(f"{cls.__name__} cannot be encoded: {exc}") from exc
+        raise MessageError(f"{schema} cannot be encoded: {exc}") from exc
     return b"".join([MAGIC, _HEADER_LEN.pack(len(head)), head, *blobs])
+
+
+def encode_frame(frame: Frame) -> bytes:
+    """The frame's bytes again (replay of a recording); no type is needed."""
+    little = {name: arr.astype(arr.dtype.newbyteorder("<"), copy=False) for name, arr in frame.arrays.items()}
+    return _pack(frame.schema, frame.version, frame.seq, frame.stamp, frame.fields, little)
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ import typer
 
 from tactile_mw.cli import tools
 from tactile_mw.cli.launch import launch_command
+from tactile_mw.cli.record import play_command, record_command
 from tactile_mw.cli.run import router_command, run_command
 
 app = typer.Typer(
@@ -32,6 +33,8 @@ app.command("hz")(tools.hz_command)
 app.command("pub")(tools.pub_command)
 app.command("rpc")(tools.rpc_command)
 app.command("describe")(tools.describe_command)
+app.command("record")(record_command)
+app.command("play")(play_command)
 
 
 def _mount_plugins(argv: list[str]) -> None:

@@ -1,0 +1,102 @@
+"""Action generation (the thesis's action selection): decisions into the next movement.
+
+- ``reposition``: move along the perceived edge normal by the distance active perception asked for
+  (eq. 3.12), so the edge comes under the fingertip's centre.
+- ``tap_again`` (passive perception): tap where the fingertip is.
+- ``decided``: wait for the controller's :class:`StepControl`; if it says proceed, take one exploration step
+  along the edge, at the perceived angle + 90 degrees (Algorithm 2), and tap there.
+
+It is the only publisher of motor commands, so command ids increase without coordination.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from pydantic import Field
+
+from modules.messages import Decision, MoveCommand, Purpose, StepControl
+from tactile_mw.errors import ModuleError
+from tactile_mw.module import Input, Module, ModuleConfig, Output, rpc_command
+from tactile_mw.ports import COMMAND, Fifo
+
+
+def along_angle(distance_mm: float, angle_deg: float) -> tuple[float, float]:
+    """The displacement of ``distance_mm`` in the direction ``angle_deg`` (0 = +x, counter-clockwise)."""
+    theta = math.radians(angle_deg)
+    return distance_mm * math.cos(theta), distance_mm * math.sin(theta)
+
+
+class ActionGenerationConfig(ModuleConfig):
+    step_mm: float = Field(default=2.0, gt=0, description="length of one exploration step along the edge")
+    turn_deg: float = Field(default=90.0, description="exploration direction relative to the perceived angle")
+    explore: bool = Field(default=True, description="take exploration steps (off: edge detection only)")
+
+
+class ActionGeneration(Module[ActionGenerationConfig]):
+    """Turns decisions into movements; the only source of motor commands."""
+
+    config_model = ActionGenerationConfig
+    default_name = "action_generation"
+    runtime_params = ("step_mm",)
+
+    decisions = Input(Decision, "/active_perception/decision", buffering=Fifo(64), handler="on_decision")
+    control = Input(StepControl, "/controller/control", buffering=Fifo(64), handler="on_control")
+    moves = Output(MoveCommand, "/motor_command/commands", qos=COMMAND)
+
+    def on_start(self) -> None:
+        self.next_id = 1
+        self.active = False
+        self.pending: Decision | None = None
+        self.step = 0
+
+    def _send(self, dx: float, dy: float, purpose: Purpose, *, absolute: bool = False, tap: bool = True) -> None:
+        self.moves.publish(
+            MoveCommand(
+                command_id=self.next_id, dx_mm=dx, dy_mm=dy, absolute=absolute, tap=tap, purpose=purpose, step=self.step
+            )
+        )
+        self.next_id += 1
+
+    @rpc_command("start", "start X_MM Y_MM: move there and tap, beginning the exploration")
+    def start(self, x_mm: str, y_mm: str) -> dict[str, Any]:
+        try:
+            x, y = float(x_mm), float(y_mm)
+        except ValueError:
+            raise ModuleError(f"start needs two numbers (mm), got {x_mm!r} {y_mm!r}") from None
+        self.active = True
+        self.step = 0
+        self._send(x, y, "start", absolute=True)
+        return {"command_id": self.next_id - 1}
+
+    @rpc_command("halt", "send no more movements")
+    def halt(self) -> bool:
+        self.active = False
+        return True
+
+    def on_decision(self, decision: Decision) -> None:
+        if not self.active:
+            return
+        if decision.kind == "reposition":
+            dx, dy = along_angle(decision.move_mm, decision.angle_deg)
+            self._send(dx, dy, "reposition")
+        elif decision.kind == "tap_again":
+            self._send(0.0, 0.0, "tap")
+        else:
+            self.pending = decision
+
+    def on_control(self, control: StepControl) -> None:
+        decision = self.pending
+        if decision is None or control.step != decision.step:
+            return
+        self.pending = None
+        if not control.proceed or not self.config.explore:
+            self.active = False
+            return
+        self.step = decision.step + 1
+        dx, dy = along_angle(self.config.step_mm, decision.angle_deg + self.config.turn_deg)
+        self._send(dx, dy, "explore")
+
+    def status(self) -> dict[str, Any]:
+        return {"active": self.active, "commands_sent": self.next_id - 1, "step": self.step}

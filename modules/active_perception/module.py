@@ -1,0 +1,103 @@
+"""Active perception: the perception library's sequential Bayes loop over incoming taps.
+
+After each tap it publishes the belief (angle and position marginals) and a :class:`Decision`: ``decided``
+when the chosen marginal crosses the belief threshold (eq. 3.10) or the tap budget is spent; otherwise
+``reposition`` (active: move by ``x_target - x_map`` along the perceived normal, eq. 3.12) or
+``tap_again`` (passive). When it asks for a move it shifts its own belief by that move, the prediction step
+that keeps the prior consistent with where the fingertip will be. The model is trained at start from the
+configured training set (default: the synthetic one, generated on first use).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+from perception.bayes import Perceiver
+from perception.defaults import default_dataset_paths
+from perception.model import MeasurementModel
+from pydantic import Field
+
+from modules.messages import Belief, Decision, Tap
+from perception.dataset import load_dataset
+from tactile_mw.module import Input, Module, ModuleConfig, Output, rpc_command
+from tactile_mw.ports import COMMAND, Fifo
+
+
+class ActivePerceptionConfig(ModuleConfig):
+    train: Path | None = Field(default=None, description="training dataset (.npz); default: the synthetic one")
+    mode: Literal["passive", "active"] = "active"
+    threshold: float = Field(default=0.9, ge=0, le=1, description="belief threshold of eq. 3.10")
+    target_mm: float | None = Field(default=None, description="fixation offset; default: the range's centre")
+    max_taps: int = Field(default=50, ge=1, description="decide anyway after this many taps")
+    decide_on: Literal["angle", "position"] = "angle"
+
+
+class ActivePerception(Module[ActivePerceptionConfig]):
+    """Accumulates evidence tap by tap; decides, or asks to reposition or tap again."""
+
+    config_model = ActivePerceptionConfig
+    default_name = "active_perception"
+    runtime_params = ("threshold", "mode", "max_taps")
+
+    taps = Input(Tap, "/tactile_sensor/taps", buffering=Fifo(64), handler="on_tap")
+    belief = Output(Belief, "belief")
+    decision = Output(Decision, "decision", qos=COMMAND)
+
+    def on_start(self) -> None:
+        train_path = self.config.train or default_dataset_paths()[0]
+        self.model = MeasurementModel.from_dataset(load_dataset(train_path))
+        centres = self.model.position_centres_mm
+        self.target_mm = (
+            self.config.target_mm if self.config.target_mm is not None else float(centres[len(centres) // 2])
+        )
+        self.perceiver = Perceiver(self.model, decide_on=self.config.decide_on)
+        self.step = 0
+        self.decisions = 0
+
+    @rpc_command("reset", "forget the evidence of the current step")
+    def reset(self) -> int:
+        self.perceiver.reset()
+        return self.step
+
+    def on_tap(self, tap: Tap) -> None:
+        self.perceiver.update(tap.taxels)
+        self.belief.publish(
+            Belief(
+                step=self.step,
+                taps=self.perceiver.taps,
+                angle_marginal=self.perceiver.angle_marginal,
+                position_marginal=self.perceiver.position_marginal,
+            )
+        )
+        outcome = self.perceiver.decision(self.config.threshold)
+        angle_belief = float(self.perceiver.angle_marginal.max())
+        position_belief = float(self.perceiver.position_marginal.max())
+        common: dict[str, Any] = {
+            "step": self.step,
+            "taps": outcome.taps,
+            "angle_deg": outcome.angle_deg,
+            "position_mm": outcome.position_mm,
+            "angle_belief": min(angle_belief, 1.0),
+            "position_belief": min(position_belief, 1.0),
+            "command_id": tap.command_id,
+        }
+        if outcome.crossed or outcome.taps >= self.config.max_taps:
+            self.decision.publish(Decision(kind="decided", **common))
+            self.decisions += 1
+            self.step += 1
+            self.perceiver.reset()
+        elif self.config.mode == "active":
+            move = self.target_mm - outcome.position_mm
+            self.decision.publish(Decision(kind="reposition", move_mm=move, **common))
+            self.perceiver.shift_position(move)
+        else:
+            self.decision.publish(Decision(kind="tap_again", **common))
+
+    def status(self) -> dict[str, Any]:
+        return {
+            "step": self.step,
+            "taps_this_step": self.perceiver.taps,
+            "decisions": self.decisions,
+            "model_mb": round(self.model.nbytes / 1e6, 2),
+        }

@@ -1,0 +1,135 @@
+"""``tmw record`` and ``tmw play``: MCAP recordings of ports, with progress and a summary."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.live import Live
+
+from tactile_mw.cli.common import (
+    Connect,
+    Listen,
+    Mode,
+    Namespace,
+    NetworkFile,
+    import_message_packages,
+    network_from,
+    user_errors,
+)
+from tactile_mw.errors import ConfigError
+from tactile_mw.node import Node
+from tactile_mw.recording import Recorded, Recorder, play
+
+console = Console(stderr=True)
+
+
+def _stop_on_signals(stop: threading.Event) -> dict[int, object]:
+    return {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore(previous: dict[int, object]) -> None:
+    for s, handler in previous.items():
+        signal.signal(s, handler)  # type: ignore[arg-type]
+
+
+def record_command(
+    out: Annotated[Path, typer.Argument(help="the .mcap file to write")],
+    ports: Annotated[list[str] | None, typer.Argument(help="ports to record (default: every port)")] = None,
+    duration: Annotated[float, typer.Option("--duration", help="stop after S seconds (0: until Ctrl-C)")] = 0,
+    count: Annotated[int, typer.Option("--count", "-n", help="stop after N messages (0: no limit)")] = 0,
+    flush_s: Annotated[float, typer.Option("--flush", help="seconds between chunk flushes")] = 1.0,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress line")] = False,
+    network: NetworkFile = None,
+    mode: Mode = None,
+    connect: Connect = None,
+    listen: Listen = None,
+    namespace: Namespace = None,
+) -> None:
+    """Record ports into MCAP (readable by the mcap tools and Foxglove) until Ctrl-C, --duration or --count."""
+    import_message_packages()  # so each channel gets its type's full JSON Schema
+    stop = threading.Event()
+    previous = _stop_on_signals(stop)
+    try:
+        with (
+            user_errors(),
+            Node("_tmw_record", network_from(network, mode, connect, listen, namespace), announce=False) as node,
+        ):
+            recorder = Recorder(node, out, ports or None, flush_s=flush_s)
+            started = time.monotonic()
+            try:
+                with Live(console=Console(stderr=True, quiet=quiet), refresh_per_second=4, transient=True) as live:
+                    while not stop.wait(0.25):
+                        elapsed = time.monotonic() - started
+                        stats = recorder.stats
+                        live.update(
+                            f"recording {out}: {stats.messages} messages, {stats.bytes_written / 1e6:.2f} MB, "
+                            f"{stats.messages / max(elapsed, 1e-9):.1f} msg/s, {elapsed:.0f} s"
+                        )
+                        if (duration and elapsed >= duration) or (count and stats.messages >= count):
+                            break
+            finally:
+                recorder.close()
+            stats = recorder.stats
+            console.print(f"recorded {stats.messages} messages on {len(stats.per_port)} ports into {out}")
+            for port, n in sorted(stats.per_port.items()):
+                console.print(f"  {port:<40} {n}")
+            if stats.rejected:
+                console.print(f"  {stats.rejected} samples were not tactile-mw frames and were skipped")
+    finally:
+        _restore(previous)
+
+
+def play_command(
+    recording: Annotated[Path, typer.Argument(help="the .mcap file to replay", exists=True, dir_okay=False)],
+    rate: Annotated[float, typer.Option("--rate", help="speed factor on the original timing")] = 1.0,
+    fast: Annotated[bool, typer.Option("--fast", help="as fast as possible")] = False,
+    loop: Annotated[bool, typer.Option("--loop", help="start again at the end, until Ctrl-C")] = False,
+    remap: Annotated[list[str] | None, typer.Option("--remap", help="OLD=NEW port name (repeatable)")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress line")] = False,
+    network: NetworkFile = None,
+    mode: Mode = None,
+    connect: Connect = None,
+    listen: Listen = None,
+    namespace: Namespace = None,
+) -> None:
+    """Republish a recording with its original timing, --rate, or --fast; --loop; --remap ports."""
+    mapping: dict[str, str] = {}
+    for item in remap or []:
+        old, sep, new = item.partition("=")
+        if not sep:
+            raise typer.BadParameter(f"--remap {item!r} must look like /old/port=/new/port")
+        mapping[old] = new
+    if rate <= 0:
+        raise typer.BadParameter("--rate must be positive")
+    stop = threading.Event()
+    previous = _stop_on_signals(stop)
+    try:
+        with user_errors():
+            if not recording.suffix == ".mcap":
+                raise ConfigError(f"{recording} is not an .mcap recording")
+            with Node("_tmw_play", network_from(network, mode, connect, listen, namespace), announce=False) as node:
+                shown = [0]
+                with Live(console=Console(stderr=True, quiet=quiet), refresh_per_second=4, transient=True) as live:
+
+                    def progress(item: Recorded) -> None:
+                        shown[0] += 1
+                        live.update(f"playing {recording}: {shown[0]} messages, last on {item.port}")
+
+                    sent = play(
+                        node,
+                        recording,
+                        rate=None if fast else rate,
+                        loop=loop,
+                        remap=mapping,
+                        stop=stop,
+                        on_message=progress,
+                    )
+            console.print(f"played {sent} messages from {recording}")
+    finally:
+        _restore(previous)

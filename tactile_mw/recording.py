@@ -1,0 +1,270 @@
+"""Recording and replay of ports in MCAP, like yarpdatadumper/yarpdataplayer and ros2 bag.
+
+Each port becomes an MCAP channel (topic = port name) with ``json`` message encoding and a JSON Schema, so
+the official MCAP tools and Foxglove open the file and any MCAP reader decodes the messages. Every message
+is the sample as JSON (``seq``, ``stamp``, the fields, arrays as nested lists) plus ``_tmw``: its schema,
+version and the dtype and shape of each array, which is all :func:`frame_from_json` needs to rebuild the
+exact original frame for replay.
+
+The recorder writes chunks and flushes them every ``flush_s`` seconds, so a recorder killed with
+``kill -9`` leaves a file readable up to its last chunk (:func:`read_messages` reads such a file); a clean
+stop writes the summary and index.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections import Counter, deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import zenoh
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel as McapChannel
+from mcap.records import Message as McapMessage
+from mcap.records import Schema as McapSchema
+from mcap.stream_reader import StreamReader
+from mcap.writer import Writer
+
+from tactile_mw.errors import DataError, DecodeError, RegistryError
+from tactile_mw.messages import Frame, decode_frame, encode_frame, message_type
+from tactile_mw.names import key_port
+from tactile_mw.node import Node
+
+log = logging.getLogger("tactile_mw.recording")
+
+PROFILE = "tactile-mw"
+MESSAGE_ENCODING = "json"
+
+
+def frame_to_json(frame: Frame) -> bytes:
+    body: dict[str, Any] = {"seq": frame.seq, "stamp": frame.stamp, **frame.fields}
+    arrays: dict[str, Any] = {}
+    for name, arr in frame.arrays.items():
+        body[name] = arr.tolist()
+        arrays[name] = {"dtype": arr.dtype.str, "shape": list(arr.shape)}
+    body["_tmw"] = {"schema": frame.schema, "version": frame.version, "arrays": arrays}
+    return json.dumps(body, separators=(",", ":")).encode()
+
+
+def frame_from_json(data: bytes) -> Frame:
+    """Rebuild the frame recorded by :func:`frame_to_json`; raises :class:`DataError` if it cannot."""
+    try:
+        body = json.loads(data)
+        meta = body.pop("_tmw")
+        arrays = {
+            name: np.asarray(body.pop(name), dtype=spec["dtype"]).reshape(spec["shape"])
+            for name, spec in meta["arrays"].items()
+        }
+        seq = int(body.pop("seq"))
+        stamp = float(body.pop("stamp"))
+        return Frame(str(meta["schema"]), int(meta["version"]), seq, stamp, body, arrays)
+    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise DataError(f"a recorded message is not a tactile-mw sample: {exc}") from None
+
+
+def _json_schema(schema_name: str, frame: Frame) -> bytes:
+    try:
+        schema = message_type(schema_name).model_json_schema()
+    except RegistryError:
+        # Unknown type here: describe what the sample shows.
+        names = [*frame.fields, *frame.arrays]
+        schema = {"type": "object", "title": schema_name, "properties": {k: {} for k in names}}
+    schema.setdefault("properties", {})["_tmw"] = {"type": "object", "description": "tactile-mw frame metadata"}
+    return json.dumps(schema).encode()
+
+
+@dataclass
+class RecorderStats:
+    messages: int = 0
+    bytes_written: int = 0
+    rejected: int = 0
+    per_port: Counter[str] = field(default_factory=Counter)
+
+
+class Recorder:
+    """Records the ports it is given (all of the namespace when none) into an MCAP file.
+
+    Zenoh's callback only queues the bytes; a writer thread of the recorder's own converts and writes.
+    """
+
+    def __init__(self, node: Node, path: str | Path, ports: list[str] | None = None, flush_s: float = 1.0) -> None:
+        self.node = node
+        self.path = Path(path)
+        self.flush_s = flush_s
+        self.stats = RecorderStats()
+        self._queue: deque[tuple[str, bytes, int]] = deque()
+        self._cond = threading.Condition()
+        self._stopping = False
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file: IO[bytes] = self.path.open("wb")
+        self._writer = Writer(self._file)
+        self._writer.start(profile=PROFILE, library="tactile-mw")
+        keys = [node.key(p) for p in ports] if ports else [f"{node.namespace}/**"]
+        self._subscribers = [node.session.declare_subscriber(k, self._on_sample) for k in keys]
+        self._thread = threading.Thread(target=self._write_loop, name="tmw-recorder", daemon=True)
+        self._thread.start()
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        item = (str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
+        with self._cond:
+            self._queue.append(item)
+            self._cond.notify()
+
+    def _write_loop(self) -> None:
+        next_flush = time.monotonic() + self.flush_s
+        while True:
+            with self._cond:
+                while not self._queue and not self._stopping:
+                    if not self._cond.wait(timeout=max(0.0, next_flush - time.monotonic())):
+                        break
+                batch = list(self._queue)
+                self._queue.clear()
+                stopping = self._stopping
+            for key, payload, received_ns in batch:
+                try:
+                    self._write(key, payload, received_ns)
+                except Exception:
+                    self.stats.rejected += 1
+                    log.exception("recorder: a sample on %s could not be written; recording goes on", key)
+            if time.monotonic() >= next_flush:
+                self._writer.flush()
+                next_flush = time.monotonic() + self.flush_s
+            if stopping and not batch:
+                return
+
+    def _write(self, key: str, payload: bytes, received_ns: int) -> None:
+        try:
+            frame = decode_frame(payload)
+        except DecodeError:
+            self.stats.rejected += 1
+            return
+        port = key_port(self.node.namespace, key)
+        channel = self._channels.get(port)
+        if channel is None:
+            schema_id = self._schemas.get(frame.schema)
+            if schema_id is None:
+                schema_id = self._writer.register_schema(
+                    name=f"{frame.schema}/{frame.version}",
+                    encoding="jsonschema",
+                    data=_json_schema(frame.schema, frame),
+                )
+                self._schemas[frame.schema] = schema_id
+            channel = self._writer.register_channel(
+                topic=port,
+                message_encoding=MESSAGE_ENCODING,
+                schema_id=schema_id,
+                metadata={"tmw_schema": f"{frame.schema}/{frame.version}", "tmw_key": key},
+            )
+            self._channels[port] = channel
+        data = frame_to_json(frame)
+        publish_ns = int(frame.stamp * 1e9) if frame.stamp > 0 else received_ns
+        self._writer.add_message(channel, log_time=received_ns, data=data, publish_time=publish_ns, sequence=frame.seq)
+        self.stats.messages += 1
+        self.stats.bytes_written += len(data)
+        self.stats.per_port[port] += 1
+
+    def close(self) -> None:
+        """Stop, write what is queued, then the summary and index."""
+        for sub in self._subscribers:
+            sub.undeclare()
+        with self._cond:
+            self._stopping = True
+            self._cond.notify()
+        self._thread.join(timeout=30)
+        self._writer.finish()
+        self._file.close()
+
+
+@dataclass(frozen=True)
+class Recorded:
+    port: str
+    log_time_ns: int
+    frame: Frame
+
+
+def read_messages(path: str | Path) -> Iterator[Recorded]:
+    """Every message of a recording in log-time order; a truncated file is read up to its last whole chunk."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"no recording at {path}")
+    with path.open("rb") as stream:
+        try:
+            reader = make_reader(stream)
+            items = [(c.topic, m.log_time, m.data) for _, c, m in reader.iter_messages(log_time_order=True)]
+        except (McapError, EOFError, ValueError, KeyError, AssertionError, OSError):
+            items = None
+    if items is None:
+        items = list(_stream_messages(path))
+        items.sort(key=lambda item: item[1])
+    for topic, log_time, data in items:
+        yield Recorded(topic, log_time, frame_from_json(data))
+
+
+def _stream_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
+    """Read record by record, as far as the file goes (a recorder killed mid-write has no summary)."""
+    channels: dict[int, str] = {}
+    with path.open("rb") as stream:
+        reader = StreamReader(stream, skip_magic=False)
+        try:
+            for record in reader.records:
+                if isinstance(record, McapChannel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, McapMessage) and record.channel_id in channels:
+                    yield channels[record.channel_id], record.log_time, record.data
+                elif isinstance(record, McapSchema):
+                    continue
+        except (McapError, EOFError, ValueError, KeyError, AssertionError, OSError) as exc:
+            log.info("recording %s ends early (%s); read what it holds", path, type(exc).__name__)
+
+
+def play(
+    node: Node,
+    path: str | Path,
+    *,
+    rate: float | None = 1.0,
+    loop: bool = False,
+    remap: dict[str, str] | None = None,
+    stop: threading.Event | None = None,
+    on_message: Callable[[Recorded], None] | None = None,
+) -> int:
+    """Republish a recording; ``rate=None`` is as fast as possible. Returns how many samples were sent."""
+    messages = list(read_messages(path))
+    if not messages:
+        raise DataError(f"{path} holds no messages")
+    remap = remap or {}
+    publishers: dict[str, zenoh.Publisher] = {}
+    stop = stop or threading.Event()
+    sent = 0
+    while not stop.is_set():
+        start_wall = time.monotonic()
+        first = messages[0].log_time_ns
+        for item in messages:
+            if rate is not None:
+                due = start_wall + (item.log_time_ns - first) / 1e9 / rate
+                if stop.wait(max(0.0, due - time.monotonic())):
+                    return sent
+            port = remap.get(item.port, item.port)
+            publisher = publishers.get(port)
+            if publisher is None:
+                publisher = publishers[port] = node.session.declare_publisher(
+                    node.key(port), congestion_control=zenoh.CongestionControl.BLOCK
+                )
+            publisher.put(encode_frame(item.frame))
+            sent += 1
+            if on_message is not None:
+                on_message(item)
+        if not loop:
+            break
+    for publisher in publishers.values():
+        publisher.undeclare()
+    return sent

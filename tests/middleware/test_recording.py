@@ -1,0 +1,104 @@
+"""Recording to MCAP and replay: plain mcap readers decode it, kill -9 leaves it readable, replay is exact."""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+from pathlib import Path
+
+import numpy as np
+from mcap.reader import make_reader
+
+from tactile_mw.discovery import NodeWatcher
+from tactile_mw.examples import Tick
+from tactile_mw.messages import decode_frame, encode
+from tactile_mw.network import NetworkConfig
+from tactile_mw.node import Node
+from tactile_mw.ports import Fifo
+from tactile_mw.recording import Recorder, frame_from_json, frame_to_json, play, read_messages
+from tests.conftest import Processes, wait_until
+
+
+def test_json_form_rebuilds_the_exact_frame() -> None:
+    payload = encode(Tick(count=3, values=np.array([0.1, 1e-300, -2.5]), label="é"), seq=9, stamp=12.25)
+    frame = decode_frame(payload)
+    again = frame_from_json(frame_to_json(frame))
+    from tactile_mw.messages import encode_frame
+
+    assert encode_frame(again) == payload
+
+
+def test_a_recording_opens_with_a_plain_mcap_reader(
+    processes: Processes, network: NetworkConfig, tmp_path: Path
+) -> None:
+    out = tmp_path / "run.mcap"
+    recorder = processes.tmw("record", str(out), "/ticker/ticks", "--count", "10", "--quiet")
+    with Node("observer", network) as node:
+        watcher = NodeWatcher(node.session, network.namespace)
+        processes.tmw("run", "ticker", "--set", "period_s=0.02")
+        assert watcher.wait_for(lambda alive: "ticker" in alive, 20.0)
+        watcher.close()
+    assert recorder.wait(timeout=30) == 0
+    _, err = recorder.communicate(timeout=5)
+    assert "recorded 10 messages" in err or "recorded 1" in err, err
+    with out.open("rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        (channel,) = summary.channels.values()
+        assert channel.topic == "/ticker/ticks" and channel.message_encoding == "json"
+        schema = summary.schemas[channel.schema_id]
+        assert schema.encoding == "jsonschema" and schema.name == "tmw.Tick/1"
+        assert "values" in json.loads(schema.data)["properties"]
+        messages = [json.loads(m.data) for _, _, m in reader.iter_messages()]
+    assert len(messages) >= 10
+    counts = [m["count"] for m in messages]
+    assert counts == sorted(counts) and messages[0]["values"] == [float(counts[0] + i) for i in range(3)]
+
+
+def test_a_recorder_killed_with_kill_9_leaves_a_readable_file(
+    processes: Processes, network: NetworkConfig, tmp_path: Path
+) -> None:
+    out = tmp_path / "killed.mcap"
+    recorder = processes.tmw("record", str(out), "--flush", "0.1", "--quiet")
+    with Node("source", network) as node:
+        pub = node.publisher("/src/ticks", Tick)
+        assert wait_until(lambda: pub.has_subscribers, 20.0)
+        for i in range(30):
+            pub.publish(Tick(count=i, values=[float(i)]))
+        assert wait_until(lambda: len(list(read_messages(out))) >= 30, 10.0), "the recorder never flushed a chunk"
+    recorder.send_signal(signal.SIGKILL)
+    recorder.wait(timeout=10)
+    assert out.read_bytes()[-8:] != b"\x89MCAP0\r\n", "a killed recorder cannot have written the closing magic"
+    recorded = list(read_messages(out))
+    assert [r.frame.fields["count"] for r in recorded] == list(range(30))
+
+
+def test_replay_republishes_frames_in_order_with_remapping(network: NetworkConfig, tmp_path: Path) -> None:
+    out = tmp_path / "replay.mcap"
+    with Node("source", network) as node:
+        recorder = Recorder(node, out, ["/src/ticks"])
+        pub = node.publisher("/src/ticks", Tick)
+        assert wait_until(lambda: pub.has_subscribers, 10.0)
+        for i in range(5):
+            pub.publish(Tick(count=i, values=[i * 0.5]))
+        assert wait_until(lambda: recorder.stats.messages == 5, 10.0)
+        recorder.close()
+    with Node("player", network) as player, Node("listener", network) as listener:
+        sub = listener.subscriber("/replayed/ticks", Tick, Fifo(16))
+        done = threading.Event()
+        sent = [0]
+
+        def run() -> None:
+            sent[0] = play(player, out, rate=None, remap={"/src/ticks": "/replayed/ticks"})
+            done.set()
+
+        # The player declares its publisher when it starts; give the listener's subscription time to match.
+        probe = player.publisher("/replayed/ticks", Tick)
+        assert wait_until(lambda: probe.has_subscribers, 10.0)
+        threading.Thread(target=run, daemon=True).start()
+        got = [sub.read(timeout=10.0) for _ in range(5)]
+        assert done.wait(10.0) and sent[0] == 5
+    assert [m.count for m in got] == [0, 1, 2, 3, 4] and [m.seq for m in got] == [1, 2, 3, 4, 5]
+    assert got[3].values.tolist() == [1.5]
