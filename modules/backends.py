@@ -13,7 +13,7 @@ from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from modules.messages import SkinTap
+from modules.messages import MoveCommand, SkinTap
 from tactile_mw.config import format_validation_error
 from tactile_mw.errors import ConfigError
 from tactile_mw.registry import Registry
@@ -55,8 +55,9 @@ class RobotBackend(Backend, abc.ABC):
     """Moves the fingertip. Motions run on the backend's own thread and report through ``done``."""
 
     @abc.abstractmethod
-    def start_move(self, x_mm: float, y_mm: float, tap: bool, command_id: int, done: MoveDone) -> None:
-        """Begin moving to (x, y) and tapping there; call ``done`` when finished, aborted or failed."""
+    def start_move(self, command: MoveCommand, x_mm: float, y_mm: float, done: MoveDone) -> None:
+        """Begin ``command`` (whose target is (x, y)) and its tap; call ``done`` when finished, aborted or
+        failed. A backend may execute the polar form of the command instead of the target."""
 
     @abc.abstractmethod
     def withdraw(self) -> None:

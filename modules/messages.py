@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from tactile_mw.messages import Array, Message
 
@@ -55,16 +55,33 @@ Purpose = Literal["start", "tap", "reposition", "explore", "withdraw"]
 
 
 class MoveCommand(Message):
-    """Move the fingertip by (dx, dy) in the plane, then tap if asked. ``command_id`` must increase."""
+    """Move the fingertip, then tap if asked. ``command_id`` must increase.
+
+    A move is polar: ``distance_mm`` toward ``direction_deg`` (0 = +x, counter-clockwise), the form both
+    repositioning (along the edge normal) and exploration (along the edge) take, so the simulated world
+    applies exactly the arithmetic of the in-process simulation. With ``to_x_mm``/``to_y_mm`` set, the
+    move goes to that position instead.
+    """
 
     schema_name = "motor.Move"
     command_id: int = Field(ge=1)
-    dx_mm: float
-    dy_mm: float
-    absolute: bool = Field(default=False, description="(dx, dy) is a position, not a displacement")
+    distance_mm: float = 0.0
+    direction_deg: float = 0.0
+    to_x_mm: float | None = None
+    to_y_mm: float | None = None
     tap: bool = True
     purpose: Purpose = "tap"
     step: int = Field(default=0, ge=0, description="exploration step this move belongs to")
+
+    @model_validator(mode="after")
+    def _target_whole(self) -> MoveCommand:
+        if (self.to_x_mm is None) != (self.to_y_mm is None):
+            raise ValueError("to_x_mm and to_y_mm go together")
+        return self
+
+    @property
+    def absolute(self) -> bool:
+        return self.to_x_mm is not None
 
 
 MotorStatus = Literal["moving", "arrived", "tapped", "refused", "stopped", "withdrawn"]
@@ -140,11 +157,13 @@ class Clock(Message):
 
 
 class RobotRequest(Message):
-    """Robot backend ``sim`` to the world: move to (x, y), then tap if asked."""
+    """Robot backend ``sim`` to the world: the move of a :class:`MoveCommand`, then a tap if asked."""
 
     schema_name = "world.RobotRequest"
-    x_mm: float
-    y_mm: float
+    distance_mm: float = 0.0
+    direction_deg: float = 0.0
+    to_x_mm: float | None = None
+    to_y_mm: float | None = None
     tap: bool
     command_id: int = Field(ge=0)
 

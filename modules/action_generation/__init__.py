@@ -1,5 +1,5 @@
 """Action generation module: ``tmw run action_generation``."""
 
-from modules.action_generation.module import ActionGeneration, ActionGenerationConfig, along_angle
+from modules.action_generation.module import ActionGeneration, ActionGenerationConfig
 
-__all__ = ["ActionGeneration", "ActionGenerationConfig", "along_angle"]
+__all__ = ["ActionGeneration", "ActionGenerationConfig"]

@@ -11,7 +11,6 @@ It is the only publisher of motor commands, so command ids increase without coor
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from pydantic import Field
@@ -20,12 +19,6 @@ from modules.messages import Decision, MoveCommand, Purpose, StepControl
 from tactile_mw.errors import ModuleError
 from tactile_mw.module import Input, Module, ModuleConfig, Output, rpc_command
 from tactile_mw.ports import COMMAND, Fifo
-
-
-def along_angle(distance_mm: float, angle_deg: float) -> tuple[float, float]:
-    """The displacement of ``distance_mm`` in the direction ``angle_deg`` (0 = +x, counter-clockwise)."""
-    theta = math.radians(angle_deg)
-    return distance_mm * math.cos(theta), distance_mm * math.sin(theta)
 
 
 class ActionGenerationConfig(ModuleConfig):
@@ -51,10 +44,15 @@ class ActionGeneration(Module[ActionGenerationConfig]):
         self.pending: Decision | None = None
         self.step = 0
 
-    def _send(self, dx: float, dy: float, purpose: Purpose, *, absolute: bool = False, tap: bool = True) -> None:
+    def _send(self, purpose: Purpose, distance_mm: float = 0.0, direction_deg: float = 0.0, **target: float) -> None:
         self.moves.publish(
             MoveCommand(
-                command_id=self.next_id, dx_mm=dx, dy_mm=dy, absolute=absolute, tap=tap, purpose=purpose, step=self.step
+                command_id=self.next_id,
+                distance_mm=distance_mm,
+                direction_deg=direction_deg,
+                purpose=purpose,
+                step=self.step,
+                **target,
             )
         )
         self.next_id += 1
@@ -67,7 +65,7 @@ class ActionGeneration(Module[ActionGenerationConfig]):
             raise ModuleError(f"start needs two numbers (mm), got {x_mm!r} {y_mm!r}") from None
         self.active = True
         self.step = 0
-        self._send(x, y, "start", absolute=True)
+        self._send("start", to_x_mm=x, to_y_mm=y)
         return {"command_id": self.next_id - 1}
 
     @rpc_command("halt", "send no more movements")
@@ -79,10 +77,9 @@ class ActionGeneration(Module[ActionGenerationConfig]):
         if not self.active:
             return
         if decision.kind == "reposition":
-            dx, dy = along_angle(decision.move_mm, decision.angle_deg)
-            self._send(dx, dy, "reposition")
+            self._send("reposition", decision.move_mm, decision.angle_deg)
         elif decision.kind == "tap_again":
-            self._send(0.0, 0.0, "tap")
+            self._send("tap")
         else:
             self.pending = decision
 
@@ -95,8 +92,7 @@ class ActionGeneration(Module[ActionGenerationConfig]):
             self.active = False
             return
         self.step = decision.step + 1
-        dx, dy = along_angle(self.config.step_mm, decision.angle_deg + self.config.turn_deg)
-        self._send(dx, dy, "explore")
+        self._send("explore", self.config.step_mm, decision.angle_deg + self.config.turn_deg)
 
     def status(self) -> dict[str, Any]:
         return {"active": self.active, "commands_sent": self.next_id - 1, "step": self.step}

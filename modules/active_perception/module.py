@@ -15,7 +15,9 @@ from typing import Any, Literal
 
 from perception.bayes import Perceiver
 from perception.defaults import default_dataset_paths
+from perception.exploration import fixation_target_mm
 from perception.model import MeasurementModel
+from perception.policies import reposition
 from pydantic import Field
 
 from modules.messages import Belief, Decision, Tap
@@ -28,7 +30,7 @@ class ActivePerceptionConfig(ModuleConfig):
     train: Path | None = Field(default=None, description="training dataset (.npz); default: the synthetic one")
     mode: Literal["passive", "active"] = "active"
     threshold: float = Field(default=0.9, ge=0, le=1, description="belief threshold of eq. 3.10")
-    target_mm: float | None = Field(default=None, description="fixation offset; default: the range's centre")
+    target_mm: float | None = Field(default=None, description="fixation offset; default: the edge under the centre")
     max_taps: int = Field(default=50, ge=1, description="decide anyway after this many taps")
     decide_on: Literal["angle", "position"] = "angle"
 
@@ -45,11 +47,12 @@ class ActivePerception(Module[ActivePerceptionConfig]):
     decision = Output(Decision, "decision", qos=COMMAND)
 
     def on_start(self) -> None:
-        train_path = self.config.train or default_dataset_paths()[0]
-        self.model = MeasurementModel.from_dataset(load_dataset(train_path))
-        centres = self.model.position_centres_mm
+        train = load_dataset(self.config.train or default_dataset_paths()[0])
+        self.model = MeasurementModel.from_dataset(train)
         self.target_mm = (
-            self.config.target_mm if self.config.target_mm is not None else float(centres[len(centres) // 2])
+            self.config.target_mm
+            if self.config.target_mm is not None
+            else fixation_target_mm(self.model, train.edge_offset_mm)
         )
         self.perceiver = Perceiver(self.model, decide_on=self.config.decide_on)
         self.step = 0
@@ -70,29 +73,30 @@ class ActivePerception(Module[ActivePerceptionConfig]):
                 position_marginal=self.perceiver.position_marginal,
             )
         )
+        # The same steps, in the same order, as perception.exploration.perceive_in_world.
         outcome = self.perceiver.decision(self.config.threshold)
-        angle_belief = float(self.perceiver.angle_marginal.max())
-        position_belief = float(self.perceiver.position_marginal.max())
+        capped = not outcome.crossed and self.perceiver.taps >= self.config.max_taps
+        done = outcome.crossed or capped
+        move = 0.0 if done else reposition(self.config.mode, outcome.position_mm, self.target_mm)
         common: dict[str, Any] = {
             "step": self.step,
             "taps": outcome.taps,
             "angle_deg": outcome.angle_deg,
             "position_mm": outcome.position_mm,
-            "angle_belief": min(angle_belief, 1.0),
-            "position_belief": min(position_belief, 1.0),
+            "angle_belief": min(float(self.perceiver.angle_marginal.max()), 1.0),
+            "position_belief": min(float(self.perceiver.position_marginal.max()), 1.0),
             "command_id": tap.command_id,
         }
-        if outcome.crossed or outcome.taps >= self.config.max_taps:
+        if done:
             self.decision.publish(Decision(kind="decided", **common))
             self.decisions += 1
             self.step += 1
             self.perceiver.reset()
-        elif self.config.mode == "active":
-            move = self.target_mm - outcome.position_mm
-            self.decision.publish(Decision(kind="reposition", move_mm=move, **common))
+            return
+        kind = "reposition" if self.config.mode == "active" else "tap_again"
+        self.decision.publish(Decision(kind=kind, move_mm=move, **common))
+        if move != 0.0:
             self.perceiver.shift_position(move)
-        else:
-            self.decision.publish(Decision(kind="tap_again", **common))
 
     def status(self) -> dict[str, Any]:
         return {

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from perception.policies import circular_error_deg
 from pydantic import Field
 
 from modules.messages import Decision, MotorState, MoveCommand, StepControl, Tap, WorldState
@@ -37,11 +38,6 @@ from tactile_mw.ports import COMMAND, Fifo
 
 WORLD = "sim_world"
 TRUTH_WAIT_S = 2.0
-
-
-def angle_error_deg(a: float, b: float) -> float:
-    """Absolute circular difference of two angles, in [0, 180]."""
-    return abs((a - b + 180.0) % 360.0 - 180.0)
 
 
 def write_atomically(path: Path, data: bytes) -> None:
@@ -209,7 +205,7 @@ class Controller(Module[ControllerConfig]):
             record.true_angle_deg = truth.true_angle_deg
             record.true_position_mm = truth.true_offset_mm
             record.on_object = truth.on_object
-            record.angle_error_deg = angle_error_deg(decision.angle_deg, truth.true_angle_deg)
+            record.angle_error_deg = float(circular_error_deg(decision.angle_deg, truth.true_angle_deg))
             record.position_error_mm = abs(decision.position_mm - truth.true_offset_mm)
         self.records.append(record)
         reason = self._end_reason(record)
@@ -266,9 +262,8 @@ class Controller(Module[ControllerConfig]):
         self.moves.publish(
             MoveCommand(
                 command_id=self.next_command,
-                dx_mm=distance * math.cos(theta),
-                dy_mm=distance * math.sin(theta),
-                absolute=True,
+                to_x_mm=distance * math.cos(theta),
+                to_y_mm=distance * math.sin(theta),
                 purpose="tap",
             )
         )

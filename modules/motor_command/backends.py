@@ -9,7 +9,7 @@ from typing import Any
 from pydantic import Field
 
 from modules.backends import BackendParams, MoveDone, RobotBackend
-from modules.messages import RobotReply, RobotRequest
+from modules.messages import MoveCommand, RobotReply, RobotRequest
 from tactile_mw.errors import ModuleError, RpcError
 
 
@@ -46,25 +46,34 @@ class SimRobot(RobotBackend):
     def busy(self) -> bool:
         return self._worker is not None and self._worker.is_alive()
 
-    def start_move(self, x_mm: float, y_mm: float, tap: bool, command_id: int, done: MoveDone) -> None:
+    def start_move(self, command: MoveCommand, x_mm: float, y_mm: float, done: MoveDone) -> None:
         if self.busy:
             raise ModuleError("the robot is already moving; wait for the current motion to finish")
         self._abort.clear()
         self._worker = threading.Thread(
-            target=self._move, args=(x_mm, y_mm, tap, command_id, done), name="sim-robot", daemon=True
+            target=self._move, args=(command, x_mm, y_mm, done), name="sim-robot", daemon=True
         )
         self._worker.start()
 
-    def _move(self, x_mm: float, y_mm: float, tap: bool, command_id: int, done: MoveDone) -> None:
+    def _move(self, command: MoveCommand, x_mm: float, y_mm: float, done: MoveDone) -> None:
         travel = ((x_mm - self._x) ** 2 + (y_mm - self._y) ** 2) ** 0.5
         duration = (travel / self.params.speed_mm_s if self.params.speed_mm_s else 0.0) + (
-            self.params.tap_duration_s if tap else 0.0
+            self.params.tap_duration_s if command.tap else 0.0
         )
         if duration > 0 and self._abort.wait(duration):
             done(self._x, self._y, False, "aborted")
             return
         try:
-            reply = self._client.call(RobotRequest(x_mm=x_mm, y_mm=y_mm, tap=tap, command_id=command_id))
+            # The polar form, so the world moves with the same arithmetic as the in-process simulation.
+            request = RobotRequest(
+                distance_mm=command.distance_mm,
+                direction_deg=command.direction_deg,
+                to_x_mm=command.to_x_mm,
+                to_y_mm=command.to_y_mm,
+                tap=command.tap,
+                command_id=command.command_id,
+            )
+            reply = self._client.call(request)
         except RpcError as exc:
             done(self._x, self._y, False, f"the simulated world did not execute the move: {exc}")
             return

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from typing import Any
@@ -90,7 +91,7 @@ class MotorCommand(Module[MotorCommandConfig]):
         # A motion aborted a moment ago may still be winding down; its done() calls _next again.
         while self.in_flight is None and self.queue and not self.robot.busy:
             cmd = self.queue.popleft()
-            x, y = (cmd.dx_mm, cmd.dy_mm) if cmd.absolute else (self.x + cmd.dx_mm, self.y + cmd.dy_mm)
+            x, y = self._target(cmd)
             if not self.config.workspace.contains(x, y):
                 self.counts["refused"] += 1
                 self._publish(
@@ -102,7 +103,13 @@ class MotorCommand(Module[MotorCommandConfig]):
                 continue
             self.in_flight = cmd
             self._publish(cmd.command_id, "moving")
-            self.robot.start_move(x, y, cmd.tap, cmd.command_id, self._done_from_backend(cmd))
+            self.robot.start_move(cmd, x, y, self._done_from_backend(cmd))
+
+    def _target(self, cmd: MoveCommand) -> tuple[float, float]:
+        if cmd.to_x_mm is not None and cmd.to_y_mm is not None:
+            return cmd.to_x_mm, cmd.to_y_mm
+        theta = math.radians(cmd.direction_deg)
+        return self.x + cmd.distance_mm * math.cos(theta), self.y + cmd.distance_mm * math.sin(theta)
 
     def _done_from_backend(self, cmd: MoveCommand) -> Any:
         def done(x: float, y: float, tapped: bool, problem: str) -> None:

@@ -1,0 +1,163 @@
+"""The simulated world (like a Gazebo for this robot): the object, the fingertip pose, and its taps.
+
+The object is geometry (a line, a circle or any polygon, from config); at every pose the true edge angle and
+offset follow from the shape (:mod:`perception.world`, the same code the in-process simulation runs).
+A tap comes from the nearest class of a dataset (thesis section 4.1.3, "objects built from real tactile
+data") or from the synthetic sensor model at the exact pose. The fingertip's offset is kept inside the
+dataset's range, as in the thesis. Random draws come from one Generator seeded by ``seed``, one tap at a
+time in the order the robot asks, so a run is reproducible and equals the in-process simulation.
+
+Ports: the robot RPC (``/sim_world/robot``, used by motor command's ``sim`` backend), the skin
+(``/sim_world/skin``, read by tactile sensor's ``sim`` backend), the ground truth per tap (``state``) and
+the simulated clock (``clock``; 2 s per tap).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from perception.defaults import default_dataset_paths
+from perception.sensor import FingertipSensor, SensorParams
+from perception.world import Circle, DatasetTapSource, Line, Polygon, SensorTapSource, Shape, TapSource, World
+from pydantic import BaseModel, ConfigDict, Field
+
+from modules.messages import Clock, RobotReply, RobotRequest, SkinTap, WorldState
+from perception.dataset import TactileDataset, load_dataset
+from tactile_mw.errors import ModuleError
+from tactile_mw.module import Module, ModuleConfig, Output, rpc_command
+from tactile_mw.ports import COMMAND
+
+
+class _Object(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class LineObject(_Object):
+    kind: Literal["line"] = "line"
+    angle_deg: float = Field(default=45.0, description="outward normal of the edge")
+    through_mm: tuple[float, float] = (0.0, 0.0)
+
+    def shape(self) -> Shape:
+        return Line(self.angle_deg, self.through_mm)
+
+
+class CircleObject(_Object):
+    kind: Literal["circle"] = "circle"
+    radius_mm: float = Field(default=20.0, gt=0)
+    centre_mm: tuple[float, float] = (0.0, 0.0)
+
+    def shape(self) -> Shape:
+        return Circle(self.radius_mm, self.centre_mm)
+
+
+class PolygonObject(_Object):
+    kind: Literal["polygon"] = "polygon"
+    vertices_mm: list[tuple[float, float]] = Field(min_length=3)
+
+    def shape(self) -> Shape:
+        return Polygon(tuple(self.vertices_mm))
+
+
+ObjectConfig = Annotated[LineObject | CircleObject | PolygonObject, Field(discriminator="kind")]
+
+
+class SimWorldConfig(ModuleConfig):
+    object: ObjectConfig = Field(default_factory=CircleObject)
+    test: Path | None = Field(default=None, description="dataset the taps come from; default: synthetic test set")
+    source: Literal["dataset", "sensor"] = Field(default="dataset", description="nearest class, or sensor model")
+    seed: int = Field(default=0, description="seed of the world's random draws")
+    start_x_mm: float = 0.0
+    start_y_mm: float = 0.0
+
+
+class SimWorld(Module[SimWorldConfig]):
+    """Holds the object and the fingertip; answers the robot, publishes taps and ground truth."""
+
+    config_model = SimWorldConfig
+    default_name = "sim_world"
+
+    skin = Output(SkinTap, "skin", qos=COMMAND)
+    state = Output(WorldState, "state", qos=COMMAND)
+    clock = Output(Clock, "clock")
+
+    def on_start(self) -> None:
+        dataset = load_dataset(self.config.test or default_dataset_paths()[1])
+        self.dataset = dataset
+        self.world = World.for_dataset(self.config.object.shape(), dataset)
+        self.rng = np.random.default_rng(self.config.seed)
+        self.source = self._source(dataset)
+        self.pose = np.array([self.config.start_x_mm, self.config.start_y_mm], dtype=np.float64)
+        self.taps_done = 0
+        self.sim_time_s = 0.0
+        self.tap_duration_s = dataset.n_samples / dataset.sample_rate_hz
+        if self.node is None:
+            raise ModuleError("sim_world started without a node")
+        self.node.rpc_server("/sim_world/robot", RobotRequest, RobotReply, self.on_robot, self.call_soon)
+
+    def _source(self, dataset: TactileDataset) -> TapSource:
+        if self.config.source == "dataset":
+            return DatasetTapSource(dataset)
+        sensor = FingertipSensor(SensorParams(), rng=np.random.default_rng(self.config.seed))
+        return SensorTapSource(sensor)
+
+    def on_robot(self, request: RobotRequest) -> RobotReply:
+        """Execute a motion exactly as :func:`perception.exploration.perceive_in_world` does."""
+        if request.to_x_mm is not None and request.to_y_mm is not None:
+            self.pose = np.array([request.to_x_mm, request.to_y_mm], dtype=np.float64)
+        elif request.distance_mm != 0.0:
+            self.pose = self.world.move(self.pose, request.distance_mm, request.direction_deg)[0]
+        x, y = float(self.pose[0]), float(self.pose[1])
+        if request.tap:
+            self._tap(request.command_id)
+        return RobotReply(x_mm=x, y_mm=y, tapped=request.tap)
+
+    def _tap(self, command_id: int) -> None:
+        angle, offset = self.world.true_edge(self.pose)
+        taxels = self.source.tap(angle, offset, self.rng)
+        self.taps_done += 1
+        self.sim_time_s += self.tap_duration_s
+        # Pinned at the air-side limit of the dataset's range means the fingertip has left the object.
+        on_object = bool(offset < self.world.offset_limits_mm[1])
+        x, y = float(self.pose[0]), float(self.pose[1])
+        # Truth first: a controller matching it to the decision this tap causes never waits for it.
+        self.state.publish(
+            WorldState(
+                command_id=command_id,
+                x_mm=x,
+                y_mm=y,
+                true_angle_deg=angle,
+                true_offset_mm=offset,
+                on_object=on_object,
+                taps=self.taps_done,
+                sim_time_s=self.sim_time_s,
+            )
+        )
+        self.clock.publish(Clock(sim_time_s=self.sim_time_s))
+        self.skin.publish(
+            SkinTap(
+                taxels=np.ascontiguousarray(taxels), command_id=command_id, sample_rate_hz=self.dataset.sample_rate_hz
+            )
+        )
+
+    @rpc_command("outline", "the object's boundary as [[x, y], ...] (mm)")
+    def outline(self) -> list[list[float]]:
+        return [[float(x), float(y)] for x, y in self.world.shape.outline()]
+
+    @rpc_command("set_edge", "set_edge ANGLE_DEG: make the object a straight edge through the origin")
+    def set_edge(self, angle_deg: str) -> float:
+        try:
+            angle = float(angle_deg)
+        except ValueError:
+            raise ModuleError(f"set_edge needs an angle in degrees, got {angle_deg!r}") from None
+        self.world = World(Line(angle), self.world.edge_offset_mm, self.world.offset_limits_mm)
+        return angle
+
+    @rpc_command("pose", "the fingertip's pose and the true edge there")
+    def where(self) -> dict[str, float]:
+        angle, offset = self.world.true_edge(self.pose)
+        return {"x_mm": float(self.pose[0]), "y_mm": float(self.pose[1]), "angle_deg": angle, "offset_mm": offset}
+
+    def status(self) -> dict[str, Any]:
+        return {"taps": self.taps_done, "sim_time_s": self.sim_time_s, "object": self.config.object.kind}
