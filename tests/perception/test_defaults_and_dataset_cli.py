@@ -1,0 +1,67 @@
+"""The cached default datasets and the ``tmw dataset`` commands."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from perception.cli import dataset_app
+from perception.dataset import load_dataset
+from perception.defaults import default_dataset_paths, load_default_datasets
+from perception.sensor import SensorParams
+
+TINY = replace(SensorParams(), angle_step_deg=90.0, n_positions=3, taps_per_position=2)
+TINY_OPTIONS = ["--angle-step", "90", "--positions", "3", "--taps-per-position", "2"]
+
+
+def test_default_pair_is_generated_once_and_cached(tmp_path: Path) -> None:
+    train_path, test_path = default_dataset_paths(params=TINY, seed=3, cache_dir=tmp_path)
+    assert train_path.parent.parent == tmp_path
+    stamp = train_path.stat().st_mtime_ns
+    again = default_dataset_paths(params=TINY, seed=3, cache_dir=tmp_path)
+    assert again == (train_path, test_path)
+    assert train_path.stat().st_mtime_ns == stamp
+    other, _ = default_dataset_paths(params=TINY, seed=4, cache_dir=tmp_path)
+    assert other.parent != train_path.parent
+
+
+def test_damaged_cache_is_regenerated(tmp_path: Path) -> None:
+    train_path, _ = default_dataset_paths(params=TINY, seed=3, cache_dir=tmp_path)
+    train_path.write_bytes(b"broken")
+    train, test = load_default_datasets(params=TINY, seed=3, cache_dir=tmp_path)
+    assert train.taps.shape == (4, 6, 12, 100)
+    assert test.meta["session"] == "test"
+
+
+def test_synth_info_plot(tmp_path: Path) -> None:
+    runner = CliRunner()
+    result = runner.invoke(dataset_app, ["synth", "--out", str(tmp_path), "--seed", "2", *TINY_OPTIONS])
+    assert result.exit_code == 0, result.output
+    train = load_dataset(tmp_path / "train.npz")
+    assert train.taps.shape == (4, 6, 12, 100)
+    assert train.meta["seed"] == 2
+
+    result = runner.invoke(dataset_app, ["info", str(tmp_path / "test.npz")])
+    assert result.exit_code == 0
+    assert "classes    12 = 4 angles x 3 positions of 2 taps" in result.output
+
+    result = runner.invoke(dataset_app, ["plot", str(tmp_path / "train.npz"), "--out", str(tmp_path / "png")])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "png" / "train.png").stat().st_size > 10_000
+    result = runner.invoke(
+        dataset_app, ["plot", str(tmp_path / "train.npz"), "--out", str(tmp_path / "all"), "--all-angles"]
+    )
+    assert result.exit_code == 0, result.output
+    assert [p.name for p in (tmp_path / "all").iterdir()] == ["train-1.png"]
+
+
+def test_user_errors_are_one_line_and_exit_1(tmp_path: Path) -> None:
+    runner = CliRunner()
+    result = runner.invoke(dataset_app, ["info", str(tmp_path / "missing.npz")])
+    assert result.exit_code == 1
+    assert "no such dataset file" in result.output
+    result = runner.invoke(dataset_app, ["synth", "--out", str(tmp_path), "--angle-step", "7"])
+    assert result.exit_code == 1
+    assert "angle_step_deg: must divide 360" in result.output
