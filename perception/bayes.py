@@ -74,6 +74,25 @@ def bayes_update(log_belief: FloatArray, log_likelihood: FloatArray) -> tuple[Fl
     return log_posterior, posterior
 
 
+def normalise(log_belief: FloatArray) -> FloatArray:
+    """Renormalise a batch of log beliefs (batch, A, P) so each sums to one (after a shift or a mix)."""
+    batch = log_belief.shape[0]
+    flat = log_belief.reshape(batch, -1)
+    peak = flat.max(axis=1, keepdims=True)
+    if not np.all(np.isfinite(peak)):
+        raise DataError("log belief: no class has a finite log probability")
+    total = peak + np.log(np.exp(flat - peak).sum(axis=1, keepdims=True))
+    return np.asarray((flat - total).reshape(log_belief.shape), dtype=np.float64)
+
+
+def whole_shift(shift_classes: npt.ArrayLike) -> FloatArray:
+    """Snap shifts within 1e-9 of a whole number of classes to it: moves between class centres computed
+    in millimetres (9.4 - 3.4) must shift by exactly 6 classes, not 5.999999999."""
+    shift = np.asarray(shift_classes, dtype=np.float64)
+    nearest = np.round(shift)
+    return np.asarray(np.where(np.abs(shift - nearest) < 1e-9, nearest, shift), dtype=np.float64)
+
+
 # --- eqs. 3.8-3.9: the marginals ---------------------------------------------------------------------------
 def marginals(posterior: FloatArray) -> tuple[FloatArray, FloatArray]:
     """(angle marginal (batch, n_angles), position marginal (batch, n_positions)) of a batch posterior."""
@@ -92,7 +111,7 @@ def check_threshold(threshold: float) -> float:
 def decide(
     angle_marginal: FloatArray,
     position_marginal: FloatArray,
-    threshold: float,
+    threshold: float | FloatArray,
     on: DecisionVariable = "angle",
 ) -> tuple[npt.NDArray[np.bool_], IntArray, IntArray, FloatArray]:
     """Eq. 3.10 for a batch: (crossed, MAP angle index, MAP position index, belief compared).
@@ -238,12 +257,7 @@ class Perceiver:
         log_belief = np.asarray(log_belief, dtype=np.float64)
         if log_belief.shape != self.model.class_shape:
             raise DataError(f"log belief: shape must be {self.model.class_shape}, got {log_belief.shape}")
-        flat = log_belief.ravel()
-        peak = flat.max()
-        if not np.isfinite(peak):
-            raise DataError("log belief: no class has a finite log probability")
-        total = peak + np.log(np.exp(flat - peak).sum())
-        self._log_belief = (log_belief - total)[None]
+        self._log_belief = normalise(log_belief[None])
         self._posterior = np.exp(self._log_belief)
 
     def update(self, tap: npt.ArrayLike) -> None:
@@ -265,7 +279,8 @@ class Perceiver:
         width = self.model.position_width_mm
         if width <= 0.0 or displacement_mm == 0.0:
             return
-        self.set_log_belief(shift_positions(self._log_belief, displacement_mm / width)[0])
+        shift = whole_shift(displacement_mm / width)
+        self.set_log_belief(shift_positions(self._log_belief, shift[None])[0])
 
     def shift_angle(self, steps: int) -> None:
         """Move the belief ``steps`` angle classes around the circle (a forward model's prediction)."""

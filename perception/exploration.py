@@ -1,0 +1,257 @@
+"""Stepwise perception and exploration: one trial, one tap at a time (thesis Fig. 3.11/3.13, Algorithms 1-2).
+
+These loops are the reference behaviour the live modules reproduce over the network and the vectorised
+Monte Carlo engine (:mod:`perception.montecarlo`) must agree with. Every random draw comes from the
+Generator passed in, in this order within each tap: the tap source's draws (one ``rng.random()`` for a
+dataset source), nothing else. Start poses and start classes are arguments, drawn by the caller.
+
+What a **reaction time** counts: the taps of one perception, from the first after a reset to the one whose
+belief crosses the threshold, repositioning moves not counted. A perception that reaches ``max_taps``
+without crossing decides there by MAP (the thesis gives no cap; theta = 1 could otherwise never end); its
+reaction time is ``max_taps`` and it is flagged ``capped``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from perception.bayes import Decision, DecisionVariable, Perceiver, check_threshold
+from perception.dataset import TactileDataset
+from perception.model import MeasurementModel
+from perception.policies import Mode, circular_error_deg, reposition
+from perception.world import DatasetTapSource, TapSource, World
+from tactile_mw.errors import ConfigError, DataError
+
+FloatArray = npt.NDArray[np.float64]
+DEFAULT_MAX_TAPS = 50
+
+
+@dataclass(frozen=True)
+class PerceptionSettings:
+    """How one perception runs: threshold, passive or active, fixation target, tap cap, decision variable."""
+
+    threshold: float
+    mode: Mode = "active"
+    target_position_mm: float = 9.4
+    max_taps: int = DEFAULT_MAX_TAPS
+    decide_on: DecisionVariable = "angle"
+
+    def __post_init__(self) -> None:
+        check_threshold(self.threshold)
+        if self.mode not in ("passive", "active"):
+            raise ConfigError(f"mode: must be 'passive' or 'active', got {self.mode!r}")
+        if isinstance(self.max_taps, bool) or not isinstance(self.max_taps, int) or self.max_taps < 1:
+            raise ConfigError(f"max_taps: must be a positive integer, got {self.max_taps!r}")
+        if self.decide_on not in ("angle", "position"):
+            raise ConfigError(f"decide_on: must be 'angle' or 'position', got {self.decide_on!r}")
+
+
+def fixation_target_mm(model: MeasurementModel, edge_offset_mm: float) -> float:
+    """The fixation point: the position class whose centre is nearest the edge-under-the-centre offset
+    (9.4 mm, the thesis's 9 mm class, for the default data)."""
+    centres = model.position_centres_mm
+    return float(centres[int(np.argmin(np.abs(centres - edge_offset_mm)))])
+
+
+def check_same_classes(model: MeasurementModel, test: TactileDataset) -> None:
+    """Offline discrimination scores decisions against the test set's classes: the grids must match."""
+    if test.angles_deg.shape != model.angles_deg.shape or not np.allclose(test.angles_deg, model.angles_deg):
+        raise DataError("angles_deg: the test set's angle classes differ from the training set's")
+    centres = test.position_centres_mm
+    if centres.shape != model.position_centres_mm.shape or not np.allclose(
+        centres, model.position_centres_mm
+    ):
+        raise DataError("offsets_mm: the test set's position classes differ from the training set's")
+
+
+# --- perception over the classes of a test set (thesis chapter 3, Algorithm 1) ------------------------------
+@dataclass(frozen=True)
+class DatasetTrial:
+    """One trial of offline discrimination: the decision, where the fingertip truly was, and its path."""
+
+    decision: Decision
+    capped: bool
+    true_angle_index: int
+    true_position_index: int
+    """True position class when the decision was made (active trials move)."""
+    positions: tuple[int, ...]
+    """True position class at each tap."""
+    angle_error_deg: float
+    position_error_mm: float
+
+
+def discrimination_trial(
+    perceiver: Perceiver,
+    test: TactileDataset,
+    start_angle_index: int,
+    start_position_index: int,
+    *,
+    rng: np.random.Generator,
+    settings: PerceptionSettings,
+) -> DatasetTrial:
+    """One Monte Carlo trial of section 3.5 (or Algorithm 1 with ``decide_on='position'``).
+
+    The fingertip starts at a test class; each tap is one of that class's taps (one ``rng.random()``);
+    active repositioning moves it across position classes without changing the angle, clamped to the range.
+    """
+    model = perceiver.model
+    source = DatasetTapSource(test)
+    tpp = test.taps_per_position
+    width = model.position_width_mm
+    angle_index, position = start_angle_index, start_position_index
+    positions = []
+    perceiver.reset()
+    while True:
+        positions.append(position)
+        choice = int(source.choose(rng.random()))
+        perceiver.update(test.taps[angle_index, position * tpp + choice])
+        decision = perceiver.decision(settings.threshold)
+        capped = not decision.crossed and perceiver.taps >= settings.max_taps
+        if decision.crossed or capped:
+            break
+        move = reposition(settings.mode, decision.position_mm, settings.target_position_mm)
+        if move != 0.0:
+            position = int(np.clip(position + round(move / width), 0, test.n_positions - 1))
+            perceiver.shift_position(move)
+    true_angle = float(test.angles_deg[angle_index])
+    return DatasetTrial(
+        decision=decision,
+        capped=capped,
+        true_angle_index=angle_index,
+        true_position_index=position,
+        positions=tuple(positions),
+        angle_error_deg=float(circular_error_deg(decision.angle_deg, true_angle)),
+        position_error_mm=abs(decision.position_mm - float(test.position_centres_mm[position])),
+    )
+
+
+# --- perception in a geometric world (thesis chapter 4) -----------------------------------------------------
+@dataclass(frozen=True)
+class TapEvent:
+    """One tap of a perception in the world."""
+
+    pose: tuple[float, float]
+    true_angle_deg: float
+    true_offset_mm: float
+    decision: Decision
+    move_mm: float
+    """Repositioning along the perceived edge normal after this tap (0 when it decided)."""
+
+
+@dataclass(frozen=True)
+class WorldPerception:
+    """A finished perception in the world: the decision and the taps that led to it."""
+
+    decision: Decision
+    capped: bool
+    taps: tuple[TapEvent, ...]
+
+    @property
+    def pose(self) -> FloatArray:
+        return np.asarray(self.taps[-1].pose)
+
+    @property
+    def true_angle_deg(self) -> float:
+        return self.taps[-1].true_angle_deg
+
+    @property
+    def true_offset_mm(self) -> float:
+        return self.taps[-1].true_offset_mm
+
+
+def perceive_in_world(
+    perceiver: Perceiver,
+    world: World,
+    source: TapSource,
+    pose: npt.ArrayLike,
+    *,
+    rng: np.random.Generator,
+    settings: PerceptionSettings,
+    prior: npt.ArrayLike | None = None,
+) -> WorldPerception:
+    """Tap, update, decide, and (active) reposition along the perceived edge normal until a decision."""
+    current = np.asarray(pose, dtype=np.float64)
+    perceiver.reset(prior)
+    events = []
+    while True:
+        angle, offset = world.true_edge(current)
+        perceiver.update(source.tap(angle, offset, rng))
+        decision = perceiver.decision(settings.threshold)
+        capped = not decision.crossed and perceiver.taps >= settings.max_taps
+        done = decision.crossed or capped
+        move = 0.0 if done else reposition(settings.mode, decision.position_mm, settings.target_position_mm)
+        events.append(TapEvent((float(current[0]), float(current[1])), angle, offset, decision, move))
+        if done:
+            return WorldPerception(decision, capped, tuple(events))
+        if move != 0.0:
+            current = world.move(current, move, decision.angle_deg)[0]
+            perceiver.shift_position(move)
+
+
+@dataclass(frozen=True)
+class ContourStep:
+    """One exploration step of Algorithm 2 and how good its decision was."""
+
+    perception: WorldPerception
+    angle_error_deg: float
+    position_error_mm: float
+    """Between the decided position class and the class of the true offset."""
+    offset_error_mm: float
+    """Between the decided class centre and the true offset itself."""
+
+
+def score(model: MeasurementModel, perception: WorldPerception) -> ContourStep:
+    decision = perception.decision
+    centres = model.position_centres_mm
+    true_class = int(np.argmin(np.abs(centres - perception.true_offset_mm)))
+    return ContourStep(
+        perception=perception,
+        angle_error_deg=float(circular_error_deg(decision.angle_deg, perception.true_angle_deg)),
+        position_error_mm=abs(decision.position_mm - float(centres[true_class])),
+        offset_error_mm=abs(decision.position_mm - perception.true_offset_mm),
+    )
+
+
+class ContourFollower:
+    """The exploration controller of Algorithm 2: perceive, decide, move along the edge.
+
+    Each :meth:`step` perceives from a flat prior (chapter 4), then moves ``step_mm`` in the direction of
+    the perceived angle + 90 degrees.
+    """
+
+    def __init__(
+        self,
+        model: MeasurementModel,
+        world: World,
+        source: TapSource,
+        settings: PerceptionSettings,
+        step_mm: float,
+    ) -> None:
+        if not step_mm > 0.0:
+            raise ConfigError(f"step_mm: must be positive, got {step_mm}")
+        self.model = model
+        self.world = world
+        self.source = source
+        self.settings = settings
+        self.step_mm = float(step_mm)
+        self.perceiver = Perceiver(model, decide_on=settings.decide_on)
+
+    def step(self, pose: npt.ArrayLike, rng: np.random.Generator) -> tuple[ContourStep, FloatArray]:
+        """One exploration step from ``pose``: returns its outcome and the next step's start pose."""
+        perception = perceive_in_world(
+            self.perceiver, self.world, self.source, pose, rng=rng, settings=self.settings
+        )
+        next_pose = self.world.move(perception.pose, self.step_mm, perception.decision.angle_deg + 90.0)[0]
+        return score(self.model, perception), next_pose
+
+    def run(self, start_pose: npt.ArrayLike, n_steps: int, rng: np.random.Generator) -> list[ContourStep]:
+        """``n_steps`` exploration steps from ``start_pose``."""
+        pose = np.asarray(start_pose, dtype=np.float64)
+        steps = []
+        for _ in range(n_steps):
+            outcome, pose = self.step(pose, rng)
+            steps.append(outcome)
+        return steps

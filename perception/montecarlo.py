@@ -1,0 +1,344 @@
+"""The vectorised Monte Carlo engines: many trials at once, the same decisions as the stepwise loops.
+
+Two ideas make 10,000 trials per threshold cheap:
+
+* **A fixed likelihood table.** Every test tap's log likelihood against every class is computed once
+  (:meth:`perception.model.MeasurementModel.log_likelihood_table`); a trial's tap is a row lookup.
+* **One trajectory serves every threshold.** In offline discrimination, nothing a trial does before it
+  stops depends on the threshold: passive trials stay put, active ones move after every tap that did not
+  cross. So each trial is run once, until its belief exceeds the *highest* threshold studied (or the tap
+  cap), recording the belief and MAP estimates after every tap; the decision at any lower threshold is read
+  off at its first crossing. With common random numbers (the same start classes and tap draws for every
+  threshold and both modes) this is exactly what separate runs per threshold would give.
+
+Contour following is different: where a step decides changes where the next begins, so runs for different
+thresholds are simulated side by side in one batch instead.
+
+Both engines call the batch functions of :mod:`perception.bayes` that the stepwise :class:`Perceiver` calls,
+on the same inputs, so their decisions agree with :mod:`perception.exploration` trial by trial (tested).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from perception import bayes
+from perception.dataset import TactileDataset
+from perception.model import MeasurementModel
+from perception.policies import Mode, circular_error_deg
+from perception.world import DatasetTapSource, World, _points
+from tactile_mw.errors import ConfigError
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+#: Trials advanced together: large enough to amortise numpy's per-call cost, small enough for the cache.
+CHUNK = 512
+
+
+def initial_log_belief(model: MeasurementModel) -> FloatArray:
+    """The flat prior exactly as :meth:`Perceiver.reset` builds it, shape (1, A, P)."""
+    return bayes.normalise(bayes.uniform_log_belief(*model.class_shape)[None])
+
+
+# --- offline discrimination (chapter 3) and edge detection (Algorithm 1) -----------------------------------
+@dataclass(frozen=True)
+class Trajectories:
+    """Per trial and tap: the compared belief, the MAP classes and the true position class.
+
+    Entries after a trial's last tap are -1 (indices) or NaN (belief).
+    """
+
+    belief: FloatArray
+    angle_index: IntArray
+    position_index: IntArray
+    true_position: IntArray
+    true_angle: IntArray
+    last_tap: IntArray
+
+
+@dataclass(frozen=True)
+class Decisions:
+    """The decision each trial makes at one threshold."""
+
+    threshold: float
+    taps: IntArray
+    angle_index: IntArray
+    position_index: IntArray
+    true_angle: IntArray
+    true_position: IntArray
+    capped: BoolArray
+    angle_error_deg: FloatArray
+    position_error_mm: FloatArray
+
+
+def simulate_trajectories(
+    model: MeasurementModel,
+    table: FloatArray,
+    test: TactileDataset,
+    start_angle: IntArray,
+    start_position: IntArray,
+    *,
+    uniforms: FloatArray,
+    mode: Mode,
+    target_position_mm: float,
+    decide_on: bayes.DecisionVariable = "angle",
+    stop_threshold: float = 0.99,
+    progress: Callable[[int], None] | None = None,
+) -> Trajectories:
+    """Run trials (start classes, one uniform per tap in ``uniforms`` (n_trials, max_taps)) until each
+    one's belief exceeds ``stop_threshold`` or reaches ``max_taps = uniforms.shape[1]``."""
+    if mode not in ("passive", "active"):
+        raise ConfigError(f"mode: must be 'passive' or 'active', got {mode!r}")
+    n_trials, max_taps = uniforms.shape
+    n_angles, n_positions = model.class_shape
+    tpp = test.taps_per_position
+    centres = model.position_centres_mm
+    width = model.position_width_mm
+    source = DatasetTapSource(test)
+    belief = np.full((n_trials, max_taps), np.nan)
+    angle_map = np.full((n_trials, max_taps), -1, dtype=np.int64)
+    position_map = np.full((n_trials, max_taps), -1, dtype=np.int64)
+    true_position = np.full((n_trials, max_taps), -1, dtype=np.int64)
+    last_tap = np.full(n_trials, max_taps - 1, dtype=np.int64)
+    flat = initial_log_belief(model)
+    for start in range(0, n_trials, CHUNK):
+        rows = np.arange(start, min(start + CHUNK, n_trials))
+        angle = start_angle[rows]
+        position = start_position[rows].copy()
+        log_belief = np.repeat(flat, rows.size, axis=0)
+        live = np.arange(rows.size)
+        for tap in range(max_taps):
+            trial = rows[live]
+            choice = source.choose(uniforms[trial, tap])
+            log_lik = table[angle[live], position[live] * tpp + choice].reshape(-1, n_angles, n_positions)
+            updated, posterior = bayes.bayes_update(log_belief[live], log_lik)
+            angle_marginal, position_marginal = bayes.marginals(posterior)
+            _, a_map, p_map, confidence = bayes.decide(angle_marginal, position_marginal, 1.0, decide_on)
+            belief[trial, tap] = confidence
+            angle_map[trial, tap] = a_map
+            position_map[trial, tap] = p_map
+            true_position[trial, tap] = position[live]
+            stop = confidence > stop_threshold
+            last_tap[trial[stop]] = tap
+            keep = ~stop
+            live, updated, p_map = live[keep], updated[keep], p_map[keep]
+            if mode == "active" and tap < max_taps - 1:
+                move = target_position_mm - centres[p_map]
+                moving = move != 0.0
+                if moving.any():
+                    shift = bayes.whole_shift(move[moving] / width)
+                    updated[moving] = bayes.normalise(bayes.shift_positions(updated[moving], shift))
+                    step = np.rint(move[moving] / width).astype(np.int64)
+                    moved = live[moving]
+                    position[moved] = np.clip(position[moved] + step, 0, n_positions - 1)
+            log_belief[live] = updated
+            if live.size == 0:
+                break
+        if progress is not None:
+            progress(rows.size)
+    return Trajectories(belief, angle_map, position_map, true_position, start_angle.copy(), last_tap)
+
+
+def decisions_at(
+    trajectories: Trajectories, threshold: float, model: MeasurementModel, test: TactileDataset
+) -> Decisions:
+    """Each trial's decision at ``threshold``: its first tap whose belief exceeds it, else its last tap."""
+    threshold = bayes.check_threshold(threshold)
+    crossed = trajectories.belief > threshold  # NaN compares False
+    any_crossed = crossed.any(axis=1)
+    tap = np.where(any_crossed, crossed.argmax(axis=1), trajectories.last_tap)
+    rows = np.arange(tap.size)
+    angle_index = trajectories.angle_index[rows, tap]
+    position_index = trajectories.position_index[rows, tap]
+    true_position = trajectories.true_position[rows, tap]
+    angle_error = circular_error_deg(model.angles_deg[angle_index], test.angles_deg[trajectories.true_angle])
+    position_error = np.abs(
+        model.position_centres_mm[position_index] - test.position_centres_mm[true_position]
+    )
+    return Decisions(
+        threshold=threshold,
+        taps=tap + 1,
+        angle_index=angle_index,
+        position_index=position_index,
+        true_angle=trajectories.true_angle,
+        true_position=true_position,
+        capped=np.asarray(~any_crossed),
+        angle_error_deg=np.asarray(angle_error, dtype=np.float64),
+        position_error_mm=position_error,
+    )
+
+
+# --- contour following (chapter 4) -------------------------------------------------------------------------
+class LineBundle:
+    """Many line worlds at once, one line angle per run, with the arithmetic of :class:`World` over a
+    :class:`perception.world.Line` through the origin."""
+
+    def __init__(
+        self, angles_deg: FloatArray, edge_offset_mm: float, offset_limits_mm: tuple[float, float]
+    ) -> None:
+        self.angles_deg = np.asarray(angles_deg, dtype=np.float64)
+        self.edge_offset_mm = edge_offset_mm
+        self.offset_limits_mm = offset_limits_mm
+        theta = np.deg2rad(self.angles_deg)
+        self.normals = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+
+    def true_edges(self, poses: FloatArray, runs: IntArray) -> tuple[FloatArray, FloatArray]:
+        normal = self.normals[runs]
+        distance = poses[:, 0] * normal[:, 0] + poses[:, 1] * normal[:, 1]
+        return self.angles_deg[runs] % 360.0, self.edge_offset_mm + distance
+
+    def move(
+        self, poses: FloatArray, runs: IntArray, distance_mm: FloatArray, direction_deg: FloatArray
+    ) -> FloatArray:
+        theta = np.deg2rad(direction_deg)
+        moved = poses + np.stack([distance_mm * np.cos(theta), distance_mm * np.sin(theta)], axis=-1)
+        normal = self.normals[runs]
+        distance = moved[:, 0] * normal[:, 0] + moved[:, 1] * normal[:, 1]
+        nearest = moved - distance[:, None] * normal
+        low, high = (limit - self.edge_offset_mm for limit in self.offset_limits_mm)
+        clipped = np.clip(distance, low, high)
+        angle = np.deg2rad(self.angles_deg[runs] % 360.0)
+        normals = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        return np.where((clipped != distance)[:, None], nearest + clipped[:, None] * normals, moved)
+
+
+class SharedWorld:
+    """One world for every run, behind the same interface as :class:`LineBundle`."""
+
+    def __init__(self, world: World) -> None:
+        self.world = world
+
+    def true_edges(self, poses: FloatArray, runs: IntArray) -> tuple[FloatArray, FloatArray]:
+        return self.world.true_edges(poses)
+
+    def move(
+        self, poses: FloatArray, runs: IntArray, distance_mm: FloatArray, direction_deg: FloatArray
+    ) -> FloatArray:
+        return self.world.move(poses, distance_mm, direction_deg)
+
+
+@dataclass(frozen=True)
+class ContourBatch:
+    """Per run and exploration step: the decision, the truth at the deciding tap, the taps taken."""
+
+    angle_index: IntArray
+    position_index: IntArray
+    true_angle_deg: FloatArray
+    true_offset_mm: FloatArray
+    taps: IntArray
+    capped: BoolArray
+    decision_pose: FloatArray
+    """(runs, steps, 2): where each step decided."""
+
+    def angle_error_deg(self, model: MeasurementModel) -> FloatArray:
+        return np.asarray(circular_error_deg(model.angles_deg[self.angle_index], self.true_angle_deg))
+
+    def position_error_mm(self, model: MeasurementModel) -> FloatArray:
+        centres = model.position_centres_mm
+        true_class = np.abs(centres[None, None, :] - self.true_offset_mm[:, :, None]).argmin(axis=2)
+        return np.asarray(np.abs(centres[self.position_index] - centres[true_class]))
+
+    def offset_error_mm(self, model: MeasurementModel) -> FloatArray:
+        return np.asarray(np.abs(model.position_centres_mm[self.position_index] - self.true_offset_mm))
+
+
+def simulate_contours(
+    model: MeasurementModel,
+    table: FloatArray,
+    test: TactileDataset,
+    worlds: LineBundle | SharedWorld,
+    start_poses: FloatArray,
+    *,
+    uniforms: FloatArray,
+    thresholds: FloatArray,
+    active: BoolArray,
+    n_steps: int,
+    step_mm: float,
+    target_position_mm: float,
+    max_taps: int,
+    progress: Callable[[int], None] | None = None,
+) -> ContourBatch:
+    """Run contour-following runs side by side, each with its own threshold and mode.
+
+    Run r's k-th tap (counted over the whole run) uses ``uniforms[r, k]`` to pick a tap of the nearest test
+    class, as :class:`perception.world.DatasetTapSource` does with ``rng.random()``.
+    """
+    n_runs = start_poses.shape[0]
+    if uniforms.shape[0] != n_runs or uniforms.shape[1] < n_steps * max_taps:
+        raise ConfigError(f"uniforms: need shape ({n_runs}, >= {n_steps * max_taps}), got {uniforms.shape}")
+    n_angles, n_positions = model.class_shape
+    tpp = test.taps_per_position
+    centres = model.position_centres_mm
+    width = model.position_width_mm
+    source = DatasetTapSource(test)
+    flat = initial_log_belief(model)
+    shape = (n_runs, n_steps)
+    out_angle = np.zeros(shape, dtype=np.int64)
+    out_position = np.zeros(shape, dtype=np.int64)
+    out_true_angle = np.zeros(shape)
+    out_true_offset = np.zeros(shape)
+    out_taps = np.zeros(shape, dtype=np.int64)
+    out_capped = np.zeros(shape, dtype=bool)
+    out_pose = np.zeros((*shape, 2))
+
+    pose = _points(start_poses).copy()
+    log_belief = np.repeat(flat, n_runs, axis=0)
+    step = np.zeros(n_runs, dtype=np.int64)
+    taps_in_step = np.zeros(n_runs, dtype=np.int64)
+    taps_in_run = np.zeros(n_runs, dtype=np.int64)
+    live = np.arange(n_runs)
+    for _ in range(n_steps * max_taps):
+        if live.size == 0:
+            break
+        true_angle, true_offset = worlds.true_edges(pose[live], live)
+        angle_index, position_index = source.locate(true_angle, true_offset)
+        choice = source.choose(uniforms[live, taps_in_run[live]])
+        log_lik = table[angle_index, position_index * tpp + choice].reshape(-1, n_angles, n_positions)
+        updated, posterior = bayes.bayes_update(log_belief[live], log_lik)
+        angle_marginal, position_marginal = bayes.marginals(posterior)
+        crossed, a_map, p_map, _ = bayes.decide(angle_marginal, position_marginal, thresholds[live])
+        taps_in_step[live] += 1
+        taps_in_run[live] += 1
+        finished = crossed | (taps_in_step[live] >= max_taps)
+
+        # Steps that decided: record, move along the perceived edge, start the next step from a flat prior.
+        done = live[finished]
+        if done.size:
+            k = step[done]
+            out_angle[done, k] = a_map[finished]
+            out_position[done, k] = p_map[finished]
+            out_true_angle[done, k] = true_angle[finished]
+            out_true_offset[done, k] = true_offset[finished]
+            out_taps[done, k] = taps_in_step[done]
+            out_capped[done, k] = ~crossed[finished]
+            out_pose[done, k] = pose[done]
+            direction = model.angles_deg[a_map[finished]] + 90.0
+            pose[done] = worlds.move(pose[done], done, np.full(done.size, step_mm), direction)
+            log_belief[done] = flat
+            taps_in_step[done] = 0
+            step[done] += 1
+        # Steps still perceiving: active ones reposition along the perceived edge normal.
+        going = ~finished
+        runs = live[going]
+        move = np.where(active[runs], target_position_mm - centres[p_map[going]], 0.0)
+        moving = move != 0.0
+        belief = updated[going]
+        if moving.any():
+            moved = runs[moving]
+            shift = bayes.whole_shift(move[moving] / width)
+            belief[moving] = bayes.normalise(bayes.shift_positions(belief[moving], shift))
+            direction = model.angles_deg[a_map[going][moving]]
+            pose[moved] = worlds.move(pose[moved], moved, move[moving], direction)
+        log_belief[runs] = belief
+        finished_runs = live[step[live] >= n_steps]
+        if progress is not None and finished_runs.size:
+            progress(finished_runs.size)
+        live = live[step[live] < n_steps]
+    return ContourBatch(
+        out_angle, out_position, out_true_angle, out_true_offset, out_taps, out_capped, out_pose
+    )

@@ -1,0 +1,75 @@
+"""Shapes, the world's offset band and the tap sources."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from perception.dataset import TactileDataset
+from perception.sensor import FingertipSensor
+from perception.world import Circle, DatasetTapSource, Line, Polygon, SensorTapSource, World
+from tactile_mw.errors import ConfigError
+
+from .conftest import random_dataset
+
+
+def test_line_edge() -> None:
+    angles, distance, nearest = Line(90.0).locate([[3.0, 2.0], [0.0, -1.5]])
+    np.testing.assert_allclose(angles, [90.0, 90.0])
+    np.testing.assert_allclose(distance, [2.0, -1.5], atol=1e-12)
+    np.testing.assert_allclose(nearest, [[3.0, 0.0], [0.0, 0.0]], atol=1e-12)
+
+
+def test_circle_edge() -> None:
+    angles, distance, _ = Circle(10.0, centre=(1.0, 1.0)).locate([[13.0, 1.0], [1.0, -4.0], [1.0, 1.0]])
+    np.testing.assert_allclose(angles, [0.0, 270.0, 0.0])
+    np.testing.assert_allclose(distance, [2.0, -5.0, -10.0])
+    with pytest.raises(ConfigError, match="radius"):
+        Circle(0.0)
+
+
+@pytest.mark.parametrize("order", [1, -1])
+def test_polygon_edge_either_orientation(order: int) -> None:
+    square = Polygon(((0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0))[::order])
+    angles, distance, _ = square.locate([[12.0, 5.0], [5.0, 9.0], [5.0, -1.0], [12.0, 12.0], [5.0, 0.0]])
+    np.testing.assert_allclose(angles, [0.0, 90.0, 270.0, 45.0, 270.0])
+    np.testing.assert_allclose(distance, [2.0, -1.0, 1.0, np.sqrt(8.0), 0.0])
+    with pytest.raises(ConfigError, match="vertices"):
+        Polygon(((0.0, 0.0), (1.0, 1.0)))
+
+
+def test_world_offsets_band_and_moves(small_dataset: TactileDataset) -> None:
+    world = World(Circle(20.0), edge_offset_mm=1.25, offset_limits_mm=(0.0, 2.5))
+    assert world.true_edge([21.0, 0.0]) == pytest.approx((0.0, 2.25))
+    # moving 5 mm outward leaves the band: the fingertip stops at its outer limit
+    moved = world.move([21.0, 0.0], 5.0, 0.0)
+    assert world.true_edge(moved[0])[1] == pytest.approx(2.5)
+    inward = world.move([21.0, 0.0], 10.0, 180.0)
+    assert world.true_edge(inward[0])[1] == pytest.approx(0.0)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        _, offset = world.true_edge(world.start_pose(rng))
+        assert 0.0 <= offset <= 2.5
+    built = World.for_dataset(Line(0.0), small_dataset)
+    assert built.offset_limits_mm == (0.0, 2.5)
+    assert built.edge_offset_mm == small_dataset.edge_offset_mm
+
+
+def test_dataset_source_picks_the_nearest_class() -> None:
+    dataset = random_dataset(n_angles=4, n_positions=3, taps_per_position=2)  # offsets 0, .5, ..., 2.5
+    source = DatasetTapSource(dataset)
+    angle, position = source.locate([350.0, 100.0, 44.0], [0.1, 1.4, 9.0])
+    np.testing.assert_array_equal(angle, [0, 1, 0])
+    np.testing.assert_array_equal(position, [0, 1, 2])
+    np.testing.assert_array_equal(source.choose([0.0, 0.49, 0.5, 0.999]), [0, 0, 1, 1])
+    rng = np.random.default_rng(2)
+    u = np.random.default_rng(2).random()
+    expected = dataset.taps[1, 2 + int(u * 2)]
+    np.testing.assert_array_equal(source.tap(95.0, 1.1, rng), expected)
+
+
+def test_sensor_source_taps_at_the_exact_pose() -> None:
+    sensor = FingertipSensor(rng=np.random.default_rng(0))
+    source = SensorTapSource(sensor)
+    tap = source.tap(33.0, 9.0, np.random.default_rng(5))
+    np.testing.assert_array_equal(tap, sensor.tap(33.0, 9.0, np.random.default_rng(5)))
