@@ -126,7 +126,9 @@ class ZenohPing:
             self.arrived = threading.Event()
             self.sub = self.session.declare_subscriber(RAW_PONG_KEY, self._on_echo)
             wait_for(lambda: matching(self.pub.matching_status), READY_TIMEOUT_S, "zenoh ping publisher")
-            wait_for(lambda: matching(self.stream_pub.matching_status), READY_TIMEOUT_S, "zenoh stream publisher")
+            wait_for(
+                lambda: matching(self.stream_pub.matching_status), READY_TIMEOUT_S, "zenoh stream publisher"
+            )
         except BaseException:
             self.session.close()
             raise
@@ -215,7 +217,9 @@ class TmwPong:
         try:
             self.pub = self.node.publisher(PONG_PORT, BenchTap, RTT_QOS)
             self.sub = self.node.subscriber(PING_PORT, BenchTap, Fifo(depth=64), callback=self._echo)
-            self.stream_sub = self.node.subscriber(STREAM_PORT, BenchTap, STREAM_BUFFERING, callback=self._count)
+            self.stream_sub = self.node.subscriber(
+                STREAM_PORT, BenchTap, STREAM_BUFFERING, callback=self._count
+            )
         except BaseException:
             self.node.close()
             raise

@@ -174,7 +174,9 @@ class Peer:
         if line is None:
             with contextlib.suppress(subprocess.TimeoutExpired):
                 self.proc.wait(timeout=5)
-            raise PeerError(f"{self.name} exited with code {self.proc.returncode}\n{self.stderr_tail()}") from None
+            raise PeerError(
+                f"{self.name} exited with code {self.proc.returncode}\n{self.stderr_tail()}"
+            ) from None
         try:
             answer: dict[str, Any] = json.loads(line)
         except json.JSONDecodeError:
@@ -300,7 +302,9 @@ class Side:
             "rtt_lost": self.lost,
             "rtt_round_medians_us": [round(v, 1) for v in self.rtt_round_medians_us],
             "msgs_per_s_rounds": [round(v) for v in self.rates],
-            "send_msgs_per_s_median": _round(statistics.median(self.send_rates) if self.send_rates else None, 0),
+            "send_msgs_per_s_median": _round(
+                statistics.median(self.send_rates) if self.send_rates else None, 0
+            ),
             "stream_missing": self.stream_missing,
             "receiver_port_stats": self.receiver_stats,
         }

@@ -181,7 +181,8 @@ def _validate_taps(taps: object) -> None:
         raise DataError(f"taps: dtype must be uint8 (0..255 pressure counts), got {taps.dtype}")
     if taps.ndim != 4:
         raise DataError(
-            f"taps: shape must be (n_angles, n_taps, n_taxels, n_samples), got {taps.ndim} dimensions {taps.shape}"
+            f"taps: shape must be (n_angles, n_taps, n_taxels, n_samples), got {taps.ndim} dimensions "
+            f"{taps.shape}"
         )
     if 0 in taps.shape:
         raise DataError(f"taps: every dimension must be non-empty, got shape {taps.shape}")
@@ -221,7 +222,9 @@ def load_dataset(path: str | os.PathLike[str]) -> TactileDataset:
         raise DataError(f"{path}: not a readable .npz dataset ({error})") from error
     missing = [key for key in REQUIRED_KEYS if key not in arrays]
     if missing:
-        raise DataError(f"{path}: missing key(s) {', '.join(missing)}; a dataset needs {', '.join(REQUIRED_KEYS)}")
+        raise DataError(
+            f"{path}: missing key(s) {', '.join(missing)}; a dataset needs {', '.join(REQUIRED_KEYS)}"
+        )
     meta: dict[str, Any] = {}
     if META_KEY in arrays:
         meta_array = arrays[META_KEY]

@@ -110,9 +110,13 @@ class Application(_Strict):
     def check_hosts(self) -> None:
         for name, entry in self.modules.items():
             if entry.host not in self.hosts:
-                raise ConfigError(f"modules.{name}.host: {entry.host!r} is not one of hosts ({', '.join(self.hosts)})")
+                raise ConfigError(
+                    f"modules.{name}.host: {entry.host!r} is not one of hosts ({', '.join(self.hosts)})"
+                )
         if self.router is not None and self.router.host not in self.hosts:
-            raise ConfigError(f"router.host: {self.router.host!r} is not one of hosts ({', '.join(self.hosts)})")
+            raise ConfigError(
+                f"router.host: {self.router.host!r} is not one of hosts ({', '.join(self.hosts)})"
+            )
 
 
 _PARAM = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
@@ -134,7 +138,9 @@ def substitute(value: Any, params: dict[str, Any]) -> Any:
 
 def _param(name: str, params: dict[str, Any]) -> Any:
     if name not in params:
-        raise ConfigError(f"${{{name}}} is used but params has no {name!r} (known: {', '.join(params) or 'none'})")
+        raise ConfigError(
+            f"${{{name}}} is used but params has no {name!r} (known: {', '.join(params) or 'none'})"
+        )
     return params[name]
 
 
@@ -148,7 +154,9 @@ def load_application(
     merged_params.update(params or {})
     data["params"] = merged_params
     body = {k: v for k, v in data.items() if k != "params"}
-    app = validate_model(Application, {**substitute(body, merged_params), "params": merged_params}, where="app")
+    app = validate_model(
+        Application, {**substitute(body, merged_params), "params": merged_params}, where="app"
+    )
     for entry in app.modules.values():
         if entry.config_file is not None and not entry.config_file.is_absolute():
             entry.config_file = (path.parent / entry.config_file).resolve()
@@ -275,7 +283,9 @@ class Launcher:
         network_path = self._workdir / f"{mp.name}.network.yaml"
         config_path.write_text(yaml.safe_dump(config))
         network_path.write_text(yaml.safe_dump(self.network.model_dump(mode="json")))
-        mp.proc = self._spawn(["run", mp.entry.module, "--config", str(config_path), "--network", str(network_path)])
+        mp.proc = self._spawn(
+            ["run", mp.entry.module, "--config", str(config_path), "--network", str(network_path)]
+        )
         mp.state = "starting"
         mp.exit_code = None
         threading.Thread(target=self._pump, args=(mp, mp.proc.stdout), daemon=True).start()
@@ -303,7 +313,9 @@ class Launcher:
     def stop_all(self) -> None:
         """SIGINT every module in reverse start order, wait, then SIGKILL what is left; then the router."""
         running = [
-            (mp, mp.proc) for mp in reversed(self.processes.values()) if mp.proc is not None and mp.proc.poll() is None
+            (mp, mp.proc)
+            for mp in reversed(self.processes.values())
+            if mp.proc is not None and mp.proc.poll() is None
         ]
         for _, proc in running:
             with contextlib.suppress(ProcessLookupError):
@@ -349,7 +361,9 @@ class Launcher:
     def _run(self) -> int:
         if not self.processes and (self.app.router is None or self.app.router.host != self.host):
             raise LaunchError(f"nothing of {self.app.name} is placed on host {self.host!r}")
-        self.say(f"launching {self.app.name} on host {self.host}: {', '.join(self.processes) or 'router only'}")
+        self.say(
+            f"launching {self.app.name} on host {self.host}: {', '.join(self.processes) or 'router only'}"
+        )
         self._start_router()
         with self._open_node() as node:
             watcher = NodeWatcher(node.session, self.network.namespace)
@@ -417,7 +431,9 @@ class Launcher:
         for mp in self.processes.values():
             pid = mp.proc.pid if mp.proc is not None else "-"
             restarts = f", {mp.restarts} restart(s)" if mp.restarts else ""
-            self.say(f"  {mp.name:<{self._width}} {mp.state:<9} pid {pid} {_exit_text(mp.exit_code)}{restarts}")
+            self.say(
+                f"  {mp.name:<{self._width}} {mp.state:<9} pid {pid} {_exit_text(mp.exit_code)}{restarts}"
+            )
         if self.failure:
             self.say(f"application failed: {self.failure}")
 

@@ -66,10 +66,19 @@ class Array:
             value = value.astype(self.np_dtype)
         if self.shape is not None and (
             value.ndim != len(self.shape)
-            or any(want is not None and want != got for want, got in zip(self.shape, value.shape, strict=True))
+            or any(
+                want is not None and want != got for want, got in zip(self.shape, value.shape, strict=True)
+            )
         ):
-            raise ValueError(f"field {field!r} needs shape {_shape_text(self.shape)}, got {tuple(value.shape)}")
-        if not self.allow_nonfinite and value.dtype.kind in "fc" and value.size and not np.isfinite(value).all():
+            raise ValueError(
+                f"field {field!r} needs shape {_shape_text(self.shape)}, got {tuple(value.shape)}"
+            )
+        if (
+            not self.allow_nonfinite
+            and value.dtype.kind in "fc"
+            and value.size
+            and not np.isfinite(value).all()
+        ):
             raise ValueError(f"field {field!r} holds NaN or infinity")
         return value
 
@@ -79,7 +88,9 @@ class Array:
 
         return core_schema.with_info_plain_validator_function(
             validate,
-            serialization=core_schema.plain_serializer_function_ser_schema(lambda a: a.tolist(), when_used="json"),
+            serialization=core_schema.plain_serializer_function_ser_schema(
+                lambda a: a.tolist(), when_used="json"
+            ),
         )
 
     def __get_pydantic_json_schema__(self, schema: Any, handler: Any) -> dict[str, Any]:
@@ -156,7 +167,8 @@ def message_type(schema_name: str) -> type[Message]:
         close = difflib.get_close_matches(schema_name, list(_REGISTRY), n=3)
         hint = f" Did you mean: {', '.join(close)}?" if close else ""
         raise RegistryError(
-            f"message type {schema_name!r} is not known in this process.{hint} Import the package that defines it."
+            f"message type {schema_name!r} is not known in this process.{hint} "
+            "Import the package that defines it."
         ) from None
 
 
@@ -177,7 +189,9 @@ def encode(msg: Message, *, seq: int | None = None, stamp: float | None = None) 
     checked = {}
     for name, spec in arrays.items():
         arr = values[name]
-        checked[name] = arr if arr.dtype == spec.np_dtype else spec.check(arr, name)  # assigned after validation
+        checked[name] = (
+            arr if arr.dtype == spec.np_dtype else spec.check(arr, name)
+        )  # assigned after validation
     return _pack(
         cls.schema_name,
         cls.schema_version,
@@ -197,10 +211,22 @@ def _pack(
     offset = 0
     for name, arr in arrays.items():
         blob = arr.tobytes()
-        array_meta[name] = {"dtype": arr.dtype.str, "shape": list(arr.shape), "offset": offset, "nbytes": len(blob)}
+        array_meta[name] = {
+            "dtype": arr.dtype.str,
+            "shape": list(arr.shape),
+            "offset": offset,
+            "nbytes": len(blob),
+        }
         blobs.append(blob)
         offset += len(blob)
-    header = {"schema": schema, "version": version, "seq": seq, "stamp": stamp, "fields": fields, "arrays": array_meta}
+    header = {
+        "schema": schema,
+        "version": version,
+        "seq": seq,
+        "stamp": stamp,
+        "fields": fields,
+        "arrays": array_meta,
+    }
     try:
         # NaN becomes null, which no float field accepts: a non-finite value never passes silently.
         head = pydantic_core.to_json(header, inf_nan_mode="null")
@@ -335,7 +361,9 @@ def _bind(
     if schema != cls.schema_name:
         raise DecodeError("wrong-schema", f"got {schema!r}, this port carries {cls.schema_name!r}")
     if version != cls.schema_version:
-        raise DecodeError("wrong-version", f"{schema} version {version}, this port reads version {cls.schema_version}")
+        raise DecodeError(
+            "wrong-version", f"{schema} version {version}, this port reads version {cls.schema_version}"
+        )
     expected_arrays = cls._array_fields.keys()
     if arrays.keys() != expected_arrays:
         raise DecodeError("wrong-fields", f"arrays {sorted(arrays)} do not match {sorted(expected_arrays)}")
@@ -356,7 +384,9 @@ def from_jsonable(cls: type[M], data: Mapping[str, Any]) -> M:
     try:
         return cls.model_validate(dict(data))
     except ValidationError as exc:
-        problems = "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'message'}: {e['msg']}" for e in exc.errors())
+        problems = "; ".join(
+            f"{'.'.join(str(p) for p in e['loc']) or 'message'}: {e['msg']}" for e in exc.errors()
+        )
         raise MessageError(f"not a valid {cls.schema_name}: {problems}") from None
 
 

@@ -182,7 +182,9 @@ class Module(Generic[ConfigT]):
         super().__init_subclass__(**kwargs)
         for attr, value in vars(cls).items():
             if isinstance(value, Input | Output) and (hasattr(Module, attr) or attr in _INSTANCE_ATTRS):
-                raise ModuleError(f"{cls.__name__}.{attr}: a port may not be named like Module.{attr}; rename it")
+                raise ModuleError(
+                    f"{cls.__name__}.{attr}: a port may not be named like Module.{attr}; rename it"
+                )
 
     def __init__(self, config: ConfigT) -> None:
         self.config = config
@@ -325,7 +327,9 @@ class Module(Generic[ConfigT]):
                 if decl.handler is not None:
                     handler = getattr(self, decl.handler, None)
                     if not callable(handler):
-                        raise ModuleError(f"{type(self).__name__}: input {decl.attr} names no method {decl.handler}")
+                        raise ModuleError(
+                            f"{type(self).__name__}: input {decl.attr} names no method {decl.handler}"
+                        )
                     port.set_ready_callback(self._drainer(port, handler))
             else:
                 port = node.publisher(port_name, decl.msg_type, decl.qos)
@@ -380,7 +384,9 @@ class Module(Generic[ConfigT]):
             key = f"{what}:{type(exc).__name__}"
             if key not in self._logged_errors:
                 self._logged_errors.add(key)
-                log.exception("%s: %s failed; the module keeps running (repeats are counted)", self.name, what)
+                log.exception(
+                    "%s: %s failed; the module keeps running (repeats are counted)", self.name, what
+                )
 
     def _install_signals(self) -> dict[int, Any]:
         if threading.current_thread() is not threading.main_thread():
@@ -399,7 +405,9 @@ class Module(Generic[ConfigT]):
         builtins: dict[str, Callable[[list[str]], CommandReply]] = {
             "help": self._cmd_help,
             "status": lambda args: CommandReply(ok=True, data=self.status_report()),
-            "describe": lambda args: CommandReply(ok=True, data={**self.describe(), "ports": self.resolved_ports()}),
+            "describe": lambda args: CommandReply(
+                ok=True, data={**self.describe(), "ports": self.resolved_ports()}
+            ),
             "get": self._cmd_get,
             "set": self._cmd_set,
             "quit": self._cmd_quit,

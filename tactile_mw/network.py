@@ -111,7 +111,9 @@ class NetworkConfig(_Strict):
             try:
                 config.insert_json5(path, json.dumps(value))
             except zn.ZError as exc:
-                raise ConfigError(f"network: zenoh key {path!r} refused ({exc}); check its spelling") from None
+                raise ConfigError(
+                    f"network: zenoh key {path!r} refused ({exc}); check its spelling"
+                ) from None
         return config
 
     def with_overrides(

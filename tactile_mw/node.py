@@ -51,7 +51,9 @@ class Node:
         try:
             if announce:
                 self._refuse_duplicate()
-                self._tokens.append(self.session.liveliness().declare_token(node_token_key(self.namespace, name)))
+                self._tokens.append(
+                    self.session.liveliness().declare_token(node_token_key(self.namespace, name))
+                )
         except BaseException:
             self.session.close()
             raise

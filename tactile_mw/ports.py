@@ -39,7 +39,9 @@ _PRIORITIES = {
     "data_low": zenoh.Priority.DATA_LOW,
     "background": zenoh.Priority.BACKGROUND,
 }
-Priority = Literal["realtime", "interactive_high", "interactive_low", "data_high", "data", "data_low", "background"]
+Priority = Literal[
+    "realtime", "interactive_high", "interactive_low", "data_high", "data", "data_low", "background"
+]
 
 
 @dataclass(frozen=True)

@@ -77,7 +77,10 @@ def _json_schema(schema_name: str, frame: Frame) -> bytes:
         # Unknown type here: describe what the sample shows.
         names = [*frame.fields, *frame.arrays]
         schema = {"type": "object", "title": schema_name, "properties": {k: {} for k in names}}
-    schema.setdefault("properties", {})["_tmw"] = {"type": "object", "description": "tactile-mw frame metadata"}
+    schema.setdefault("properties", {})["_tmw"] = {
+        "type": "object",
+        "description": "tactile-mw frame metadata",
+    }
     return json.dumps(schema).encode()
 
 
@@ -95,7 +98,9 @@ class Recorder:
     Zenoh's callback only queues the bytes; a writer thread of the recorder's own converts and writes.
     """
 
-    def __init__(self, node: Node, path: str | Path, ports: list[str] | None = None, flush_s: float = 1.0) -> None:
+    def __init__(
+        self, node: Node, path: str | Path, ports: list[str] | None = None, flush_s: float = 1.0
+    ) -> None:
         self.node = node
         self.path = Path(path)
         self.flush_s = flush_s
@@ -168,7 +173,9 @@ class Recorder:
             self._channels[port] = channel
         data = frame_to_json(frame)
         publish_ns = int(frame.stamp * 1e9) if frame.stamp > 0 else received_ns
-        self._writer.add_message(channel, log_time=received_ns, data=data, publish_time=publish_ns, sequence=frame.seq)
+        self._writer.add_message(
+            channel, log_time=received_ns, data=data, publish_time=publish_ns, sequence=frame.seq
+        )
         self.stats.messages += 1
         self.stats.bytes_written += len(data)
         self.stats.per_port[port] += 1

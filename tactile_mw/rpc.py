@@ -86,7 +86,9 @@ class RpcServer(Generic[Req, Rep]):
                 request = decode(payload.to_bytes() if payload is not None else b"", self.request_type)
             except DecodeError as exc:
                 self.stats.rejected[exc.reason] += 1
-                _reply_error(query, "bad-request", f"{self.port} expects {self.request_type.schema_name}: {exc}")
+                _reply_error(
+                    query, "bad-request", f"{self.port} expects {self.request_type.schema_name}: {exc}"
+                )
                 return
             try:
                 reply = self._handler(request)
@@ -160,7 +162,9 @@ class RpcClient(Generic[Req, Rep]):
                 raise _remote_error(self.port, reply.err.payload.to_bytes(), wait)
         elapsed = time.monotonic() - started
         if elapsed < 0.9 * wait or not matching(self._querier.matching_status):
-            raise RpcNoServer(f"nobody serves {self.port}: is the module running? `tmw list` shows what is alive")
+            raise RpcNoServer(
+                f"nobody serves {self.port}: is the module running? `tmw list` shows what is alive"
+            )
         raise RpcTimeout(f"{self.port} did not answer within {wait:g} s")
 
     def close(self) -> None:

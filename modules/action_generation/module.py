@@ -44,7 +44,9 @@ class ActionGeneration(Module[ActionGenerationConfig]):
         self.pending: Decision | None = None
         self.step = 0
 
-    def _send(self, purpose: Purpose, distance_mm: float = 0.0, direction_deg: float = 0.0, **target: float) -> None:
+    def _send(
+        self, purpose: Purpose, distance_mm: float = 0.0, direction_deg: float = 0.0, **target: float
+    ) -> None:
         self.moves.publish(
             MoveCommand(
                 command_id=self.next_id,

@@ -13,24 +13,28 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Literal
 
+from pydantic import Field
+
+from modules.messages import Belief, Decision, Tap
 from perception.bayes import Perceiver
+from perception.dataset import load_dataset
 from perception.defaults import default_dataset_paths
 from perception.exploration import fixation_target_mm
 from perception.model import MeasurementModel
 from perception.policies import reposition
-from pydantic import Field
-
-from modules.messages import Belief, Decision, Tap
-from perception.dataset import load_dataset
 from tactile_mw.module import Input, Module, ModuleConfig, Output, rpc_command
 from tactile_mw.ports import COMMAND, Fifo
 
 
 class ActivePerceptionConfig(ModuleConfig):
-    train: Path | None = Field(default=None, description="training dataset (.npz); default: the synthetic one")
+    train: Path | None = Field(
+        default=None, description="training dataset (.npz); default: the synthetic one"
+    )
     mode: Literal["passive", "active"] = "active"
     threshold: float = Field(default=0.9, ge=0, le=1, description="belief threshold of eq. 3.10")
-    target_mm: float | None = Field(default=None, description="fixation offset; default: the edge under the centre")
+    target_mm: float | None = Field(
+        default=None, description="fixation offset; default: the edge under the centre"
+    )
     max_taps: int = Field(default=50, ge=1, description="decide anyway after this many taps")
     decide_on: Literal["angle", "position"] = "angle"
 

@@ -28,10 +28,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from perception.policies import circular_error_deg
 from pydantic import Field
 
 from modules.messages import Decision, MotorState, MoveCommand, StepControl, Tap, WorldState
+from perception.policies import circular_error_deg
 from tactile_mw.errors import RpcError
 from tactile_mw.module import Command, CommandReply, Input, Module, ModuleConfig, Output
 from tactile_mw.ports import COMMAND, Fifo
@@ -77,7 +77,9 @@ class CollectConfig(ModuleConfig):
     n_taps: int = Field(default=90, ge=1)
     offset_step_mm: float = Field(default=0.2, gt=0)
     taps_per_position: int = Field(default=5, ge=1)
-    edge_offset_mm: float | None = Field(default=None, description="offset at which the edge is under the centre")
+    edge_offset_mm: float | None = Field(
+        default=None, description="offset at which the edge is under the centre"
+    )
 
 
 class ControllerConfig(ModuleConfig):
@@ -317,7 +319,9 @@ class Controller(Module[ControllerConfig]):
             "reason": reason,
             "steps": [asdict(r) for r in self.records],
             "angle_error_deg": mean([r.angle_error_deg for r in scored if r.angle_error_deg is not None]),
-            "position_error_mm": mean([r.position_error_mm for r in scored if r.position_error_mm is not None]),
+            "position_error_mm": mean(
+                [r.position_error_mm for r in scored if r.position_error_mm is not None]
+            ),
             "reaction_time_taps": mean([float(r.taps) for r in self.records]),
             "total_taps": self.total_taps,
             "path": [list(p) for p in self.path],

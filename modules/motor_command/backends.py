@@ -39,7 +39,9 @@ class SimRobot(RobotBackend):
         self._y = 0.0
 
     def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
-        self._client = node.rpc_client(self.params.world_port, RobotRequest, RobotReply, timeout=self.params.timeout_s)
+        self._client = node.rpc_client(
+            self.params.world_port, RobotRequest, RobotReply, timeout=self.params.timeout_s
+        )
         self._call_soon = call_soon
 
     @property

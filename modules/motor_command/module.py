@@ -40,14 +40,18 @@ class Workspace(BaseModel):
         return self.x_min_mm <= x <= self.x_max_mm and self.y_min_mm <= y <= self.y_max_mm
 
     def describe(self) -> str:
-        return f"x in [{self.x_min_mm:g}, {self.x_max_mm:g}] mm, y in [{self.y_min_mm:g}, {self.y_max_mm:g}] mm"
+        return (
+            f"x in [{self.x_min_mm:g}, {self.x_max_mm:g}] mm, y in [{self.y_min_mm:g}, {self.y_max_mm:g}] mm"
+        )
 
 
 class MotorCommandConfig(ModuleConfig):
     period_s: float | None = 0.05
     backend: RobotBackendConfig = Field(default_factory=lambda: RobotBackendConfig(id="sim"))
     workspace: Workspace = Field(default_factory=Workspace)
-    watchdog_s: float = Field(default=5.0, gt=0, description="stop a motion when no command came for this long")
+    watchdog_s: float = Field(
+        default=5.0, gt=0, description="stop a motion when no command came for this long"
+    )
     start_x_mm: float = 0.0
     start_y_mm: float = 0.0
 
@@ -149,7 +153,9 @@ class MotorCommand(Module[MotorCommandConfig]):
             self._publish(cmd.command_id, "stopped", f"watchdog: no command for {self.config.watchdog_s:g} s")
 
     def _publish(self, command_id: int, status: MotorStatus, detail: str = "") -> None:
-        self.state.publish(MotorState(command_id=command_id, status=status, x_mm=self.x, y_mm=self.y, detail=detail))
+        self.state.publish(
+            MotorState(command_id=command_id, status=status, x_mm=self.x, y_mm=self.y, detail=detail)
+        )
 
     def status(self) -> dict[str, Any]:
         return {"x_mm": self.x, "y_mm": self.y, "busy": self.in_flight is not None, **self.counts}

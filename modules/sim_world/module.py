@@ -18,13 +18,13 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from perception.defaults import default_dataset_paths
-from perception.sensor import FingertipSensor, SensorParams
-from perception.world import Circle, DatasetTapSource, Line, Polygon, SensorTapSource, Shape, TapSource, World
 from pydantic import BaseModel, ConfigDict, Field
 
 from modules.messages import Clock, RobotReply, RobotRequest, SkinTap, WorldState
 from perception.dataset import TactileDataset, load_dataset
+from perception.defaults import default_dataset_paths
+from perception.sensor import FingertipSensor, SensorParams
+from perception.world import Circle, DatasetTapSource, Line, Polygon, SensorTapSource, Shape, TapSource, World
 from tactile_mw.errors import ModuleError
 from tactile_mw.module import Module, ModuleConfig, Output, rpc_command
 from tactile_mw.ports import COMMAND
@@ -65,8 +65,12 @@ ObjectConfig = Annotated[LineObject | CircleObject | PolygonObject, Field(discri
 
 class SimWorldConfig(ModuleConfig):
     object: ObjectConfig = Field(default_factory=CircleObject)
-    test: Path | None = Field(default=None, description="dataset the taps come from; default: synthetic test set")
-    source: Literal["dataset", "sensor"] = Field(default="dataset", description="nearest class, or sensor model")
+    test: Path | None = Field(
+        default=None, description="dataset the taps come from; default: synthetic test set"
+    )
+    source: Literal["dataset", "sensor"] = Field(
+        default="dataset", description="nearest class, or sensor model"
+    )
     seed: int = Field(default=0, description="seed of the world's random draws")
     start_x_mm: float = 0.0
     start_y_mm: float = 0.0
@@ -137,7 +141,9 @@ class SimWorld(Module[SimWorldConfig]):
         self.clock.publish(Clock(sim_time_s=self.sim_time_s))
         self.skin.publish(
             SkinTap(
-                taxels=np.ascontiguousarray(taxels), command_id=command_id, sample_rate_hz=self.dataset.sample_rate_hz
+                taxels=np.ascontiguousarray(taxels),
+                command_id=command_id,
+                sample_rate_hz=self.dataset.sample_rate_hz,
             )
         )
 
@@ -157,7 +163,12 @@ class SimWorld(Module[SimWorldConfig]):
     @rpc_command("pose", "the fingertip's pose and the true edge there")
     def where(self) -> dict[str, float]:
         angle, offset = self.world.true_edge(self.pose)
-        return {"x_mm": float(self.pose[0]), "y_mm": float(self.pose[1]), "angle_deg": angle, "offset_mm": offset}
+        return {
+            "x_mm": float(self.pose[0]),
+            "y_mm": float(self.pose[1]),
+            "angle_deg": angle,
+            "offset_mm": offset,
+        }
 
     def status(self) -> dict[str, Any]:
         return {"taps": self.taps_done, "sim_time_s": self.sim_time_s, "object": self.config.object.kind}

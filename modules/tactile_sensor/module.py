@@ -24,7 +24,9 @@ POSES_KEPT = 64
 
 class TactileSensorConfig(ModuleConfig):
     backend: SensorBackendConfig = Field(default_factory=lambda: SensorBackendConfig(id="sim"))
-    contact_threshold: float = Field(default=10.0, ge=0, description="pressure above which a tap is a contact")
+    contact_threshold: float = Field(
+        default=10.0, ge=0, description="pressure above which a tap is a contact"
+    )
     safety_limit: float = Field(default=254.0, ge=0, description="pressure that triggers a reflex")
 
     @model_validator(mode="after")

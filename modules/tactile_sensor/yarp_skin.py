@@ -58,7 +58,9 @@ class TapSegmenter:
 class YarpSkinParams(BackendParams):
     port: str = Field(default="/icub/skin/right_hand_comp", description="compensated skin port to read")
     local_port: str = "/tactile_mw/skin:i"
-    first_taxel: int = Field(default=0, ge=0, description="index of the fingertip's first taxel (index finger: 0)")
+    first_taxel: int = Field(
+        default=0, ge=0, description="index of the fingertip's first taxel (index finger: 0)"
+    )
     n_taxels: int = Field(default=12, ge=1)
     samples: int = Field(default=100, ge=2, description="frames per tap (2 s at 50 Hz)")
     pre_samples: int = Field(default=5, ge=0)

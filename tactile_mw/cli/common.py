@@ -32,7 +32,9 @@ Connect = Annotated[
     list[str] | None,
     typer.Option("--connect", "-e", help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)"),
 ]
-Listen = Annotated[list[str] | None, typer.Option("--listen", "-l", help="endpoint to listen on (repeatable)")]
+Listen = Annotated[
+    list[str] | None, typer.Option("--listen", "-l", help="endpoint to listen on (repeatable)")
+]
 Namespace = Annotated[
     str | None,
     typer.Option("--namespace", help="key namespace shared by the application", envvar="TMW_NAMESPACE"),
@@ -85,4 +87,6 @@ def import_message_packages() -> None:
         try:
             ep.load()
         except ImportError as exc:
-            logging.getLogger("tactile_mw.cli").warning("message package %s failed to import: %s", ep.value, exc)
+            logging.getLogger("tactile_mw.cli").warning(
+                "message package %s failed to import: %s", ep.value, exc
+            )

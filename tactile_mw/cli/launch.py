@@ -13,10 +13,14 @@ from tactile_mw.launcher import LOCAL, launch
 
 
 def launch_command(
-    app_file: Annotated[Path, typer.Argument(help="application YAML (see configs/)", exists=True, dir_okay=False)],
+    app_file: Annotated[
+        Path, typer.Argument(help="application YAML (see configs/)", exists=True, dir_okay=False)
+    ],
     sets: Sets = None,
     host: Annotated[str, typer.Option("--host", help="start only the modules placed on this host")] = LOCAL,
-    out: Annotated[Path | None, typer.Option("--out", help="output folder, passed to the app as ${out}")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="output folder, passed to the app as ${out}")
+    ] = None,
     log_level: Annotated[str, typer.Option("--log-level", help="the launcher's own log level")] = "warning",
 ) -> None:
     """Start every module of an application as its own process; Ctrl-C stops them all."""

@@ -51,24 +51,29 @@ def record_command(
     listen: Listen = None,
     namespace: Namespace = None,
 ) -> None:
-    """Record ports into MCAP (readable by the mcap tools and Foxglove) until Ctrl-C, --duration or --count."""
+    """Record ports into MCAP (for the mcap tools and Foxglove) until Ctrl-C, --duration or --count."""
     import_message_packages()  # so each channel gets its type's full JSON Schema
     stop = threading.Event()
     previous = _stop_on_signals(stop)
     try:
         with (
             user_errors(),
-            Node("_tmw_record", network_from(network, mode, connect, listen, namespace), announce=False) as node,
+            Node(
+                "_tmw_record", network_from(network, mode, connect, listen, namespace), announce=False
+            ) as node,
         ):
             recorder = Recorder(node, out, ports or None, flush_s=flush_s)
             started = time.monotonic()
             try:
-                with Live(console=Console(stderr=True, quiet=quiet), refresh_per_second=4, transient=True) as live:
+                with Live(
+                    console=Console(stderr=True, quiet=quiet), refresh_per_second=4, transient=True
+                ) as live:
                     while not stop.wait(0.25):
                         elapsed = time.monotonic() - started
                         stats = recorder.stats
                         live.update(
-                            f"recording {out}: {stats.messages} messages, {stats.bytes_written / 1e6:.2f} MB, "
+                            f"recording {out}: {stats.messages} messages, "
+                            f"{stats.bytes_written / 1e6:.2f} MB, "
                             f"{stats.messages / max(elapsed, 1e-9):.1f} msg/s, {elapsed:.0f} s"
                         )
                         if (duration and elapsed >= duration) or (count and stats.messages >= count):
@@ -113,9 +118,13 @@ def play_command(
         with user_errors():
             if not recording.suffix == ".mcap":
                 raise ConfigError(f"{recording} is not an .mcap recording")
-            with Node("_tmw_play", network_from(network, mode, connect, listen, namespace), announce=False) as node:
+            with Node(
+                "_tmw_play", network_from(network, mode, connect, listen, namespace), announce=False
+            ) as node:
                 shown = [0]
-                with Live(console=Console(stderr=True, quiet=quiet), refresh_per_second=4, transient=True) as live:
+                with Live(
+                    console=Console(stderr=True, quiet=quiet), refresh_per_second=4, transient=True
+                ) as live:
 
                     def progress(item: Recorded) -> None:
                         shown[0] += 1

@@ -135,7 +135,9 @@ def _raw_subscription(node: Node, port: str) -> tuple[zenoh.Subscriber[None], qu
 def echo_command(
     port: Annotated[str, typer.Argument(help="port name, e.g. /ticker/ticks")],
     count: Annotated[int, typer.Option("--count", "-n", help="stop after N samples (0: never)")] = 0,
-    timeout: Annotated[float, typer.Option("--timeout", help="give up after S seconds without data (0: never)")] = 0,
+    timeout: Annotated[
+        float, typer.Option("--timeout", help="give up after S seconds without data (0: never)")
+    ] = 0,
     as_json: JsonFlag = False,
     full: Annotated[bool, typer.Option("--full", help="print whole arrays")] = False,
     network: NetworkFile = None,
@@ -263,7 +265,9 @@ def pub_command(
 
 def rpc_command(
     module: Annotated[str, typer.Argument(help="module name, e.g. ticker")],
-    command: Annotated[str, typer.Argument(help="help, status, describe, get, set, quit, or the module's own")],
+    command: Annotated[
+        str, typer.Argument(help="help, status, describe, get, set, quit, or the module's own")
+    ],
     args: Annotated[list[str] | None, typer.Argument(help="the command's arguments")] = None,
     as_json: JsonFlag = False,
     timeout: ToolTimeout = 5.0,
@@ -294,7 +298,9 @@ def _call(node: Node, module: str, command: str, args: list[str], timeout: float
 
 
 def describe_command(
-    module: Annotated[str, typer.Argument(help="a running module's name, or a module type (tmw run's names)")],
+    module: Annotated[
+        str, typer.Argument(help="a running module's name, or a module type (tmw run's names)")
+    ],
     as_json: JsonFlag = False,
     timeout: ToolTimeout = 2.0,
     network: NetworkFile = None,
@@ -315,7 +321,9 @@ def describe_command(
             try:
                 info = modules.load(module).describe()
             except RegistryError as exc:
-                raise RegistryError(f"{module!r} is neither a running module nor a module type. {exc}") from None
+                raise RegistryError(
+                    f"{module!r} is neither a running module nor a module type. {exc}"
+                ) from None
     if as_json:
         typer.echo(json.dumps(info, indent=2))
         return

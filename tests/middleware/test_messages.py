@@ -162,7 +162,9 @@ def test_nan_in_a_float_field_never_passes() -> None:
     seq=st.integers(0, 2**53),
     stamp=st.floats(0, 2e9),
 )
-def test_codec_round_trip_property(taxels: np.ndarray, pose: np.ndarray, label: str, seq: int, stamp: float) -> None:
+def test_codec_round_trip_property(
+    taxels: np.ndarray, pose: np.ndarray, label: str, seq: int, stamp: float
+) -> None:
     msg = Grid(taxels=taxels, pose=pose, label=label)
     out = decode(encode(msg, seq=seq, stamp=stamp), Grid)
     assert np.array_equal(out.taxels, taxels) and np.array_equal(out.pose, pose)

@@ -27,7 +27,9 @@ def start(processes: Processes, module: str, *args: str, wait_alive: NodeWatcher
     return proc
 
 
-def test_ticks_cross_processes_and_reach_a_relay_and_echo(processes: Processes, network: NetworkConfig) -> None:
+def test_ticks_cross_processes_and_reach_a_relay_and_echo(
+    processes: Processes, network: NetworkConfig
+) -> None:
     with Node("observer", network) as node:
         watcher = NodeWatcher(node.session, network.namespace)
         relayed = node.subscriber("/relay/ticks", Tick, Fifo(64))
@@ -45,7 +47,9 @@ def test_ticks_cross_processes_and_reach_a_relay_and_echo(processes: Processes, 
         watcher.close()
 
 
-def test_module_answers_rpc_and_changes_parameters_at_run_time(processes: Processes, network: NetworkConfig) -> None:
+def test_module_answers_rpc_and_changes_parameters_at_run_time(
+    processes: Processes, network: NetworkConfig
+) -> None:
     with Node("observer", network) as node:
         watcher = NodeWatcher(node.session, network.namespace)
         start(processes, "relay", wait_alive=watcher)
@@ -91,7 +95,9 @@ def test_bad_samples_sent_to_a_module_are_counted_and_it_keeps_working(
         watcher.close()
 
 
-def test_discovery_sees_modules_come_and_go_even_after_kill_9(processes: Processes, network: NetworkConfig) -> None:
+def test_discovery_sees_modules_come_and_go_even_after_kill_9(
+    processes: Processes, network: NetworkConfig
+) -> None:
     with Node("observer", network) as node:
         watcher = NodeWatcher(node.session, network.namespace)
         ticker = start(processes, "ticker", wait_alive=watcher)

@@ -67,10 +67,14 @@ def test_a_recorder_killed_with_kill_9_leaves_a_readable_file(
         assert wait_until(lambda: pub.has_subscribers, 20.0)
         for i in range(30):
             pub.publish(Tick(count=i, values=[float(i)]))
-        assert wait_until(lambda: len(list(read_messages(out))) >= 30, 10.0), "the recorder never flushed a chunk"
+        assert wait_until(lambda: len(list(read_messages(out))) >= 30, 10.0), (
+            "the recorder never flushed a chunk"
+        )
     recorder.send_signal(signal.SIGKILL)
     recorder.wait(timeout=10)
-    assert out.read_bytes()[-8:] != b"\x89MCAP0\r\n", "a killed recorder cannot have written the closing magic"
+    assert out.read_bytes()[-8:] != b"\x89MCAP0\r\n", (
+        "a killed recorder cannot have written the closing magic"
+    )
     recorded = list(read_messages(out))
     assert [r.frame.fields["count"] for r in recorded] == list(range(30))
 

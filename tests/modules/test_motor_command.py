@@ -53,7 +53,10 @@ def test_moves_are_executed_in_order_and_reported() -> None:
     runtime.feed("commands", MoveCommand(command_id=1, to_x_mm=1.0, to_y_mm=2.0))
     runtime.feed("commands", MoveCommand(command_id=2, distance_mm=1.0, direction_deg=0.0, tap=False))
     settle(runtime, lambda: len(world.executed) == 2 and states(runtime)[-1].status == "arrived")
-    assert [(r.to_x_mm, r.distance_mm, r.tap) for r in world.executed] == [(1.0, 0.0, True), (None, 1.0, False)]
+    assert [(r.to_x_mm, r.distance_mm, r.tap) for r in world.executed] == [
+        (1.0, 0.0, True),
+        (None, 1.0, False),
+    ]
     assert [s.status for s in states(runtime)] == ["moving", "tapped", "moving", "arrived"]
     assert (states(runtime)[-1].x_mm, states(runtime)[-1].y_mm) == (2.0, 2.0)
 

@@ -87,7 +87,9 @@ def test_missing_key_is_named(tmp_path: Path, small_dataset: TactileDataset, key
         ("sample_rate_hz", lambda a: np.asarray(50, dtype=np.int64)),
     ],
 )
-def test_wrong_dtype_is_named(tmp_path: Path, small_dataset: TactileDataset, key: str, bad_value: Any) -> None:
+def test_wrong_dtype_is_named(
+    tmp_path: Path, small_dataset: TactileDataset, key: str, bad_value: Any
+) -> None:
     arrays = _arrays(small_dataset)
     arrays[key] = bad_value(arrays)
     with pytest.raises(DataError, match=f"{key}: dtype"):
@@ -168,5 +170,7 @@ def test_class_geometry(small_dataset: TactileDataset) -> None:
 
 def test_edge_offset_from_meta() -> None:
     dataset = random_dataset()
-    tagged = TactileDataset(dataset.taps, dataset.angles_deg, dataset.offsets_mm, 2, 50.0, meta={"edge_offset_mm": 2.0})
+    tagged = TactileDataset(
+        dataset.taps, dataset.angles_deg, dataset.offsets_mm, 2, 50.0, meta={"edge_offset_mm": 2.0}
+    )
     assert tagged.edge_offset_mm == 2.0
