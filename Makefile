@@ -30,7 +30,7 @@ bench: install ## run the benchmarks; results in bench/results/
 	$(PY) -m bench
 
 demo: install ## the main job on the embedded single-machine default
-	$(VENV)/bin/tmw launch configs/examples/ticker_relay.yaml
+	$(VENV)/bin/tmw launch configs/contour_following.yaml --out runs/demo
 
 clean: ## remove the virtual environment and caches
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

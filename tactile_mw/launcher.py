@@ -241,7 +241,7 @@ class Launcher:
     def _spawn(self, args: list[str]) -> subprocess.Popen[str]:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         return subprocess.Popen(
-            [self.python, "-m", "tactile_mw.cli.main", *args],
+            [self.python, "-m", "tactile_mw.cli.main", *args, "--parent-pid", str(os.getpid())],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,

@@ -291,7 +291,7 @@ class Module(Generic[ConfigT]):
         previous = self._install_signals() if install_signals else {}
         self.lifecycle = "starting"
         try:
-            with Node(self.name, network) as node:
+            with Node(self.name, network, ready=False) as node:
                 self.node = node
                 self._open_ports(node)
                 node.rpc_server(f"/{self.name}/rpc", Command, CommandReply, self._on_command, self.call_soon)
@@ -303,6 +303,7 @@ class Module(Generic[ConfigT]):
                     self.exit_code = 1
                     return 1
                 self.lifecycle = "running"
+                node.declare_ready()
                 log.info("%s running (%d ports)", self.name, len(self._ports))
                 try:
                     self._loop()

@@ -36,10 +36,14 @@ class Node:
     """Owns a session; every port it makes is closed with it.
 
     ``announce`` makes the node and its ports visible to ``tmw list``; tools (``tmw echo`` and friends)
-    pass ``announce=False``. A second node announcing the same name is refused.
+    pass ``announce=False``. A second node announcing the same name is refused. With ``ready=False`` the
+    node's own token waits for :meth:`declare_ready`, so that others who wait for it to be alive (the
+    launcher, a controller) see it only once it can serve (the module runtime: after ``on_start``).
     """
 
-    def __init__(self, name: str, network: NetworkConfig | None = None, *, announce: bool = True) -> None:
+    def __init__(
+        self, name: str, network: NetworkConfig | None = None, *, announce: bool = True, ready: bool = True
+    ) -> None:
         self.name = check_module_name(name)
         self.network = network or NetworkConfig()
         self.namespace = self.network.namespace
@@ -48,15 +52,22 @@ class Node:
         self._ports: list[_Closable] = []
         self._tokens: list[zenoh.LivelinessToken] = []
         self._closed = False
+        self._ready = False
         try:
             if announce:
                 self._refuse_duplicate()
-                self._tokens.append(
-                    self.session.liveliness().declare_token(node_token_key(self.namespace, name))
-                )
+                if ready:
+                    self.declare_ready()
         except BaseException:
             self.session.close()
             raise
+
+    def declare_ready(self) -> None:
+        """Announce the node itself (once)."""
+        if self.announce and not self._ready:
+            self._ready = True
+            token = self.session.liveliness().declare_token(node_token_key(self.namespace, self.name))
+            self._tokens.append(token)
 
     def _refuse_duplicate(self) -> None:
         key = node_token_key(self.namespace, self.name)

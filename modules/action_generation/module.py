@@ -42,6 +42,7 @@ class ActionGeneration(Module[ActionGenerationConfig]):
         self.next_id = 1
         self.active = False
         self.pending: Decision | None = None
+        self.controls: dict[int, StepControl] = {}
         self.step = 0
 
     def _send(
@@ -84,11 +85,18 @@ class ActionGeneration(Module[ActionGenerationConfig]):
             self._send("tap")
         else:
             self.pending = decision
+            self._proceed()
 
     def on_control(self, control: StepControl) -> None:
+        # The controller's word travels another path than the decision it answers: either may come first.
+        self.controls[control.step] = control
+        self._proceed()
+
+    def _proceed(self) -> None:
         decision = self.pending
-        if decision is None or control.step != decision.step:
+        if decision is None or decision.step not in self.controls:
             return
+        control = self.controls.pop(decision.step)
         self.pending = None
         if not control.proceed or not self.config.explore:
             self.active = False

@@ -124,8 +124,8 @@ class Controller(Module[ControllerConfig]):
         self.records: list[StepRecord] = []
         self.waiting: list[Decision] = []
         self.waiting_since = 0.0
+        self.tap_poses: dict[int, tuple[float, float]] = {}
         self.off_object_run = 0
-        self.total_taps = 0
         self.client = self.node.rpc_client(  # type: ignore[union-attr]
             "/action_generation/rpc", Command, CommandReply, timeout=5.0
         )
@@ -137,9 +137,9 @@ class Controller(Module[ControllerConfig]):
     # -- starting -----------------------------------------------------------------------------------
     def update(self) -> None:
         if self.waiting and time.monotonic() - self.waiting_since > TRUTH_WAIT_S:
-            late, self.waiting = self.waiting, []
-            for decision in late:
-                self._decided(decision)
+            # Whatever did not arrive in time will not come: score the decision with what is known.
+            self._decided(self.waiting.pop(0))
+            self.waiting_since = time.monotonic()
         if self.started or self.finished:
             return
         if not self._peers_alive():
@@ -168,16 +168,13 @@ class Controller(Module[ControllerConfig]):
     # -- what the world and the robot say -------------------------------------------------------------
     def on_world(self, state: WorldState) -> None:
         self.truth[state.command_id] = state
-        if self.waiting:
-            ready = [d for d in self.waiting if d.command_id in self.truth]
-            self.waiting = [d for d in self.waiting if d.command_id not in self.truth]
-            for decision in ready:
-                self._decided(decision)
+        self._release_ready()
 
     def on_motor(self, state: MotorState) -> None:
         if state.status == "tapped":
             self.path.append((state.x_mm, state.y_mm))
-            self.total_taps += 1
+            self.tap_poses[state.command_id] = (state.x_mm, state.y_mm)
+            self._release_ready()
         elif state.status in ("refused", "stopped", "withdrawn") and self.started and not self.finished:
             self.finish(False, f"motor command {state.status} command {state.command_id}: {state.detail}")
 
@@ -185,15 +182,26 @@ class Controller(Module[ControllerConfig]):
     def on_decision(self, decision: Decision) -> None:
         if self.finished or decision.kind != "decided":
             return
-        if self.config.ground_truth and decision.command_id not in self.truth:
-            # The world's truth for this tap may still be on its way; the decision waits for it (a while).
-            self.waiting.append(decision)
+        # The robot's pose for this tap, and the world's truth, travel other ways and may come later.
+        self.waiting.append(decision)
+        if len(self.waiting) == 1:
             self.waiting_since = time.monotonic()
-            return
-        self._decided(decision)
+        self._release_ready()
+
+    def _ready(self, decision: Decision) -> bool:
+        has_pose = decision.command_id in self.tap_poses
+        return has_pose and (not self.config.ground_truth or decision.command_id in self.truth)
+
+    def _release_ready(self) -> None:
+        while self.waiting and not self.finished and self._ready(self.waiting[0]):
+            self._decided(self.waiting.pop(0))
+            self.waiting_since = time.monotonic()
 
     def _decided(self, decision: Decision) -> None:
-        x, y = self.path[-1] if self.path else (self.config.start_x_mm, self.config.start_y_mm)
+        x, y = self.tap_poses.get(
+            decision.command_id,
+            self.path[-1] if self.path else (self.config.start_x_mm, self.config.start_y_mm),
+        )
         record = StepRecord(
             step=decision.step,
             taps=decision.taps,
@@ -323,7 +331,7 @@ class Controller(Module[ControllerConfig]):
                 [r.position_error_mm for r in scored if r.position_error_mm is not None]
             ),
             "reaction_time_taps": mean([float(r.taps) for r in self.records]),
-            "total_taps": self.total_taps,
+            "total_taps": sum(r.taps for r in self.records),
             "path": [list(p) for p in self.path],
             "duration_s": round(time.monotonic() - self.began_at, 3),
         }
@@ -346,7 +354,7 @@ class Controller(Module[ControllerConfig]):
             "started": self.started,
             "finished": self.finished,
             "steps": len(self.records),
-            "taps": self.total_taps,
+            "taps": len(self.path),
         }
 
 

@@ -2,13 +2,19 @@
 
 For every tap, in this order: if any sample exceeds ``safety_limit`` a :class:`Reflex` goes to motor
 command *before anything else* (the fingertip is protected before perception hears of the tap); then the
-tap is stamped with the pose it was taken at (from motor command's state for the tap's command) and
-``contact`` (``max pressure > contact_threshold``), and published for perception.
+tap is stamped with the pose it was taken at and ``contact`` (``max pressure > contact_threshold``), and
+published for perception.
+
+The pose comes from motor command's state for the tap's command, which may arrive after the tap itself
+(the robot reports where it ended once the tap is over). A tap waits for it up to ``pose_wait_s``, then
+goes out with the last known pose and is counted in ``status`` as ``pose_unknown``.
 """
 
 from __future__ import annotations
 
+import time
 from collections import OrderedDict
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -23,11 +29,13 @@ POSES_KEPT = 64
 
 
 class TactileSensorConfig(ModuleConfig):
+    period_s: float | None = 0.1
     backend: SensorBackendConfig = Field(default_factory=lambda: SensorBackendConfig(id="sim"))
     contact_threshold: float = Field(
         default=10.0, ge=0, description="pressure above which a tap is a contact"
     )
     safety_limit: float = Field(default=254.0, ge=0, description="pressure that triggers a reflex")
+    pose_wait_s: float = Field(default=1.0, ge=0, description="how long a tap waits for its pose")
 
     @model_validator(mode="after")
     def _ordered(self) -> TactileSensorConfig:
@@ -50,7 +58,8 @@ class TactileSensor(Module[TactileSensorConfig]):
     def on_start(self) -> None:
         self.poses: OrderedDict[int, tuple[float, float]] = OrderedDict()
         self.pose = (0.0, 0.0)
-        self.counts = {"taps": 0, "contacts": 0, "reflexes": 0}
+        self.waiting: list[tuple[float, SkinTap, float]] = []  # (arrival, tap, peak)
+        self.counts = {"taps": 0, "contacts": 0, "reflexes": 0, "pose_unknown": 0}
         self.sensor: SensorBackend = self.config.backend.build()
         self.sensor.bind(self.on_skin_tap)
         self.sensor.open(self.node, self.call_soon)
@@ -60,10 +69,24 @@ class TactileSensor(Module[TactileSensorConfig]):
 
     def on_motor_state(self, state: MotorState) -> None:
         self.pose = (state.x_mm, state.y_mm)
-        if state.status in ("moving", "arrived", "tapped"):
+        if state.status in ("arrived", "tapped"):
             self.poses[state.command_id] = self.pose
             while len(self.poses) > POSES_KEPT:
                 self.poses.popitem(last=False)
+            self._release(lambda item: self._pose_known(item[1]))
+
+    def _pose_known(self, skin: SkinTap) -> bool:
+        return skin.command_id == 0 or skin.command_id in self.poses
+
+    def update(self) -> None:
+        deadline = time.monotonic() - self.config.pose_wait_s
+        self._release(lambda item: item[0] <= deadline)
+
+    def _release(self, ready: Callable[[tuple[float, SkinTap, float]], bool]) -> None:
+        # In arrival order: a tap never overtakes an earlier one.
+        while self.waiting and ready(self.waiting[0]):
+            _, skin, peak = self.waiting.pop(0)
+            self._publish(skin, peak)
 
     def on_skin_tap(self, skin: SkinTap) -> None:
         taxels = skin.taxels
@@ -80,7 +103,18 @@ class TactileSensor(Module[TactileSensorConfig]):
                     reason="pressure over safety limit",
                 )
             )
-        x, y = self.poses.get(skin.command_id, self.pose)
+        if self.waiting or not self._pose_known(skin):
+            self.waiting.append((time.monotonic(), skin, peak))
+            return
+        self._publish(skin, peak)
+
+    def _publish(self, skin: SkinTap, peak: float) -> None:
+        taxels = skin.taxels
+        pose = self.poses.get(skin.command_id)
+        if pose is None:
+            self.counts["pose_unknown"] += 1
+            pose = self.pose
+        x, y = pose
         contact = peak > self.config.contact_threshold
         self.counts["taps"] += 1
         self.counts["contacts"] += int(contact)

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import ctypes
+import os
 import signal
 import threading
+import time
 from pathlib import Path
 from typing import Annotated
 
@@ -24,6 +27,8 @@ from tactile_mw.config import apply_overrides, read_yaml
 from tactile_mw.module import build_module
 from tactile_mw.network import DEFAULT_ROUTER, open_session
 
+PR_SET_PDEATHSIG = 1
+
 Sets = Annotated[
     list[str] | None, typer.Option("--set", "-s", help="override a config value: key.sub=value (repeatable)")
 ]
@@ -37,6 +42,7 @@ def run_command(
     ] = None,
     sets: Sets = None,
     name: Annotated[str | None, typer.Option("--name", help="instance name (default: the module's)")] = None,
+    parent_pid: Annotated[int | None, typer.Option("--parent-pid", hidden=True)] = None,
     log_level: LogLevel = "info",
     network: NetworkFile = None,
     mode: Mode = None,
@@ -46,6 +52,8 @@ def run_command(
 ) -> None:
     """Run one module in the foreground until Ctrl-C, `tmw rpc NAME quit`, or it finishes."""
     setup_logging(log_level)
+    if parent_pid is not None:
+        exit_with_parent(parent_pid)
     with user_errors():
         data = read_yaml(config) if config is not None else {}
         data = apply_overrides(data, sets or [])
@@ -57,14 +65,37 @@ def run_command(
     raise typer.Exit(code=code)
 
 
+def exit_with_parent(parent_pid: int) -> None:
+    """SIGTERM this process when ``parent_pid`` (the launcher) dies, even by ``kill -9``: no orphans."""
+    if os.getppid() != parent_pid:
+        os.kill(os.getpid(), signal.SIGTERM)
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM) == 0 and os.getppid() == parent_pid:
+            return
+    except (OSError, AttributeError):
+        pass  # not Linux: watch the parent instead
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=watch, name="tmw-parent-watch", daemon=True).start()
+
+
 def router_command(
     listen: Listen = None,
     network: NetworkFile = None,
     connect: Connect = None,
     log_level: LogLevel = "info",
+    parent_pid: Annotated[int | None, typer.Option("--parent-pid", hidden=True)] = None,
 ) -> None:
     """Run a Zenoh router (no separate binary needed) until Ctrl-C; modules connect to it as clients."""
     setup_logging(log_level)
+    if parent_pid is not None:
+        exit_with_parent(parent_pid)
     with user_errors():
         net = network_from(network, "router", connect or [], listen or [DEFAULT_ROUTER])
         data = net.model_dump()

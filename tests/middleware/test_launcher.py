@@ -153,6 +153,25 @@ def test_ctrl_c_stops_everything_within_five_seconds(tmp_path: Path, launched) -
     app.wait_line(r"relay +stopped")
 
 
+def test_killing_the_launcher_with_kill_9_leaves_no_orphans(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
+    path, _ = write_app(tmp_path)
+    app = launched(str(path), "--set", "params.ticks=0")
+    app.wait_line("all modules alive")
+    pids = app.pids()
+    app.proc.send_signal(signal.SIGKILL)
+    app.proc.wait(timeout=10)
+    assert _wait_gone(pids.values(), 10.0), "modules outlived their launcher"
+
+
+def _wait_gone(pids, timeout: float) -> bool:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if not any(_alive(pid) for pid in pids):
+            return True
+        time.sleep(0.05)
+    return not any(_alive(pid) for pid in pids)
+
+
 def test_on_failure_restarts_a_killed_module(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
     path, _ = write_app(tmp_path)
     app = launched(str(path), "--set", "params.ticks=0")

@@ -32,20 +32,36 @@ def deliver(runtime: MockRuntime, tap: SkinTap, expected_taps: int) -> None:
 
 def test_contact_and_pose_by_command() -> None:
     runtime = sensor(contact_threshold=20)
-    runtime.feed("motor_state", MotorState(command_id=7, status="moving", x_mm=1.0, y_mm=2.0))
-    runtime.feed("motor_state", MotorState(command_id=8, status="moving", x_mm=3.0, y_mm=4.0))
+    runtime.feed("motor_state", MotorState(command_id=7, status="moving", x_mm=0.0, y_mm=0.0))
+    runtime.feed("motor_state", MotorState(command_id=7, status="tapped", x_mm=1.0, y_mm=2.0))
     deliver(runtime, skin(15, command_id=7), 1)
-    deliver(runtime, skin(30, command_id=8), 2)
+    runtime.bus.deliver("/sim_world/skin", encode(skin(30, command_id=8), seq=2, stamp=1.0))
+    assert wait_until(lambda: runtime.pump() >= 0 and len(runtime.module.waiting) == 1, 5.0)
+    assert len(runtime.outputs("taps")) == 1, "a tap waits for the pose the robot reports after it"
+    runtime.feed("motor_state", MotorState(command_id=8, status="tapped", x_mm=3.0, y_mm=4.0))
     first, second = runtime.outputs("taps")
     assert (first.x_mm, first.y_mm, first.contact, first.max_pressure) == (1.0, 2.0, False, 15.0)
     assert (second.x_mm, second.y_mm, second.contact) == (3.0, 4.0, True)
     assert np.array_equal(second.taxels, skin(30).taxels)
     assert runtime.outputs("reflex") == []
+    assert runtime.command("status").data["pose_unknown"] == 0
+
+
+def test_a_tap_whose_pose_never_comes_goes_out_after_the_wait() -> None:
+    runtime = sensor(pose_wait_s=0.0)
+    runtime.feed("motor_state", MotorState(command_id=1, status="tapped", x_mm=5.0, y_mm=6.0))
+    runtime.bus.deliver("/sim_world/skin", encode(skin(40, command_id=9), seq=1, stamp=1.0))
+    assert wait_until(lambda: (runtime.tick(), len(runtime.outputs("taps")) == 1)[1], 5.0)
+    (tap,) = runtime.outputs("taps")
+    assert (tap.x_mm, tap.y_mm) == (5.0, 6.0) and runtime.command("status").data["pose_unknown"] == 1
 
 
 def test_dangerous_pressure_sends_the_reflex_before_the_feedback() -> None:
     runtime = sensor(safety_limit=200)
-    deliver(runtime, skin(250, command_id=3), 1)
+    runtime.bus.deliver("/sim_world/skin", encode(skin(250, command_id=3), seq=1, stamp=1.0))
+    assert wait_until(lambda: runtime.pump() >= 0 and len(runtime.outputs("reflex")) == 1, 5.0)
+    assert runtime.outputs("taps") == [], "the reflex does not wait for the tap's pose"
+    runtime.feed("motor_state", MotorState(command_id=3, status="tapped", x_mm=0.0, y_mm=0.0))
     (reflex,) = runtime.outputs("reflex")
     assert reflex.taxel == 4 and reflex.pressure == 250 and reflex.command_id == 3
     order = [p for p in runtime.bus.order if p.startswith("/tactile_sensor/")]

@@ -1,0 +1,43 @@
+# Contour following of a circle with all six modules as processes (thesis Algorithm 2, Fig. 4.8/4.10).
+#   tmw launch configs/contour_following.yaml --set params.mode=passive --set params.threshold=0.5
+# Results: ${out}/results.json and ${out}/contour.png.
+name: contour_following
+description: active Bayesian contour following of a simulated circle
+params:
+  mode: active            # active | passive
+  threshold: 0.9          # belief threshold
+  radius_mm: 22.9         # one 2 mm step turns the edge by one angle class (5 degrees)
+  step_mm: 2.0
+  seed: 1
+  max_steps: 120
+  out: runs/contour_following
+network:
+  namespace: contour
+router:
+  listen: [tcp/127.0.0.1:7447]
+modules:
+  sim_world:
+    module: sim_world
+    config:
+      object: {kind: circle, radius_mm: "${radius_mm}"}
+      seed: "${seed}"
+  motor_command:
+    module: motor_command
+  tactile_sensor:
+    module: tactile_sensor
+  active_perception:
+    module: active_perception
+    config: {mode: "${mode}", threshold: "${threshold}"}
+  action_generation:
+    module: action_generation
+    config: {step_mm: "${step_mm}"}
+  controller:
+    module: controller
+    ends_application: true
+    config:
+      experiment: contour_following
+      out: "${out}"
+      start_x_mm: "${radius_mm}"
+      start_y_mm: 0.0
+      max_steps: "${max_steps}"
+      peers: [sim_world, motor_command, tactile_sensor, active_perception, action_generation]

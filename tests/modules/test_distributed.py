@@ -1,0 +1,100 @@
+"""The thesis architecture live: every module a process, and the same decisions as in-process."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from perception.defaults import load_default_datasets
+from perception.exploration import ContourFollower, PerceptionSettings, fixation_target_mm
+from perception.model import MeasurementModel
+from perception.world import Circle, DatasetTapSource, World
+from tests.conftest import REPO, free_port
+
+APP = REPO / "configs" / "contour_following.yaml"
+
+
+def launch(out: Path, *sets: str, timeout: float = 60) -> dict:  # type: ignore[type-arg]
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    args = [
+        "--set", f"router.listen=[{endpoint}]",
+        "--set", f"network.namespace=t{uuid.uuid4().hex[:8]}",
+        "--out", str(out),
+    ]  # fmt: skip
+    for item in sets:
+        args += ["--set", item]
+    log = out / "launch.log"
+    with log.open("w") as sink:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "tactile_mw.cli.main", "launch", str(APP), *args],
+            cwd=REPO,
+            stdout=sink,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        )
+        try:
+            code = proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGINT)  # the launcher stops its modules on SIGINT
+            proc.wait(timeout=15)
+            raise AssertionError("the application did not finish:\n" + log.read_text()[-4000:]) from None
+    assert code == 0, log.read_text()[-4000:]
+    return json.loads((out / "results.json").read_text())
+
+
+def in_process(
+    mode: str, threshold: float, seed: int, steps: int, radius: float = 22.9, step_mm: float = 2.0
+):  # type: ignore[no-untyped-def]
+    train, test = load_default_datasets()
+    model = MeasurementModel.from_dataset(train)
+    world = World.for_dataset(Circle(radius), test)
+    settings = PerceptionSettings(
+        threshold=threshold,
+        mode=mode,
+        target_position_mm=fixation_target_mm(model, train.edge_offset_mm),  # type: ignore[arg-type]
+    )
+    follower = ContourFollower(model, world, DatasetTapSource(test), settings, step_mm=step_mm)
+    return follower.run(np.array([radius, 0.0]), steps, np.random.default_rng(seed))
+
+
+@pytest.mark.parametrize(("mode", "threshold", "seed"), [("active", 0.9, 5), ("passive", 0.6, 2)])
+def test_distributed_run_makes_the_in_process_decisions(
+    tmp_path: Path, mode: str, threshold: float, seed: int
+) -> None:
+    n = 6
+    results = launch(
+        tmp_path,
+        f"params.mode={mode}",
+        f"params.threshold={threshold}",
+        f"params.seed={seed}",
+        f"params.max_steps={n}",
+    )
+    assert results["reason"] == f"step budget of {n} spent"
+    expected = in_process(mode, threshold, seed, n)
+    got = results["steps"]
+    assert len(got) == n
+    for step, (live, reference) in enumerate(zip(got, expected, strict=True)):
+        decision = reference.perception.decision
+        where = f"step {step}"
+        assert live["taps"] == decision.taps, where
+        assert live["perceived_angle_deg"] == decision.angle_deg, where
+        assert live["perceived_position_mm"] == decision.position_mm, where
+        assert (live["x_mm"], live["y_mm"]) == tuple(reference.perception.pose), where
+        assert live["angle_error_deg"] == pytest.approx(reference.angle_error_deg, abs=1e-9), where
+    assert results["total_taps"] == sum(s.perception.decision.taps for s in expected)
+
+
+def test_the_demo_follows_the_whole_circle(tmp_path: Path) -> None:
+    results = launch(tmp_path)
+    assert results["completed"] and results["reason"].startswith("contour closed")
+    assert results["angle_error_deg"] < 10 and results["position_error_mm"] < 1.5
+    assert (tmp_path / "contour.png").stat().st_size > 10_000
