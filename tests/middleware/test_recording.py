@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
 import threading
 from pathlib import Path
@@ -41,7 +42,8 @@ def test_a_recording_opens_with_a_plain_mcap_reader(
         watcher.close()
     assert recorder.wait(timeout=30) == 0
     _, err = recorder.communicate(timeout=5)
-    assert "recorded 10 messages" in err or "recorded 1" in err, err
+    recorded = re.search(r"recorded (\d+) messages on 1 ports", err)
+    assert recorded is not None and int(recorded.group(1)) >= 10, err
     with out.open("rb") as stream:
         reader = make_reader(stream)
         summary = reader.get_summary()
