@@ -2,12 +2,6 @@
 
 from __future__ import annotations
 
-import json
-import os
-import signal
-import subprocess
-import sys
-import uuid
 from pathlib import Path
 
 import numpy as np
@@ -17,38 +11,14 @@ from perception.defaults import load_default_datasets
 from perception.exploration import ContourFollower, PerceptionSettings, fixation_target_mm
 from perception.model import MeasurementModel
 from perception.world import Circle, DatasetTapSource, World
-from tests.conftest import REPO, free_port
+from tests.conftest import REPO
+from tests.modules.apps import launch_app
 
 APP = REPO / "configs" / "contour_following.yaml"
 
 
-def launch(out: Path, *sets: str, timeout: float = 60) -> dict:  # type: ignore[type-arg]
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    args = [
-        "--set", f"router.listen=[{endpoint}]",
-        "--set", f"network.namespace=t{uuid.uuid4().hex[:8]}",
-        "--out", str(out),
-    ]  # fmt: skip
-    for item in sets:
-        args += ["--set", item]
-    log = out / "launch.log"
-    with log.open("w") as sink:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "tactile_mw.cli.main", "launch", str(APP), *args],
-            cwd=REPO,
-            stdout=sink,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=dict(os.environ, PYTHONUNBUFFERED="1"),
-        )
-        try:
-            code = proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            proc.send_signal(signal.SIGINT)  # the launcher stops its modules on SIGINT
-            proc.wait(timeout=15)
-            raise AssertionError("the application did not finish:\n" + log.read_text()[-4000:]) from None
-    assert code == 0, log.read_text()[-4000:]
-    return json.loads((out / "results.json").read_text())
+def launch(out: Path, *sets: str) -> dict:  # type: ignore[type-arg]
+    return launch_app(APP, out, *sets)
 
 
 def in_process(
