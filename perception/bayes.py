@@ -17,6 +17,12 @@ Readings of the thesis where it is ambiguous:
   "Loc_prior = Loc_belief" leaves it implicit). Mass pushed past either end piles up on the end class, as
   the world clamps the fingertip's offset to the dataset's range. A fractional shift splits each class's
   mass between the two nearest destinations in proportion.
+* **Precision.** Beliefs are float32 log probabilities (:data:`DTYPE`): log space cannot underflow, float32
+  halves the memory traffic of the Monte Carlo engine, and decisions need nowhere near 7 digits. The
+  exponential of a log belief (the probability view used for marginals) floors exponents at
+  :data:`EXP_FLOOR` = -80 nats below the best class, so a class e^-1000 times less likely than the best shows
+  as e^-80 (2e-35): the marginals cannot tell, and the arithmetic stays out of subnormal numbers, which x86
+  processors handle a hundred times slower.
 * **Forward model shift (5.1).** "Shifted along the angle axis by Delta" is read as: the belief moves to
   angle index + steps (circularly), the same sense as the position shift.
 """
@@ -24,7 +30,7 @@ Readings of the thesis where it is ambiguous:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -32,15 +38,19 @@ import numpy.typing as npt
 from perception.model import MeasurementModel
 from tactile_mw.errors import ConfigError, DataError
 
-FloatArray = npt.NDArray[np.float64]
+FloatArray = npt.NDArray[np.floating[Any]]
 IntArray = npt.NDArray[np.int64]
 DecisionVariable = Literal["angle", "position"]
+#: The floating-point type of beliefs and likelihood tables.
+DTYPE = np.float32
+#: Exponents below this (relative to the best class) are raised to it before exponentiating.
+EXP_FLOOR = -80.0
 
 
 # --- eq. 3.3: the prior ------------------------------------------------------------------------------------
 def uniform_log_belief(n_angles: int, n_positions: int) -> FloatArray:
     """The flat prior P(c) = 1/N in log form, shape (n_angles, n_positions)."""
-    return np.full((n_angles, n_positions), -np.log(n_angles * n_positions))
+    return np.full((n_angles, n_positions), -np.log(n_angles * n_positions), dtype=DTYPE)
 
 
 def log_belief_from_probabilities(prior: npt.ArrayLike, shape: tuple[int, int]) -> FloatArray:
@@ -54,7 +64,7 @@ def log_belief_from_probabilities(prior: npt.ArrayLike, shape: tuple[int, int]) 
     if not total > 0.0:
         raise DataError("prior: probabilities must not all be zero")
     with np.errstate(divide="ignore"):
-        return np.asarray(np.log(weights / total), dtype=np.float64)
+        return np.asarray(np.log(weights / total), dtype=DTYPE)
 
 
 # --- eqs. 3.6-3.7: the update ------------------------------------------------------------------------------
@@ -65,13 +75,15 @@ def bayes_update(log_belief: FloatArray, log_likelihood: FloatArray) -> tuple[Fl
     the log-sum-exp of the joint; the largest joint term is subtracted before exponentiating.
     """
     batch = log_belief.shape[0]
-    joint = (log_belief + log_likelihood).reshape(batch, -1)
-    peak = joint.max(axis=1, keepdims=True)
-    weights = np.exp(joint - peak)
+    joint = log_belief + log_likelihood
+    flat = joint.reshape(batch, -1)
+    flat -= flat.max(axis=1, keepdims=True)
+    weights = np.maximum(flat, EXP_FLOOR)
+    np.exp(weights, out=weights)
     total = weights.sum(axis=1, keepdims=True)
-    posterior = (weights / total).reshape(log_belief.shape)
-    log_posterior = (joint - (peak + np.log(total))).reshape(log_belief.shape)
-    return log_posterior, posterior
+    weights *= 1.0 / total
+    flat -= np.log(total)
+    return joint, weights.reshape(log_belief.shape)
 
 
 def normalise(log_belief: FloatArray) -> FloatArray:
@@ -81,8 +93,14 @@ def normalise(log_belief: FloatArray) -> FloatArray:
     peak = flat.max(axis=1, keepdims=True)
     if not np.all(np.isfinite(peak)):
         raise DataError("log belief: no class has a finite log probability")
-    total = peak + np.log(np.exp(flat - peak).sum(axis=1, keepdims=True))
-    return np.asarray((flat - total).reshape(log_belief.shape), dtype=np.float64)
+    weights = np.exp(np.maximum(flat - peak, EXP_FLOOR))
+    total = peak + np.log(weights.sum(axis=1, keepdims=True))
+    return np.asarray((flat - total).reshape(log_belief.shape), dtype=DTYPE)
+
+
+def probabilities(log_belief: FloatArray) -> FloatArray:
+    """The probability view of normalised log beliefs (exponents floored at :data:`EXP_FLOOR`)."""
+    return np.asarray(np.exp(np.maximum(log_belief, EXP_FLOOR)), dtype=DTYPE)
 
 
 def whole_shift(shift_classes: npt.ArrayLike) -> FloatArray:
@@ -96,7 +114,7 @@ def whole_shift(shift_classes: npt.ArrayLike) -> FloatArray:
 # --- eqs. 3.8-3.9: the marginals ---------------------------------------------------------------------------
 def marginals(posterior: FloatArray) -> tuple[FloatArray, FloatArray]:
     """(angle marginal (batch, n_angles), position marginal (batch, n_positions)) of a batch posterior."""
-    return posterior.sum(axis=2), posterior.sum(axis=1)
+    return np.einsum("bap->ba", posterior), np.einsum("bap->bp", posterior)
 
 
 # --- eq. 3.10: the decision --------------------------------------------------------------------------------
@@ -132,52 +150,57 @@ def decide(
 
 
 # --- motion of the belief ----------------------------------------------------------------------------------
-def _masked_logsumexp(values: FloatArray, mask: npt.NDArray[np.bool_]) -> FloatArray:
-    """Log-sum-exp over the last axis of ``values`` (b, A, P) where ``mask`` (b, P) is set."""
-    masked = np.where(mask[:, None, :], values, -np.inf)
-    peak = masked.max(axis=2, keepdims=True)
-    peak = np.where(np.isfinite(peak), peak, 0.0)
-    with np.errstate(divide="ignore"):
-        return np.asarray(np.log(np.exp(masked - peak).sum(axis=2)) + peak[:, :, 0], dtype=np.float64)
-
-
-def _shift_whole(log_belief: FloatArray, shift: IntArray) -> FloatArray:
-    n_positions = log_belief.shape[2]
+def _shift_whole(log_belief: FloatArray, shift: IntArray, posterior: FloatArray) -> FloatArray:
+    batch, n_angles, n_positions = log_belief.shape
     destinations = np.arange(n_positions)
     source = destinations[None, :] - shift[:, None]
     inside = (source >= 0) & (source < n_positions)
-    index = np.broadcast_to(np.clip(source, 0, n_positions - 1)[:, None, :], log_belief.shape)
-    shifted = np.where(inside[:, None, :], np.take_along_axis(log_belief, index, axis=2), -np.inf)
-    low = shift < 0
-    if low.any():
-        sources = destinations[None, :] <= -shift[low][:, None]
-        shifted[low, :, 0] = _masked_logsumexp(log_belief[low], sources)
-    high = shift > 0
-    if high.any():
-        sources = destinations[None, :] >= (n_positions - 1 - shift[high])[:, None]
-        shifted[high, :, n_positions - 1] = _masked_logsumexp(log_belief[high], sources)
+    index = np.clip(source, 0, n_positions - 1)
+    offsets = (np.arange(batch) * (n_angles * n_positions))[:, None, None]
+    offsets = offsets + (np.arange(n_angles) * n_positions)[None, :, None]
+    shifted = log_belief.reshape(-1)[offsets + index[:, None, :]]
+    shifted[~np.broadcast_to(inside[:, None, :], shifted.shape)] = -np.inf
+    # The end classes collect every source pushed past them; their mass is summed in probability space.
+    with np.errstate(divide="ignore"):
+        low = np.flatnonzero(shift < 0)
+        if low.size:
+            cumulative = np.cumsum(posterior[low], axis=2)
+            last = np.minimum(-shift[low], n_positions - 1)
+            pile = np.take_along_axis(cumulative, last[:, None, None], axis=2)[:, :, 0]
+            shifted[low, :, 0] = np.log(pile)
+        high = np.flatnonzero(shift > 0)
+        if high.size:
+            cumulative = np.cumsum(posterior[high][:, :, ::-1], axis=2)
+            last = np.minimum(shift[high], n_positions - 1)
+            pile = np.take_along_axis(cumulative, last[:, None, None], axis=2)[:, :, 0]
+            shifted[high, :, n_positions - 1] = np.log(pile)
     return shifted
 
 
-def shift_positions(log_belief: FloatArray, shift_classes: npt.ArrayLike) -> FloatArray:
+def shift_positions(
+    log_belief: FloatArray, shift_classes: npt.ArrayLike, posterior: FloatArray | None = None
+) -> FloatArray:
     """Move a batch of log beliefs (batch, A, P) along the position axis by ``shift_classes`` each.
 
     Positive shifts move belief toward higher position classes (the fingertip moved toward the air). Mass
-    beyond either end piles up on the end class. Whole shifts are exact; a fractional part f sends a
-    fraction f of each class's mass one class further.
+    beyond either end piles up on the end class. Whole shifts move log probabilities exactly (the piles are
+    summed from ``posterior``, the probability view, computed if not given); a fractional part f sends a
+    fraction f of each class's mass one class further. The result is normalised up to rounding.
     """
     batch = log_belief.shape[0]
     shift = np.broadcast_to(np.asarray(shift_classes, dtype=np.float64), (batch,))
     if not np.all(np.isfinite(shift)):
         raise DataError("shift: must be finite")
+    if posterior is None:
+        posterior = probabilities(normalise(log_belief))
     whole = np.floor(shift).astype(np.int64)
     fraction = shift - whole
-    shifted = _shift_whole(log_belief, whole)
+    shifted = _shift_whole(log_belief, whole, posterior)
     split = fraction > 0.0
     if split.any():
-        further = _shift_whole(log_belief[split], whole[split] + 1)
-        keep = np.log1p(-fraction[split])[:, None, None]
-        move = np.log(fraction[split])[:, None, None]
+        further = _shift_whole(log_belief[split], whole[split] + 1, posterior[split])
+        keep = np.log1p(-fraction[split]).astype(DTYPE)[:, None, None]
+        move = np.log(fraction[split]).astype(DTYPE)[:, None, None]
         shifted[split] = np.logaddexp(shifted[split] + keep, further + move)
     return shifted
 
@@ -195,9 +218,8 @@ def mix_log_beliefs(log_a: FloatArray, log_b: FloatArray, weight_a: float) -> Fl
     if not 0.0 <= weight_a <= 1.0:
         raise ConfigError(f"weight: must lie in [0, 1], got {weight_a}")
     with np.errstate(divide="ignore"):
-        return np.asarray(
-            np.logaddexp(np.log(weight_a) + log_a, np.log1p(-weight_a) + log_b), dtype=np.float64
-        )
+        keep_a, keep_b = float(np.log(weight_a)), float(np.log1p(-weight_a))
+        return np.asarray(np.logaddexp(keep_a + log_a, keep_b + log_b), dtype=DTYPE)
 
 
 # --- the stepwise perceiver --------------------------------------------------------------------------------
@@ -252,21 +274,22 @@ class Perceiver:
         self.set_log_belief(log_prior)
         self.taps = 0
 
-    def set_log_belief(self, log_belief: FloatArray) -> None:
+    def set_log_belief(self, log_belief: npt.ArrayLike) -> None:
         """Replace the belief with a normalised log belief (used by strategies that mix beliefs)."""
-        log_belief = np.asarray(log_belief, dtype=np.float64)
+        log_belief = np.asarray(log_belief, dtype=DTYPE)
         if log_belief.shape != self.model.class_shape:
             raise DataError(f"log belief: shape must be {self.model.class_shape}, got {log_belief.shape}")
         self._log_belief = normalise(log_belief[None])
-        self._posterior = np.exp(self._log_belief)
+        self._posterior = probabilities(self._log_belief)
 
     def update(self, tap: npt.ArrayLike) -> None:
         """Accumulate one tap (uint8, n_taxels x n_samples): eqs. 3.5-3.7."""
         self.update_log_likelihood(self.model.log_likelihood(tap))
 
-    def update_log_likelihood(self, log_likelihood: FloatArray) -> None:
-        """Accumulate a tap given by its log likelihood over the classes (n_angles, n_positions)."""
-        log_likelihood = np.asarray(log_likelihood, dtype=np.float64)
+    def update_log_likelihood(self, log_likelihood: npt.ArrayLike) -> None:
+        """Accumulate a tap given by its log likelihood over the classes (n_angles, n_positions); it is
+        rounded to :data:`DTYPE` first, as the Monte Carlo engine's likelihood table is."""
+        log_likelihood = np.asarray(log_likelihood, dtype=DTYPE)
         if log_likelihood.shape != self.model.class_shape:
             raise DataError(
                 f"log likelihood: shape must be {self.model.class_shape}, got {log_likelihood.shape}"
@@ -280,7 +303,8 @@ class Perceiver:
         if width <= 0.0 or displacement_mm == 0.0:
             return
         shift = whole_shift(displacement_mm / width)
-        self.set_log_belief(shift_positions(self._log_belief, shift[None])[0])
+        self._log_belief = shift_positions(self._log_belief, shift[None], self._posterior)
+        self._posterior = probabilities(self._log_belief)
 
     def shift_angle(self, steps: int) -> None:
         """Move the belief ``steps`` angle classes around the circle (a forward model's prediction)."""
@@ -288,11 +312,13 @@ class Perceiver:
 
     @property
     def log_posterior(self) -> FloatArray:
-        return np.asarray(self._log_belief[0].copy(), dtype=np.float64)
+        """The normalised log posterior (n_angles, n_positions), as float64."""
+        return np.asarray(self._log_belief[0], dtype=np.float64)
 
     @property
     def posterior(self) -> FloatArray:
-        return np.asarray(self._posterior[0].copy(), dtype=np.float64)
+        """The posterior probabilities (n_angles, n_positions), as float64."""
+        return np.asarray(self._posterior[0], dtype=np.float64)
 
     @property
     def angle_marginal(self) -> FloatArray:

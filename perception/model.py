@@ -156,19 +156,21 @@ class MeasurementModel:
         total = counts[present].astype(np.float64) @ self._rows[present]
         return np.asarray(total / array.size, dtype=np.float64).reshape(self.class_shape)
 
-    def log_likelihood_table(self, dataset: TactileDataset) -> FloatArray:
-        """Eq. 3.5 for every tap of ``dataset`` against every class: (n_angles, n_taps, n_classes).
+    def log_likelihood_table(self, dataset: TactileDataset) -> npt.NDArray[np.float32]:
+        """Eq. 3.5 for every tap of ``dataset`` against every class: (n_angles, n_taps, n_classes), float32.
 
         This is the fixed table a Monte Carlo over a test set reads instead of recomputing likelihoods.
-        Each row is computed by :meth:`log_likelihood` itself, so the table and the stepwise path agree to the
-        last bit.
+        Each row is :meth:`log_likelihood` itself rounded to float32, the belief type of
+        :mod:`perception.bayes`, so the table and the stepwise path agree to the last bit.
         """
         if (dataset.n_taxels, dataset.n_samples) != (self.n_taxels, self.n_samples):
             raise DataError(
                 f"taps: the dataset's taps are {dataset.n_taxels} x {dataset.n_samples} but the model was "
                 f"trained on {self.n_taxels} x {self.n_samples}"
             )
-        table = np.empty((dataset.n_angles, dataset.n_taps, self.n_angles * self.n_positions))
+        table = np.empty(
+            (dataset.n_angles, dataset.n_taps, self.n_angles * self.n_positions), dtype=np.float32
+        )
         for angle in range(dataset.n_angles):
             for tap in range(dataset.n_taps):
                 table[angle, tap] = self.log_likelihood(dataset.taps[angle, tap]).ravel()

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -33,11 +34,12 @@ from perception.policies import Mode, circular_error_deg
 from perception.world import DatasetTapSource, World, _points
 from tactile_mw.errors import ConfigError
 
-FloatArray = npt.NDArray[np.float64]
+FloatArray = npt.NDArray[np.floating[Any]]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
-#: Trials advanced together: large enough to amortise numpy's per-call cost, small enough for the cache.
-CHUNK = 512
+#: Trials advanced together: large enough to amortise numpy's per-call cost, small enough that a chunk's
+#: beliefs (128 x 1296 float32, 660 kB) stay in the processor's cache.
+CHUNK = 128
 
 
 def initial_log_belief(model: MeasurementModel) -> FloatArray:
@@ -78,7 +80,7 @@ class Decisions:
 
 def simulate_trajectories(
     model: MeasurementModel,
-    table: FloatArray,
+    table: npt.NDArray[np.float32],
     test: TactileDataset,
     start_angle: IntArray,
     start_position: IntArray,
@@ -107,40 +109,44 @@ def simulate_trajectories(
     last_tap = np.full(n_trials, max_taps - 1, dtype=np.int64)
     flat = initial_log_belief(model)
     for start in range(0, n_trials, CHUNK):
-        rows = np.arange(start, min(start + CHUNK, n_trials))
-        angle = start_angle[rows]
-        position = start_position[rows].copy()
-        log_belief = np.repeat(flat, rows.size, axis=0)
-        live = np.arange(rows.size)
+        # Live trials are kept in compact arrays; a trial that stops is dropped from them.
+        trial = np.arange(start, min(start + CHUNK, n_trials))
+        angle = start_angle[trial]
+        position = start_position[trial].copy()
+        log_belief = np.repeat(flat, trial.size, axis=0)
         for tap in range(max_taps):
-            trial = rows[live]
             choice = source.choose(uniforms[trial, tap])
-            log_lik = table[angle[live], position[live] * tpp + choice].reshape(-1, n_angles, n_positions)
-            updated, posterior = bayes.bayes_update(log_belief[live], log_lik)
+            log_lik = table[angle, position * tpp + choice].reshape(-1, n_angles, n_positions)
+            log_belief, posterior = bayes.bayes_update(log_belief, log_lik)
             angle_marginal, position_marginal = bayes.marginals(posterior)
             _, a_map, p_map, confidence = bayes.decide(angle_marginal, position_marginal, 1.0, decide_on)
             belief[trial, tap] = confidence
             angle_map[trial, tap] = a_map
             position_map[trial, tap] = p_map
-            true_position[trial, tap] = position[live]
+            true_position[trial, tap] = position
             stop = confidence > stop_threshold
-            last_tap[trial[stop]] = tap
-            keep = ~stop
-            live, updated, p_map = live[keep], updated[keep], p_map[keep]
+            if stop.any():
+                last_tap[trial[stop]] = tap
+                keep = ~stop
+                trial, angle, position = trial[keep], angle[keep], position[keep]
+                log_belief, posterior, p_map = log_belief[keep], posterior[keep], p_map[keep]
+                if trial.size == 0:
+                    break
             if mode == "active" and tap < max_taps - 1:
                 move = target_position_mm - centres[p_map]
                 moving = move != 0.0
                 if moving.any():
                     shift = bayes.whole_shift(move[moving] / width)
-                    updated[moving] = bayes.normalise(bayes.shift_positions(updated[moving], shift))
+                    if moving.all():
+                        log_belief = bayes.shift_positions(log_belief, shift, posterior)
+                    else:
+                        log_belief[moving] = bayes.shift_positions(
+                            log_belief[moving], shift, posterior[moving]
+                        )
                     step = np.rint(move[moving] / width).astype(np.int64)
-                    moved = live[moving]
-                    position[moved] = np.clip(position[moved] + step, 0, n_positions - 1)
-            log_belief[live] = updated
-            if live.size == 0:
-                break
+                    position[moving] = np.clip(position[moving] + step, 0, n_positions - 1)
         if progress is not None:
-            progress(rows.size)
+            progress(min(start + CHUNK, n_trials) - start)
     return Trajectories(belief, angle_map, position_map, true_position, start_angle.copy(), last_tap)
 
 
@@ -249,7 +255,7 @@ class ContourBatch:
 
 def simulate_contours(
     model: MeasurementModel,
-    table: FloatArray,
+    table: npt.NDArray[np.float32],
     test: TactileDataset,
     worlds: LineBundle | SharedWorld,
     start_poses: FloatArray,
@@ -271,6 +277,50 @@ def simulate_contours(
     n_runs = start_poses.shape[0]
     if uniforms.shape[0] != n_runs or uniforms.shape[1] < n_steps * max_taps:
         raise ConfigError(f"uniforms: need shape ({n_runs}, >= {n_steps * max_taps}), got {uniforms.shape}")
+    parts = []
+    for start in range(0, n_runs, CHUNK):
+        runs = np.arange(start, min(start + CHUNK, n_runs))
+        parts.append(
+            _simulate_contour_chunk(
+                model,
+                table,
+                test,
+                worlds,
+                run_ids=runs,
+                start_poses=_points(start_poses)[runs],
+                uniforms=uniforms[runs],
+                thresholds=np.asarray(thresholds)[runs],
+                active=np.asarray(active)[runs],
+                n_steps=n_steps,
+                step_mm=step_mm,
+                target_position_mm=target_position_mm,
+                max_taps=max_taps,
+                progress=progress,
+            )
+        )
+    return ContourBatch(
+        *(np.concatenate([getattr(p, f) for p in parts]) for f in ContourBatch.__dataclass_fields__)
+    )
+
+
+def _simulate_contour_chunk(
+    model: MeasurementModel,
+    table: npt.NDArray[np.float32],
+    test: TactileDataset,
+    worlds: LineBundle | SharedWorld,
+    *,
+    run_ids: IntArray,
+    start_poses: FloatArray,
+    uniforms: FloatArray,
+    thresholds: FloatArray,
+    active: BoolArray,
+    n_steps: int,
+    step_mm: float,
+    target_position_mm: float,
+    max_taps: int,
+    progress: Callable[[int], None] | None,
+) -> ContourBatch:
+    n_runs = start_poses.shape[0]
     n_angles, n_positions = model.class_shape
     tpp = test.taps_per_position
     centres = model.position_centres_mm
@@ -286,59 +336,63 @@ def simulate_contours(
     out_capped = np.zeros(shape, dtype=bool)
     out_pose = np.zeros((*shape, 2))
 
+    # Live runs are kept in compact arrays (run ids in ``run``); a run that finished all its steps is dropped.
+    run = np.arange(n_runs)
     pose = _points(start_poses).copy()
     log_belief = np.repeat(flat, n_runs, axis=0)
     step = np.zeros(n_runs, dtype=np.int64)
     taps_in_step = np.zeros(n_runs, dtype=np.int64)
     taps_in_run = np.zeros(n_runs, dtype=np.int64)
-    live = np.arange(n_runs)
+    threshold = np.asarray(thresholds, dtype=np.float64).copy()
+    is_active = np.asarray(active, dtype=bool).copy()
     for _ in range(n_steps * max_taps):
-        if live.size == 0:
-            break
-        true_angle, true_offset = worlds.true_edges(pose[live], live)
+        true_angle, true_offset = worlds.true_edges(pose, run_ids[run])
         angle_index, position_index = source.locate(true_angle, true_offset)
-        choice = source.choose(uniforms[live, taps_in_run[live]])
+        choice = source.choose(uniforms[run, taps_in_run])
         log_lik = table[angle_index, position_index * tpp + choice].reshape(-1, n_angles, n_positions)
-        updated, posterior = bayes.bayes_update(log_belief[live], log_lik)
+        log_belief, posterior = bayes.bayes_update(log_belief, log_lik)
         angle_marginal, position_marginal = bayes.marginals(posterior)
-        crossed, a_map, p_map, _ = bayes.decide(angle_marginal, position_marginal, thresholds[live])
-        taps_in_step[live] += 1
-        taps_in_run[live] += 1
-        finished = crossed | (taps_in_step[live] >= max_taps)
+        crossed, a_map, p_map, _ = bayes.decide(angle_marginal, position_marginal, threshold)
+        taps_in_step += 1
+        taps_in_run += 1
+        finished = crossed | (taps_in_step >= max_taps)
 
         # Steps that decided: record, move along the perceived edge, start the next step from a flat prior.
-        done = live[finished]
-        if done.size:
-            k = step[done]
+        if finished.any():
+            done, k = run[finished], step[finished]
             out_angle[done, k] = a_map[finished]
             out_position[done, k] = p_map[finished]
             out_true_angle[done, k] = true_angle[finished]
             out_true_offset[done, k] = true_offset[finished]
-            out_taps[done, k] = taps_in_step[done]
+            out_taps[done, k] = taps_in_step[finished]
             out_capped[done, k] = ~crossed[finished]
-            out_pose[done, k] = pose[done]
+            out_pose[done, k] = pose[finished]
             direction = model.angles_deg[a_map[finished]] + 90.0
-            pose[done] = worlds.move(pose[done], done, np.full(done.size, step_mm), direction)
-            log_belief[done] = flat
-            taps_in_step[done] = 0
-            step[done] += 1
+            pose[finished] = worlds.move(
+                pose[finished], run_ids[done], np.full(done.size, step_mm), direction
+            )
+            log_belief[finished] = flat
+            taps_in_step[finished] = 0
+            step[finished] += 1
         # Steps still perceiving: active ones reposition along the perceived edge normal.
         going = ~finished
-        runs = live[going]
-        move = np.where(active[runs], target_position_mm - centres[p_map[going]], 0.0)
+        move = np.where(is_active & going, target_position_mm - centres[p_map], 0.0)
         moving = move != 0.0
-        belief = updated[going]
         if moving.any():
-            moved = runs[moving]
             shift = bayes.whole_shift(move[moving] / width)
-            belief[moving] = bayes.normalise(bayes.shift_positions(belief[moving], shift))
-            direction = model.angles_deg[a_map[going][moving]]
-            pose[moved] = worlds.move(pose[moved], moved, move[moving], direction)
-        log_belief[runs] = belief
-        finished_runs = live[step[live] >= n_steps]
-        if progress is not None and finished_runs.size:
-            progress(finished_runs.size)
-        live = live[step[live] < n_steps]
+            log_belief[moving] = bayes.shift_positions(log_belief[moving], shift, posterior[moving])
+            direction = model.angles_deg[a_map[moving]]
+            pose[moving] = worlds.move(pose[moving], run_ids[run[moving]], move[moving], direction)
+        over = step >= n_steps
+        if over.any():
+            if progress is not None:
+                progress(int(over.sum()))
+            keep = ~over
+            run, pose, log_belief, step = run[keep], pose[keep], log_belief[keep], step[keep]
+            taps_in_step, taps_in_run = taps_in_step[keep], taps_in_run[keep]
+            threshold, is_active = threshold[keep], is_active[keep]
+            if run.size == 0:
+                break
     return ContourBatch(
         out_angle, out_position, out_true_angle, out_true_offset, out_taps, out_capped, out_pose
     )

@@ -39,6 +39,12 @@ class ReplayRng:
         return next(self.values)
 
 
+@pytest.fixture(autouse=True)
+def small_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Chunks of 4 trials, so the tests cross chunk boundaries."""
+    monkeypatch.setattr("perception.montecarlo.CHUNK", 4)
+
+
 @pytest.fixture(scope="module")
 def setup() -> tuple[MeasurementModel, TactileDataset, np.ndarray]:
     train, test = synthesize_pair(SMALL, seed=3)

@@ -69,7 +69,7 @@ def test_model_equals_reference_on_random_data() -> None:
             np.testing.assert_allclose(
                 model.log_likelihood(tap), reference.log_likelihood(prob, tap), rtol=1e-12
             )
-            np.testing.assert_array_equal(table[a, t], model.log_likelihood(tap).ravel())
+            np.testing.assert_array_equal(table[a, t], model.log_likelihood(tap).ravel().astype(np.float32))
 
 
 def test_likelihood_rejects_bad_taps(small_dataset: TactileDataset) -> None:
@@ -93,15 +93,16 @@ def test_update_marginals_and_shift_equal_reference() -> None:
     log_lik = rng.normal(-3.0, 1.0, size=(4, 5))
     log_post, post = bayes.bayes_update(np.log(prior)[None], log_lik[None])
     expected = reference.update(prior, log_lik)
-    np.testing.assert_allclose(post[0], expected, rtol=1e-12)
-    np.testing.assert_allclose(np.exp(log_post[0]), expected, rtol=1e-12)
+    # beliefs are float32 (perception.bayes.DTYPE): agreement to float32 precision
+    np.testing.assert_allclose(post[0], expected, rtol=1e-5)
+    np.testing.assert_allclose(np.exp(log_post[0]), expected, rtol=1e-5)
     angle, position = bayes.marginals(post)
     ref_angle, ref_position = reference.marginals(expected)
-    np.testing.assert_allclose(angle[0], ref_angle)
-    np.testing.assert_allclose(position[0], ref_position)
+    np.testing.assert_allclose(angle[0], ref_angle, rtol=1e-5)
+    np.testing.assert_allclose(position[0], ref_position, rtol=1e-5)
     for shift in (-7, -2, -1, 0, 1, 3, 9):
         shifted = bayes.shift_positions(np.log(expected)[None], shift)
-        np.testing.assert_allclose(np.exp(shifted[0]), reference.shift_positions(expected, shift), atol=1e-15)
+        np.testing.assert_allclose(np.exp(shifted[0]), reference.shift_positions(expected, shift), rtol=1e-5)
 
 
 @settings(max_examples=50, deadline=None)
@@ -122,7 +123,7 @@ def test_posterior_sums_to_one(prior_logs: list[float], log_lik: list[float]) ->
 def test_uniform_likelihood_leaves_the_prior_unchanged() -> None:
     prior = np.random.default_rng(1).dirichlet(np.ones(20)).reshape(1, 4, 5)
     _, post = bayes.bayes_update(np.log(prior), np.full((1, 4, 5), -7.25))
-    np.testing.assert_allclose(post, prior, rtol=1e-12)
+    np.testing.assert_allclose(post, prior, rtol=1e-5)
 
 
 def test_no_underflow_after_hundreds_of_taps() -> None:
@@ -170,28 +171,30 @@ def test_angle_shift_is_circular_and_mixing_is_convex() -> None:
     np.testing.assert_allclose(rolled[0, 0], belief[0, 2])
     flat = bayes.uniform_log_belief(3, 2)
     mixed = np.exp(bayes.mix_log_beliefs(belief[0], flat, 0.25))
-    np.testing.assert_allclose(mixed, 0.25 * np.exp(belief[0]) + 0.75 / 6)
+    np.testing.assert_allclose(mixed, 0.25 * np.exp(belief[0]) + 0.75 / 6, rtol=1e-6)
     np.testing.assert_allclose(bayes.mix_log_beliefs(belief[0], flat, 1.0), belief[0])
 
 
 def test_perceiver_accumulates_shifts_and_decides(small_dataset: TactileDataset) -> None:
     model = MeasurementModel.from_dataset(small_dataset)
     perceiver = Perceiver(model)
-    np.testing.assert_allclose(perceiver.posterior, 1 / 12)
+    np.testing.assert_allclose(perceiver.posterior, 1 / 12, rtol=1e-6)
     taps = [small_dataset.taps[1, 2], small_dataset.taps[1, 3]]
     expected = np.full((4, 3), 1 / 12)
     for tap in taps:
         perceiver.update(tap)
         expected = reference.update(expected, model.log_likelihood(tap))
-    np.testing.assert_allclose(perceiver.posterior, expected, rtol=1e-10)
-    np.testing.assert_allclose(perceiver.angle_marginal, expected.sum(axis=1))
+    np.testing.assert_allclose(perceiver.posterior, expected, rtol=1e-4, atol=1e-9)
+    np.testing.assert_allclose(perceiver.angle_marginal, expected.sum(axis=1), rtol=1e-5, atol=1e-9)
     decision = perceiver.decision(0.0)
     assert decision.crossed and decision.taps == 2
     assert decision.angle_deg == model.angles_deg[decision.angle_index]
     assert decision.position_mm == model.position_centres_mm[decision.position_index]
     assert not perceiver.decision(1.0).crossed
     perceiver.shift_position(model.position_width_mm)  # one class toward the air
-    np.testing.assert_allclose(perceiver.posterior, reference.shift_positions(expected, 1), atol=1e-12)
+    np.testing.assert_allclose(
+        perceiver.posterior, reference.shift_positions(expected, 1), rtol=1e-4, atol=1e-9
+    )
     perceiver.reset(prior=np.eye(4, 3))
     assert perceiver.taps == 0
     assert perceiver.posterior[2, 2] == pytest.approx(1 / 3)
