@@ -20,7 +20,7 @@ from tactile_mw.errors import DataError
 
 DEFAULT_SEED = 0
 #: Bumped whenever the generator's output changes for the same parameters, so stale caches are not reused.
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2
 
 
 def cache_root() -> Path:

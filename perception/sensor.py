@@ -88,12 +88,12 @@ class SensorParams:
     one on the flat. This ridge is the most angle-specific feature of a tap."""
     edge_concentration_length_mm: float = 0.5
     """Decay length of the corner's line load: a quarter of the foam thickness (a sharp moulded edge)."""
-    edge_runout_mm: float = 0.2
+    edge_runout_mm: float = 0.4
     """Standard deviation of the collection object's edge position around its rim (runout, chips, burrs of
     a moulded plastic disc), per collection angle. The thesis collected each angle at a different place on
     one disc (Fig. 3.7), so each angle row carries its place's irregularity; shared by both sessions, as the
     same object was used."""
-    edge_sharpness_sigma: float = 0.3
+    edge_sharpness_sigma: float = 0.5
     """Log-normal spread of the corner's line load around the rim (a locally rounder or sharper edge), per
     collection angle; shared by both sessions."""
     grid_step_mm: float = 0.4
@@ -112,15 +112,17 @@ class SensorParams:
     """The iCub skin publishes at 50 Hz."""
     n_samples: int = 100
     """2 s taps at 50 Hz, as in the thesis (12 x 100 per tap)."""
-    contact_time_s: float = 0.1
+    contact_time_s: float = 0.05
     """When the pad first touches, from the start of the 2 s recording (the recording is triggered by the
     tap command, just before contact)."""
     press_time_s: float = 0.15
     """Duration of the press to full depth: the tap is a quick palpation."""
-    hold_time_s: float = 1.4
-    """Duration held at full depth: most of the tap, so most samples carry the contact pattern."""
-    release_time_s: float = 0.15
-    """Duration of the release; the last 0.2 s record the pad lifting off and in the air."""
+    hold_time_s: float = 1.6
+    """Duration held at full depth: most of the tap, so most samples carry the contact pattern. Eq. 3.5
+    averages over all samples, so samples taken before contact or in the ramps dilute every tap's evidence;
+    a long hold is what makes a few taps enough."""
+    release_time_s: float = 0.1
+    """Duration of the release; the last 0.1 s record the pad lifting off and in the air."""
     foam_lag_s: float = 0.05
     """Time constant of the foam's first-order lag behind the press (silicone foams: tens of ms)."""
     relaxation_fraction: float = 0.03

@@ -65,9 +65,9 @@ def test_single_tap_follows_the_documented_draw_order(sensor: FingertipSensor) -
 def test_tap_is_press_hold_release(sensor: FingertipSensor) -> None:
     tap = sensor.tap(0.0, 0.0, np.random.default_rng(0)).astype(np.float64)
     total = tap.sum(axis=0)
-    assert total[:3].max() < 12 * 4  # before contact only noise
-    assert total[-5:].max() < 12 * 4  # lifted off again
-    assert total[40:60].min() > 0.8 * total.max()  # held at depth
+    assert total[:2].max() < 12 * 4  # before contact only noise
+    assert total[-1] < 0.15 * total.max()  # released: the foam's lag decays in the last samples
+    assert total[15:88].min() > 0.9 * total.max()  # held at depth
 
 
 def test_flat_looks_the_same_at_every_angle_and_the_air_reads_zero(sensor: FingertipSensor) -> None:
