@@ -68,11 +68,14 @@ def log_belief_from_probabilities(prior: npt.ArrayLike, shape: tuple[int, int]) 
 
 
 # --- eqs. 3.6-3.7: the update ------------------------------------------------------------------------------
-def bayes_update(log_belief: FloatArray, log_likelihood: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """One Bayes update of a batch: returns (normalised log posterior, posterior probabilities).
+def update(log_belief: FloatArray, log_likelihood: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Eqs. 3.6-3.7 for a batch, without the full normalisation: the working form of the update.
 
-    Both inputs have shape (batch, n_angles, n_positions). The normaliser P(z_t | z_1:t-1) of eq. 3.7 is
-    the log-sum-exp of the joint; the largest joint term is subtracted before exponentiating.
+    Both inputs have shape (batch, n_angles, n_positions). Returns the log posterior *relative to its most
+    probable class* (its maximum is 0), its exponential ``weights`` and their sums ``total`` (batch,): the
+    posterior is ``weights / total`` and the log posterior ``relative - log(total)``. Only the marginals need
+    the normaliser P(z_t | z_1:t-1), so dividing the small marginals instead of the whole posterior saves two
+    passes over it per tap; any constant offset of a log belief is harmless to the next update.
     """
     batch = log_belief.shape[0]
     joint = log_belief + log_likelihood
@@ -80,10 +83,14 @@ def bayes_update(log_belief: FloatArray, log_likelihood: FloatArray) -> tuple[Fl
     flat -= flat.max(axis=1, keepdims=True)
     weights = np.maximum(flat, EXP_FLOOR)
     np.exp(weights, out=weights)
-    total = weights.sum(axis=1, keepdims=True)
-    weights *= 1.0 / total
-    flat -= np.log(total)
-    return joint, weights.reshape(log_belief.shape)
+    return joint, weights.reshape(log_belief.shape), weights.sum(axis=1)
+
+
+def bayes_update(log_belief: FloatArray, log_likelihood: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """One Bayes update of a batch: returns (normalised log posterior, posterior probabilities)."""
+    relative, weights, total = update(log_belief, log_likelihood)
+    scale = total[:, None, None]
+    return relative - np.log(scale), weights / scale
 
 
 def normalise(log_belief: FloatArray) -> FloatArray:
@@ -112,9 +119,14 @@ def whole_shift(shift_classes: npt.ArrayLike) -> FloatArray:
 
 
 # --- eqs. 3.8-3.9: the marginals ---------------------------------------------------------------------------
-def marginals(posterior: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """(angle marginal (batch, n_angles), position marginal (batch, n_positions)) of a batch posterior."""
-    return np.einsum("bap->ba", posterior), np.einsum("bap->bp", posterior)
+def marginals(posterior: FloatArray, total: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+    """(angle marginal (batch, n_angles), position marginal (batch, n_positions)) of a batch posterior,
+    or of unnormalised ``weights`` with their sums ``total`` (as :func:`update` returns them)."""
+    angle, position = np.einsum("bap->ba", posterior), np.einsum("bap->bp", posterior)
+    if total is not None:
+        angle /= total[:, None]
+        position /= total[:, None]
+    return angle, position
 
 
 # --- eq. 3.10: the decision --------------------------------------------------------------------------------
@@ -183,16 +195,17 @@ def shift_positions(
     """Move a batch of log beliefs (batch, A, P) along the position axis by ``shift_classes`` each.
 
     Positive shifts move belief toward higher position classes (the fingertip moved toward the air). Mass
-    beyond either end piles up on the end class. Whole shifts move log probabilities exactly (the piles are
-    summed from ``posterior``, the probability view, computed if not given); a fractional part f sends a
-    fraction f of each class's mass one class further. The result is normalised up to rounding.
+    beyond either end piles up on the end class. Whole shifts move log probabilities exactly; the piles are
+    summed from ``posterior``, which must be ``exp(log_belief)`` floored as :func:`probabilities` does (on
+    whatever scale ``log_belief`` has), computed if not given. A fractional part f sends a fraction f of
+    each class's mass one class further. Total mass is kept, up to rounding.
     """
     batch = log_belief.shape[0]
     shift = np.broadcast_to(np.asarray(shift_classes, dtype=np.float64), (batch,))
     if not np.all(np.isfinite(shift)):
         raise DataError("shift: must be finite")
     if posterior is None:
-        posterior = probabilities(normalise(log_belief))
+        posterior = probabilities(log_belief)
     whole = np.floor(shift).astype(np.int64)
     fraction = shift - whole
     shifted = _shift_whole(log_belief, whole, posterior)
@@ -280,7 +293,8 @@ class Perceiver:
         if log_belief.shape != self.model.class_shape:
             raise DataError(f"log belief: shape must be {self.model.class_shape}, got {log_belief.shape}")
         self._log_belief = normalise(log_belief[None])
-        self._posterior = probabilities(self._log_belief)
+        self._weights = probabilities(self._log_belief)
+        self._total = self._weights.sum(axis=(1, 2))
 
     def update(self, tap: npt.ArrayLike) -> None:
         """Accumulate one tap (uint8, n_taxels x n_samples): eqs. 3.5-3.7."""
@@ -294,7 +308,7 @@ class Perceiver:
             raise DataError(
                 f"log likelihood: shape must be {self.model.class_shape}, got {log_likelihood.shape}"
             )
-        self._log_belief, self._posterior = bayes_update(self._log_belief, log_likelihood[None])
+        self._log_belief, self._weights, self._total = update(self._log_belief, log_likelihood[None])
         self.taps += 1
 
     def shift_position(self, displacement_mm: float) -> None:
@@ -303,8 +317,9 @@ class Perceiver:
         if width <= 0.0 or displacement_mm == 0.0:
             return
         shift = whole_shift(displacement_mm / width)
-        self._log_belief = shift_positions(self._log_belief, shift[None], self._posterior)
-        self._posterior = probabilities(self._log_belief)
+        self._log_belief = shift_positions(self._log_belief, shift[None], self._weights)
+        self._weights = probabilities(self._log_belief)
+        self._total = self._weights.sum(axis=(1, 2))
 
     def shift_angle(self, steps: int) -> None:
         """Move the belief ``steps`` angle classes around the circle (a forward model's prediction)."""
@@ -313,27 +328,27 @@ class Perceiver:
     @property
     def log_posterior(self) -> FloatArray:
         """The normalised log posterior (n_angles, n_positions), as float64."""
-        return np.asarray(self._log_belief[0], dtype=np.float64)
+        return np.asarray(self._log_belief[0] - np.log(self._total[0]), dtype=np.float64)
 
     @property
     def posterior(self) -> FloatArray:
         """The posterior probabilities (n_angles, n_positions), as float64."""
-        return np.asarray(self._posterior[0], dtype=np.float64)
+        return np.asarray(self._weights[0] / self._total[0], dtype=np.float64)
 
     @property
     def angle_marginal(self) -> FloatArray:
         """P(w_i | z_1:t), eq. 3.9."""
-        return np.asarray(self._posterior[0].sum(axis=1), dtype=np.float64)
+        return np.asarray(marginals(self._weights, self._total)[0][0], dtype=np.float64)
 
     @property
     def position_marginal(self) -> FloatArray:
         """P(x_l | z_1:t), eq. 3.8."""
-        return np.asarray(self._posterior[0].sum(axis=0), dtype=np.float64)
+        return np.asarray(marginals(self._weights, self._total)[1][0], dtype=np.float64)
 
     def decision(self, threshold: float) -> Decision:
         """Eq. 3.10 with the current belief."""
         threshold = check_threshold(threshold)
-        angle, position = marginals(self._posterior)
+        angle, position = marginals(self._weights, self._total)
         crossed, angle_index, position_index, belief = decide(angle, position, threshold, self.decide_on)
         a, p = int(angle_index[0]), int(position_index[0])
         return Decision(

@@ -9,7 +9,7 @@ What a **reaction time** counts: the taps of one perception, from the first afte
 belief crosses the threshold, repositioning moves not counted. A perception that reaches ``max_taps``
 without crossing decides there by MAP (the thesis gives no cap; theta = 1 could otherwise never end, and on
 the flat or in the air, where the angle is not observable, high thresholds are rarely reached); its
-reaction time is ``max_taps`` (30 by default, three times the slowest reaction times the thesis reports)
+reaction time is ``max_taps`` (20 by default, twice the slowest reaction time the thesis reports)
 and it is flagged ``capped``.
 """
 
@@ -28,7 +28,7 @@ from perception.world import DatasetTapSource, TapSource, World
 from tactile_mw.errors import ConfigError, DataError
 
 FloatArray = npt.NDArray[np.float64]
-DEFAULT_MAX_TAPS = 30
+DEFAULT_MAX_TAPS = 20
 
 
 @dataclass(frozen=True)

@@ -117,8 +117,8 @@ def simulate_trajectories(
         for tap in range(max_taps):
             choice = source.choose(uniforms[trial, tap])
             log_lik = table[angle, position * tpp + choice].reshape(-1, n_angles, n_positions)
-            log_belief, posterior = bayes.bayes_update(log_belief, log_lik)
-            angle_marginal, position_marginal = bayes.marginals(posterior)
+            log_belief, weights, total = bayes.update(log_belief, log_lik)
+            angle_marginal, position_marginal = bayes.marginals(weights, total)
             _, a_map, p_map, confidence = bayes.decide(angle_marginal, position_marginal, 1.0, decide_on)
             belief[trial, tap] = confidence
             angle_map[trial, tap] = a_map
@@ -129,7 +129,7 @@ def simulate_trajectories(
                 last_tap[trial[stop]] = tap
                 keep = ~stop
                 trial, angle, position = trial[keep], angle[keep], position[keep]
-                log_belief, posterior, p_map = log_belief[keep], posterior[keep], p_map[keep]
+                log_belief, weights, p_map = log_belief[keep], weights[keep], p_map[keep]
                 if trial.size == 0:
                     break
             if mode == "active" and tap < max_taps - 1:
@@ -138,11 +138,9 @@ def simulate_trajectories(
                 if moving.any():
                     shift = bayes.whole_shift(move[moving] / width)
                     if moving.all():
-                        log_belief = bayes.shift_positions(log_belief, shift, posterior)
+                        log_belief = bayes.shift_positions(log_belief, shift, weights)
                     else:
-                        log_belief[moving] = bayes.shift_positions(
-                            log_belief[moving], shift, posterior[moving]
-                        )
+                        log_belief[moving] = bayes.shift_positions(log_belief[moving], shift, weights[moving])
                     step = np.rint(move[moving] / width).astype(np.int64)
                     position[moving] = np.clip(position[moving] + step, 0, n_positions - 1)
         if progress is not None:
@@ -267,66 +265,32 @@ def simulate_contours(
     step_mm: float,
     target_position_mm: float,
     max_taps: int,
+    uniform_rows: IntArray | None = None,
+    batch_size: int = 4 * CHUNK,
     progress: Callable[[int], None] | None = None,
 ) -> ContourBatch:
     """Run contour-following runs side by side, each with its own threshold and mode.
 
-    Run r's k-th tap (counted over the whole run) uses ``uniforms[r, k]`` to pick a tap of the nearest test
-    class, as :class:`perception.world.DatasetTapSource` does with ``rng.random()``.
+    Run r's k-th tap (counted over the whole run) uses ``uniforms[uniform_rows[r], k]`` (``uniform_rows``
+    defaults to r) to pick a tap of the nearest test class, as :class:`perception.world.DatasetTapSource`
+    does with ``rng.random()``; runs that share a row share their draws. Up to ``batch_size`` runs advance
+    together; a run that finishes its steps hands its slot to the next pending run, so batches stay full.
     """
     n_runs = start_poses.shape[0]
-    if uniforms.shape[0] != n_runs or uniforms.shape[1] < n_steps * max_taps:
-        raise ConfigError(f"uniforms: need shape ({n_runs}, >= {n_steps * max_taps}), got {uniforms.shape}")
-    parts = []
-    for start in range(0, n_runs, CHUNK):
-        runs = np.arange(start, min(start + CHUNK, n_runs))
-        parts.append(
-            _simulate_contour_chunk(
-                model,
-                table,
-                test,
-                worlds,
-                run_ids=runs,
-                start_poses=_points(start_poses)[runs],
-                uniforms=uniforms[runs],
-                thresholds=np.asarray(thresholds)[runs],
-                active=np.asarray(active)[runs],
-                n_steps=n_steps,
-                step_mm=step_mm,
-                target_position_mm=target_position_mm,
-                max_taps=max_taps,
-                progress=progress,
-            )
-        )
-    return ContourBatch(
-        *(np.concatenate([getattr(p, f) for p in parts]) for f in ContourBatch.__dataclass_fields__)
-    )
-
-
-def _simulate_contour_chunk(
-    model: MeasurementModel,
-    table: npt.NDArray[np.float32],
-    test: TactileDataset,
-    worlds: LineBundle | SharedWorld,
-    *,
-    run_ids: IntArray,
-    start_poses: FloatArray,
-    uniforms: FloatArray,
-    thresholds: FloatArray,
-    active: BoolArray,
-    n_steps: int,
-    step_mm: float,
-    target_position_mm: float,
-    max_taps: int,
-    progress: Callable[[int], None] | None,
-) -> ContourBatch:
-    n_runs = start_poses.shape[0]
+    rows_of = np.arange(n_runs) if uniform_rows is None else np.asarray(uniform_rows, dtype=np.int64)
+    if rows_of.shape != (n_runs,) or rows_of.min() < 0 or rows_of.max() >= uniforms.shape[0]:
+        raise ConfigError("uniform_rows: need one valid row of uniforms per run")
+    if uniforms.shape[1] < n_steps * max_taps:
+        raise ConfigError(f"uniforms: need at least n_steps * max_taps = {n_steps * max_taps} columns")
     n_angles, n_positions = model.class_shape
     tpp = test.taps_per_position
     centres = model.position_centres_mm
     width = model.position_width_mm
     source = DatasetTapSource(test)
     flat = initial_log_belief(model)
+    starts = _points(start_poses)
+    thresholds = np.asarray(thresholds, dtype=np.float64)
+    active = np.asarray(active, dtype=bool)
     shape = (n_runs, n_steps)
     out_angle = np.zeros(shape, dtype=np.int64)
     out_position = np.zeros(shape, dtype=np.int64)
@@ -336,22 +300,23 @@ def _simulate_contour_chunk(
     out_capped = np.zeros(shape, dtype=bool)
     out_pose = np.zeros((*shape, 2))
 
-    # Live runs are kept in compact arrays (run ids in ``run``); a run that finished all its steps is dropped.
-    run = np.arange(n_runs)
-    pose = _points(start_poses).copy()
-    log_belief = np.repeat(flat, n_runs, axis=0)
-    step = np.zeros(n_runs, dtype=np.int64)
-    taps_in_step = np.zeros(n_runs, dtype=np.int64)
-    taps_in_run = np.zeros(n_runs, dtype=np.int64)
-    threshold = np.asarray(thresholds, dtype=np.float64).copy()
-    is_active = np.asarray(active, dtype=bool).copy()
-    for _ in range(n_steps * max_taps):
-        true_angle, true_offset = worlds.true_edges(pose, run_ids[run])
+    # Slots of the batch; ``run[i]`` is the run in slot i.
+    pending = 0
+    run = np.arange(min(batch_size, n_runs))
+    pending = run.size
+    pose = starts[run].copy()
+    log_belief = np.repeat(flat, run.size, axis=0)
+    step = np.zeros(run.size, dtype=np.int64)
+    taps_in_step = np.zeros(run.size, dtype=np.int64)
+    taps_in_run = np.zeros(run.size, dtype=np.int64)
+    while run.size:
+        threshold, is_active = thresholds[run], active[run]
+        true_angle, true_offset = worlds.true_edges(pose, run)
         angle_index, position_index = source.locate(true_angle, true_offset)
-        choice = source.choose(uniforms[run, taps_in_run])
+        choice = source.choose(uniforms[rows_of[run], taps_in_run])
         log_lik = table[angle_index, position_index * tpp + choice].reshape(-1, n_angles, n_positions)
-        log_belief, posterior = bayes.bayes_update(log_belief, log_lik)
-        angle_marginal, position_marginal = bayes.marginals(posterior)
+        log_belief, weights, total = bayes.update(log_belief, log_lik)
+        angle_marginal, position_marginal = bayes.marginals(weights, total)
         crossed, a_map, p_map, _ = bayes.decide(angle_marginal, position_marginal, threshold)
         taps_in_step += 1
         taps_in_run += 1
@@ -368,31 +333,37 @@ def _simulate_contour_chunk(
             out_capped[done, k] = ~crossed[finished]
             out_pose[done, k] = pose[finished]
             direction = model.angles_deg[a_map[finished]] + 90.0
-            pose[finished] = worlds.move(
-                pose[finished], run_ids[done], np.full(done.size, step_mm), direction
-            )
+            pose[finished] = worlds.move(pose[finished], done, np.full(done.size, step_mm), direction)
             log_belief[finished] = flat
             taps_in_step[finished] = 0
             step[finished] += 1
         # Steps still perceiving: active ones reposition along the perceived edge normal.
-        going = ~finished
-        move = np.where(is_active & going, target_position_mm - centres[p_map], 0.0)
+        move = np.where(is_active & ~finished, target_position_mm - centres[p_map], 0.0)
         moving = move != 0.0
         if moving.any():
             shift = bayes.whole_shift(move[moving] / width)
-            log_belief[moving] = bayes.shift_positions(log_belief[moving], shift, posterior[moving])
+            log_belief[moving] = bayes.shift_positions(log_belief[moving], shift, weights[moving])
             direction = model.angles_deg[a_map[moving]]
-            pose[moving] = worlds.move(pose[moving], run_ids[run[moving]], move[moving], direction)
-        over = step >= n_steps
-        if over.any():
+            pose[moving] = worlds.move(pose[moving], run[moving], move[moving], direction)
+        # Runs done with all their steps give their slots to pending runs, or the batch shrinks.
+        over = np.flatnonzero(step >= n_steps)
+        if over.size:
             if progress is not None:
-                progress(int(over.sum()))
-            keep = ~over
-            run, pose, log_belief, step = run[keep], pose[keep], log_belief[keep], step[keep]
-            taps_in_step, taps_in_run = taps_in_step[keep], taps_in_run[keep]
-            threshold, is_active = threshold[keep], is_active[keep]
-            if run.size == 0:
-                break
+                progress(int(over.size))
+            fresh = np.arange(pending, min(pending + over.size, n_runs))
+            pending += fresh.size
+            refill, drop = over[: fresh.size], over[fresh.size :]
+            run[refill] = fresh
+            pose[refill] = starts[fresh]
+            log_belief[refill] = flat
+            step[refill] = 0
+            taps_in_step[refill] = 0
+            taps_in_run[refill] = 0
+            if drop.size:
+                keep = np.ones(run.size, dtype=bool)
+                keep[drop] = False
+                run, pose, log_belief, step = run[keep], pose[keep], log_belief[keep], step[keep]
+                taps_in_step, taps_in_run = taps_in_step[keep], taps_in_run[keep]
     return ContourBatch(
         out_angle, out_position, out_true_angle, out_true_offset, out_taps, out_capped, out_pose
     )

@@ -257,6 +257,11 @@ class DatasetTapSource:
 
     def __init__(self, dataset: TactileDataset) -> None:
         self.dataset = dataset
+        # On a regular angle grid (every dataset the library writes) the nearest class is arithmetic.
+        grid = dataset.angles_deg
+        step = 360.0 / grid.size
+        expected = grid[0] + step * np.arange(grid.size)
+        self._angle_step = step if np.allclose(grid, expected, atol=1e-9) else None
 
     def locate(
         self, angles_deg: npt.ArrayLike, offsets_mm: npt.ArrayLike
@@ -265,8 +270,11 @@ class DatasetTapSource:
         angles = np.atleast_1d(np.asarray(angles_deg, dtype=np.float64))
         offsets = np.atleast_1d(np.asarray(offsets_mm, dtype=np.float64))
         grid = self.dataset.angles_deg
-        distance = np.abs((grid[None, :] - angles[:, None] + 180.0) % 360.0 - 180.0)
-        angle_index = distance.argmin(axis=1)
+        if self._angle_step is not None:
+            angle_index = np.rint((angles - grid[0]) / self._angle_step).astype(np.int64) % grid.size
+        else:
+            distance = np.abs((grid[None, :] - angles[:, None] + 180.0) % 360.0 - 180.0)
+            angle_index = distance.argmin(axis=1)
         tap_offsets = self.dataset.offsets_mm
         right = np.clip(np.searchsorted(tap_offsets, offsets), 1, tap_offsets.size - 1)
         left = right - 1

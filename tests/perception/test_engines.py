@@ -129,6 +129,7 @@ def test_contour_engine_equals_stepwise(setup, object_name) -> None:  # type: ig
         step_mm=step_mm,
         target_position_mm=target,
         max_taps=max_taps,
+        batch_size=4,  # fewer slots than runs: finished runs hand their slots on
     )
     for r in range(n_runs):
         mode = "active" if active[r] else "passive"

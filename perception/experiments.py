@@ -1,0 +1,591 @@
+"""The offline experiments of thesis chapters 3 and 4, as functions returning JSON-ready results.
+
+=========================  ==============================================================  =============
+name                       what                                                            thesis
+=========================  ==============================================================  =============
+passive-discrimination     passive perception over every class, error by position class    Fig. 3.12
+active-discrimination      passive vs active against threshold and reaction time           Fig. 3.14-15
+edge-detection             Algorithm 1, passive vs active, low and high threshold           Fig. 4.2-4.3
+contour-following          Algorithm 2 on a line and a circle                               Fig. 4.7-4.9
+=========================  ==============================================================  =============
+
+Each result holds ``modes``: for ``passive`` and ``active``, one record per threshold with at least the
+means of ``angle_error_deg``, ``position_error_mm`` and ``reaction_time_taps``, so other tools can read them.
+
+Monte Carlo design. A *trial* is one perception ending in a decision. Chapter 3 trials start at a random
+test class (``passive-discrimination`` visits every class equally often instead, to map the error per
+class); every threshold and both modes see the same start classes and tap draws (common random numbers),
+which is exact and lets one trajectory per trial serve every threshold (see :mod:`perception.montecarlo`).
+In contour following a trial is one exploration step; the ``trials`` steps of each mode and threshold are
+split evenly between the line and the circle, in runs of ``contour_steps`` steps, each run starting at a
+random point of the object at a random offset. Randomness: ``SeedSequence(seed)`` is split into one stream
+per experiment, drawn in a fixed order documented in each function.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import numpy.typing as npt
+
+from perception.bayes import DecisionVariable
+from perception.dataset import TactileDataset
+from perception.exploration import (
+    DEFAULT_MAX_TAPS,
+    ContourFollower,
+    PerceptionSettings,
+    check_same_classes,
+    fixation_target_mm,
+)
+from perception.model import MeasurementModel
+from perception.montecarlo import (
+    Decisions,
+    LineBundle,
+    SharedWorld,
+    decisions_at,
+    simulate_contours,
+    simulate_trajectories,
+)
+from perception.policies import MODES, Mode
+from perception.world import Circle, DatasetTapSource, Line, World
+from tactile_mw.errors import ConfigError
+
+#: The thesis's belief thresholds: 0, 0.05, ..., 0.95 and 0.99.
+THRESHOLDS: tuple[float, ...] = (*(round(0.05 * i, 2) for i in range(20)), 0.99)
+
+#: Headline numbers of the thesis (real iCub data), for the reports.
+THESIS: dict[str, dict[str, Any]] = {
+    "passive-discrimination": {
+        "best_position_mm": 9,
+        "best_angle_error_deg": 3.7,
+        "at_threshold": 0.45,
+        "reaction_time_taps": 5,
+    },
+    "active-discrimination": {
+        "passive_angle_error_deg": 12.2,
+        "active_angle_error_deg": 3.3,
+        "passive_position_error_mm": 0.8,
+        "active_position_error_mm": 0.2,
+        "taps_to_minimum_error": 5,
+    },
+    "edge-detection": {
+        "low_threshold_taps": {"passive": 1, "active": 2},
+        "high_threshold_taps": {"active": 4},
+        "high_threshold_active": "edge reached in most trials",
+        "passive": "edge not reached in most trials",
+    },
+    "contour-following": {
+        "passive_angle_error_deg": 20,
+        "active_angle_error_deg": 4,
+        "passive_position_error_mm": 4,
+        "active_position_error_mm": 0.2,
+        "active_best_angle_taps": "2-3",
+        "passive_best_taps": 10,
+    },
+}
+
+
+class Progress(Protocol):
+    """Where experiments report progress (the CLI draws a rich progress bar)."""
+
+    def start(self, description: str, total: int) -> None: ...
+
+    def advance(self, amount: int) -> None: ...
+
+
+class _Silent:
+    def start(self, description: str, total: int) -> None:
+        return None
+
+    def advance(self, amount: int) -> None:
+        return None
+
+
+@dataclass(frozen=True)
+class ExperimentOptions:
+    """Options shared by every experiment."""
+
+    trials: int = 10_000
+    seed: int = 0
+    thresholds: tuple[float, ...] = THRESHOLDS
+    max_taps: int = DEFAULT_MAX_TAPS
+    low_threshold: float = 0.0
+    """The thesis's "low" threshold (chapter 4)."""
+    high_threshold: float = 0.99
+    """The thesis's "high" threshold: 1 in simulation, 0.9 on the robot; 1 never crosses (eq. 3.10 is
+    strict), so the highest studied threshold is used."""
+    circle_radius_mm: float = 20.0
+    """The simulated circle: the thesis's real objects were 2 and 4 cm discs."""
+    contour_steps: int = 72
+    """Exploration steps per contour run: one lap of the circle at one angle class (5 degrees) per step."""
+    step_mm: float | None = None
+    """Exploration step along the edge; None: the arc of one angle class on the circle (1.75 mm)."""
+    examples: int = 30
+    """Trials drawn in the trajectory figures."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.trials, bool) or not isinstance(self.trials, int) or self.trials < 1:
+            raise ConfigError(f"trials: must be a positive integer, got {self.trials!r}")
+        if not self.thresholds or any(not 0.0 <= t <= 1.0 for t in self.thresholds):
+            raise ConfigError("thresholds: need one or more values in [0, 1]")
+        if self.max_taps < 1 or self.contour_steps < 1:
+            raise ConfigError("max_taps and contour_steps: must be positive")
+        if not self.circle_radius_mm > 0.0:
+            raise ConfigError(f"circle_radius_mm: must be positive, got {self.circle_radius_mm}")
+
+    @property
+    def stop_threshold(self) -> float:
+        return max(*self.thresholds, self.high_threshold, self.low_threshold)
+
+
+@dataclass
+class Context:
+    """What every experiment needs, prepared once: datasets, trained model, likelihood table."""
+
+    train: TactileDataset
+    test: TactileDataset
+    model: MeasurementModel
+    table: npt.NDArray[np.float32]
+    target_mm: float
+    sources: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def memory_bytes(self) -> int:
+        return int(self.model.nbytes + self.table.nbytes + self.train.taps.nbytes + self.test.taps.nbytes)
+
+
+def prepare(train: TactileDataset, test: TactileDataset, sources: dict[str, str] | None = None) -> Context:
+    """Train the model on ``train`` and tabulate the likelihood of every tap of ``test``."""
+    if (train.n_taxels, train.n_samples) != (test.n_taxels, test.n_samples):
+        raise ConfigError("train and test: taps must have the same taxels and samples")
+    model = MeasurementModel.from_dataset(train)
+    table = model.log_likelihood_table(test)
+    target = fixation_target_mm(model, test.edge_offset_mm)
+    return Context(train, test, model, table, target, dict(sources or {}))
+
+
+# --- summaries ----------------------------------------------------------------------------------------------
+def _summary(decisions: Decisions, on_edge: npt.NDArray[np.bool_] | None = None) -> dict[str, float]:
+    record = {
+        "threshold": decisions.threshold,
+        "angle_error_deg": float(decisions.angle_error_deg.mean()),
+        "position_error_mm": float(decisions.position_error_mm.mean()),
+        "reaction_time_taps": float(decisions.taps.mean()),
+        "angle_error_deg_median": float(np.median(decisions.angle_error_deg)),
+        "reaction_time_taps_median": float(np.median(decisions.taps)),
+        "capped_fraction": float(decisions.capped.mean()),
+        "trials": int(decisions.taps.size),
+    }
+    if on_edge is not None:
+        record["edge_reached_fraction"] = float(on_edge.mean())
+    return record
+
+
+def _config(ctx: Context, options: ExperimentOptions) -> dict[str, Any]:
+    return {
+        **{key: value for key, value in asdict(options).items() if key != "thresholds"},
+        "thresholds": list(options.thresholds),
+        "target_position_mm": ctx.target_mm,
+        "edge_offset_mm": ctx.test.edge_offset_mm,
+        "datasets": ctx.sources,
+        "classes": {"angles": ctx.model.n_angles, "positions": ctx.model.n_positions},
+        "histogram_floor": ctx.model.floor,
+    }
+
+
+def _streams(seed: int, experiment: str) -> np.random.SeedSequence:
+    """An independent stream per experiment, so running one alone gives the same numbers as in `all`."""
+    index = list(EXPERIMENTS).index(experiment)
+    return np.random.SeedSequence(seed).spawn(len(EXPERIMENTS))[index]
+
+
+def _edge_region(ctx: Context) -> tuple[int, int]:
+    """The thesis's edge region: position classes 8 to 11 mm around the 9 mm fixation class."""
+    target = int(np.argmin(np.abs(ctx.model.position_centres_mm - ctx.target_mm)))
+    return max(target - 1, 0), min(target + 2, ctx.model.n_positions - 1)
+
+
+# --- 1. passive discrimination over every class (Fig. 3.12) -----------------------------------------------
+def passive_discrimination(
+    ctx: Context, options: ExperimentOptions, progress: Progress | None = None
+) -> dict[str, Any]:
+    """Every class is the start of ``ceil(trials / n_classes)`` trials; passive and active perception.
+
+    Draws, from the experiment's stream: the tap variates, (n_trials, max_taps) uniforms.
+    """
+    progress = progress or _Silent()
+    check_same_classes(ctx.model, ctx.test)
+    n_angles, n_positions = ctx.model.class_shape
+    per_class = max(1, math.ceil(options.trials / (n_angles * n_positions)))
+    angle, position = np.meshgrid(np.arange(n_angles), np.arange(n_positions), indexing="ij")
+    start_angle = np.repeat(angle.ravel(), per_class)
+    start_position = np.repeat(position.ravel(), per_class)
+    rng = np.random.default_rng(_streams(options.seed, "passive-discrimination"))
+    uniforms = rng.random((start_angle.size, options.max_taps))
+    result: dict[str, Any] = {"modes": {}, "by_position": {}, "class_map": {}}
+    for mode in MODES:
+        progress.start(f"{mode} perception over {n_angles * n_positions} classes", start_angle.size)
+        trajectories = simulate_trajectories(
+            ctx.model,
+            ctx.table,
+            ctx.test,
+            start_angle,
+            start_position,
+            uniforms=uniforms,
+            mode=mode,
+            target_position_mm=ctx.target_mm,
+            stop_threshold=options.stop_threshold,
+            progress=progress.advance,
+        )
+        records, by_position_error, by_position_taps, maps = [], [], [], []
+        for threshold in options.thresholds:
+            decisions = decisions_at(trajectories, threshold, ctx.model, ctx.test)
+            records.append(_summary(decisions))
+            per_class_error = decisions.angle_error_deg.reshape(n_angles, n_positions, per_class).mean(axis=2)
+            by_position_error.append(per_class_error.mean(axis=0).tolist())
+            taps = decisions.taps.reshape(n_angles, n_positions, per_class).mean(axis=(0, 2))
+            by_position_taps.append(taps.tolist())
+            maps.append(per_class_error)
+        errors = np.asarray(by_position_error)  # (thresholds, positions)
+        best_threshold = errors.argmin(axis=0)
+        best_position = int(errors.min(axis=0).argmin())
+        chosen = int(best_threshold[best_position])
+        result["modes"][mode] = records
+        result["by_position"][mode] = {
+            "angle_error_deg": by_position_error,
+            "reaction_time_taps": by_position_taps,
+            "best_angle_error_deg": errors.min(axis=0).tolist(),
+            "best_threshold": [options.thresholds[i] for i in best_threshold],
+            "best_position_mm": float(ctx.model.position_centres_mm[best_position]),
+            "best_position_index": best_position,
+            "best_position_error_deg": float(errors[chosen, best_position]),
+            "best_position_threshold": options.thresholds[chosen],
+            "best_position_taps": float(by_position_taps[chosen][best_position]),
+        }
+        result["class_map"][mode] = {
+            "threshold": options.thresholds[chosen],
+            "angle_error_deg": maps[chosen].tolist(),
+        }
+    result["position_centres_mm"] = ctx.model.position_centres_mm.tolist()
+    result["angles_deg"] = ctx.model.angles_deg.tolist()
+    result["trials_per_class"] = per_class
+    passive = result["by_position"]["passive"]
+    result["ours"] = {
+        "best_position_mm": passive["best_position_mm"],
+        "best_angle_error_deg": passive["best_position_error_deg"],
+        "at_threshold": passive["best_position_threshold"],
+        "reaction_time_taps": passive["best_position_taps"],
+    }
+    return result
+
+
+# --- 2. passive vs active discrimination (Fig. 3.14, 3.15) ------------------------------------------------
+def _random_start_trials(
+    ctx: Context,
+    options: ExperimentOptions,
+    experiment: str,
+    decide_on: DecisionVariable,
+    progress: Progress,
+) -> dict[Mode, Any]:
+    """Trials from random test classes. Draws: start angles, start positions (n_trials integers each), then
+    the tap variates ((n_trials, max_taps) uniforms)."""
+    check_same_classes(ctx.model, ctx.test)
+    rng = np.random.default_rng(_streams(options.seed, experiment))
+    start_angle = rng.integers(0, ctx.model.n_angles, options.trials)
+    start_position = rng.integers(0, ctx.model.n_positions, options.trials)
+    uniforms = rng.random((options.trials, options.max_taps))
+    trajectories = {}
+    for mode in MODES:
+        progress.start(f"{experiment}: {mode}", options.trials)
+        trajectories[mode] = simulate_trajectories(
+            ctx.model,
+            ctx.table,
+            ctx.test,
+            start_angle,
+            start_position,
+            uniforms=uniforms,
+            mode=mode,
+            target_position_mm=ctx.target_mm,
+            decide_on=decide_on,
+            stop_threshold=options.stop_threshold,
+            progress=progress.advance,
+        )
+    return trajectories
+
+
+def active_discrimination(
+    ctx: Context, options: ExperimentOptions, progress: Progress | None = None
+) -> dict[str, Any]:
+    """Section 3.5: passive vs active perception from random test classes, for every threshold."""
+    trajectories = _random_start_trials(ctx, options, "active-discrimination", "angle", progress or _Silent())
+    modes: dict[str, list[dict[str, float]]] = {
+        mode: [_summary(decisions_at(trajectories[mode], t, ctx.model, ctx.test)) for t in options.thresholds]
+        for mode in MODES
+    }
+
+    def best(mode: str, key: str) -> float:
+        return min(record[key] for record in modes[mode])
+
+    return {
+        "modes": modes,
+        "ours": {
+            "passive_angle_error_deg": best("passive", "angle_error_deg"),
+            "active_angle_error_deg": best("active", "angle_error_deg"),
+            "passive_position_error_mm": best("passive", "position_error_mm"),
+            "active_position_error_mm": best("active", "position_error_mm"),
+            "taps_to_minimum_error": _taps_to_minimum(modes["active"]),
+        },
+    }
+
+
+def _taps_to_minimum(records: list[dict[str, float]], within_deg: float = 0.5) -> float:
+    """Reaction time of the first threshold whose angle error is within ``within_deg`` of the minimum."""
+    minimum = min(record["angle_error_deg"] for record in records)
+    for record in records:
+        if record["angle_error_deg"] <= minimum + within_deg:
+            return record["reaction_time_taps"]
+    return records[-1]["reaction_time_taps"]
+
+
+# --- 3. edge detection (Algorithm 1, Fig. 4.2, 4.3) -------------------------------------------------------
+def edge_detection(
+    ctx: Context, options: ExperimentOptions, progress: Progress | None = None
+) -> dict[str, Any]:
+    """Algorithm 1: perceive the position (the decision is on the position marginal) and, when active, move
+    toward the fixation class until the belief crosses the threshold. The edge is *reached* when the true
+    position class at the decision lies in the edge region (the thesis's 8-11 mm classes)."""
+    trajectories = _random_start_trials(ctx, options, "edge-detection", "position", progress or _Silent())
+    low, high = _edge_region(ctx)
+    centres = ctx.model.position_centres_mm
+    modes: dict[str, list[dict[str, float]]] = {}
+    examples: dict[str, dict[str, Any]] = {}
+    for mode in MODES:
+        records = []
+        for threshold in options.thresholds:
+            decisions = decisions_at(trajectories[mode], threshold, ctx.model, ctx.test)
+            on_edge = (decisions.true_position >= low) & (decisions.true_position <= high)
+            records.append(_summary(decisions, on_edge))
+        modes[mode] = records
+        for label, threshold in (("low", options.low_threshold), ("high", options.high_threshold)):
+            decisions = decisions_at(trajectories[mode], threshold, ctx.model, ctx.test)
+            paths = []
+            for trial in range(min(options.examples, decisions.taps.size)):
+                steps = trajectories[mode].true_position[trial, : decisions.taps[trial]]
+                paths.append([float(centres[p]) for p in steps])
+            on_edge = (decisions.true_position >= low) & (decisions.true_position <= high)
+            examples[f"{mode}-{label}"] = {
+                "threshold": threshold,
+                "paths_mm": paths,
+                "edge_reached_fraction": float(on_edge.mean()),
+                "reaction_time_taps": float(decisions.taps.mean()),
+            }
+    return {
+        "modes": modes,
+        "examples": examples,
+        "edge_region_mm": [float(centres[low]), float(centres[high])],
+        "position_centres_mm": centres.tolist(),
+        "ours": {
+            "low_threshold_taps": {m: examples[f"{m}-low"]["reaction_time_taps"] for m in MODES},
+            "high_threshold_taps": {m: examples[f"{m}-high"]["reaction_time_taps"] for m in MODES},
+            "edge_reached_high": {m: examples[f"{m}-high"]["edge_reached_fraction"] for m in MODES},
+            "edge_reached_low": {m: examples[f"{m}-low"]["edge_reached_fraction"] for m in MODES},
+        },
+    }
+
+
+# --- 4. contour following (Algorithm 2, Fig. 4.7-4.9) ------------------------------------------------------
+def contour_step_mm(ctx: Context, options: ExperimentOptions) -> float:
+    if options.step_mm is not None:
+        return float(options.step_mm)
+    return float(2.0 * np.pi * options.circle_radius_mm / ctx.model.n_angles)
+
+
+def contour_following(
+    ctx: Context, options: ExperimentOptions, progress: Progress | None = None
+) -> dict[str, Any]:
+    """Algorithm 2 on a line and a circle, passive and active, every threshold, side by side.
+
+    Draws, per object, from the experiment's stream split in two (line, circle): for each of the
+    ``n_runs`` runs a child seed (its tap variates, one ``random()`` per tap, as a stepwise run with
+    ``default_rng(child)`` would draw them), then, for the line, each run's angle class (integers), then each
+    run's start (a boundary point and an offset, :meth:`World.start_pose`). Every threshold and mode reuses
+    the same runs (common random numbers).
+    """
+    progress = progress or _Silent()
+    step_mm = contour_step_mm(ctx, options)
+    n_runs = math.ceil(options.trials / (2 * options.contour_steps))
+    thresholds = np.asarray(options.thresholds, dtype=np.float64)
+    configs = [(mode, t) for mode in MODES for t in thresholds]
+    length = options.contour_steps * options.max_taps
+    objects: dict[str, Any] = {}
+    paths: dict[str, Any] = {}
+    for stream, name in zip(
+        _streams(options.seed, "contour-following").spawn(2), ("line", "circle"), strict=True
+    ):
+        children = stream.spawn(n_runs + 1)
+        rng = np.random.default_rng(children[-1])
+        run_seeds = children[:n_runs]
+        if name == "line":
+            line_angles = ctx.test.angles_deg[rng.integers(0, ctx.test.n_angles, n_runs)]
+            worlds = [World.for_dataset(Line(float(a)), ctx.test) for a in line_angles]
+        else:
+            worlds = [World.for_dataset(Circle(options.circle_radius_mm), ctx.test)] * n_runs
+        starts = np.stack([world.start_pose(rng) for world in worlds])
+        base_uniforms = np.stack([np.random.default_rng(seed).random(length) for seed in run_seeds])
+        # Every (mode, threshold) pair repeats the same runs: index the shared draws rather than copy them.
+        run_of = np.tile(np.arange(n_runs), len(configs))
+        run_threshold = np.repeat([t for _, t in configs], n_runs)
+        run_active = np.repeat([mode == "active" for mode, _ in configs], n_runs)
+        if name == "line":
+            bundle: LineBundle | SharedWorld = LineBundle(
+                line_angles[run_of], ctx.test.edge_offset_mm, worlds[0].offset_limits_mm
+            )
+        else:
+            bundle = SharedWorld(worlds[0])
+        progress.start(f"contour following: {name}", run_of.size)
+        batch = simulate_contours(
+            ctx.model,
+            ctx.table,
+            ctx.test,
+            bundle,
+            starts[run_of],
+            uniforms=base_uniforms,
+            uniform_rows=run_of,
+            thresholds=run_threshold,
+            active=run_active,
+            n_steps=options.contour_steps,
+            step_mm=step_mm,
+            target_position_mm=ctx.target_mm,
+            max_taps=options.max_taps,
+            progress=progress.advance,
+        )
+        angle_error = batch.angle_error_deg(ctx.model)
+        position_error = batch.position_error_mm(ctx.model)
+        offset_error = batch.offset_error_mm(ctx.model)
+        low, high = _edge_region(ctx)
+        centres = ctx.model.position_centres_mm
+        true_class = np.abs(centres[None, None, :] - batch.true_offset_mm[:, :, None]).argmin(axis=2)
+        on_edge = (true_class >= low) & (true_class <= high)
+        modes: dict[str, list[dict[str, float]]] = {mode: [] for mode in MODES}
+        for index, (mode, threshold) in enumerate(configs):
+            rows = slice(index * n_runs, (index + 1) * n_runs)
+            steps = options.contour_steps * n_runs
+            modes[mode].append(
+                {
+                    "threshold": float(threshold),
+                    "angle_error_deg": float(angle_error[rows].mean()),
+                    "position_error_mm": float(position_error[rows].mean()),
+                    "offset_error_mm": float(offset_error[rows].mean()),
+                    "reaction_time_taps": float(batch.taps[rows].mean()),
+                    "capped_fraction": float(batch.capped[rows].mean()),
+                    "on_edge_fraction": float(on_edge[rows].mean()),
+                    "trials": steps,
+                }
+            )
+        objects[name] = {"modes": modes, "runs": n_runs}
+        paths[name] = _example_paths(
+            ctx, options, world=worlds[0], start=starts[0], seed=run_seeds[0], step_mm=step_mm
+        )
+    combined: dict[str, list[dict[str, float]]] = {
+        mode: [
+            {
+                key: float(np.mean([objects[name]["modes"][mode][i][key] for name in objects]))
+                for key in objects["line"]["modes"][mode][i]
+            }
+            for i in range(len(options.thresholds))
+        ]
+        for mode in MODES
+    }
+
+    def best(mode: str, key: str) -> float:
+        return min(record[key] for record in combined[mode])
+
+    active_best = min(combined["active"], key=lambda record: record["angle_error_deg"])
+    return {
+        "modes": combined,
+        "objects": objects,
+        "paths": paths,
+        "step_mm": step_mm,
+        "circle_radius_mm": options.circle_radius_mm,
+        "ours": {
+            "passive_angle_error_deg": best("passive", "angle_error_deg"),
+            "active_angle_error_deg": best("active", "angle_error_deg"),
+            "passive_position_error_mm": best("passive", "position_error_mm"),
+            "active_position_error_mm": best("active", "position_error_mm"),
+            "active_best_angle_taps": active_best["reaction_time_taps"],
+        },
+    }
+
+
+def _example_paths(
+    ctx: Context,
+    options: ExperimentOptions,
+    *,
+    world: World,
+    start: npt.NDArray[np.float64],
+    seed: np.random.SeedSequence,
+    step_mm: float,
+) -> dict[str, Any]:
+    """The traced paths of one run (its start and draws) with the stepwise controller, for Fig. 4.7/4.8."""
+    shape = world.shape
+    outline = shape.outline(400)
+    low, high = world.offset_limits_mm
+    panels = {}
+    for mode in MODES:
+        for label, threshold in (("low", options.low_threshold), ("high", options.high_threshold)):
+            settings = PerceptionSettings(threshold, mode, ctx.target_mm, options.max_taps)
+            follower = ContourFollower(ctx.model, world, DatasetTapSource(ctx.test), settings, step_mm)
+            steps = follower.run(start, options.contour_steps, np.random.default_rng(seed))
+            panels[f"{mode}-{label}"] = {
+                "threshold": threshold,
+                "taps": [[list(event.pose) for event in step.perception.taps] for step in steps],
+                "decisions": [list(step.perception.taps[-1].pose) for step in steps],
+                "angle_error_deg": float(np.mean([step.angle_error_deg for step in steps])),
+                "reaction_time_taps": float(np.mean([step.perception.decision.taps for step in steps])),
+            }
+    return {
+        "outline": outline.tolist(),
+        "band_mm": [low - world.edge_offset_mm, high - world.edge_offset_mm],
+        "shape": type(shape).__name__,
+        "line_angle_deg": shape.angle_deg if isinstance(shape, Line) else None,
+        "panels": panels,
+    }
+
+
+# --- registry -----------------------------------------------------------------------------------------------
+ExperimentFunction = Callable[[Context, ExperimentOptions, "Progress | None"], dict[str, Any]]
+
+EXPERIMENTS: dict[str, ExperimentFunction] = {
+    "passive-discrimination": passive_discrimination,
+    "active-discrimination": active_discrimination,
+    "edge-detection": edge_detection,
+    "contour-following": contour_following,
+}
+
+
+def run(
+    name: str, ctx: Context, options: ExperimentOptions, progress: Progress | None = None
+) -> dict[str, Any]:
+    """Run one experiment by name; the result adds its name, configuration, timing and the thesis's values."""
+    if name not in EXPERIMENTS:
+        raise ConfigError(f"experiment: unknown {name!r}; choose from {', '.join(EXPERIMENTS)}")
+    began = time.perf_counter()
+    result = EXPERIMENTS[name](ctx, options, progress)
+    result = {
+        "experiment": name,
+        "config": _config(ctx, options),
+        **result,
+        "thesis": THESIS[name],
+        "elapsed_s": time.perf_counter() - began,
+    }
+    return result
+
+
+def results_path(out: Path, name: str) -> Path:
+    return out / f"{name}.json"
