@@ -17,6 +17,12 @@ Readings of the thesis where it is ambiguous:
   "Loc_prior = Loc_belief" leaves it implicit). Mass pushed past either end piles up on the end class, as
   the world clamps the fingertip's offset to the dataset's range. A fractional shift splits each class's
   mass between the two nearest destinations in proportion.
+* **Motion slip.** A shift alone is a certain motion model: classes whose sources left the range get
+  probability zero for ever. When a move does not go as planned (in a geometric world the fingertip moves
+  along the *perceived* edge normal; a wrong angle or the world's limits change the true displacement) the
+  belief could never recover. So after a move, a fraction :data:`MOTION_SLIP` (1e-3) of each angle's mass is
+  spread evenly over its positions: the angle marginal is unchanged, the position marginal barely, and
+  every class stays within a few taps of evidence of being believed again.
 * **Precision.** Beliefs are float32 log probabilities (:data:`DTYPE`): log space cannot underflow, float32
   halves the memory traffic of the Monte Carlo engine, and decisions need nowhere near 7 digits. The
   exponential of a log belief (the probability view used for marginals) floors exponents at
@@ -45,6 +51,8 @@ DecisionVariable = Literal["angle", "position"]
 DTYPE = np.float32
 #: Exponents below this (relative to the best class) are raised to it before exponentiating.
 EXP_FLOOR = -80.0
+#: Fraction of belief a move spreads over the positions of each angle (the motion model's uncertainty).
+MOTION_SLIP = 1e-3
 
 
 # --- eq. 3.3: the prior ------------------------------------------------------------------------------------
@@ -218,6 +226,24 @@ def shift_positions(
     return shifted
 
 
+def move_belief(
+    log_belief: FloatArray, shift_classes: npt.ArrayLike, weights: FloatArray, slip: float = MOTION_SLIP
+) -> FloatArray:
+    """The prediction step after the fingertip moved: :func:`shift_positions`, then the motion slip.
+
+    ``weights`` is ``exp(log_belief)`` (floored) on the belief's own scale, as :func:`update` returns it.
+    The result is on the same scale: (1 - slip) * shifted + slip * (the angle's mass / n_positions).
+    """
+    shifted = shift_positions(log_belief, shift_classes, weights)
+    if slip <= 0.0:
+        return shifted
+    n_positions = log_belief.shape[2]
+    angle_mass = np.einsum("bap->ba", weights)  # shifting keeps each angle's mass
+    with np.errstate(divide="ignore"):
+        spread = np.log(angle_mass * (slip / n_positions)).astype(log_belief.dtype)[:, :, None]
+    return np.asarray(np.logaddexp(shifted + float(np.log1p(-slip)), spread), dtype=log_belief.dtype)
+
+
 def shift_angles(log_belief: FloatArray, steps: npt.ArrayLike) -> FloatArray:
     """Move a batch of log beliefs circularly along the angle axis: mass at angle i goes to i + steps."""
     batch, n_angles = log_belief.shape[:2]
@@ -312,12 +338,13 @@ class Perceiver:
         self.taps += 1
 
     def shift_position(self, displacement_mm: float) -> None:
-        """The fingertip moved ``displacement_mm`` toward the air (negative: toward the flat)."""
+        """The fingertip moved ``displacement_mm`` toward the air (negative: toward the flat): shift the
+        position axis and apply the motion slip (:func:`move_belief`)."""
         width = self.model.position_width_mm
         if width <= 0.0 or displacement_mm == 0.0:
             return
         shift = whole_shift(displacement_mm / width)
-        self._log_belief = shift_positions(self._log_belief, shift[None], self._weights)
+        self._log_belief = move_belief(self._log_belief, shift[None], self._weights)
         self._weights = probabilities(self._log_belief)
         self._total = self._weights.sum(axis=(1, 2))
 

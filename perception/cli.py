@@ -7,13 +7,17 @@ User errors print one line and exit with code 1.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from perception import experiments
 from perception.dataset import load_dataset, save_dataset
+from perception.defaults import default_dataset_paths
 from perception.sensor import SensorParams, synthesize_pair
 from tactile_mw.errors import TmwError
 
@@ -109,3 +113,121 @@ def plot(
         raise _fail(error) from None
     for path in paths:
         typer.echo(f"wrote {path}")
+
+
+# --- tmw experiment -----------------------------------------------------------------------------------------
+TrainOption = Annotated[
+    Path | None, typer.Option("--train", help="training dataset (default: the generated synthetic pair)")
+]
+TestOption = Annotated[
+    Path | None, typer.Option("--test", help="test dataset (default: the generated synthetic pair)")
+]
+TrialsOption = Annotated[int, typer.Option("--trials", help="Monte Carlo trials per threshold")]
+SeedOption = Annotated[int, typer.Option("--seed", help="seed of every random draw")]
+OutOption = Annotated[Path, typer.Option("--out", help="folder for the JSON, PNG and markdown results")]
+DEFAULT_OUT = Path("out/experiments")
+
+
+class _Bars:
+    """The experiments' progress hook, drawn as rich progress bars."""
+
+    def __init__(self, progress: Progress) -> None:
+        self.progress = progress
+        self.task: Any = None
+
+    def start(self, description: str, total: int) -> None:
+        self.task = self.progress.add_task(description, total=total)
+
+    def advance(self, amount: int) -> None:
+        if self.task is not None:
+            self.progress.advance(self.task, amount)
+
+
+def _context(train: Path | None, test: Path | None) -> experiments.Context:
+    if (train is None) != (test is None):
+        raise TmwError("give both --train and --test, or neither (the default synthetic pair)")
+    if train is None or test is None:
+        train, test = default_dataset_paths()
+    return experiments.prepare(
+        load_dataset(train), load_dataset(test), {"train": str(train), "test": str(test)}
+    )
+
+
+def write_results(result: dict[str, Any], out: Path) -> list[Path]:
+    """``<experiment>.json``, its PNG figures and ``<experiment>.md`` in ``out``."""
+    from perception.plotting import plot_experiment
+    from perception.reporting import experiment_report
+
+    out.mkdir(parents=True, exist_ok=True)
+    json_path = experiments.results_path(out, result["experiment"])
+    json_path.write_text(json.dumps(result, indent=1))
+    figures = plot_experiment(result, out)
+    report = out / f"{result['experiment']}.md"
+    report.write_text(experiment_report(result, figures))
+    return [json_path, *figures, report]
+
+
+def run_experiments(
+    names: list[str], train: Path | None, test: Path | None, *, trials: int, seed: int, out: Path
+) -> list[dict[str, Any]]:
+    """Run experiments by name and write their results; a plain function the commands share."""
+    options = experiments.ExperimentOptions(trials=trials, seed=seed)
+    context = _context(train, test)
+    results = []
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+    )
+    with Progress(*columns, transient=False) as progress:
+        for name in names:
+            result = experiments.run(name, context, options, _Bars(progress))
+            for path in write_results(result, out):
+                progress.console.print(f"wrote {path}")
+            results.append(result)
+    return results
+
+
+def _experiment_command(name: str) -> Callable[..., None]:
+    def command(
+        train: TrainOption = None,
+        test: TestOption = None,
+        trials: TrialsOption = 10_000,
+        seed: SeedOption = 0,
+        out: OutOption = DEFAULT_OUT,
+    ) -> None:
+        try:
+            run_experiments([name], train, test, trials=trials, seed=seed, out=out)
+        except (TmwError, OSError) as error:
+            raise _fail(error) from None
+
+    summary = (experiments.EXPERIMENTS[name].__doc__ or name).strip().split("\n")[0]
+    command.__doc__ = summary
+    return command
+
+
+for _name in experiments.EXPERIMENTS:
+    experiment_app.command(_name)(_experiment_command(_name))
+
+
+@experiment_app.command("all")
+def run_all(
+    train: TrainOption = None,
+    test: TestOption = None,
+    trials: TrialsOption = 10_000,
+    seed: SeedOption = 0,
+    out: OutOption = DEFAULT_OUT,
+) -> None:
+    """Run every experiment and write a summary page beside their results."""
+    from perception.reporting import summary_report
+
+    try:
+        results = run_experiments(
+            list(experiments.EXPERIMENTS), train, test, trials=trials, seed=seed, out=out
+        )
+        summary = out / "summary.md"
+        summary.write_text(summary_report(results))
+    except (TmwError, OSError) as error:
+        raise _fail(error) from None
+    typer.echo(f"wrote {summary}")

@@ -138,9 +138,9 @@ def simulate_trajectories(
                 if moving.any():
                     shift = bayes.whole_shift(move[moving] / width)
                     if moving.all():
-                        log_belief = bayes.shift_positions(log_belief, shift, weights)
+                        log_belief = bayes.move_belief(log_belief, shift, weights)
                     else:
-                        log_belief[moving] = bayes.shift_positions(log_belief[moving], shift, weights[moving])
+                        log_belief[moving] = bayes.move_belief(log_belief[moving], shift, weights[moving])
                     step = np.rint(move[moving] / width).astype(np.int64)
                     position[moving] = np.clip(position[moving] + step, 0, n_positions - 1)
         if progress is not None:
@@ -342,7 +342,7 @@ def simulate_contours(
         moving = move != 0.0
         if moving.any():
             shift = bayes.whole_shift(move[moving] / width)
-            log_belief[moving] = bayes.shift_positions(log_belief[moving], shift, weights[moving])
+            log_belief[moving] = bayes.move_belief(log_belief[moving], shift, weights[moving])
             direction = model.angles_deg[a_map[moving]]
             pose[moving] = worlds.move(pose[moving], run[moving], move[moving], direction)
         # Runs done with all their steps give their slots to pending runs, or the batch shrinks.

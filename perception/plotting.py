@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -101,3 +102,248 @@ def plot_dataset(
         title = f"{label}: angle classes {first:g} to {last:g} deg"
         pages.append(plot_taps(dataset, chosen, out / f"{stem}-{page + 1}.png", title))
     return pages
+
+
+# --- experiment figures -------------------------------------------------------------------------------------
+def _mode_style(mode: str) -> dict[str, Any]:
+    if mode == "passive":
+        return {
+            "color": PASSIVE_COLOUR,
+            "linestyle": "--",
+            "marker": "o",
+            "markersize": 3,
+            "label": "passive",
+        }
+    return {"color": ACTIVE_COLOUR, "linestyle": "-", "marker": "o", "markersize": 3, "label": "active"}
+
+
+def _series(records: list[dict[str, float]], key: str) -> np.ndarray:
+    return np.asarray([record[key] for record in records])
+
+
+def plot_passive_discrimination(result: dict, out: Path) -> list[Path]:
+    """Fig. 3.12: angle error of every class (top) and by position class (bottom)."""
+    positions = np.asarray(result["position_centres_mm"])
+    angles = np.asarray(result["angles_deg"])
+    class_map = result["class_map"]["passive"]
+    by_position = result["by_position"]["passive"]
+    thresholds = result["config"]["thresholds"]
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(7.5, 8), gridspec_kw={"height_ratios": [3, 2]})
+    image = top.imshow(
+        np.asarray(class_map["angle_error_deg"]),
+        aspect="auto",
+        origin="lower",
+        cmap="Reds",
+        extent=(positions[0] - 0.5, positions[-1] + 0.5, angles[0], angles[-1] + (angles[1] - angles[0])),
+        vmin=0,
+    )
+    figure.colorbar(image, ax=top, label="angle error (deg)")
+    top.set_ylabel("angle class (deg)")
+    top.set_xlabel("position class (mm)")
+    top.set_title(f"passive perception, threshold {class_map['threshold']:g}: angle error per class")
+    cmap = plt.get_cmap("Greys")
+    for index, errors in enumerate(by_position["angle_error_deg"]):
+        shade = cmap(0.25 + 0.6 * index / max(len(thresholds) - 1, 1))
+        bottom.plot(positions, errors, color=shade, linewidth=0.8)
+    bottom.plot(
+        positions, by_position["best_angle_error_deg"], color=PASSIVE_COLOUR, linewidth=2, label="best"
+    )
+    best = by_position["best_position_mm"]
+    bottom.axvline(best, color="k", linestyle=":", linewidth=1)
+    bottom.annotate(
+        f"best: {by_position['best_position_error_deg']:.1f} deg at {best:g} mm",
+        (best, by_position["best_position_error_deg"]),
+        textcoords="offset points",
+        xytext=(8, 30),
+        fontsize=8,
+    )
+    bottom.set_xlabel("position class (mm)")
+    bottom.set_ylabel("mean angle error (deg)")
+    bottom.set_title("angle error by position (grey: each threshold, light to dark)", fontsize=9)
+    bottom.legend(fontsize=8)
+    figure.tight_layout()
+    return [save(figure, out / "fig-3.12-passive-by-position.png")]
+
+
+def _against_threshold(axes: Sequence[Axes], modes: dict, keys: Sequence[tuple[str, str]]) -> None:
+    for ax, (key, label) in zip(axes, keys, strict=True):
+        for mode, records in modes.items():
+            ax.plot(_series(records, "threshold"), _series(records, key), **_mode_style(mode))
+        ax.set_xlabel("belief threshold")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+
+
+def _against_reaction_time(axes: Sequence[Axes], modes: dict, keys: Sequence[tuple[str, str]]) -> None:
+    for ax, (key, label) in zip(axes, keys, strict=True):
+        for mode, records in modes.items():
+            ax.plot(_series(records, "reaction_time_taps"), _series(records, key), **_mode_style(mode))
+        ax.set_xlabel("reaction time (taps)")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+
+
+ERRORS = (("angle_error_deg", "angle error (deg)"), ("position_error_mm", "position error (mm)"))
+
+
+def plot_active_discrimination(result: dict, out: Path) -> list[Path]:
+    """Fig. 3.14 (errors and reaction time against threshold) and Fig. 3.15 (errors against reaction time)."""
+    modes = result["modes"]
+    figure, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    _against_threshold(axes, modes, (*ERRORS, ("reaction_time_taps", "reaction time (taps)")))
+    figure.suptitle("passive vs active perception against belief threshold (thesis Fig. 3.14)", fontsize=10)
+    figure.tight_layout()
+    first = save(figure, out / "fig-3.14-against-threshold.png")
+    figure, axes = plt.subplots(1, 2, figsize=(8.5, 3.6))
+    _against_reaction_time(axes, modes, ERRORS)
+    figure.suptitle("passive vs active perception against reaction time (thesis Fig. 3.15)", fontsize=10)
+    figure.tight_layout()
+    return [first, save(figure, out / "fig-3.15-against-reaction-time.png")]
+
+
+def plot_edge_detection(result: dict, out: Path) -> list[Path]:
+    """Fig. 4.2 (low threshold) and 4.3 (high threshold): the fingertip's position, tap by tap."""
+    paths = []
+    edge_low, edge_high = result["edge_region_mm"]
+    positions = np.asarray(result["position_centres_mm"])
+    span = (positions[0] - 0.5, positions[-1] + 0.5)
+    for label, figure_number in (("low", "4.2"), ("high", "4.3")):
+        figure, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+        for ax, mode in zip(axes, ("passive", "active"), strict=True):
+            example = result["examples"][f"{mode}-{label}"]
+            ax.axhspan(span[0], edge_low - 0.5, color="#8c6d31", alpha=0.12)
+            ax.axhspan(edge_low - 0.5, edge_high + 0.5, color="#1f77b4", alpha=0.15)
+            ax.axhspan(edge_high + 0.5, span[1], color="#cccccc", alpha=0.25)
+            for name, y in (
+                ("flat", span[0] + 1),
+                ("edge", 0.5 * (edge_low + edge_high)),
+                ("air", span[1] - 1),
+            ):
+                ax.text(
+                    0.98, y, name, transform=ax.get_yaxis_transform(), ha="right", va="center", fontsize=8
+                )
+            style = _mode_style(mode)
+            for path in example["paths_mm"]:
+                taps = np.arange(1, len(path) + 1)
+                ax.plot(
+                    taps, path, color=style["color"], alpha=0.5, linewidth=0.8, marker="o", markersize=2.5
+                )
+                ax.plot(taps[-1], path[-1], color="k", marker="x", markersize=4)
+            ax.set_title(
+                f"{mode}, threshold {example['threshold']:g}: edge reached in "
+                f"{100 * example['edge_reached_fraction']:.0f}%, {example['reaction_time_taps']:.1f} taps",
+                fontsize=9,
+            )
+            ax.set_xlabel("tap")
+            ax.set_ylim(*span)
+        axes[0].set_ylabel("position (mm)")
+        figure.suptitle(
+            f"edge detection, {label} threshold (thesis Fig. {figure_number}); x: decision", fontsize=10
+        )
+        figure.tight_layout()
+        paths.append(save(figure, out / f"fig-{figure_number}-edge-detection-{label}.png"))
+    figure, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    _against_threshold(
+        axes,
+        result["modes"],
+        (
+            ("edge_reached_fraction", "edge reached (fraction)"),
+            ("position_error_mm", "position error (mm)"),
+            ("reaction_time_taps", "reaction time (taps)"),
+        ),
+    )
+    figure.suptitle("edge detection against belief threshold", fontsize=10)
+    figure.tight_layout()
+    paths.append(save(figure, out / "edge-detection-against-threshold.png"))
+    return paths
+
+
+def _band(outline: np.ndarray, shape: str, distance: float) -> np.ndarray:
+    """The outline moved ``distance`` mm along its outward normal (the limits of the offset band)."""
+    if shape == "Circle":
+        centre = outline.mean(axis=0)
+        radial = outline - centre
+        radius = np.hypot(radial[:, 0], radial[:, 1])[:, None]
+        return centre + radial * (radius + distance) / radius
+    tangent = np.gradient(outline, axis=0)
+    normal = np.stack([tangent[:, 1], -tangent[:, 0]], axis=1)
+    normal /= np.hypot(normal[:, 0], normal[:, 1])[:, None]
+    return outline + distance * normal
+
+
+def plot_contour_following(result: dict, out: Path) -> list[Path]:
+    """Fig. 4.7 (line), 4.8 (circle): traced paths; Fig. 4.9: errors against threshold and reaction time."""
+    written = []
+    for name, figure_number in (("line", "4.7"), ("circle", "4.8")):
+        example = result["paths"][name]
+        outline = np.asarray(example["outline"])
+        figure, axes = plt.subplots(2, 2, figsize=(10, 9))
+        for row, mode in enumerate(("passive", "active")):
+            for column, label in enumerate(("low", "high")):
+                ax = axes[row, column]
+                panel = example["panels"][f"{mode}-{label}"]
+                colour = PASSIVE_COLOUR if mode == "passive" else ACTIVE_COLOUR
+                ax.plot(outline[:, 0], outline[:, 1], "k:", linewidth=1.2)
+                for limit in example["band_mm"]:
+                    band = _band(outline, example["shape"], limit)
+                    ax.plot(band[:, 0], band[:, 1], "k-", linewidth=0.6, alpha=0.6)
+                taps = np.asarray([pose for step in panel["taps"] for pose in step])
+                decisions = np.asarray(panel["decisions"])
+                ax.plot(decisions[:, 0], decisions[:, 1], color=colour, linewidth=0.8, alpha=0.7)
+                ax.scatter(taps[:, 0], taps[:, 1], s=14, facecolors="none", edgecolors=colour, linewidths=0.6)
+                ax.scatter(decisions[:1, 0], decisions[:1, 1], s=40, color="k", marker="^", zorder=3)
+                ax.set_title(
+                    f"{mode}, threshold {panel['threshold']:g}: {panel['angle_error_deg']:.1f} deg, "
+                    f"{panel['reaction_time_taps']:.1f} taps/step",
+                    fontsize=9,
+                )
+                ax.set_aspect("equal")
+                if name == "line":
+                    pad = 8.0
+                    ax.set_xlim(taps[:, 0].min() - pad, taps[:, 0].max() + pad)
+                    ax.set_ylim(taps[:, 1].min() - pad, taps[:, 1].max() + pad)
+                ax.set_xlabel("x (mm)")
+                ax.set_ylabel("y (mm)")
+        title = "line" if name == "line" else f"circle of {result['circle_radius_mm']:g} mm radius"
+        if name == "line" and example.get("line_angle_deg") is not None:
+            title += f" (edge angle {example['line_angle_deg']:g} deg)"
+        figure.suptitle(
+            f"contour following of a {title} (thesis Fig. {figure_number}); triangle: start", fontsize=10
+        )
+        figure.tight_layout()
+        written.append(save(figure, out / f"fig-{figure_number}-contour-{name}.png"))
+    figure, axes = plt.subplots(2, 2, figsize=(10, 7.5))
+    for name, marker in (("circle", "o"), ("line", "s")):
+        modes = result["objects"][name]["modes"]
+        for mode, records in modes.items():
+            style = {**_mode_style(mode), "marker": marker, "label": f"{mode}, {name}"}
+            for column, (key, label) in enumerate(ERRORS):
+                axes[0, column].plot(_series(records, "threshold"), _series(records, key), **style)
+                axes[0, column].set_xlabel("belief threshold")
+                axes[0, column].set_ylabel(label)
+                axes[1, column].plot(_series(records, "reaction_time_taps"), _series(records, key), **style)
+                axes[1, column].set_xlabel("reaction time (taps)")
+                axes[1, column].set_ylabel(label)
+    for ax in axes.ravel():
+        ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7)
+    figure.suptitle(
+        "contour following: accuracy against threshold and reaction time (thesis Fig. 4.9)", fontsize=10
+    )
+    figure.tight_layout()
+    written.append(save(figure, out / "fig-4.9-contour-errors.png"))
+    return written
+
+
+EXPERIMENT_PLOTS = {
+    "passive-discrimination": plot_passive_discrimination,
+    "active-discrimination": plot_active_discrimination,
+    "edge-detection": plot_edge_detection,
+    "contour-following": plot_contour_following,
+}
+
+
+def plot_experiment(result: dict, out: Path) -> list[Path]:
+    return EXPERIMENT_PLOTS[result["experiment"]](result, out)

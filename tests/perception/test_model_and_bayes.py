@@ -164,6 +164,17 @@ def test_fractional_shift_splits_mass_and_piles_at_the_ends() -> None:
     assert piled.sum() == pytest.approx(1.0)
 
 
+def test_motion_keeps_the_angle_marginal_and_every_class_possible() -> None:
+    belief = np.zeros((1, 3, 5), dtype=np.float32)
+    belief[0, 1, 4] = 1.0
+    log_belief = np.log(np.where(belief > 0, belief, 1e-30)).astype(np.float32)
+    moved = bayes.move_belief(log_belief, [-4.0], bayes.probabilities(log_belief))
+    probability = np.exp(moved[0].astype(np.float64))
+    np.testing.assert_allclose(probability.sum(axis=1), [0, 1, 0], atol=1e-6)
+    assert probability[1, 0] == pytest.approx(1 - bayes.MOTION_SLIP * 4 / 5, rel=1e-5)
+    assert probability[1, 3] == pytest.approx(bayes.MOTION_SLIP / 5, rel=1e-4)  # not ruled out for ever
+
+
 def test_angle_shift_is_circular_and_mixing_is_convex() -> None:
     belief = np.log(np.arange(1.0, 7.0).reshape(1, 3, 2) / 21.0)
     rolled = bayes.shift_angles(belief, 1)
@@ -192,9 +203,10 @@ def test_perceiver_accumulates_shifts_and_decides(small_dataset: TactileDataset)
     assert decision.position_mm == model.position_centres_mm[decision.position_index]
     assert not perceiver.decision(1.0).crossed
     perceiver.shift_position(model.position_width_mm)  # one class toward the air
-    np.testing.assert_allclose(
-        perceiver.posterior, reference.shift_positions(expected, 1), rtol=1e-4, atol=1e-9
-    )
+    shifted = reference.shift_positions(expected, 1)
+    slip = bayes.MOTION_SLIP
+    moved = (1 - slip) * shifted + slip * shifted.sum(axis=1, keepdims=True) / shifted.shape[1]
+    np.testing.assert_allclose(perceiver.posterior, moved, rtol=1e-4, atol=1e-9)
     perceiver.reset(prior=np.eye(4, 3))
     assert perceiver.taps == 0
     assert perceiver.posterior[2, 2] == pytest.approx(1 / 3)

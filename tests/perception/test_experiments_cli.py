@@ -1,0 +1,84 @@
+"""End to end: ``tmw experiment all`` on a tiny synthetic pair writes the documented results, and the
+thesis's findings hold even at this size."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from perception.cli import dataset_app, experiment_app
+from perception.experiments import EXPERIMENTS, THRESHOLDS
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    data = tmp_path_factory.mktemp("data")
+    out = tmp_path_factory.mktemp("results")
+    runner = CliRunner()
+    synth = ["synth", "--out", str(data), "--seed", "4", "--angle-step", "30", "--positions", "9"]
+    assert runner.invoke(dataset_app, [*synth, "--taps-per-position", "3"]).exit_code == 0
+    arguments = ["all", "--train", str(data / "train.npz"), "--test", str(data / "test.npz")]
+    result = runner.invoke(experiment_app, [*arguments, "--trials", "300", "--seed", "1", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def _record(result: dict, mode: str, threshold: float) -> dict:
+    return next(r for r in result["modes"][mode] if abs(r["threshold"] - threshold) < 1e-9)
+
+
+def test_every_experiment_writes_json_png_and_markdown(results: Path) -> None:
+    for name in EXPERIMENTS:
+        result = json.loads((results / f"{name}.json").read_text())
+        assert result["experiment"] == name
+        for mode in ("passive", "active"):
+            assert [r["threshold"] for r in result["modes"][mode]] == list(THRESHOLDS)
+            for record in result["modes"][mode]:
+                for key in ("angle_error_deg", "position_error_mm", "reaction_time_taps"):
+                    assert record[key] >= 0.0
+        report = (results / f"{name}.md").read_text()
+        assert "| quantity | ours | thesis |" in report
+        for line in report.splitlines():
+            if line.startswith("!["):
+                assert (results / line.split("(")[1].rstrip(")")).stat().st_size > 5_000
+    assert "Passive vs active discrimination" in (results / "summary.md").read_text()
+
+
+def test_findings_active_beats_passive_and_threshold_trades_speed(results: Path) -> None:
+    discrimination = json.loads((results / "active-discrimination.json").read_text())
+    passive, active = _record(discrimination, "passive", 0.9), _record(discrimination, "active", 0.9)
+    assert active["angle_error_deg"] < 0.5 * passive["angle_error_deg"]
+    assert active["reaction_time_taps"] < passive["reaction_time_taps"]
+    low, high = _record(discrimination, "active", 0.0), _record(discrimination, "active", 0.99)
+    assert high["angle_error_deg"] < low["angle_error_deg"]
+    assert high["reaction_time_taps"] > low["reaction_time_taps"]
+
+    edges = json.loads((results / "edge-detection.json").read_text())
+    assert (
+        _record(edges, "active", 0.99)["edge_reached_fraction"]
+        > _record(edges, "passive", 0.99)["edge_reached_fraction"]
+    )
+
+    contours = json.loads((results / "contour-following.json").read_text())
+    assert (
+        _record(contours, "active", 0.99)["angle_error_deg"]
+        < _record(contours, "passive", 0.99)["angle_error_deg"]
+    )
+
+
+def test_centre_of_the_fingertip_perceives_best(results: Path) -> None:
+    passive = json.loads((results / "passive-discrimination.json").read_text())["by_position"]["passive"]
+    errors = passive["best_angle_error_deg"]
+    middle = len(errors) // 2
+    assert min(errors[middle - 2 : middle + 3]) < min(errors[0], errors[-1])
+
+
+def test_one_sided_dataset_options_are_a_user_error(tmp_path: Path) -> None:
+    result = CliRunner().invoke(experiment_app, ["edge-detection", "--train", str(tmp_path / "t.npz")])
+    assert result.exit_code == 1
+    assert "give both --train and --test" in result.output
