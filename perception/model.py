@@ -15,9 +15,11 @@ the likelihood and slows decisions several-fold (the calibration report measures
 Binning. Value v in 0..255 falls in bin ``v * n_bins // 256``: ``n_bins`` equal-width bins over the 256
 possible values (with 100 bins, each holds 2 or 3 values), computed exactly in integers.
 
-Speed. A tap has only a few distinct (taxel, bin) pairs, so its log likelihood over all classes is a dot
-product of those pairs' counts with the matching rows of log P stored (taxel x bin, class): one small
-gather and product, not a loop over classes.
+Speed. A tap has only a few distinct (taxel, bin) pairs (about 175 of 1200), so its log likelihood over all
+classes is a dot product of those pairs' counts with the matching rows of log P stored (taxel x bin,
+class): one small gather and product, not a loop over classes. The rows are stored as float32, which halves
+the gather; the result is good to about 1e-6 nats, far below any difference a decision turns on, and is the
+float32 belief arithmetic of :mod:`perception.bayes` anyway.
 """
 
 from __future__ import annotations
@@ -56,7 +58,7 @@ class MeasurementModel:
     position_centres_mm: FloatArray
     n_samples: int
     floor: float
-    _rows: FloatArray = field(init=False, repr=False)
+    _rows: npt.NDArray[np.float32] = field(init=False, repr=False)
     _lookup: npt.NDArray[np.int64] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -67,7 +69,7 @@ class MeasurementModel:
             raise DataError("angles_deg/position_centres_mm: must match log_prob's first two axes")
         # (taxel * n_bins + bin, class): the rows a tap's (taxel, bin) pairs select, contiguous per row.
         table = self.log_prob.reshape(n_angles * n_positions, n_taxels * n_bins).T
-        object.__setattr__(self, "_rows", np.ascontiguousarray(table))
+        object.__setattr__(self, "_rows", np.ascontiguousarray(table, dtype=np.float32))
         object.__setattr__(self, "_lookup", bin_lookup(n_bins))
 
     # --- construction --------------------------------------------------------------------------------
@@ -153,8 +155,8 @@ class MeasurementModel:
         keys = (self._lookup[array] + (np.arange(self.n_taxels) * self.n_bins)[:, None]).ravel()
         counts = np.bincount(keys, minlength=self.n_taxels * self.n_bins)
         present = np.flatnonzero(counts)
-        total = counts[present].astype(np.float64) @ self._rows[present]
-        return np.asarray(total / array.size, dtype=np.float64).reshape(self.class_shape)
+        total = counts[present].astype(np.float32) @ self._rows[present]
+        return np.asarray(total, dtype=np.float64).reshape(self.class_shape) / array.size
 
     def log_likelihood_table(self, dataset: TactileDataset) -> npt.NDArray[np.float32]:
         """Eq. 3.5 for every tap of ``dataset`` against every class: (n_angles, n_taps, n_classes), float32.

@@ -67,7 +67,9 @@ def test_model_equals_reference_on_random_data() -> None:
         for t in range(test.n_taps):
             tap = test.taps[a, t]
             np.testing.assert_allclose(
-                model.log_likelihood(tap), reference.log_likelihood(prob, tap), rtol=1e-12
+                model.log_likelihood(tap),
+                reference.log_likelihood(prob, tap),
+                rtol=1e-6,  # float32 rows: see perception.model
             )
             np.testing.assert_array_equal(table[a, t], model.log_likelihood(tap).ravel().astype(np.float32))
 
