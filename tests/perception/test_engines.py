@@ -39,6 +39,12 @@ class ReplayRng:
         return next(self.values)
 
 
+@pytest.fixture(autouse=True)
+def small_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Chunks of 4 trials, so the tests cross chunk boundaries."""
+    monkeypatch.setattr("perception.montecarlo.CHUNK", 4)
+
+
 @pytest.fixture(scope="module")
 def setup() -> tuple[MeasurementModel, TactileDataset, np.ndarray]:
     train, test = synthesize_pair(SMALL, seed=3)
@@ -123,6 +129,7 @@ def test_contour_engine_equals_stepwise(setup, object_name) -> None:  # type: ig
         step_mm=step_mm,
         target_position_mm=target,
         max_taps=max_taps,
+        batch_size=4,  # fewer slots than runs: finished runs hand their slots on
     )
     for r in range(n_runs):
         mode = "active" if active[r] else "passive"
