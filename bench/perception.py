@@ -61,7 +61,7 @@ def main() -> None:
     taps = [test.taps[rng.integers(test.n_angles), rng.integers(test.n_taps)] for _ in range(2000)]
 
     fast_ms = statistics.median(
-        [_median_ms(lambda tap=tap: model.log_likelihood(tap), 1) for tap in taps]  # type: ignore[misc]
+        [_median_ms(lambda tap=tap: model.log_likelihood(tap), 1) for tap in taps]
     )
     naive_ms = _median_ms(lambda: naive_log_likelihood(model, taps[0]), 3)
     np.testing.assert_allclose(naive_log_likelihood(model, taps[1]), model.log_likelihood(taps[1]), rtol=1e-5)
