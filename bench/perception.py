@@ -44,7 +44,7 @@ def naive_log_likelihood(model: MeasurementModel, tap: np.ndarray) -> np.ndarray
     return out
 
 
-def _median_ms(function, repeats: int) -> float:  # type: ignore[no-untyped-def]
+def _median_ms(function, repeats: int) -> float:
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -60,9 +60,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     taps = [test.taps[rng.integers(test.n_angles), rng.integers(test.n_taps)] for _ in range(2000)]
 
-    fast_ms = statistics.median(
-        [_median_ms(lambda tap=tap: model.log_likelihood(tap), 1) for tap in taps]
-    )
+    fast_ms = statistics.median([_median_ms(lambda tap=tap: model.log_likelihood(tap), 1) for tap in taps])
     naive_ms = _median_ms(lambda: naive_log_likelihood(model, taps[0]), 3)
     np.testing.assert_allclose(naive_log_likelihood(model, taps[1]), model.log_likelihood(taps[1]), rtol=1e-5)
     print(f"likelihood of one tap over {model.n_angles * model.n_positions} classes: {fast_ms:.3f} ms median")
