@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from perception.dataset import TactileDataset
 from perception.sensor import ICUB_TAXEL_XZ_MM
@@ -238,6 +239,9 @@ def plot_edge_detection(result: dict, out: Path) -> list[Path]:
             )
             ax.set_xlabel("tap")
             ax.set_ylim(*span)
+            longest = max((len(path) for path in example["paths_mm"]), default=1)
+            ax.set_xlim(0.5, max(longest, 3) + 0.5)
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         axes[0].set_ylabel("position (mm)")
         figure.suptitle(
             f"edge detection, {label} threshold (thesis Fig. {figure_number}); x: decision", fontsize=10
