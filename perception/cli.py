@@ -202,8 +202,9 @@ def _experiment_command(name: str) -> Callable[..., None]:
         except (TmwError, OSError) as error:
             raise _fail(error) from None
 
-    summary = (experiments.EXPERIMENTS[name].__doc__ or name).strip().split("\n")[0]
-    command.__doc__ = summary
+    from perception.reporting import TITLES
+
+    command.__doc__ = f"{TITLES[name]}."
     return command
 
 
