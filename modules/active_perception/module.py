@@ -19,7 +19,7 @@ from modules.messages import Belief, Decision, Tap
 from perception.bayes import Perceiver
 from perception.dataset import load_dataset
 from perception.defaults import default_dataset_paths
-from perception.exploration import fixation_target_mm
+from perception.exploration import DEFAULT_MAX_TAPS, fixation_target_mm
 from perception.model import MeasurementModel
 from perception.policies import reposition
 from tactile_mw.module import Input, Module, ModuleConfig, Output, rpc_command
@@ -35,7 +35,7 @@ class ActivePerceptionConfig(ModuleConfig):
     target_mm: float | None = Field(
         default=None, description="fixation offset; default: the edge under the centre"
     )
-    max_taps: int = Field(default=50, ge=1, description="decide anyway after this many taps")
+    max_taps: int = Field(default=DEFAULT_MAX_TAPS, ge=1, description="decide anyway after this many taps")
     decide_on: Literal["angle", "position"] = "angle"
 
 
