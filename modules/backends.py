@@ -75,6 +75,7 @@ class RobotBackend(Backend, abc.ABC):
 
 sensor_backends: Registry[SensorBackend] = Registry("sensor backend")
 sensor_backends.register("sim", "modules.tactile_sensor.backends:SimSensor")
+sensor_backends.register("replay", "modules.tactile_sensor.backends:ReplaySensor")
 sensor_backends.register(
     "yarp",
     "modules.tactile_sensor.yarp_skin:YarpSkin",
@@ -83,6 +84,7 @@ sensor_backends.register(
 
 robot_backends: Registry[RobotBackend] = Registry("robot backend")
 robot_backends.register("sim", "modules.motor_command.backends:SimRobot")
+robot_backends.register("kinematic", "modules.motor_command.backends:KinematicRobot")
 
 
 class BackendConfig(BaseModel):

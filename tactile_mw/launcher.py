@@ -207,6 +207,7 @@ class Launcher:
         *,
         output: IO[str] | None = None,
         python: str = sys.executable,
+        record: Path | None = None,
     ) -> None:
         if host not in app.hosts:
             raise ConfigError(f"--host {host!r} is not in the application's hosts ({', '.join(app.hosts)})")
@@ -219,6 +220,8 @@ class Launcher:
         self._events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self._workdir = Path(tempfile.mkdtemp(prefix="tmw-launch-"))
         self._router: subprocess.Popen[str] | None = None
+        self.record = record
+        self._recorder: subprocess.Popen[str] | None = None
         self._out_lock = threading.Lock()
         self._width = max((len(n) for n in self.processes), default=6)
         self.failure: str | None = None
@@ -260,6 +263,26 @@ class Launcher:
         args = ["router", *[a for e in router.listen for a in ("--listen", e)], "--log-level", "warning"]
         self._router = self._spawn(args)
         self.say(f"router started on {', '.join(router.listen)} (pid {self._router.pid})")
+
+    def _start_recorder(self, watcher: NodeWatcher) -> None:
+        """Record every port of the namespace from before the first module starts."""
+        record_path = self.record
+        if record_path is None:
+            return
+        name = f"recorder_{self.host}"
+        network_path = self._workdir / "recorder.network.yaml"
+        network_path.write_text(yaml.safe_dump(self.network.model_dump(mode="json")))
+        self._recorder = self._spawn(
+            ["record", str(record_path), "--quiet", "--name", name, "--network", str(network_path)]
+        )
+        recorder = self._recorder
+        recorder_process = ModuleProcess(name, ModuleEntry(module="record"))
+        threading.Thread(target=self._pump, args=(recorder_process, recorder.stdout), daemon=True).start()
+        if not watcher.wait_for(lambda names: name in names or recorder.poll() is not None, timeout=30.0):
+            raise LaunchError("the recorder did not start within 30 s")
+        if recorder.poll() is not None:
+            raise LaunchError(f"the recorder exited ({_exit_text(recorder.returncode)}); its lines are above")
+        self.say(f"recording every port into {record_path} (pid {recorder.pid})")
 
     def _open_node(self, timeout: float = 20.0) -> Node:
         deadline = time.monotonic() + timeout
@@ -332,13 +355,15 @@ class Launcher:
             if mp.proc is not None and mp.proc.returncode is not None and mp.state in ("running", "starting"):
                 mp.state = "stopped"
                 mp.exit_code = mp.proc.returncode
-        if self._router is not None and self._router.poll() is None:
-            self._router.send_signal(signal.SIGINT)
-            try:
-                self._router.wait(timeout=STOP_GRACE_S)
-            except subprocess.TimeoutExpired:
-                self._router.kill()
-                self._router.wait(timeout=5)
+        # The recorder after the modules, so it keeps their last words; the router last of all.
+        for helper in (self._recorder, self._router):
+            if helper is not None and helper.poll() is None:
+                helper.send_signal(signal.SIGINT)
+                try:
+                    helper.wait(timeout=STOP_GRACE_S * 3)
+                except subprocess.TimeoutExpired:
+                    helper.kill()
+                    helper.wait(timeout=5)
 
     # -- the run ------------------------------------------------------------------------------------
     def run(self, install_signals: bool = True) -> int:
@@ -368,6 +393,8 @@ class Launcher:
         with self._open_node() as node:
             watcher = NodeWatcher(node.session, self.network.namespace)
             try:
+                if self.record is not None:
+                    self._start_recorder(watcher)
                 for mp in self.processes.values():
                     if self._stop_requested_now():
                         return 0
@@ -445,9 +472,10 @@ def launch(
     params: dict[str, Any] | None = None,
     output: IO[str] | None = None,
     on_ready: Callable[[Launcher], None] | None = None,
+    record: Path | None = None,
 ) -> int:
     app = load_application(path, overrides, params)
-    launcher = Launcher(app, host, output=output)
+    launcher = Launcher(app, host, output=output, record=record)
     if on_ready is not None:
         on_ready(launcher)
     return launcher.run()

@@ -92,3 +92,33 @@ class SimRobot(RobotBackend):
         self._abort.set()
         if self._worker is not None:
             self._worker.join(timeout=self.params.timeout_s + 1)
+
+
+class KinematicRobotParams(BackendParams):
+    start_x_mm: float = 0.0
+    start_y_mm: float = 0.0
+
+
+class KinematicRobot(RobotBackend):
+    """A robot that goes exactly where it is told, with no world behind it (replays, dry runs)."""
+
+    Params = KinematicRobotParams
+    params: KinematicRobotParams
+
+    def __init__(self, params: KinematicRobotParams) -> None:
+        super().__init__(params)
+        self._x, self._y = params.start_x_mm, params.start_y_mm
+
+    @property
+    def busy(self) -> bool:
+        return False
+
+    def start_move(self, command: MoveCommand, x_mm: float, y_mm: float, done: MoveDone) -> None:
+        self._x, self._y = x_mm, y_mm
+        done(x_mm, y_mm, command.tap, "")
+
+    def withdraw(self) -> None:
+        """Nothing is in flight: every motion completes at once."""
+
+    def stop(self) -> None:
+        """Nothing is in flight: every motion completes at once."""

@@ -1,15 +1,22 @@
-"""Sensor backends: the simulated fingertip (taps from ``sim_world``)."""
+"""Sensor backends: the simulated fingertip (taps from ``sim_world``) and the replay of a recording."""
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
+import numpy as np
 from pydantic import Field
 
 from modules.backends import BackendParams, SensorBackend
-from modules.messages import SkinTap
+from modules.messages import MotorState, SkinTap
+from tactile_mw.errors import ModuleError
 from tactile_mw.ports import Fifo
+from tactile_mw.recording import read_messages
+
+log = logging.getLogger("modules.tactile_sensor")
 
 
 class SimSensorParams(BackendParams):
@@ -28,3 +35,52 @@ class SimSensor(SensorBackend):
 
         # Taps are rare (one per 2 s) and each one matters: keep them all, in order.
         self._sub = node.subscriber(self.params.skin_port, SkinTap, Fifo(64), callback=on_tap)
+
+
+class ReplaySensorParams(BackendParams):
+    recording: Path = Field(description="an .mcap recording made by `tmw record` or `tmw launch --record`")
+    port: str = Field(default="/sim_world/skin", description="the recorded port holding the taps")
+    motor_state_port: str = Field(
+        default="/motor_command/state", description="where the robot reports its taps"
+    )
+    loop: bool = Field(default=False, description="start again at the first tap when the recording runs out")
+
+
+class ReplaySensor(SensorBackend):
+    """The taps of a recorded run, one each time the robot taps: a recorded experiment fed to a live pipeline.
+
+    Each time motor command reports ``tapped`` for a command, the next recorded tap is delivered with that
+    command's id, so the pipeline downstream stamps it with the live pose. When the recording runs out the
+    backend logs it and delivers nothing more (or starts again with ``loop``).
+    """
+
+    Params = ReplaySensorParams
+    params: ReplaySensorParams
+
+    def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
+        frames = [r.frame for r in read_messages(self.params.recording) if r.port == self.params.port]
+        self.taps = [np.ascontiguousarray(f.arrays["taxels"]) for f in frames if "taxels" in f.arrays]
+        if not self.taps:
+            raise ModuleError(
+                f"{self.params.recording} has no taps on {self.params.port}; "
+                "pass backend params.port as the recorded skin or taps port"
+            )
+        self.next_index = 0
+
+        def on_state(state: MotorState) -> None:
+            if state.status == "tapped":
+                call_soon(lambda: self._replay(state.command_id))
+
+        self._sub = node.subscriber(self.params.motor_state_port, MotorState, Fifo(256), callback=on_state)
+
+    def _replay(self, command_id: int) -> None:
+        if self.next_index >= len(self.taps):
+            if not self.params.loop:
+                if self.next_index == len(self.taps):
+                    log.warning("replay: all %d recorded taps delivered; no more taps", len(self.taps))
+                    self.next_index += 1
+                return
+            self.next_index = 0
+        tap = self.taps[self.next_index]
+        self.next_index += 1
+        self.deliver(SkinTap(taxels=tap, command_id=command_id))

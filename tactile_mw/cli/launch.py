@@ -21,11 +21,14 @@ def launch_command(
     out: Annotated[
         Path | None, typer.Option("--out", help="output folder, passed to the app as ${out}")
     ] = None,
+    record: Annotated[
+        Path | None, typer.Option("--record", help="record every port of the run into this .mcap file")
+    ] = None,
     log_level: Annotated[str, typer.Option("--log-level", help="the launcher's own log level")] = "warning",
 ) -> None:
     """Start every module of an application as its own process; Ctrl-C stops them all."""
     setup_logging(log_level)
     params = {"out": str(out.resolve())} if out is not None else None
     with user_errors():
-        code = launch(app_file, sets or [], host=host, params=params)
+        code = launch(app_file, sets or [], host=host, params=params, record=record)
     raise typer.Exit(code=code)

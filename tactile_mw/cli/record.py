@@ -22,6 +22,7 @@ from tactile_mw.cli.common import (
     network_from,
     user_errors,
 )
+from tactile_mw.cli.run import exit_with_parent
 from tactile_mw.errors import ConfigError
 from tactile_mw.node import Node
 from tactile_mw.recording import Recorded, Recorder, play
@@ -45,6 +46,8 @@ def record_command(
     count: Annotated[int, typer.Option("--count", "-n", help="stop after N messages (0: no limit)")] = 0,
     flush_s: Annotated[float, typer.Option("--flush", help="seconds between chunk flushes")] = 1.0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress line")] = False,
+    name: Annotated[str | None, typer.Option("--name", help="announce the recorder under this name")] = None,
+    parent_pid: Annotated[int | None, typer.Option("--parent-pid", hidden=True)] = None,
     network: NetworkFile = None,
     mode: Mode = None,
     connect: Connect = None,
@@ -53,16 +56,22 @@ def record_command(
 ) -> None:
     """Record ports into MCAP (for the mcap tools and Foxglove) until Ctrl-C, --duration or --count."""
     import_message_packages()  # so each channel gets its type's full JSON Schema
+    if parent_pid is not None:
+        exit_with_parent(parent_pid)
     stop = threading.Event()
     previous = _stop_on_signals(stop)
     try:
         with (
             user_errors(),
             Node(
-                "_tmw_record", network_from(network, mode, connect, listen, namespace), announce=False
+                name or "_tmw_record",
+                network_from(network, mode, connect, listen, namespace),
+                announce=name is not None,
+                ready=False,
             ) as node,
         ):
             recorder = Recorder(node, out, ports or None, flush_s=flush_s)
+            node.declare_ready()  # subscribed: whoever waits for the recorder may start publishing
             started = time.monotonic()
             try:
                 with Live(

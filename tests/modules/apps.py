@@ -13,7 +13,7 @@ from pathlib import Path
 from tests.conftest import REPO, free_port
 
 
-def launch_app(app: Path, out: Path, *sets: str, timeout: float = 60) -> dict:  # type: ignore[type-arg]
+def launch_app(app: Path, out: Path, *sets: str, timeout: float = 60, record: Path | None = None) -> dict:  # type: ignore[type-arg]
     """Run an application file to its end on a private router and namespace; its results.json."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     args = [
@@ -23,6 +23,9 @@ def launch_app(app: Path, out: Path, *sets: str, timeout: float = 60) -> dict:  
     ]  # fmt: skip
     for item in sets:
         args += ["--set", item]
+    if record is not None:
+        args += ["--record", str(record)]
+    out.mkdir(parents=True, exist_ok=True)
     log = out / "launch.log"
     with log.open("w") as sink:
         proc = subprocess.Popen(
