@@ -339,6 +339,35 @@ def _dtype(text: str) -> np.dtype[Any]:
     return dtype
 
 
+def screen(data: bytes, cls: type[Message]) -> None:
+    """The cheap checks of a frame (prefix, header, schema and version) without building anything.
+
+    Raises :class:`DecodeError` as :func:`decode` would; a frame that passes may still fail full decoding.
+    """
+    size = len(data)
+    if size < _PREFIX:
+        raise DecodeError("truncated", f"{size} bytes is shorter than the {_PREFIX}-byte prefix")
+    if data[:4] != MAGIC:
+        raise DecodeError("not-a-frame", f"starts with {data[:4]!r}, not {MAGIC!r}")
+    (head_len,) = _HEADER_LEN.unpack_from(data, 4)
+    if head_len > MAX_HEADER_BYTES or _PREFIX + head_len > size:
+        raise DecodeError("truncated", f"header of {head_len} bytes does not fit in {size} bytes")
+    try:
+        header = pydantic_core.from_json(data[_PREFIX : _PREFIX + head_len], allow_inf_nan=False)
+    except ValueError as exc:
+        raise DecodeError("bad-header", f"header is not JSON: {exc}") from None
+    if not isinstance(header, dict):
+        raise DecodeError("bad-header", "header is not a JSON object")
+    if header.get("schema") != cls.schema_name:
+        raise DecodeError(
+            "wrong-schema", f"got {header.get('schema')!r}, this port carries {cls.schema_name!r}"
+        )
+    if header.get("version") != cls.schema_version:
+        raise DecodeError(
+            "wrong-version", f"version {header.get('version')!r}, this port reads {cls.schema_version}"
+        )
+
+
 def decode(data: bytes | bytearray | memoryview, cls: type[M]) -> M:
     """Decode a frame into ``cls``; raises :class:`DecodeError` with a stable ``reason`` on any mismatch."""
     return _bind(cls, *_parse(data))

@@ -24,7 +24,7 @@ from typing import Any, Generic, Literal
 import zenoh
 
 from tactile_mw.errors import DecodeError, PortError, ReadTimeout
-from tactile_mw.messages import M, decode, encode, now
+from tactile_mw.messages import M, decode, encode, now, screen
 
 log = logging.getLogger("tactile_mw.ports")
 
@@ -294,11 +294,21 @@ class Subscriber(Generic[M]):
             self._dispatcher.start()
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        # Runs on Zenoh's thread: copy the bytes and leave.
-        self._buffer.push(sample.payload.to_bytes())
+        # Runs on Zenoh's thread: a quick screen, copy the bytes and leave.
+        self.inject(sample.payload.to_bytes())
 
     def inject(self, payload: bytes) -> None:
-        """Buffer a raw sample as if it had arrived from the network."""
+        """Buffer a raw sample as if it had arrived from the network.
+
+        A sample that is not a frame of this port's type is rejected here, before it takes a place in the
+        buffer: garbage never pushes a real command out of a FIFO. Full validation happens on the reader.
+        """
+        try:
+            screen(payload, self.msg_type)
+        except DecodeError as exc:
+            self.stats.received += 1
+            self._reject(exc)
+            return
         self._buffer.push(payload)
 
     def set_ready_callback(self, callback: Callable[[], None] | None) -> None:
@@ -336,17 +346,20 @@ class Subscriber(Generic[M]):
         try:
             msg = decode(payload, self.msg_type)
         except DecodeError as exc:
-            self.stats.rejected[exc.reason] += 1
-            if exc.reason not in self._logged_reasons:
-                self._logged_reasons.add(exc.reason)
-                log.warning(
-                    "port %s rejected a sample (%s); further rejects of this kind are counted, not logged",
-                    self.port,
-                    exc,
-                )
+            self._reject(exc)
             return None
         self.stats.delivered += 1
         return msg
+
+    def _reject(self, exc: DecodeError) -> None:
+        self.stats.rejected[exc.reason] += 1
+        if exc.reason not in self._logged_reasons:
+            self._logged_reasons.add(exc.reason)
+            log.warning(
+                "port %s rejected a sample (%s); further rejects of this kind are counted, not logged",
+                self.port,
+                exc,
+            )
 
     def _dispatch(self, callback: Callable[[M], None]) -> None:
         while not self._closed:

@@ -71,7 +71,7 @@ def test_dangerous_pressure_sends_the_reflex_before_the_feedback() -> None:
 def test_thresholds_are_checked_at_load() -> None:
     with pytest.raises(ConfigError, match="safety_limit must be above contact_threshold"):
         build_module(TactileSensor, {"contact_threshold": 100, "safety_limit": 50})
-    with pytest.raises(ConfigError, match=r"sensor backend 'serial' doesn't exist.*Known: sim, yarp"):
+    with pytest.raises(ConfigError, match=r"sensor backend 'serial' doesn't exist.*Known: replay, sim, yarp"):
         build_module(TactileSensor, {"backend": {"id": "serial"}})
 
 

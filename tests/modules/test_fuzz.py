@@ -1,0 +1,140 @@
+"""Bad input at every port of every live module: nothing crashes, rejects are counted, results unchanged."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import uuid
+
+import pytest
+import zenoh
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
+from modules.messages import Clock, Reflex
+from tactile_mw.discovery import NodeWatcher, list_alive
+from tactile_mw.messages import encode
+from tactile_mw.module import Command, CommandReply
+from tactile_mw.network import NetworkConfig
+from tactile_mw.node import Node
+from tests.conftest import REPO, free_port
+from tests.modules.test_distributed import in_process
+
+STEPS = 6
+MODULES = {
+    "sim_world",
+    "motor_command",
+    "tactile_sensor",
+    "active_perception",
+    "action_generation",
+    "controller",
+}
+
+frame_of_another_type = st.sampled_from(
+    [encode(Clock(sim_time_s=1.0)), encode(Reflex(pressure=1.0, taxel=0)), encode(Command(command="help"))]
+)
+garbage = st.binary(max_size=3000)
+truncated = frame_of_another_type.flatmap(lambda b: st.integers(0, len(b) - 1).map(lambda n: b[:n]))
+non_finite = st.sampled_from(
+    [
+        b'TMW1\x3a\x00\x00\x00{"schema":"motor.Move","version":1,"seq":1,"stamp":NaN,"fields":{},"arrays":{}}',
+        b'TMW1\x5b\x00\x00\x00{"schema":"tactile.Reflex","version":1,"seq":1,"stamp":1,"fields":{"pressure":1e999,"taxel":0},"arrays":{}}',
+    ]
+)
+huge_and_empty = st.sampled_from([b"", b"TMW1" + b"\xff" * 4 + os.urandom(300_000)])
+payloads = st.lists(
+    st.one_of(garbage, frame_of_another_type, truncated, non_finite, huge_and_empty), min_size=30, max_size=60
+)
+
+
+# A failing batch holds a huge sample: its report is long, and that warning must not hide the failure.
+@pytest.mark.filterwarnings("ignore::hypothesis.errors.HypothesisWarning")
+# Each example is a whole live run: generate a couple, never shrink (a failing batch is reported whole).
+@settings(
+    max_examples=2,
+    deadline=None,
+    phases=[Phase.generate],
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
+@given(batch=payloads)
+def test_fuzzing_every_port_changes_nothing(tmp_path_factory, batch: list[bytes]) -> None:  # type: ignore[no-untyped-def]
+    out = tmp_path_factory.mktemp("fuzz")
+    endpoint, namespace = f"tcp/127.0.0.1:{free_port()}", f"f{uuid.uuid4().hex[:8]}"
+    # Taps at 0.25 s, so the run outlasts the fuzzing and the status queries after it.
+    slow_robot = "modules.motor_command.config.backend={id: sim, params: {tap_duration_s: 0.25}}"
+    args = [
+        "--set",
+        f"router.listen=[{endpoint}]",
+        "--set",
+        f"network.namespace={namespace}",
+        "--out",
+        str(out),
+    ]
+    args += ["--set", f"params.max_steps={STEPS}", "--set", "params.seed=5", "--set", slow_robot]
+    log = (out / "launch.log").open("w")
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tactile_mw.cli.main",
+            "launch",
+            str(REPO / "configs" / "contour_following.yaml"),
+            *args,
+        ],
+        cwd=REPO,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
+    try:
+        network = NetworkConfig(connect=[endpoint], namespace=namespace, connect_timeout_s=20)
+        with Node("fuzzer", network, announce=False) as node:
+            watcher = NodeWatcher(node.session, namespace)
+            assert watcher.wait_for(lambda alive: alive >= MODULES, timeout=60), (
+                out / "launch.log"
+            ).read_text()
+            watcher.close()
+            ports = sorted(
+                {
+                    (p.direction, p.port)
+                    for info in list_alive(node.session, namespace).values()
+                    for p in info.ports
+                }
+            )
+            inputs = [port for direction, port in ports if direction == "in"]
+            rpcs = [port for direction, port in ports if direction == "rpc"]
+            assert len(inputs) >= 8 and len(rpcs) == len(MODULES) + 1  # and the world's robot port
+            for i, payload in enumerate(batch):
+                node.session.put(
+                    node.key(inputs[i % len(inputs)]),
+                    payload,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                )
+                node.session.get(node.key(rpcs[i % len(rpcs)]), payload=payload, timeout=2.0).try_recv()
+            # Every rejected sample is counted where it arrived.
+            rejected = {}
+            for name in MODULES:
+                client = node.rpc_client(f"/{name}/rpc", Command, CommandReply, timeout=5.0)
+                status = client.call(Command(command="status")).data
+                assert status["state"] == "running", name
+                rejected[name] = status["rejected_total"]
+        assert sum(rejected.values()) > 0
+        assert all(
+            rejected[name] > 0
+            for name in ("motor_command", "tactile_sensor", "active_perception", "controller")
+        )
+        assert proc.wait(timeout=120) == 0, (out / "launch.log").read_text()[-3000:]
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=15)
+        log.close()
+    results = json.loads((out / "results.json").read_text())
+    expected = in_process("active", 0.9, 5, STEPS)
+    assert [s["perceived_angle_deg"] for s in results["steps"]] == [
+        e.perception.decision.angle_deg for e in expected
+    ]
+    assert [s["taps"] for s in results["steps"]] == [e.perception.decision.taps for e in expected]
