@@ -71,6 +71,16 @@ class ActionGeneration(Module[ActionGenerationConfig]):
         self._send("start", to_x_mm=x, to_y_mm=y)
         return {"command_id": self.next_id - 1}
 
+    @rpc_command("resume", "after a stall: go on with a decided step, or tap again where the fingertip is")
+    def resume(self) -> str:
+        if not self.active:
+            return "inactive"
+        if self.pending is not None:
+            self._proceed()
+            return "waiting for the controller" if self.pending is not None else "explored"
+        self._send("tap")
+        return "tapped again"
+
     @rpc_command("halt", "send no more movements")
     def halt(self) -> bool:
         self.active = False

@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import json
+import logging
 import math
 import os
 import tempfile
@@ -35,6 +36,8 @@ from perception.policies import circular_error_deg
 from tactile_mw.errors import RpcError
 from tactile_mw.module import Command, CommandReply, Input, Module, ModuleConfig, Output
 from tactile_mw.ports import COMMAND, Fifo
+
+log = logging.getLogger("modules.controller")
 
 WORLD = "sim_world"
 TRUTH_WAIT_S = 2.0
@@ -99,6 +102,11 @@ class ControllerConfig(ModuleConfig):
     start_timeout_s: float = Field(default=60.0, gt=0)
     plot: bool = True
     ground_truth: bool = Field(default=True, description="a simulated world reports the true edge per tap")
+    stall_s: float = Field(
+        default=5.0,
+        ge=0,
+        description="no progress for this long: re-send the last word and tap again (0: off)",
+    )
     collect: CollectConfig = Field(default_factory=CollectConfig)
 
 
@@ -125,6 +133,9 @@ class Controller(Module[ControllerConfig]):
         self.waiting: list[Decision] = []
         self.waiting_since = 0.0
         self.tap_poses: dict[int, tuple[float, float]] = {}
+        self.last_progress = time.monotonic()
+        self.last_control: StepControl | None = None
+        self.stalls = 0
         self.off_object_run = 0
         self.client = self.node.rpc_client(  # type: ignore[union-attr]
             "/action_generation/rpc", Command, CommandReply, timeout=5.0
@@ -136,6 +147,8 @@ class Controller(Module[ControllerConfig]):
 
     # -- starting -----------------------------------------------------------------------------------
     def update(self) -> None:
+        if self.started and not self.finished and self.config.stall_s:
+            self._recover_from_stall()
         if self.waiting and time.monotonic() - self.waiting_since > TRUTH_WAIT_S:
             # Whatever did not arrive in time will not come: score the decision with what is known.
             self._decided(self.waiting.pop(0))
@@ -147,6 +160,7 @@ class Controller(Module[ControllerConfig]):
                 self.finish(False, f"peers {', '.join(self.config.peers)} not all alive", exit_code=1)
             return
         self.started = True
+        self.last_progress = time.monotonic()
         if self.config.experiment == "collect_dataset":
             self._start_collection()
             return
@@ -155,6 +169,25 @@ class Controller(Module[ControllerConfig]):
         )
         if not reply.ok:
             self.finish(False, f"action generation refused to start: {reply.text}", exit_code=1)
+
+    def _recover_from_stall(self) -> None:
+        """A message lost to a crash or a network outage must not stop the experiment for ever."""
+        if time.monotonic() - self.last_progress < self.config.stall_s:
+            return
+        self.last_progress = time.monotonic()
+        self.stalls += 1
+        if self.config.experiment == "collect_dataset":
+            log.warning("no tap for %.1f s: asking for this position's tap again", self.config.stall_s)
+            self._collect_next()
+            return
+        log.warning(
+            "no progress for %.1f s: re-sending the last step control and asking for a tap",
+            self.config.stall_s,
+        )
+        if self.last_control is not None:
+            self.control.publish(self.last_control.model_copy())
+        with contextlib.suppress(RpcError):  # action generation may be restarting; the next stall tries again
+            self.client.call(Command(command="resume"))
 
     def _peers_alive(self) -> bool:
         from tactile_mw.discovery import list_alive
@@ -167,10 +200,12 @@ class Controller(Module[ControllerConfig]):
 
     # -- what the world and the robot say -------------------------------------------------------------
     def on_world(self, state: WorldState) -> None:
+        self.last_progress = time.monotonic()
         self.truth[state.command_id] = state
         self._release_ready()
 
     def on_motor(self, state: MotorState) -> None:
+        self.last_progress = time.monotonic()
         if state.status == "tapped":
             self.path.append((state.x_mm, state.y_mm))
             self.tap_poses[state.command_id] = (state.x_mm, state.y_mm)
@@ -180,6 +215,7 @@ class Controller(Module[ControllerConfig]):
 
     # -- contour following and edge detection ---------------------------------------------------------
     def on_decision(self, decision: Decision) -> None:
+        self.last_progress = time.monotonic()
         if self.finished or decision.kind != "decided":
             return
         # The robot's pose for this tap, and the world's truth, travel other ways and may come later.
@@ -219,7 +255,8 @@ class Controller(Module[ControllerConfig]):
             record.position_error_mm = abs(decision.position_mm - truth.true_offset_mm)
         self.records.append(record)
         reason = self._end_reason(record)
-        self.control.publish(StepControl(step=decision.step, proceed=reason is None, reason=reason or ""))
+        self.last_control = StepControl(step=decision.step, proceed=reason is None, reason=reason or "")
+        self.control.publish(self.last_control)
         if reason is not None:
             self.finish(reason.startswith(("contour closed", "edge detected")), reason)
 
@@ -282,6 +319,8 @@ class Controller(Module[ControllerConfig]):
     def on_tap(self, tap: Tap) -> None:
         if self.config.experiment != "collect_dataset" or self.finished or not self.started:
             return
+        if tap.command_id != self.next_command - 1:
+            return  # a late tap of a command given up on and asked again
         self.collected.append(np.array(tap.taxels, dtype=np.uint8))
         self._collect_next()
 
@@ -334,6 +373,7 @@ class Controller(Module[ControllerConfig]):
             "total_taps": sum(r.taps for r in self.records),
             "path": [list(p) for p in self.path],
             "duration_s": round(time.monotonic() - self.began_at, 3),
+            "stalls_recovered": self.stalls,
         }
 
     def _plot(self, path: Path) -> None:

@@ -3,12 +3,7 @@
 from __future__ import annotations
 
 import os
-import queue
-import re
 import signal
-import subprocess
-import sys
-import threading
 import time
 import uuid
 from pathlib import Path
@@ -18,7 +13,7 @@ import yaml
 
 from tactile_mw.errors import ConfigError
 from tactile_mw.launcher import load_application
-from tests.conftest import REPO, free_port
+from tests.conftest import LaunchedApp, alive, free_port
 
 
 def write_app(tmp_path: Path, **changes: object) -> tuple[Path, str]:
@@ -41,76 +36,6 @@ def write_app(tmp_path: Path, **changes: object) -> tuple[Path, str]:
     path = tmp_path / "app.yaml"
     path.write_text(yaml.safe_dump(app))
     return path, endpoint
-
-
-class LaunchedApp:
-    """A `tmw launch` process whose output is read line by line on a thread, ended by PID."""
-
-    def __init__(self, *args: str) -> None:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "tactile_mw.cli.main", "launch", *args],
-            cwd=REPO,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            env=dict(os.environ, PYTHONUNBUFFERED="1"),
-        )
-        self.lines: list[str] = []
-        self._new: queue.Queue[str] = queue.Queue()
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip())
-            self._new.put(line.rstrip())
-
-    def wait_line(self, pattern: str, timeout: float = 30.0) -> re.Match[str]:
-        deadline = time.monotonic() + timeout
-        for line in list(self.lines):
-            if m := re.search(pattern, line):
-                return m
-        while time.monotonic() < deadline:
-            try:
-                line = self._new.get(timeout=max(0.01, deadline - time.monotonic()))
-            except queue.Empty:
-                break
-            if m := re.search(pattern, line):
-                return m
-        raise AssertionError(f"no line matching {pattern!r} in:\n" + "\n".join(self.lines))
-
-    def pids(self) -> dict[str, int]:
-        found = {}
-        for line in self.lines:
-            if m := re.search(r"(\w+) alive \(pid (\d+)\)", line):
-                found[m.group(1)] = int(m.group(2))
-            if m := re.search(r"router started on .* \(pid (\d+)\)", line):
-                found["router"] = int(m.group(1))
-        return found
-
-    def end(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-        self.proc.wait(timeout=10)
-        self._reader.join(timeout=10)
-        if self.proc.stdout is not None:
-            self.proc.stdout.close()
-        for pid in self.pids().values():
-            if _alive(pid):
-                os.kill(pid, signal.SIGKILL)
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # A zombie child of an exited launcher is reaped by init; treat it as gone.
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
-    except OSError:
-        return False
 
 
 @pytest.fixture
@@ -136,7 +61,7 @@ def test_application_runs_to_its_end_with_prefixed_logs(tmp_path: Path, launched
     app.wait_line(r"ticker ends the application")
     order = [line for line in app.lines if " alive (pid" in line]
     assert "relay" in order[0] and "ticker" in order[1], "modules start in the order listed"
-    assert not any(_alive(pid) for pid in app.pids().values())
+    assert not any(alive(pid) for pid in app.pids().values())
 
 
 def test_ctrl_c_stops_everything_within_five_seconds(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
@@ -149,7 +74,7 @@ def test_ctrl_c_stops_everything_within_five_seconds(tmp_path: Path, launched) -
     app.proc.send_signal(signal.SIGINT)
     assert app.proc.wait(timeout=10) == 0
     assert time.monotonic() - sent < 5.0
-    assert not any(_alive(pid) for pid in pids.values())
+    assert not any(alive(pid) for pid in pids.values())
     app.wait_line(r"relay +stopped")
 
 
@@ -166,10 +91,10 @@ def test_killing_the_launcher_with_kill_9_leaves_no_orphans(tmp_path: Path, laun
 def _wait_gone(pids, timeout: float) -> bool:  # type: ignore[no-untyped-def]
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if not any(_alive(pid) for pid in pids):
+        if not any(alive(pid) for pid in pids):
             return True
         time.sleep(0.05)
-    return not any(_alive(pid) for pid in pids)
+    return not any(alive(pid) for pid in pids)
 
 
 def test_on_failure_restarts_a_killed_module(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
@@ -182,7 +107,7 @@ def test_on_failure_restarts_a_killed_module(tmp_path: Path, launched) -> None: 
     app.wait_line(r"restarting relay \(1/2\)")
     app.wait_line(rf"relay alive \(pid (?!{first}\))\d+\)")
     second = app.pids()["relay"]
-    assert second != first and _alive(second)
+    assert second != first and alive(second)
     app.proc.send_signal(signal.SIGINT)
     assert app.proc.wait(timeout=10) == 0
     app.wait_line(r"relay +stopped .*1 restart")
@@ -196,7 +121,7 @@ def test_never_policy_stops_the_application_with_a_report(tmp_path: Path, launch
     os.kill(pids["relay"], signal.SIGKILL)
     assert app.proc.wait(timeout=15) == 1
     app.wait_line(r"application failed: module relay \(relay\) failed: killed by SIGKILL")
-    assert not any(_alive(pid) for pid in pids.values())
+    assert not any(alive(pid) for pid in pids.values())
 
 
 def test_a_module_that_cannot_start_is_reported(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
