@@ -30,12 +30,15 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+import zenoh
 
 from modules.messages import MotorState, MoveCommand, Reflex, SkinTap
 from tactile_mw.discovery import NodeWatcher
+from tactile_mw.examples import Tick
+from tactile_mw.messages import encode
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
-from tactile_mw.ports import Fifo
+from tactile_mw.ports import Fifo, Latest
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "bench" / "results" / "architecture.json"
@@ -106,8 +109,20 @@ def _client_node(endpoint: str, namespace: str, name: str) -> Node:
             time.sleep(0.2)  # the launcher's router is still starting
 
 
-def measure_circle(work: Path) -> dict[str, Any]:
-    """Run the demo application once, watching taps and commands from outside."""
+def _flood(node: Node, index: int, stop: threading.Event, sent: list[int]) -> None:
+    payload = encode(Tick(count=index, values=[float(index)] * 64))
+    publisher = node.session.declare_publisher(
+        node.key(f"/load/p{index}"), congestion_control=zenoh.CongestionControl.DROP
+    )
+    deadline = time.monotonic() + 300
+    while not stop.is_set() and time.monotonic() < deadline:
+        publisher.put(payload)
+        sent[index] += 1
+    publisher.undeclare()
+
+
+def measure_circle(work: Path, flooders: int = 0) -> dict[str, Any]:
+    """Run the demo application once, watching taps and commands from outside (beside a flood, if asked)."""
     endpoint, namespace = f"tcp/127.0.0.1:{_free_port()}", f"bench{uuid.uuid4().hex[:6]}"
     skins: dict[int, float] = {}
     moves: dict[int, tuple[float, str]] = {}
@@ -127,7 +142,21 @@ def measure_circle(work: Path) -> dict[str, Any]:
 
             node.subscriber("/sim_world/skin", SkinTap, Fifo(4096), callback=on_skin)
             node.subscriber("/motor_command/commands", MoveCommand, Fifo(4096), callback=on_move)
-            code = app.wait(timeout=300)
+            stop = threading.Event()
+            sent = [0] * flooders
+            floods = [
+                threading.Thread(target=_flood, args=(node, i, stop, sent), daemon=True)
+                for i in range(flooders)
+            ]
+            for index, thread in enumerate(floods):
+                node.subscriber(f"/load/p{index}", Tick, Latest(1))
+                thread.start()
+            try:
+                code = app.wait(timeout=300)
+            finally:
+                stop.set()
+                for thread in floods:
+                    thread.join(timeout=10)
         wall_s = time.monotonic() - started
     finally:
         app.stop()
@@ -149,6 +178,7 @@ def measure_circle(work: Path) -> dict[str, Any]:
         "tap_to_command_all": _quantiles(local + explore),
         "tap_to_command_reposition": _quantiles(local),
         "tap_to_command_explore": _quantiles(explore),
+        "flood_messages_sent": sum(sent),
         "circle_wall_s": round(wall_s, 2),
         "circle_experiment_s": results["duration_s"],
     }
@@ -219,6 +249,8 @@ def main() -> None:
         (work / "circle").mkdir()
         (work / "reflex").mkdir()
         circle = measure_circle(work / "circle")
+        (work / "loaded").mkdir()
+        loaded = measure_circle(work / "loaded", flooders=10)
         reflex = measure_reflex(work / "reflex")
     tap = circle["tap_to_command_all"]
     ref = reflex["reflex_to_motor"]
@@ -228,6 +260,13 @@ def main() -> None:
                        ("explore (via controller)", "tap_to_command_explore")):  # fmt: skip
         q = circle[key]
         print(f"  tap -> command, {label:<24} median {q['median_ms']} ms  p99 {q['p99_ms']} ms  (n={q['n']})")
+    q = loaded["tap_to_command_all"]
+    ratio = q["median_ms"] / tap["median_ms"] if q["median_ms"] and tap["median_ms"] else None
+    print(
+        f"  beside 10 flooding publishers ({loaded['flood_messages_sent']} msgs): tap -> command median "
+        f"{q['median_ms']} ms p99 {q['p99_ms']} ms; loaded/unloaded {ratio and round(ratio, 2)}; "
+        f"{loaded['reason']}"
+    )
     print(f"  reflex -> motor{'':<24} median {ref['median_ms']} ms  p99 {ref['p99_ms']} ms  (n={ref['n']})")
     print(
         f"  full circle: {circle['circle_wall_s']} s wall (launch to results), "
