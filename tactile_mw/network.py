@@ -9,11 +9,12 @@ set-ups predictable. Peers are supported too; give them dialable listen endpoint
 from __future__ import annotations
 
 import json
+import socket
 from pathlib import Path
 from typing import Any, Literal
 
 import zenoh as zn
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from tactile_mw.errors import ConfigError, NetworkError
 from tactile_mw.names import check_namespace
@@ -25,8 +26,26 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+def _existing_file(value: Path | None) -> Path | None:
+    """A certificate, key or password file: an absolute path (``~`` expanded) to a file that exists.
+
+    Relative paths are refused: the launcher hands each module a copy of its host's network in a
+    temporary folder, so a relative path could not mean the same file everywhere.
+    """
+    if value is None:
+        return None
+    path = value.expanduser()
+    if not path.is_absolute():
+        raise ValueError(
+            f"{str(value)!r} is a relative path; give an absolute one (`tmw certs create DIR` prints them)"
+        )
+    if not path.is_file():
+        raise ValueError(f"no file {path}; make test certificates and passwords with `tmw certs create`")
+    return path
+
+
 class TlsConfig(_Strict):
-    """TLS for ``tls/host:port`` endpoints; paths to PEM files."""
+    """TLS for ``tls/host:port`` endpoints; absolute paths to PEM files."""
 
     root_ca_certificate: Path
     listen_certificate: Path | None = None
@@ -36,13 +55,46 @@ class TlsConfig(_Strict):
     enable_mtls: bool = False
     verify_name_on_connect: bool = True
 
+    check_files = field_validator(
+        "root_ca_certificate",
+        "listen_certificate",
+        "listen_private_key",
+        "connect_certificate",
+        "connect_private_key",
+    )(_existing_file)
+
 
 class UserPasswordConfig(_Strict):
-    """User/password authentication: ``user``/``password`` to present, ``dictionary_file`` to check."""
+    """User/password authentication: ``user``/``password`` to present, ``dictionary_file`` to check.
+
+    ``password_file`` (a file holding the password, e.g. from ``tmw certs create``) keeps the secret out
+    of the profile, so profiles can be shared and committed.
+    """
 
     user: str | None = None
     password: str | None = None
+    password_file: Path | None = None
     dictionary_file: Path | None = None
+
+    check_files = field_validator("password_file", "dictionary_file")(_existing_file)
+
+    @model_validator(mode="after")
+    def _one_password(self) -> UserPasswordConfig:
+        if self.password is not None and self.password_file is not None:
+            raise ValueError("give password or password_file, not both")
+        return self
+
+    def zenoh_items(self) -> dict[str, str]:
+        """The ``transport/auth/usrpwd`` settings, with ``password_file`` read."""
+        items = {k: str(v) for k, v in self.model_dump(exclude_none=True).items() if k != "password_file"}
+        if self.password_file is not None:
+            try:
+                items["password"] = self.password_file.read_text().strip()
+            except OSError as exc:
+                raise ConfigError(
+                    f"network.auth.password_file: cannot read {self.password_file}: {exc.strerror}"
+                ) from None
+        return items
 
 
 class NetworkConfig(_Strict):
@@ -102,8 +154,8 @@ class NetworkConfig(_Strict):
             for key, value in self.tls.model_dump(exclude_none=True).items():
                 overrides[f"transport/link/tls/{key}"] = str(value) if isinstance(value, Path) else value
         if self.auth is not None:
-            for key, value in self.auth.model_dump(exclude_none=True).items():
-                overrides[f"transport/auth/usrpwd/{key}"] = str(value) if isinstance(value, Path) else value
+            for key, value in self.auth.zenoh_items().items():
+                overrides[f"transport/auth/usrpwd/{key}"] = value
         if self.access_control is not None:
             overrides["access_control"] = self.access_control
         overrides.update(self.zenoh)
@@ -150,6 +202,13 @@ def open_session(network: NetworkConfig) -> zn.Session:
         return zn.open(config)
     except zn.ZError as exc:
         text = str(exc).split(" at /")[0]
+        listening = [e for e in network.connect if _listening(e)]
+        if listening:
+            raise NetworkError(
+                f"{', '.join(listening)} is up but did not accept this session ({text}): check the "
+                "profile's auth (user/password), TLS certificates (CA, this host's certificate with "
+                "mTLS) and the endpoint's protocol (tcp/ or tls/); the router's log says which"
+            ) from None
         if network.mode == "client":
             raise NetworkError(
                 f"could not reach a router at {', '.join(network.connect)} ({text}). "
@@ -157,3 +216,16 @@ def open_session(network: NetworkConfig) -> zn.Session:
                 "or point --connect at a running router."
             ) from None
         raise NetworkError(f"could not open a {network.mode} session: {text}") from None
+
+
+def _listening(endpoint: str, timeout: float = 0.3) -> bool:
+    """Whether a TCP listener answers at a ``tcp/`` or ``tls/`` endpoint (to tell refusal from absence)."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.split("?")[0].split("#")[0].rpartition(":")
+    if proto not in ("tcp", "tls") or not port.isdigit():
+        return False
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            return True
+    except OSError:
+        return False

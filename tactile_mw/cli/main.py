@@ -12,6 +12,7 @@ from importlib.metadata import entry_points
 import typer
 
 from tactile_mw.cli import tools
+from tactile_mw.cli.certs import certs_app
 from tactile_mw.cli.launch import launch_command
 from tactile_mw.cli.record import play_command, record_command
 from tactile_mw.cli.run import router_command, run_command
@@ -35,6 +36,7 @@ app.command("rpc")(tools.rpc_command)
 app.command("describe")(tools.describe_command)
 app.command("record")(record_command)
 app.command("play")(play_command)
+app.add_typer(certs_app, name="certs")
 
 
 def _mount_plugins(argv: list[str]) -> None:

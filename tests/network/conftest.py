@@ -1,0 +1,27 @@
+"""Fixtures for tests across network namespaces: a two-host lab, and test certificates."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from tests.network.lab import Lab, NetnsUnavailable, netns_unavailable_reason
+
+
+@pytest.fixture
+def lab(tmp_path: Path) -> Iterator[Lab]:
+    """Hosts A (10.77.0.1) and B (10.77.0.2) as namespaces; skipped only where namespaces cannot work."""
+    reason = netns_unavailable_reason()
+    if reason is not None:
+        pytest.skip(reason)
+    lab = Lab(tmp_path)
+    try:
+        try:
+            lab.make()
+        except NetnsUnavailable as exc:
+            pytest.skip(f"network namespaces unavailable here: {exc}")
+        yield lab
+    finally:
+        lab.close()
