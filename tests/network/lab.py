@@ -18,7 +18,7 @@ import subprocess
 import sys
 import time
 import uuid
-from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from tests.conftest import REPO
@@ -26,6 +26,10 @@ from tests.conftest import REPO
 ADDRESSES = {"A": "10.77.0.1", "B": "10.77.0.2"}
 PREFIX = 24
 STOP_S = 10.0
+REFUSED = "is up but did not accept this session"
+UNREACHABLE = "could not reach a router at"
+CONNECT_TIMEOUT_S = 5.0  # the secured and lab profiles' connect_timeout_s
+START_UP_S = 4.0  # a tmw process's own start-up, on a loaded 2-core machine
 
 
 class NetnsUnavailable(RuntimeError):
@@ -171,9 +175,22 @@ class Lab:
         return proc.returncode
 
 
-def timed(
-    action: Callable[[], subprocess.CompletedProcess[str]],
-) -> tuple[subprocess.CompletedProcess[str], float]:
-    start = time.monotonic()
-    result = action()
-    return result, time.monotonic() - start
+Timed = tuple[subprocess.CompletedProcess[str], float]
+
+
+def timed_runs(lab: Lab, runs: dict[str, tuple[str, ...]], timeout: float = 40.0) -> dict[str, Timed]:
+    """Run `tmw` commands (host first) at once, each bounded by ``timeout``; name -> (result, seconds)."""
+
+    def one(host_args: tuple[str, ...]) -> Timed:
+        start = time.monotonic()
+        result = lab.run(host_args[0], *host_args[1:], timeout=timeout)
+        return result, time.monotonic() - start
+
+    with ThreadPoolExecutor(max_workers=len(runs)) as pool:
+        futures = {name: pool.submit(one, args) for name, args in runs.items()}
+        return {name: future.result() for name, future in futures.items()}
+
+
+def last_error(result: subprocess.CompletedProcess[str]) -> str:
+    lines = result.stderr.strip().splitlines()
+    return lines[-1] if lines else ""

@@ -8,40 +8,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import yaml
 
-from tactile_mw.config import read_yaml
-from tests.conftest import REPO
 from tests.modules.apps import launch_app
-from tests.network.lab import ADDRESSES, Lab
+from tests.network.apps import APP, HUB, PLACEMENT, SETS, split_app
+from tests.network.lab import Lab
 from tests.network.profiles import make_certs, profile, write_profile
 
-APP = REPO / "configs" / "contour_following.yaml"
-SETS = ("params.max_steps=6", "params.seed=5")
-# The controller machine decides and commands; the robot machine senses and moves.
-PLACEMENT = {
-    "sim_world": "B",
-    "motor_command": "B",
-    "tactile_sensor": "B",
-    "active_perception": "A",
-    "action_generation": "A",
-    "controller": "A",
-}
-HUB = f"{ADDRESSES['A']}:7447"
-
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
-
-
-def split_app(folder: Path, networks: dict[str, dict[str, Any]], router: dict[str, Any] | None) -> Path:
-    """contour_following.yaml with hosts A and B, each host's network a shipped profile."""
-    app = read_yaml(APP)
-    app["router"] = router
-    app["hosts"] = {host: {"network": network} for host, network in networks.items()}
-    for name, entry in app["modules"].items():
-        entry["host"] = PLACEMENT[name]
-    path = folder / "split.yaml"
-    path.write_text(yaml.safe_dump(app))
-    return path
 
 
 def run_split(lab: Lab, app: Path, out: Path) -> tuple[str, str]:
