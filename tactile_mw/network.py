@@ -202,12 +202,13 @@ def open_session(network: NetworkConfig) -> zn.Session:
         return zn.open(config)
     except zn.ZError as exc:
         text = str(exc).split(" at /")[0]
-        listening = [e for e in network.connect if _listening(e)]
+        # A client fails only to connect; probing tells a router that refused it from no router at all.
+        listening = [e for e in network.connect if _listening(e)] if network.mode == "client" else []
         if listening:
             raise NetworkError(
                 f"{', '.join(listening)} is up but did not accept this session ({text}): check the "
-                "profile's auth (user/password), TLS certificates (CA, this host's certificate with "
-                "mTLS) and the endpoint's protocol (tcp/ or tls/); the router's log says which"
+                "profile's auth (user and password), its TLS certificates (the CA, and this host's own "
+                "when the router asks for one) and the endpoint's protocol (tcp/ or tls/)"
             ) from None
         if network.mode == "client":
             raise NetworkError(

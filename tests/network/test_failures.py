@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 import time
 import uuid
 from pathlib import Path
@@ -51,8 +52,18 @@ def alive_on_a(lab: Lab, network: str, namespace: str) -> set[str]:
     return set(json.loads(listing.stdout))
 
 
-def test_a_host_that_vanishes_is_seen_gone_after_its_lease(lab: Lab, tmp_path: Path) -> None:
-    """A pulled cable closes no connection: the hub drops the host when its lease (here 2 s) runs out."""
+def wait_listed(lab: Lab, network: str, namespace: str, name: str, listed: bool, timeout: float) -> float:
+    """Poll `tmw list` on A until ``name`` is (or is no longer) listed; the seconds it took (bounded)."""
+    start = time.monotonic()
+    while (name in alive_on_a(lab, network, namespace)) != listed and time.monotonic() < start + timeout:
+        time.sleep(0.2)
+    assert (name in alive_on_a(lab, network, namespace)) == listed, f"{name} listed: {not listed}"
+    return time.monotonic() - start
+
+
+def test_a_crash_is_seen_at_once_and_a_vanished_host_after_its_lease(lab: Lab, tmp_path: Path) -> None:
+    """A crash closes its connection: the hub sees it at once. A pulled cable closes nothing: the hub
+    drops the host when its lease (here 2 s) runs out."""
     lease_ms = 2000
     namespace = f"t{uuid.uuid4().hex[:8]}"
     router = lab.router(
@@ -61,24 +72,32 @@ def test_a_host_that_vanishes_is_seen_gone_after_its_lease(lab: Lab, tmp_path: P
     hub = str(write_profile(tmp_path, "lab.yaml"))
     folder = tmp_path / "short-lease"
     folder.mkdir()
-    short = write_profile(folder, "lab.yaml", zenoh={"transport/link/tx/lease": lease_ms})
-    ticker = lab.tmw(
-        "B", "run", "ticker", "--network", str(short), "--namespace", namespace, log="ticker.log"
-    )
-    assert lab.wait_log(ticker, r"ticker running", timeout=20), lab.log(ticker)
-    deadline = time.monotonic() + 10
-    while "ticker" not in alive_on_a(lab, hub, namespace) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert "ticker" in alive_on_a(lab, hub, namespace)
+    short = str(write_profile(folder, "lab.yaml", zenoh={"transport/link/tx/lease": lease_ms}))
+    tickers = {
+        name: lab.tmw(
+            "B",
+            "run",
+            "ticker",
+            "--name",
+            name,
+            "--network",
+            network,
+            "--namespace",
+            namespace,
+            log=f"{name}.log",
+        )
+        for name, network in (("crashes", hub), ("vanishes", short))
+    }
+    for name, proc in tickers.items():
+        assert lab.wait_log(proc, rf"{name} running", timeout=20), lab.log(proc)
+        wait_listed(lab, hub, namespace, name, listed=True, timeout=10)
+    tickers["crashes"].send_signal(signal.SIGKILL)
+    crash_seen_after = wait_listed(lab, hub, namespace, "crashes", listed=False, timeout=15)
+    assert crash_seen_after < 3.0, f"a crash was seen after {crash_seen_after:.1f} s (the lease is 10 s)"
     lab.unplug("B")
-    unplugged = time.monotonic()
-    deadline = unplugged + 15
-    while "ticker" in alive_on_a(lab, hub, namespace) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    gone_after = time.monotonic() - unplugged
-    assert "ticker" not in alive_on_a(lab, hub, namespace), "the hub still lists a host that vanished"
+    gone_after = wait_listed(lab, hub, namespace, "vanishes", listed=False, timeout=15)
     # Not at once (no connection was closed), but within the lease plus a listing or two (about a second
     # each): far under Zenoh's default 10 s lease, which takes about 9 s here.
     assert lease_ms / 2000 < gone_after < lease_ms / 1000 + 4.0, f"seen gone after {gone_after:.1f} s"
-    lab.stop(ticker, timeout=3.0)  # its link is gone; it is ended either way, by PID
+    lab.stop(tickers["vanishes"], timeout=3.0)  # its link is gone; it is ended either way, by PID
     assert lab.stop(router) == 0
