@@ -32,6 +32,7 @@ from tactile_mw.names import check_module_name
 CA_CERT = "ca.pem"
 CA_KEY = "ca.key"
 PASSWORDS = "passwords.txt"
+RESERVED = ("ca",)  # names whose files would overwrite the CA's
 
 
 @dataclass(frozen=True)
@@ -52,6 +53,8 @@ class CertSpec:
             raise ConfigError(
                 f"certificate name {name!r}: use letters, digits and '_', '.', '-' (e.g. router=10.0.0.1)"
             ) from None
+        if name in RESERVED:
+            raise ConfigError(f"certificate name {name!r} would overwrite {name}.pem; choose another name")
         alt = tuple(a.strip() for a in rest.split(",") if a.strip())
         return cls(name, alt)
 
@@ -176,8 +179,10 @@ def write_passwords(folder: Path, users: list[str], length: int = 24) -> list[Pa
     dictionary = folder / PASSWORDS
     existing = read_passwords(dictionary) if dictionary.is_file() else {}
     for user in users:
-        if not user or ":" in user or any(c.isspace() for c in user):
-            raise ConfigError(f"user name {user!r}: no spaces or ':' allowed")
+        try:
+            check_module_name(user)  # also a file name: <user>.password
+        except ConfigError:
+            raise ConfigError(f"user name {user!r}: use letters, digits and '_', '.', '-' only") from None
         existing.setdefault(user, secrets.token_urlsafe(length))
     folder.mkdir(parents=True, exist_ok=True)
     _write_private(dictionary, "".join(f"{u}:{p}\n" for u, p in existing.items()).encode())

@@ -147,9 +147,13 @@ def test_tmw_certs_command(tmp_path: Path) -> None:
     shown = runner.invoke(tmw, ["certs", "show", str(tmp_path / "router.pem")])
     assert shown.exit_code == 0, shown.output
     assert "CN=router" in shown.output and "10.77.0.1" in shown.output
-    bad = runner.invoke(tmw, ["certs", "create", str(tmp_path), "no good"])
-    assert bad.exit_code == 1
-    assert "certificate name 'no good'" in bad.output
+    for args, message in (
+        (["no good"], "certificate name 'no good'"),
+        (["ca"], "would overwrite ca.pem"),
+        (["-u", "../etc"], "user name '../etc'"),
+    ):
+        bad = runner.invoke(tmw, ["certs", "create", str(tmp_path), *args])
+        assert bad.exit_code == 1 and message in bad.output, bad.output
     (tmp_path / "ca.key").unlink()
     lost = runner.invoke(tmw, ["certs", "create", str(tmp_path), "robot"])
     assert lost.exit_code == 1 and "no certificate authority" in lost.output
