@@ -261,6 +261,18 @@ def mix_log_beliefs(log_a: FloatArray, log_b: FloatArray, weight_a: float) -> Fl
         return np.asarray(np.logaddexp(keep_a + log_a, keep_b + log_b), dtype=DTYPE)
 
 
+def mix_log_belief_batch(log_a: FloatArray, log_b: FloatArray, weights_a: npt.ArrayLike) -> FloatArray:
+    """:func:`mix_log_beliefs` for a batch (batch, A, P) with one weight per belief, in :data:`DTYPE`
+    throughout (the strategies' stepwise and batch paths both call this, so they agree to the bit)."""
+    weights = np.asarray(weights_a, dtype=np.float64)
+    if weights.shape != (log_a.shape[0],) or np.any(~((weights >= 0.0) & (weights <= 1.0))):
+        raise ConfigError(f"weight: need one weight in [0, 1] per belief, got {weights!r}")
+    with np.errstate(divide="ignore"):
+        keep_a = np.log(weights).astype(DTYPE)[:, None, None]
+        keep_b = np.log1p(-weights).astype(DTYPE)[:, None, None]
+    return np.asarray(np.logaddexp(keep_a + log_a, keep_b + log_b), dtype=DTYPE)
+
+
 # --- the stepwise perceiver --------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Decision:
@@ -303,15 +315,24 @@ class Perceiver:
         self.decide_on: DecisionVariable = decide_on
         self.reset()
 
-    def reset(self, prior: npt.ArrayLike | None = None) -> None:
-        """Start a new perception: the flat prior (eq. 3.3), or ``prior`` (probabilities over the classes)."""
+    def reset(self, prior: npt.ArrayLike | None = None, *, log_prior: npt.ArrayLike | None = None) -> None:
+        """Start a new perception: the flat prior (eq. 3.3), or ``prior`` (probabilities over the classes),
+        or ``log_prior`` (log probabilities up to a constant, e.g. SMC1's weighted prior)."""
         shape = self.model.class_shape
-        if prior is None:
-            log_prior = uniform_log_belief(*shape)
+        if prior is not None and log_prior is not None:
+            raise ConfigError("prior: give prior or log_prior, not both")
+        if log_prior is not None:
+            start = np.asarray(log_prior, dtype=DTYPE)
+        elif prior is None:
+            start = uniform_log_belief(*shape)
         else:
-            log_prior = log_belief_from_probabilities(prior, shape)
-        self.set_log_belief(log_prior)
+            start = log_belief_from_probabilities(prior, shape)
+        self.set_log_belief(start)
         self.taps = 0
+        # What happened since the reset, in order: each tap's log likelihood (a float32 array) and each
+        # position shift (a float, in classes). Strategies replay it: SMC2 moves its prediction with the
+        # fingertip, adaptive SMC1 recovers the evidence of the step without its prior.
+        self.history: list[FloatArray | float] = []
 
     def set_log_belief(self, log_belief: npt.ArrayLike) -> None:
         """Replace the belief with a normalised log belief (used by strategies that mix beliefs)."""
@@ -336,6 +357,7 @@ class Perceiver:
             )
         self._log_belief, self._weights, self._total = update(self._log_belief, log_likelihood[None])
         self.taps += 1
+        self.history.append(log_likelihood)
 
     def shift_position(self, displacement_mm: float) -> None:
         """The fingertip moved ``displacement_mm`` toward the air (negative: toward the flat): shift the
@@ -345,12 +367,24 @@ class Perceiver:
             return
         shift = whole_shift(displacement_mm / width)
         self._log_belief = move_belief(self._log_belief, shift[None], self._weights)
+        self.history.append(float(shift))
         self._weights = probabilities(self._log_belief)
         self._total = self._weights.sum(axis=(1, 2))
 
     def shift_angle(self, steps: int) -> None:
         """Move the belief ``steps`` angle classes around the circle (a forward model's prediction)."""
         self.set_log_belief(shift_angles(self._log_belief, steps)[0])
+
+    @property
+    def moves_classes(self) -> list[float]:
+        """The position shifts (classes) applied since the reset, in order."""
+        return [event for event in self.history if isinstance(event, float)]
+
+    @property
+    def working_state(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The batch-of-one working form (log belief relative to its best class, its floored exponential,
+        their sum), as :func:`update` returns it: what the strategies read, exactly as the engine does."""
+        return self._log_belief, self._weights, self._total
 
     @property
     def log_posterior(self) -> FloatArray:

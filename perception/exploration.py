@@ -24,6 +24,7 @@ from perception.bayes import Decision, DecisionVariable, Perceiver, check_thresh
 from perception.dataset import TactileDataset
 from perception.model import MeasurementModel
 from perception.policies import Mode, circular_error_deg, reposition
+from perception.strategies import Strategy, StrategyConfig
 from perception.world import DatasetTapSource, TapSource, World
 from tactile_mw.errors import ConfigError, DataError
 
@@ -173,10 +174,21 @@ def perceive_in_world(
     rng: np.random.Generator,
     settings: PerceptionSettings,
     prior: npt.ArrayLike | None = None,
+    strategy: Strategy | None = None,
 ) -> WorldPerception:
-    """Tap, update, decide, and (active) reposition along the perceived edge normal until a decision."""
+    """Tap, update, decide, and (active) reposition along the perceived edge normal until a decision.
+
+    With a ``strategy`` (chapters 5-6) the perception starts from :meth:`Strategy.start_step` instead of a
+    reset to ``prior``, and the decision returned is the one :meth:`Strategy.finish_step` makes of the
+    deciding tap's (SMC2's weighted posterior); the last :class:`TapEvent` keeps the perceiver's own.
+    """
+    if strategy is not None and prior is not None:
+        raise ConfigError("prior: a strategy chooses the prior; give one or the other")
     current = np.asarray(pose, dtype=np.float64)
-    perceiver.reset(prior)
+    if strategy is None:
+        perceiver.reset(prior)
+    else:
+        strategy.start_step(perceiver)
     events = []
     while True:
         angle, offset = world.true_edge(current)
@@ -187,6 +199,8 @@ def perceive_in_world(
         move = 0.0 if done else reposition(settings.mode, decision.position_mm, settings.target_position_mm)
         events.append(TapEvent((float(current[0]), float(current[1])), angle, offset, decision, move))
         if done:
+            if strategy is not None:
+                decision = strategy.finish_step(perceiver, decision)
             return WorldPerception(decision, capped, tuple(events))
         if move != 0.0:
             current = world.move(current, move, decision.angle_deg)[0]
@@ -220,8 +234,9 @@ def score(model: MeasurementModel, perception: WorldPerception) -> ContourStep:
 class ContourFollower:
     """The exploration controller of Algorithm 2: perceive, decide, move along the edge.
 
-    Each :meth:`step` perceives from a flat prior (chapter 4), then moves ``step_mm`` in the direction of
-    the perceived angle + 90 degrees.
+    Each :meth:`step` perceives from a flat prior (chapter 4), or as the ``strategy`` says (chapters 5-6:
+    a :class:`perception.strategies.StrategyConfig`, default none), then moves ``step_mm`` in the direction
+    of the decided angle + 90 degrees.
     """
 
     def __init__(
@@ -231,6 +246,7 @@ class ContourFollower:
         source: TapSource,
         settings: PerceptionSettings,
         step_mm: float,
+        strategy: StrategyConfig | None = None,
     ) -> None:
         if not step_mm > 0.0:
             raise ConfigError(f"step_mm: must be positive, got {step_mm}")
@@ -240,17 +256,25 @@ class ContourFollower:
         self.settings = settings
         self.step_mm = float(step_mm)
         self.perceiver = Perceiver(model, decide_on=settings.decide_on)
+        self.strategy = Strategy(model, strategy, decide_on=settings.decide_on)
 
     def step(self, pose: npt.ArrayLike, rng: np.random.Generator) -> tuple[ContourStep, FloatArray]:
         """One exploration step from ``pose``: returns its outcome and the next step's start pose."""
         perception = perceive_in_world(
-            self.perceiver, self.world, self.source, pose, rng=rng, settings=self.settings
+            self.perceiver,
+            self.world,
+            self.source,
+            pose,
+            rng=rng,
+            settings=self.settings,
+            strategy=self.strategy,
         )
         next_pose = self.world.move(perception.pose, self.step_mm, perception.decision.angle_deg + 90.0)[0]
         return score(self.model, perception), next_pose
 
     def run(self, start_pose: npt.ArrayLike, n_steps: int, rng: np.random.Generator) -> list[ContourStep]:
-        """``n_steps`` exploration steps from ``start_pose``."""
+        """``n_steps`` exploration steps from ``start_pose``, a new exploration (the strategy restarts)."""
+        self.strategy.restart()
         pose = np.asarray(start_pose, dtype=np.float64)
         steps = []
         for _ in range(n_steps):

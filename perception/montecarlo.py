@@ -31,6 +31,7 @@ from perception import bayes
 from perception.dataset import TactileDataset
 from perception.model import MeasurementModel
 from perception.policies import Mode, circular_error_deg
+from perception.strategies import RunStrategies, StrategyBatch
 from perception.world import DatasetTapSource, World, _points
 from tactile_mw.errors import ConfigError
 
@@ -238,6 +239,10 @@ class ContourBatch:
     capped: BoolArray
     decision_pose: FloatArray
     """(runs, steps, 2): where each step decided."""
+    alpha: FloatArray | None = None
+    """With strategies: the alpha each run holds after each step (the next step's; chapter 6's alpha_t)."""
+    delta_classes: IntArray | None = None
+    """With strategies: the forward model's shift after each step, angle classes (signed)."""
 
     def angle_error_deg(self, model: MeasurementModel) -> FloatArray:
         return np.asarray(circular_error_deg(model.angles_deg[self.angle_index], self.true_angle_deg))
@@ -266,6 +271,7 @@ def simulate_contours(
     target_position_mm: float,
     max_taps: int,
     uniform_rows: IntArray | None = None,
+    strategies: RunStrategies | None = None,
     batch_size: int = 4 * CHUNK,
     progress: Callable[[int], None] | None = None,
 ) -> ContourBatch:
@@ -275,6 +281,8 @@ def simulate_contours(
     defaults to r) to pick a tap of the nearest test class, as :class:`perception.world.DatasetTapSource`
     does with ``rng.random()``; runs that share a row share their draws. Up to ``batch_size`` runs advance
     together; a run that finishes its steps hands its slot to the next pending run, so batches stay full.
+    ``strategies`` gives each run a chapter 5-6 strategy (:class:`perception.strategies.StrategyBatch`
+    does the work, the same object the stepwise :class:`perception.strategies.Strategy` drives).
     """
     n_runs = start_poses.shape[0]
     rows_of = np.arange(n_runs) if uniform_rows is None else np.asarray(uniform_rows, dtype=np.int64)
@@ -299,6 +307,10 @@ def simulate_contours(
     out_taps = np.zeros(shape, dtype=np.int64)
     out_capped = np.zeros(shape, dtype=bool)
     out_pose = np.zeros((*shape, 2))
+    if strategies is not None and strategies.size != n_runs:
+        raise ConfigError("strategies: need one strategy per run")
+    out_alpha = np.zeros(shape) if strategies is not None else None
+    out_delta = np.zeros(shape, dtype=np.int64) if strategies is not None else None
 
     # Slots of the batch; ``run[i]`` is the run in slot i.
     pending = 0
@@ -309,6 +321,9 @@ def simulate_contours(
     step = np.zeros(run.size, dtype=np.int64)
     taps_in_step = np.zeros(run.size, dtype=np.int64)
     taps_in_run = np.zeros(run.size, dtype=np.int64)
+    state = StrategyBatch(model, run.size) if strategies is not None else None
+    if state is not None and strategies is not None:
+        state.assign(np.arange(run.size), strategies, run)
     while run.size:
         threshold, is_active = thresholds[run], active[run]
         true_angle, true_offset = worlds.true_edges(pose, run)
@@ -316,8 +331,12 @@ def simulate_contours(
         choice = source.choose(uniforms[rows_of[run], taps_in_run])
         log_lik = table[angle_index, position_index * tpp + choice].reshape(-1, n_angles, n_positions)
         log_belief, weights, total = bayes.update(log_belief, log_lik)
+        if state is not None:
+            shadowed = np.flatnonzero(state.needs_evidence(np.arange(run.size)))
+            if shadowed.size:
+                state.update_evidence(shadowed, log_lik[shadowed])
         angle_marginal, position_marginal = bayes.marginals(weights, total)
-        crossed, a_map, p_map, _ = bayes.decide(angle_marginal, position_marginal, threshold)
+        crossed, a_map, p_map, confidence = bayes.decide(angle_marginal, position_marginal, threshold)
         taps_in_step += 1
         taps_in_run += 1
         finished = crossed | (taps_in_step >= max_taps)
@@ -325,16 +344,34 @@ def simulate_contours(
         # Steps that decided: record, move along the perceived edge, start the next step from a flat prior.
         if finished.any():
             done, k = run[finished], step[finished]
-            out_angle[done, k] = a_map[finished]
-            out_position[done, k] = p_map[finished]
+            slots = np.flatnonzero(finished)
+            decided_angle, decided_position = a_map[finished], p_map[finished]
+            if state is not None and out_alpha is not None and out_delta is not None:
+                decided_angle, decided_position, _ = state.finish(
+                    slots,
+                    log_belief[finished],
+                    total[finished],
+                    angle_marginal[finished],
+                    decided_angle,
+                    decided_position,
+                    confidence[finished],
+                )
+                out_alpha[done, k] = state.alpha[slots]
+                out_delta[done, k] = state.delta[slots]
+            out_angle[done, k] = decided_angle
+            out_position[done, k] = decided_position
             out_true_angle[done, k] = true_angle[finished]
             out_true_offset[done, k] = true_offset[finished]
             out_taps[done, k] = taps_in_step[finished]
             out_capped[done, k] = ~crossed[finished]
             out_pose[done, k] = pose[finished]
-            direction = model.angles_deg[a_map[finished]] + 90.0
+            direction = model.angles_deg[decided_angle] + 90.0
             pose[finished] = worlds.move(pose[finished], done, np.full(done.size, step_mm), direction)
             log_belief[finished] = flat
+            if state is not None:
+                weighted, priors = state.weighted_priors(slots)
+                if weighted.any():
+                    log_belief[slots[weighted]] = bayes.normalise(priors)
             taps_in_step[finished] = 0
             step[finished] += 1
         # Steps still perceiving: active ones reposition along the perceived edge normal.
@@ -343,6 +380,14 @@ def simulate_contours(
         if moving.any():
             shift = bayes.whole_shift(move[moving] / width)
             log_belief[moving] = bayes.move_belief(log_belief[moving], shift, weights[moving])
+            if state is not None:
+                movers = np.flatnonzero(moving)
+                follow = state.follows_moves(movers)
+                if follow.any():
+                    state.move_predictions(movers[follow], shift[follow])
+                shadowed_movers = state.needs_evidence(movers)
+                if shadowed_movers.any():
+                    state.move_evidence(movers[shadowed_movers], shift[shadowed_movers])
             direction = model.angles_deg[a_map[moving]]
             pose[moving] = worlds.move(pose[moving], run[moving], move[moving], direction)
         # Runs done with all their steps give their slots to pending runs, or the batch shrinks.
@@ -359,11 +404,23 @@ def simulate_contours(
             step[refill] = 0
             taps_in_step[refill] = 0
             taps_in_run[refill] = 0
+            if state is not None and strategies is not None:
+                state.assign(refill, strategies, fresh)
             if drop.size:
                 keep = np.ones(run.size, dtype=bool)
                 keep[drop] = False
                 run, pose, log_belief, step = run[keep], pose[keep], log_belief[keep], step[keep]
                 taps_in_step, taps_in_run = taps_in_step[keep], taps_in_run[keep]
+                if state is not None:
+                    state.keep(keep)
     return ContourBatch(
-        out_angle, out_position, out_true_angle, out_true_offset, out_taps, out_capped, out_pose
+        out_angle,
+        out_position,
+        out_true_angle,
+        out_true_offset,
+        out_taps,
+        out_capped,
+        out_pose,
+        out_alpha,
+        out_delta,
     )
