@@ -55,6 +55,20 @@ EXP_FLOOR = -80.0
 MOTION_SLIP = 1e-3
 
 
+def log_add(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``log(exp(a) + exp(b))`` elementwise, like ``np.logaddexp`` but as ``max + log1p(exp(min - max))``
+    on numpy's vectorised exp and log1p: ten times faster on float32 (numpy's logaddexp is a scalar loop),
+    and the belief motion and strategy mixes are made of it. Agrees with logaddexp to a float32 ulp."""
+    high = np.maximum(a, b)
+    gap = np.minimum(a, b)
+    with np.errstate(invalid="ignore"):
+        gap -= high  # -inf - -inf is NaN where both are -inf: fixed below
+    np.exp(gap, out=gap)
+    np.log1p(gap, out=gap)
+    gap += high
+    return np.asarray(np.where(high == -np.inf, high, gap), dtype=gap.dtype)
+
+
 # --- eq. 3.3: the prior ------------------------------------------------------------------------------------
 def uniform_log_belief(n_angles: int, n_positions: int) -> FloatArray:
     """The flat prior P(c) = 1/N in log form, shape (n_angles, n_positions)."""
@@ -180,20 +194,17 @@ def _shift_whole(log_belief: FloatArray, shift: IntArray, posterior: FloatArray)
     offsets = offsets + (np.arange(n_angles) * n_positions)[None, :, None]
     shifted = log_belief.reshape(-1)[offsets + index[:, None, :]]
     shifted[~np.broadcast_to(inside[:, None, :], shifted.shape)] = -np.inf
-    # The end classes collect every source pushed past them; their mass is summed in probability space.
+    # The end classes collect every source pushed past them; their mass is summed in probability space
+    # (a masked sum: a cumulative sum along the short position axis is ten times slower).
     with np.errstate(divide="ignore"):
         low = np.flatnonzero(shift < 0)
         if low.size:
-            cumulative = np.cumsum(posterior[low], axis=2)
-            last = np.minimum(-shift[low], n_positions - 1)
-            pile = np.take_along_axis(cumulative, last[:, None, None], axis=2)[:, :, 0]
-            shifted[low, :, 0] = np.log(pile)
+            piled = (destinations[None, :] <= -shift[low, None]).astype(posterior.dtype)
+            shifted[low, :, 0] = np.log(np.einsum("bap,bp->ba", posterior[low], piled))
         high = np.flatnonzero(shift > 0)
         if high.size:
-            cumulative = np.cumsum(posterior[high][:, :, ::-1], axis=2)
-            last = np.minimum(shift[high], n_positions - 1)
-            pile = np.take_along_axis(cumulative, last[:, None, None], axis=2)[:, :, 0]
-            shifted[high, :, n_positions - 1] = np.log(pile)
+            piled = (destinations[None, :] >= n_positions - 1 - shift[high, None]).astype(posterior.dtype)
+            shifted[high, :, n_positions - 1] = np.log(np.einsum("bap,bp->ba", posterior[high], piled))
     return shifted
 
 
@@ -222,7 +233,7 @@ def shift_positions(
         further = _shift_whole(log_belief[split], whole[split] + 1, posterior[split])
         keep = np.log1p(-fraction[split]).astype(DTYPE)[:, None, None]
         move = np.log(fraction[split]).astype(DTYPE)[:, None, None]
-        shifted[split] = np.logaddexp(shifted[split] + keep, further + move)
+        shifted[split] = log_add(shifted[split] + keep, further + move)
     return shifted
 
 
@@ -241,7 +252,7 @@ def move_belief(
     angle_mass = np.einsum("bap->ba", weights)  # shifting keeps each angle's mass
     with np.errstate(divide="ignore"):
         spread = np.log(angle_mass * (slip / n_positions)).astype(log_belief.dtype)[:, :, None]
-    return np.asarray(np.logaddexp(shifted + float(np.log1p(-slip)), spread), dtype=log_belief.dtype)
+    return np.asarray(log_add(shifted + float(np.log1p(-slip)), spread), dtype=log_belief.dtype)
 
 
 def shift_angles(log_belief: FloatArray, steps: npt.ArrayLike) -> FloatArray:
@@ -258,7 +269,7 @@ def mix_log_beliefs(log_a: FloatArray, log_b: FloatArray, weight_a: float) -> Fl
         raise ConfigError(f"weight: must lie in [0, 1], got {weight_a}")
     with np.errstate(divide="ignore"):
         keep_a, keep_b = float(np.log(weight_a)), float(np.log1p(-weight_a))
-        return np.asarray(np.logaddexp(keep_a + log_a, keep_b + log_b), dtype=DTYPE)
+        return np.asarray(log_add(keep_a + log_a, keep_b + log_b), dtype=DTYPE)
 
 
 def mix_log_belief_batch(log_a: FloatArray, log_b: FloatArray, weights_a: npt.ArrayLike) -> FloatArray:
@@ -270,7 +281,7 @@ def mix_log_belief_batch(log_a: FloatArray, log_b: FloatArray, weights_a: npt.Ar
     with np.errstate(divide="ignore"):
         keep_a = np.log(weights).astype(DTYPE)[:, None, None]
         keep_b = np.log1p(-weights).astype(DTYPE)[:, None, None]
-    return np.asarray(np.logaddexp(keep_a + log_a, keep_b + log_b), dtype=DTYPE)
+    return np.asarray(log_add(keep_a + log_a, keep_b + log_b), dtype=DTYPE)
 
 
 # --- the stepwise perceiver --------------------------------------------------------------------------------

@@ -22,9 +22,7 @@ from perception.sensor import SensorParams, synthesize_pair
 from tactile_mw.errors import TmwError
 
 dataset_app = typer.Typer(help="Tactile datasets: synthesise, inspect, plot.", no_args_is_help=True)
-experiment_app = typer.Typer(
-    help="The thesis's offline experiments (chapters 3 and 4).", no_args_is_help=True
-)
+experiment_app = typer.Typer(help="The thesis's offline experiments (chapters 3 to 6).", no_args_is_help=True)
 
 
 def _fail(error: Exception) -> typer.Exit:
@@ -189,16 +187,32 @@ def run_experiments(
     return results
 
 
+MoreArgument = Annotated[
+    list[str] | None,
+    typer.Argument(
+        help="further experiments to run after this one in the same process (sharing the trained model, "
+        "the likelihood table and, for adaptive, the smc1/smc2 sweeps)",
+        show_default=False,
+    ),
+]
+
+
 def _experiment_command(name: str) -> Callable[..., None]:
     def command(
+        more: MoreArgument = None,
         train: TrainOption = None,
         test: TestOption = None,
         trials: TrialsOption = 10_000,
         seed: SeedOption = 0,
         out: OutOption = DEFAULT_OUT,
     ) -> None:
+        names = [name, *(more or [])]
+        unknown = [other for other in names if other not in experiments.EXPERIMENTS]
+        if unknown:
+            choices = ", ".join(experiments.EXPERIMENTS)
+            raise _fail(TmwError(f"experiment: unknown {', '.join(unknown)}; choose from {choices}"))
         try:
-            run_experiments([name], train, test, trials=trials, seed=seed, out=out)
+            run_experiments(names, train, test, trials=trials, seed=seed, out=out)
         except (TmwError, OSError) as error:
             raise _fail(error) from None
 

@@ -45,6 +45,7 @@ from perception.exploration import (
 )
 from perception.model import MeasurementModel
 from perception.montecarlo import (
+    ContourBatch,
     Decisions,
     LineBundle,
     SharedWorld,
@@ -53,6 +54,7 @@ from perception.montecarlo import (
     simulate_trajectories,
 )
 from perception.policies import MODES, Mode
+from perception.strategies import ADAPTIVE, RunStrategies, StrategyConfig, StrategyName
 from perception.world import Circle, DatasetTapSource, Line, World
 from tactile_mw.errors import ConfigError
 
@@ -79,6 +81,41 @@ THESIS: dict[str, dict[str, Any]] = {
         "high_threshold_taps": {"active": 4},
         "high_threshold_active": "edge reached in most trials",
         "passive": "edge not reached in most trials",
+    },
+    "smc1": {
+        "best_angle_error_deg": 2.6,
+        "best_alpha": "0.1-1",
+        "best_threshold": 0.5,
+        "best_reaction_time_taps": "~1",
+        "best_position_error_mm": 0.15,
+        "chapter4_angle_error_deg": 4,
+        "chapter4_position_error_mm": 0.2,
+    },
+    "smc2": {
+        "best_angle_error_deg": 1.4,
+        "best_alpha": "> 0",
+        "best_threshold": 0.45,
+        "best_reaction_time_taps": "2-3",
+        "best_position_error_mm": 0.04,
+        "chapter4_angle_error_deg": 4,
+        "chapter4_position_error_mm": 0.2,
+    },
+    "adaptive": {
+        "smc1": {
+            "angle_error_deg": 2.8,
+            "at_threshold": 0.5,
+            "reaction_time_taps": "~1",
+            "position_error_mm": 0.18,
+            "alpha": "rises along the exploration",
+            "delta": "largest error in the first ~10 taps, then small",
+        },
+        "smc2": {
+            "angle_error_deg": 4.1,
+            "reaction_time_taps": "not faster than chapter 4",
+            "position_error_mm": 0.16,
+            "alpha": "falls along the exploration",
+            "delta": "small error after ~14 taps",
+        },
     },
     "contour-following": {
         "passive_angle_error_deg": 20,
@@ -154,6 +191,9 @@ class Context:
     table: npt.NDArray[np.float32]
     target_mm: float
     sources: dict[str, str] = field(default_factory=dict)
+    sweeps: dict[tuple[str, ExperimentOptions], list[dict[str, Any]]] = field(default_factory=dict)
+    """Chapter 5's alpha sweeps by strategy and options, kept for the adaptive experiment's reference
+    curves (it runs them itself when ``smc1``/``smc2`` did not run first in the same process)."""
 
     @property
     def memory_bytes(self) -> int:
@@ -406,56 +446,121 @@ def contour_step_mm(ctx: Context, options: ExperimentOptions) -> float:
     return float(2.0 * np.pi * options.circle_radius_mm / ctx.model.n_angles)
 
 
+@dataclass(frozen=True)
+class ContourRuns:
+    """The runs of one object in contour following: worlds, starts, per-run seeds and their tap variates."""
+
+    name: str
+    worlds: list[World]
+    starts: npt.NDArray[np.float64]
+    seeds: list[np.random.SeedSequence]
+    uniforms: npt.NDArray[np.float64]
+    line_angles_deg: npt.NDArray[np.float64] | None
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.worlds)
+
+    def bundle(self, ctx: Context, run_of: npt.NDArray[np.int64]) -> LineBundle | SharedWorld:
+        """The engine's worlds for the runs ``run_of`` (indices into these runs)."""
+        if self.line_angles_deg is None:
+            return SharedWorld(self.worlds[0])
+        return LineBundle(
+            self.line_angles_deg[run_of], ctx.test.edge_offset_mm, self.worlds[0].offset_limits_mm
+        )
+
+
+def contour_runs(ctx: Context, options: ExperimentOptions, name: str) -> ContourRuns:
+    """The contour-following runs on ``name`` ("line" or "circle"), ``ceil(trials / (2 contour_steps))`` of
+    them. Draws, from the contour-following stream split in two (line, circle): for each run a child seed
+    (its tap variates, one ``random()`` per tap, as a stepwise run with ``default_rng(child)`` would draw
+    them), then, for the line, each run's angle class (integers), then each run's start (a boundary point
+    and an offset, :meth:`World.start_pose`). The chapter 5-6 experiments reuse the circle's runs."""
+    stream = _streams(options.seed, "contour-following").spawn(2)[("line", "circle").index(name)]
+    n_runs = math.ceil(options.trials / (2 * options.contour_steps))
+    children = stream.spawn(n_runs + 1)
+    rng = np.random.default_rng(children[-1])
+    run_seeds = children[:n_runs]
+    line_angles = None
+    if name == "line":
+        line_angles = ctx.test.angles_deg[rng.integers(0, ctx.test.n_angles, n_runs)]
+        worlds = [World.for_dataset(Line(float(a)), ctx.test) for a in line_angles]
+    else:
+        worlds = [World.for_dataset(Circle(options.circle_radius_mm), ctx.test)] * n_runs
+    starts = np.stack([world.start_pose(rng) for world in worlds])
+    length = options.contour_steps * options.max_taps
+    uniforms = np.stack([np.random.default_rng(seed).random(length) for seed in run_seeds])
+    return ContourRuns(name, worlds, starts, run_seeds, uniforms, line_angles)
+
+
+@dataclass(frozen=True)
+class ContourScores:
+    """Per run and step of a contour batch: the errors, taps and whether the fingertip was on the edge."""
+
+    angle_error: npt.NDArray[np.floating[Any]]
+    position_error: npt.NDArray[np.floating[Any]]
+    offset_error: npt.NDArray[np.floating[Any]]
+    taps: npt.NDArray[np.int64]
+    capped: npt.NDArray[np.bool_]
+    on_edge: npt.NDArray[np.bool_]
+
+    @classmethod
+    def of(cls, ctx: Context, batch: ContourBatch) -> ContourScores:
+        low, high = _edge_region(ctx)
+        centres = ctx.model.position_centres_mm
+        true_class = np.abs(centres[None, None, :] - batch.true_offset_mm[:, :, None]).argmin(axis=2)
+        return cls(
+            batch.angle_error_deg(ctx.model),
+            batch.position_error_mm(ctx.model),
+            batch.offset_error_mm(ctx.model),
+            batch.taps,
+            batch.capped,
+            (true_class >= low) & (true_class <= high),
+        )
+
+    def record(self, threshold: float, rows: slice) -> dict[str, float]:
+        """The means over the runs ``rows`` (one mode or strategy at one threshold)."""
+        return {
+            "threshold": threshold,
+            "angle_error_deg": float(self.angle_error[rows].mean()),
+            "position_error_mm": float(self.position_error[rows].mean()),
+            "offset_error_mm": float(self.offset_error[rows].mean()),
+            "reaction_time_taps": float(self.taps[rows].mean()),
+            "capped_fraction": float(self.capped[rows].mean()),
+            "on_edge_fraction": float(self.on_edge[rows].mean()),
+            "trials": int(self.taps[rows].size),
+        }
+
+
 def contour_following(
     ctx: Context, options: ExperimentOptions, progress: Progress | None = None
 ) -> dict[str, Any]:
     """Algorithm 2 on a line and a circle, passive and active, every threshold, side by side.
 
-    Draws, per object, from the experiment's stream split in two (line, circle): for each of the
-    ``n_runs`` runs a child seed (its tap variates, one ``random()`` per tap, as a stepwise run with
-    ``default_rng(child)`` would draw them), then, for the line, each run's angle class (integers), then each
-    run's start (a boundary point and an offset, :meth:`World.start_pose`). Every threshold and mode reuses
-    the same runs (common random numbers).
+    The runs and their draws are :func:`contour_runs`'. Every threshold and mode reuses the same runs
+    (common random numbers).
     """
     progress = progress or _Silent()
     step_mm = contour_step_mm(ctx, options)
-    n_runs = math.ceil(options.trials / (2 * options.contour_steps))
     thresholds = np.asarray(options.thresholds, dtype=np.float64)
     configs = [(mode, t) for mode in MODES for t in thresholds]
-    length = options.contour_steps * options.max_taps
     objects: dict[str, Any] = {}
     paths: dict[str, Any] = {}
-    for stream, name in zip(
-        _streams(options.seed, "contour-following").spawn(2), ("line", "circle"), strict=True
-    ):
-        children = stream.spawn(n_runs + 1)
-        rng = np.random.default_rng(children[-1])
-        run_seeds = children[:n_runs]
-        if name == "line":
-            line_angles = ctx.test.angles_deg[rng.integers(0, ctx.test.n_angles, n_runs)]
-            worlds = [World.for_dataset(Line(float(a)), ctx.test) for a in line_angles]
-        else:
-            worlds = [World.for_dataset(Circle(options.circle_radius_mm), ctx.test)] * n_runs
-        starts = np.stack([world.start_pose(rng) for world in worlds])
-        base_uniforms = np.stack([np.random.default_rng(seed).random(length) for seed in run_seeds])
+    for name in ("line", "circle"):
+        runs = contour_runs(ctx, options, name)
+        n_runs = runs.n_runs
         # Every (mode, threshold) pair repeats the same runs: index the shared draws rather than copy them.
         run_of = np.tile(np.arange(n_runs), len(configs))
         run_threshold = np.repeat([t for _, t in configs], n_runs)
         run_active = np.repeat([mode == "active" for mode, _ in configs], n_runs)
-        if name == "line":
-            bundle: LineBundle | SharedWorld = LineBundle(
-                line_angles[run_of], ctx.test.edge_offset_mm, worlds[0].offset_limits_mm
-            )
-        else:
-            bundle = SharedWorld(worlds[0])
         progress.start(f"contour following: {name}", run_of.size)
         batch = simulate_contours(
             ctx.model,
             ctx.table,
             ctx.test,
-            bundle,
-            starts[run_of],
-            uniforms=base_uniforms,
+            runs.bundle(ctx, run_of),
+            runs.starts[run_of],
+            uniforms=runs.uniforms,
             uniform_rows=run_of,
             thresholds=run_threshold,
             active=run_active,
@@ -465,32 +570,13 @@ def contour_following(
             max_taps=options.max_taps,
             progress=progress.advance,
         )
-        angle_error = batch.angle_error_deg(ctx.model)
-        position_error = batch.position_error_mm(ctx.model)
-        offset_error = batch.offset_error_mm(ctx.model)
-        low, high = _edge_region(ctx)
-        centres = ctx.model.position_centres_mm
-        true_class = np.abs(centres[None, None, :] - batch.true_offset_mm[:, :, None]).argmin(axis=2)
-        on_edge = (true_class >= low) & (true_class <= high)
+        scores = ContourScores.of(ctx, batch)
         modes: dict[str, list[dict[str, float]]] = {mode: [] for mode in MODES}
         for index, (mode, threshold) in enumerate(configs):
-            rows = slice(index * n_runs, (index + 1) * n_runs)
-            steps = options.contour_steps * n_runs
-            modes[mode].append(
-                {
-                    "threshold": float(threshold),
-                    "angle_error_deg": float(angle_error[rows].mean()),
-                    "position_error_mm": float(position_error[rows].mean()),
-                    "offset_error_mm": float(offset_error[rows].mean()),
-                    "reaction_time_taps": float(batch.taps[rows].mean()),
-                    "capped_fraction": float(batch.capped[rows].mean()),
-                    "on_edge_fraction": float(on_edge[rows].mean()),
-                    "trials": steps,
-                }
-            )
+            modes[mode].append(scores.record(float(threshold), slice(index * n_runs, (index + 1) * n_runs)))
         objects[name] = {"modes": modes, "runs": n_runs}
         paths[name] = _example_paths(
-            ctx, options, world=worlds[0], start=starts[0], seed=run_seeds[0], step_mm=step_mm
+            ctx, options, world=runs.worlds[0], start=runs.starts[0], seed=runs.seeds[0], step_mm=step_mm
         )
     combined: dict[str, list[dict[str, float]]] = {
         mode: [
@@ -558,6 +644,221 @@ def _example_paths(
     }
 
 
+# --- 5-6. strategies on the circle (Fig. 5.5, 5.6, 6.2-6.5) -----------------------------------------------
+#: Chapter 5's confidence factors: 0, 0.1, ..., 1.0.
+ALPHAS: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(11))
+
+
+def known_delta_classes(ctx: Context, options: ExperimentOptions) -> int:
+    """The known forward model on the circle: the angle classes one exploration step moves around it
+    (one, 5 degrees, with the default step of one class's arc)."""
+    arc_mm = 2.0 * np.pi * options.circle_radius_mm / ctx.model.n_angles
+    return max(1, round(contour_step_mm(ctx, options) / arc_mm))
+
+
+def _circle_strategies(
+    ctx: Context,
+    options: ExperimentOptions,
+    configs: list[tuple[StrategyConfig, float]],
+    description: str,
+    progress: Progress,
+) -> tuple[ContourBatch, int]:
+    """Active contour following on the circle's runs (those of ``contour-following``: common random
+    numbers) once per (strategy, threshold) in ``configs``; returns the batch and the runs per config."""
+    runs = contour_runs(ctx, options, "circle")
+    n_runs = runs.n_runs
+    run_of = np.tile(np.arange(n_runs), len(configs))
+    progress.start(description, run_of.size)
+    batch = simulate_contours(
+        ctx.model,
+        ctx.table,
+        ctx.test,
+        runs.bundle(ctx, run_of),
+        runs.starts[run_of],
+        uniforms=runs.uniforms,
+        uniform_rows=run_of,
+        thresholds=np.repeat([threshold for _, threshold in configs], n_runs),
+        active=np.ones(run_of.size, dtype=bool),
+        n_steps=options.contour_steps,
+        step_mm=contour_step_mm(ctx, options),
+        target_position_mm=ctx.target_mm,
+        max_taps=options.max_taps,
+        strategies=RunStrategies.from_configs([config for config, _ in configs for _ in range(n_runs)]),
+        progress=progress.advance,
+    )
+    return batch, n_runs
+
+
+def strategy_sweep(
+    ctx: Context, options: ExperimentOptions, strategy: StrategyName, progress: Progress | None = None
+) -> list[dict[str, Any]]:
+    """Chapter 5: ``strategy`` with the known forward model, one record per (alpha in :data:`ALPHAS`,
+    threshold), in that order. Kept in ``ctx.sweeps``."""
+    key = (strategy, options)
+    if key not in ctx.sweeps:
+        delta = known_delta_classes(ctx, options)
+        configs = [
+            (StrategyConfig(strategy, alpha, delta), threshold)
+            for alpha in ALPHAS
+            for threshold in options.thresholds
+        ]
+        batch, n_runs = _circle_strategies(
+            ctx, options, configs, f"{strategy}: alpha sweep", progress or _Silent()
+        )
+        scores = ContourScores.of(ctx, batch)
+        ctx.sweeps[key] = [
+            {
+                "threshold": threshold,
+                "alpha": config.fixed_alpha,
+                **scores.record(threshold, _rows(i, n_runs)),
+            }
+            for i, (config, threshold) in enumerate(configs)
+        ]
+    return ctx.sweeps[key]
+
+
+def _rows(index: int, n_runs: int) -> slice:
+    return slice(index * n_runs, (index + 1) * n_runs)
+
+
+def _of_alpha(records: list[dict[str, Any]], alpha: float) -> list[dict[str, Any]]:
+    return [record for record in records if record["alpha"] == alpha]
+
+
+def _best(records: list[dict[str, Any]], key: str = "angle_error_deg") -> dict[str, Any]:
+    return min(records, key=lambda record: record[key])
+
+
+def _sweep_experiment(
+    ctx: Context, options: ExperimentOptions, strategy: StrategyName, progress: Progress | None
+) -> dict[str, Any]:
+    records = strategy_sweep(ctx, options, strategy, progress)
+    with_experience = [record for record in records if record["alpha"] > 0.0]
+    chapter4 = _of_alpha(records, 0.0)
+    best = _best(with_experience)
+    best_position = _best(with_experience, "position_error_mm")
+    mean_taps = {
+        f"{alpha:g}": float(np.mean([r["reaction_time_taps"] for r in _of_alpha(records, alpha)]))
+        for alpha in (0.0, 0.5, 1.0)
+    }
+    return {
+        "strategy": strategy,
+        "object": "circle",
+        "circle_radius_mm": options.circle_radius_mm,
+        "step_mm": contour_step_mm(ctx, options),
+        "delta_classes": known_delta_classes(ctx, options),
+        "runs": math.ceil(options.trials / (2 * options.contour_steps)),
+        "alphas": list(ALPHAS),
+        "modes": {"active": records},
+        "ours": {
+            "best_angle_error_deg": best["angle_error_deg"],
+            "best_alpha": best["alpha"],
+            "best_threshold": best["threshold"],
+            "best_reaction_time_taps": best["reaction_time_taps"],
+            "best_position_error_mm": best_position["position_error_mm"],
+            "chapter4_angle_error_deg": _best(chapter4)["angle_error_deg"],
+            "chapter4_position_error_mm": _best(chapter4, "position_error_mm")["position_error_mm"],
+            "mean_reaction_time_taps_by_alpha": mean_taps,
+        },
+    }
+
+
+def smc1(ctx: Context, options: ExperimentOptions, progress: Progress | None = None) -> dict[str, Any]:
+    """Chapter 5, SMC1 (weighted prior) on the circle: every alpha in :data:`ALPHAS` and threshold, with
+    the known forward model. The runs are contour-following's circle runs (same starts and draws), so
+    alpha 0 reproduces its active circle records exactly."""
+    return _sweep_experiment(ctx, options, "smc1", progress)
+
+
+def smc2(ctx: Context, options: ExperimentOptions, progress: Progress | None = None) -> dict[str, Any]:
+    """Chapter 5, SMC2 (weighted posterior) on the circle, as :func:`smc1`."""
+    return _sweep_experiment(ctx, options, "smc2", progress)
+
+
+def ideal_alpha(records: list[dict[str, Any]]) -> float:
+    """The "ideal" alpha of a chapter 5 sweep: the one > 0 with the lowest angle error averaged over the
+    thresholds (the whole curve, not one lucky threshold)."""
+    alphas = sorted({record["alpha"] for record in records if record["alpha"] > 0.0})
+    means = [np.mean([r["angle_error_deg"] for r in _of_alpha(records, alpha)]) for alpha in alphas]
+    return float(alphas[int(np.argmin(means))])
+
+
+def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None = None) -> dict[str, Any]:
+    """Chapter 6: adaptive SMC1 and SMC2 (Delta by PIG and DBN, alpha_t from the predictions' accuracy)
+    against the non-adaptive (alpha 0: chapter 4) and ideal (known Delta, :func:`ideal_alpha`) curves of
+    chapter 5's sweeps, on the same circle runs; and the forward model's error and alpha_t along the
+    exploration, per threshold. The sweeps come from ``ctx.sweeps`` when ``smc1`` and ``smc2`` ran first
+    in this process, and are run here otherwise (about twice the time)."""
+    progress = progress or _Silent()
+    strategies: tuple[StrategyName, ...] = ("smc1", "smc2")
+    sweeps = {strategy: strategy_sweep(ctx, options, strategy, progress) for strategy in strategies}
+    configs = [
+        (StrategyConfig(strategy, ADAPTIVE), threshold)
+        for strategy in strategies
+        for threshold in options.thresholds
+    ]
+    batch, n_runs = _circle_strategies(ctx, options, configs, "adaptive smc1 and smc2", progress)
+    if batch.alpha is None or batch.delta_classes is None:  # the engine returns them with strategies
+        raise RuntimeError("simulate_contours: strategies given but no strategy diagnostics returned")
+    scores = ContourScores.of(ctx, batch)
+    angle_step = 360.0 / ctx.model.n_angles
+    known = known_delta_classes(ctx, options)
+    modes: dict[str, list[dict[str, Any]]] = {}
+    along: dict[str, dict[str, Any]] = {}
+    ours: dict[str, Any] = {}
+    for index, strategy in enumerate(strategies):
+        ideal = ideal_alpha(sweeps[strategy])
+        records: list[dict[str, Any]] = []
+        records += [{**r, "variant": "non-adaptive"} for r in _of_alpha(sweeps[strategy], 0.0)]
+        records += [{**r, "variant": "ideal"} for r in _of_alpha(sweeps[strategy], ideal)]
+        errors, alphas, correct = [], [], []
+        for k, threshold in enumerate(options.thresholds):
+            config_index = index * len(options.thresholds) + k
+            rows = _rows(config_index, n_runs)
+            record = scores.record(threshold, rows)
+            records.append({"threshold": threshold, "alpha": ADAPTIVE, **record, "variant": "adaptive"})
+            delta_error = np.abs(batch.delta_classes[rows] - known) * angle_step
+            errors.append(delta_error.mean(axis=0).tolist())
+            alphas.append(batch.alpha[rows].mean(axis=0).tolist())
+            correct.append(float(np.mean(batch.delta_classes[rows, -1] == known)))
+        modes[strategy] = records
+        along[strategy] = {
+            "thresholds": list(options.thresholds),
+            "forward_model_error_deg": errors,
+            "alpha": alphas,
+            "delta_correct_at_end": correct,
+        }
+        adaptive_records = [r for r in records if r["variant"] == "adaptive"]
+        best = _best(adaptive_records)
+        ours[strategy] = {
+            "angle_error_deg": best["angle_error_deg"],
+            "at_threshold": best["threshold"],
+            "reaction_time_taps": best["reaction_time_taps"],
+            "position_error_mm": _best(adaptive_records, "position_error_mm")["position_error_mm"],
+            "ideal_alpha": ideal,
+            "ideal_angle_error_deg": _best([r for r in records if r["variant"] == "ideal"])[
+                "angle_error_deg"
+            ],
+            "non_adaptive_angle_error_deg": _best([r for r in records if r["variant"] == "non-adaptive"])[
+                "angle_error_deg"
+            ],
+            "delta_correct_at_end": float(np.mean(correct)),
+            "alpha_at_step_10": float(np.mean([trace[min(9, len(trace) - 1)] for trace in alphas])),
+            "alpha_at_end": float(np.mean([trace[-1] for trace in alphas])),
+        }
+    return {
+        "object": "circle",
+        "circle_radius_mm": options.circle_radius_mm,
+        "step_mm": contour_step_mm(ctx, options),
+        "delta_classes": known,
+        "angle_step_deg": angle_step,
+        "runs": n_runs,
+        "modes": modes,
+        "along_exploration": along,
+        "ours": ours,
+    }
+
+
 # --- registry -----------------------------------------------------------------------------------------------
 ExperimentFunction = Callable[[Context, ExperimentOptions, "Progress | None"], dict[str, Any]]
 
@@ -566,6 +867,9 @@ EXPERIMENTS: dict[str, ExperimentFunction] = {
     "active-discrimination": active_discrimination,
     "edge-detection": edge_detection,
     "contour-following": contour_following,
+    "smc1": smc1,
+    "smc2": smc2,
+    "adaptive": adaptive,
 }
 
 

@@ -341,11 +341,124 @@ def plot_contour_following(result: dict, out: Path) -> list[Path]:
     return written
 
 
+# --- chapters 5 and 6 -------------------------------------------------------------------------------------
+STRATEGY_FIGURES = {"smc1": ("5.5", "weighted prior (SMC1)"), "smc2": ("5.6", "weighted posterior (SMC2)")}
+ADAPTIVE_FIGURES = {"smc1": ("6.2", "6.3"), "smc2": ("6.4", "6.5")}
+# The thesis's colours for chapter 6: chapter 4 blue, the ideal known forward model purple, adaptive green.
+VARIANT_STYLES = {
+    "non-adaptive": {"color": "#1f77b4", "label": "non-adaptive (alpha 0: chapter 4)"},
+    "ideal": {"color": "#7b3294", "label": "ideal (known Delta, best alpha)"},
+    "adaptive": {"color": ACTIVE_COLOUR, "label": "adaptive (PIG + DBN, alpha_t)"},
+}
+REACTION = ("reaction_time_taps", "reaction time (taps)")
+
+
+def _alpha_colour(alpha: float) -> Any:
+    """Light (alpha 0) to dark (alpha 1), as the thesis's coloured scale curves."""
+    return plt.get_cmap("Greens")(0.25 + 0.75 * alpha)
+
+
+def plot_strategy_sweep(result: dict, out: Path) -> list[Path]:
+    """Fig. 5.5 / 5.6: errors and reaction time against threshold, errors against reaction time, one curve
+    per alpha; and the best angle error each alpha reaches."""
+    number, title = STRATEGY_FIGURES[result["strategy"]]
+    records = result["modes"]["active"]
+    figure, axes = plt.subplots(2, 3, figsize=(13, 7.5))
+    for alpha in result["alphas"]:
+        curve = [record for record in records if record["alpha"] == alpha]
+        style = {"color": _alpha_colour(alpha), "marker": "o", "markersize": 2.5, "linewidth": 1.1}
+        label = f"alpha {alpha:g}"
+        for column, (key, axis_label) in enumerate((*ERRORS, REACTION)):
+            axes[0, column].plot(_series(curve, "threshold"), _series(curve, key), label=label, **style)
+            axes[0, column].set_xlabel("belief threshold")
+            axes[0, column].set_ylabel(axis_label)
+        for column, (key, axis_label) in enumerate(ERRORS):
+            axes[1, column].plot(_series(curve, "reaction_time_taps"), _series(curve, key), **style)
+            axes[1, column].set_xlabel("reaction time (taps)")
+            axes[1, column].set_ylabel(axis_label)
+    best = [min(r["angle_error_deg"] for r in records if r["alpha"] == alpha) for alpha in result["alphas"]]
+    colours = [_alpha_colour(alpha) for alpha in result["alphas"]]
+    axes[1, 2].bar([f"{alpha:g}" for alpha in result["alphas"]], best, color=colours, edgecolor="k")
+    axes[1, 2].set_xlabel("confidence factor alpha")
+    axes[1, 2].set_ylabel("best angle error over thresholds (deg)")
+    for ax in axes.ravel():
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_yscale("log")
+    axes[1, 0].set_yscale("log")
+    axes[0, 0].legend(fontsize=6, ncol=2)
+    figure.suptitle(
+        f"contour following of the circle with the {title} strategy, known forward model "
+        f"(thesis Fig. {number}); light to dark: alpha 0 to 1",
+        fontsize=10,
+    )
+    figure.tight_layout()
+    return [save(figure, out / f"fig-{number}-{result['strategy']}.png")]
+
+
+def plot_adaptive(result: dict, out: Path) -> list[Path]:
+    """Fig. 6.2 / 6.4 (adaptive against non-adaptive and ideal) and 6.3 / 6.5 (the forward model's error
+    and alpha_t along the exploration, one curve per threshold)."""
+    written = []
+    for strategy, (comparison, along_number) in ADAPTIVE_FIGURES.items():
+        records = result["modes"][strategy]
+        figure, axes = plt.subplots(2, 2, figsize=(10, 7.5))
+        for variant, style in VARIANT_STYLES.items():
+            curve = [record for record in records if record["variant"] == variant]
+            label = style["label"]
+            if variant == "ideal":
+                label += f" = {curve[0]['alpha']:g}"
+            line = {"color": style["color"], "marker": "o", "markersize": 2.5, "label": label}
+            for column, (key, axis_label) in enumerate(ERRORS):
+                axes[0, column].plot(_series(curve, "threshold"), _series(curve, key), **line)
+                axes[0, column].set_xlabel("belief threshold")
+                axes[0, column].set_ylabel(axis_label)
+                axes[1, column].plot(_series(curve, "reaction_time_taps"), _series(curve, key), **line)
+                axes[1, column].set_xlabel("reaction time (taps)")
+                axes[1, column].set_ylabel(axis_label)
+        for ax in axes.ravel():
+            ax.grid(alpha=0.3)
+            ax.set_yscale("log")
+        axes[0, 0].legend(fontsize=7)
+        figure.suptitle(f"adaptive {strategy.upper()} on the circle (thesis Fig. {comparison})", fontsize=10)
+        figure.tight_layout()
+        written.append(save(figure, out / f"fig-{comparison}-adaptive-{strategy}.png"))
+
+        along = result["along_exploration"][strategy]
+        thresholds = along["thresholds"]
+        figure, axes = plt.subplots(1, 2, figsize=(11, 4))
+        cmap = plt.get_cmap("viridis")
+        for index, threshold in enumerate(thresholds):
+            colour = cmap(index / max(len(thresholds) - 1, 1))
+            steps = np.arange(1, len(along["alpha"][index]) + 1)
+            axes[0].plot(steps, along["forward_model_error_deg"][index], color=colour, linewidth=1)
+            axes[1].plot(steps, along["alpha"][index], color=colour, linewidth=1, label=f"{threshold:g}")
+        axes[0].set_ylabel("forward model error |Delta - true| (deg)")
+        axes[1].set_ylabel("confidence factor alpha_t")
+        axes[1].set_ylim(0, 1)
+        for ax in axes:
+            ax.set_xlabel("exploration step")
+            ax.grid(alpha=0.3)
+        colourbar = figure.colorbar(
+            plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(thresholds[0], thresholds[-1])), ax=axes
+        )
+        colourbar.set_label("belief threshold")
+        figure.suptitle(
+            f"adaptive {strategy.upper()}: the learnt forward model and alpha_t along the exploration, mean "
+            f"over {result['runs']} runs (thesis Fig. {along_number})",
+            fontsize=10,
+        )
+        written.append(save(figure, out / f"fig-{along_number}-adaptive-{strategy}-along.png"))
+    return written
+
+
 EXPERIMENT_PLOTS = {
     "passive-discrimination": plot_passive_discrimination,
     "active-discrimination": plot_active_discrimination,
     "edge-detection": plot_edge_detection,
     "contour-following": plot_contour_following,
+    "smc1": plot_strategy_sweep,
+    "smc2": plot_strategy_sweep,
+    "adaptive": plot_adaptive,
 }
 
 

@@ -10,7 +10,12 @@ TITLES = {
     "active-discrimination": "Passive vs active discrimination (thesis Fig. 3.14, 3.15)",
     "edge-detection": "Edge detection, Algorithm 1 (thesis Fig. 4.2, 4.3)",
     "contour-following": "Contour following, Algorithm 2 (thesis Fig. 4.7-4.9)",
+    "smc1": "SMC1, weighted prior, on the circle (thesis Fig. 5.5)",
+    "smc2": "SMC2, weighted posterior, on the circle (thesis Fig. 5.6)",
+    "adaptive": "Adaptive SMC1 and SMC2: Delta by PIG and DBN, alpha_t learned (thesis Fig. 6.2-6.5)",
 }
+
+SHOWN_ALPHAS = (0.0, 0.3, 0.7, 1.0)
 
 SHOWN_THRESHOLDS = (0.0, 0.5, 0.9, 0.99)
 
@@ -25,10 +30,16 @@ def _format(value: Any) -> str:
 
 def _headline_rows(result: dict[str, Any]) -> list[tuple[str, str, str]]:
     ours, thesis = result["ours"], result["thesis"]
-    keys = list(dict.fromkeys([*thesis, *ours]))
-    return [
-        (key.replace("_", " "), _format(ours.get(key, "-")), _format(thesis.get(key, "-"))) for key in keys
-    ]
+    rows = []
+    for group in dict.fromkeys([*thesis, *ours]):
+        ours_value, thesis_value = ours.get(group, "-"), thesis.get(group, "-")
+        if group in ("smc1", "smc2"):  # the adaptive experiment's two strategies: one row per quantity
+            for key in dict.fromkeys([*thesis_value, *ours_value]):
+                label = f"{group}: {key.replace('_', ' ')}"
+                rows.append((label, _format(ours_value.get(key, "-")), _format(thesis_value.get(key, "-"))))
+            continue
+        rows.append((group.replace("_", " "), _format(ours_value), _format(thesis_value)))
+    return rows
 
 
 def _threshold_table(modes: dict[str, list[dict[str, float]]], extra: tuple[str, ...] = ()) -> list[str]:
@@ -43,6 +54,24 @@ def _threshold_table(modes: dict[str, list[dict[str, float]]], extra: tuple[str,
                 continue
             cells = " | ".join(_format(record.get(column, float("nan"))) for column in columns)
             lines.append(f"| {mode} | {record['threshold']:g} | {cells} |")
+    return lines
+
+
+def _strategy_table(records: list[dict[str, Any]], group: str, shown: tuple[Any, ...]) -> list[str]:
+    """One row per (``group`` value in ``shown``, shown threshold): the chapter 5-6 experiments."""
+    columns = ("angle_error_deg", "position_error_mm", "reaction_time_taps", "on_edge_fraction")
+    lines = [
+        f"| {group} | threshold | " + " | ".join(column.replace("_", " ") for column in columns) + " |",
+        "| --- | --- |" + " --- |" * len(columns),
+    ]
+    for value in shown:
+        for record in records:
+            if record[group] != value or not any(
+                abs(record["threshold"] - t) < 1e-9 for t in SHOWN_THRESHOLDS
+            ):
+                continue
+            cells = " | ".join(_format(record.get(column, float("nan"))) for column in columns)
+            lines.append(f"| {_format(value)} | {record['threshold']:g} | {cells} |")
     return lines
 
 
@@ -68,7 +97,31 @@ def experiment_report(result: dict[str, Any], figures: list[Path]) -> str:
         *(f"| {key} | {ours} | {thesis} |" for key, ours, thesis in _headline_rows(result)),
         "",
     ]
-    if name == "contour-following":
+    if name in ("smc1", "smc2"):
+        lines += [
+            f"Circle of {result['circle_radius_mm']:g} mm, {result['runs']} runs of "
+            f"{config['contour_steps']} steps per (alpha, threshold): contour-following's circle runs, so "
+            "alpha 0 is its active curve. "
+            f"Known forward model: Delta = {result['delta_classes']} angle class per step.",
+            "",
+            "## Against threshold",
+            "",
+            *_strategy_table(result["modes"]["active"], "alpha", SHOWN_ALPHAS),
+            "",
+        ]
+    elif name == "adaptive":
+        for strategy, records in result["modes"].items():
+            correct = result["along_exploration"][strategy]["delta_correct_at_end"]
+            lines += [
+                f"## {strategy} ({result['runs']} runs per threshold)",
+                "",
+                *_strategy_table(records, "variant", ("non-adaptive", "ideal", "adaptive")),
+                "",
+                f"Delta right after the last step in {100 * sum(correct) / len(correct):.0f}% "
+                "of runs (mean over thresholds).",
+                "",
+            ]
+    elif name == "contour-following":
         for object_name, data in result["objects"].items():
             lines += [f"## {object_name} ({data['runs']} runs)", ""]
             lines += _threshold_table(data["modes"], ("on_edge_fraction", "offset_error_mm"))

@@ -32,15 +32,27 @@ def _record(result: dict, mode: str, threshold: float) -> dict:
     return next(r for r in result["modes"][mode] if abs(r["threshold"] - threshold) < 1e-9)
 
 
+CHAPTERS_3_4 = ("passive-discrimination", "active-discrimination", "edge-detection", "contour-following")
+
+
 def test_every_experiment_writes_json_png_and_markdown(results: Path) -> None:
     for name in EXPERIMENTS:
         result = json.loads((results / f"{name}.json").read_text())
         assert result["experiment"] == name
-        for mode in ("passive", "active"):
-            assert [r["threshold"] for r in result["modes"][mode]] == list(THRESHOLDS)
+        modes = (
+            ("passive", "active")
+            if name in CHAPTERS_3_4
+            else (("smc1", "smc2") if name == "adaptive" else ("active",))
+        )
+        for mode in modes:
+            thresholds = [r["threshold"] for r in result["modes"][mode]]
+            repeats = len(thresholds) // len(THRESHOLDS)  # one curve per alpha (chapter 5) or variant (6)
+            assert thresholds == list(THRESHOLDS) * repeats and repeats >= 1
             for record in result["modes"][mode]:
                 for key in ("angle_error_deg", "position_error_mm", "reaction_time_taps"):
                     assert record[key] >= 0.0
+                if name not in CHAPTERS_3_4:
+                    assert "alpha" in record
         report = (results / f"{name}.md").read_text()
         assert "| quantity | ours | thesis |" in report
         for line in report.splitlines():
