@@ -55,6 +55,20 @@ EXP_FLOOR = -80.0
 MOTION_SLIP = 1e-3
 
 
+def log_add(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``log(exp(a) + exp(b))`` elementwise, like ``np.logaddexp`` but as ``max + log1p(exp(min - max))``
+    on numpy's vectorised exp and log1p: ten times faster on float32 (numpy's logaddexp is a scalar loop),
+    and the belief motion and strategy mixes are made of it. Agrees with logaddexp to a float32 ulp."""
+    high = np.maximum(a, b)
+    gap = np.minimum(a, b)
+    with np.errstate(invalid="ignore"):
+        gap -= high  # -inf - -inf is NaN where both are -inf: fixed below
+    np.exp(gap, out=gap)
+    np.log1p(gap, out=gap)
+    gap += high
+    return np.asarray(np.where(high == -np.inf, high, gap), dtype=gap.dtype)
+
+
 # --- eq. 3.3: the prior ------------------------------------------------------------------------------------
 def uniform_log_belief(n_angles: int, n_positions: int) -> FloatArray:
     """The flat prior P(c) = 1/N in log form, shape (n_angles, n_positions)."""
@@ -180,20 +194,17 @@ def _shift_whole(log_belief: FloatArray, shift: IntArray, posterior: FloatArray)
     offsets = offsets + (np.arange(n_angles) * n_positions)[None, :, None]
     shifted = log_belief.reshape(-1)[offsets + index[:, None, :]]
     shifted[~np.broadcast_to(inside[:, None, :], shifted.shape)] = -np.inf
-    # The end classes collect every source pushed past them; their mass is summed in probability space.
+    # The end classes collect every source pushed past them; their mass is summed in probability space
+    # (a masked sum: a cumulative sum along the short position axis is ten times slower).
     with np.errstate(divide="ignore"):
         low = np.flatnonzero(shift < 0)
         if low.size:
-            cumulative = np.cumsum(posterior[low], axis=2)
-            last = np.minimum(-shift[low], n_positions - 1)
-            pile = np.take_along_axis(cumulative, last[:, None, None], axis=2)[:, :, 0]
-            shifted[low, :, 0] = np.log(pile)
+            piled = (destinations[None, :] <= -shift[low, None]).astype(posterior.dtype)
+            shifted[low, :, 0] = np.log(np.einsum("bap,bp->ba", posterior[low], piled))
         high = np.flatnonzero(shift > 0)
         if high.size:
-            cumulative = np.cumsum(posterior[high][:, :, ::-1], axis=2)
-            last = np.minimum(shift[high], n_positions - 1)
-            pile = np.take_along_axis(cumulative, last[:, None, None], axis=2)[:, :, 0]
-            shifted[high, :, n_positions - 1] = np.log(pile)
+            piled = (destinations[None, :] >= n_positions - 1 - shift[high, None]).astype(posterior.dtype)
+            shifted[high, :, n_positions - 1] = np.log(np.einsum("bap,bp->ba", posterior[high], piled))
     return shifted
 
 
@@ -222,7 +233,7 @@ def shift_positions(
         further = _shift_whole(log_belief[split], whole[split] + 1, posterior[split])
         keep = np.log1p(-fraction[split]).astype(DTYPE)[:, None, None]
         move = np.log(fraction[split]).astype(DTYPE)[:, None, None]
-        shifted[split] = np.logaddexp(shifted[split] + keep, further + move)
+        shifted[split] = log_add(shifted[split] + keep, further + move)
     return shifted
 
 
@@ -241,7 +252,7 @@ def move_belief(
     angle_mass = np.einsum("bap->ba", weights)  # shifting keeps each angle's mass
     with np.errstate(divide="ignore"):
         spread = np.log(angle_mass * (slip / n_positions)).astype(log_belief.dtype)[:, :, None]
-    return np.asarray(np.logaddexp(shifted + float(np.log1p(-slip)), spread), dtype=log_belief.dtype)
+    return np.asarray(log_add(shifted + float(np.log1p(-slip)), spread), dtype=log_belief.dtype)
 
 
 def shift_angles(log_belief: FloatArray, steps: npt.ArrayLike) -> FloatArray:
@@ -258,7 +269,19 @@ def mix_log_beliefs(log_a: FloatArray, log_b: FloatArray, weight_a: float) -> Fl
         raise ConfigError(f"weight: must lie in [0, 1], got {weight_a}")
     with np.errstate(divide="ignore"):
         keep_a, keep_b = float(np.log(weight_a)), float(np.log1p(-weight_a))
-        return np.asarray(np.logaddexp(keep_a + log_a, keep_b + log_b), dtype=DTYPE)
+        return np.asarray(log_add(keep_a + log_a, keep_b + log_b), dtype=DTYPE)
+
+
+def mix_log_belief_batch(log_a: FloatArray, log_b: FloatArray, weights_a: npt.ArrayLike) -> FloatArray:
+    """:func:`mix_log_beliefs` for a batch (batch, A, P) with one weight per belief, in :data:`DTYPE`
+    throughout (the strategies' stepwise and batch paths both call this, so they agree to the bit)."""
+    weights = np.asarray(weights_a, dtype=np.float64)
+    if weights.shape != (log_a.shape[0],) or np.any(~((weights >= 0.0) & (weights <= 1.0))):
+        raise ConfigError(f"weight: need one weight in [0, 1] per belief, got {weights!r}")
+    with np.errstate(divide="ignore"):
+        keep_a = np.log(weights).astype(DTYPE)[:, None, None]
+        keep_b = np.log1p(-weights).astype(DTYPE)[:, None, None]
+    return np.asarray(log_add(keep_a + log_a, keep_b + log_b), dtype=DTYPE)
 
 
 # --- the stepwise perceiver --------------------------------------------------------------------------------
@@ -303,15 +326,24 @@ class Perceiver:
         self.decide_on: DecisionVariable = decide_on
         self.reset()
 
-    def reset(self, prior: npt.ArrayLike | None = None) -> None:
-        """Start a new perception: the flat prior (eq. 3.3), or ``prior`` (probabilities over the classes)."""
+    def reset(self, prior: npt.ArrayLike | None = None, *, log_prior: npt.ArrayLike | None = None) -> None:
+        """Start a new perception: the flat prior (eq. 3.3), or ``prior`` (probabilities over the classes),
+        or ``log_prior`` (log probabilities up to a constant, e.g. SMC1's weighted prior)."""
         shape = self.model.class_shape
-        if prior is None:
-            log_prior = uniform_log_belief(*shape)
+        if prior is not None and log_prior is not None:
+            raise ConfigError("prior: give prior or log_prior, not both")
+        if log_prior is not None:
+            start = np.asarray(log_prior, dtype=DTYPE)
+        elif prior is None:
+            start = uniform_log_belief(*shape)
         else:
-            log_prior = log_belief_from_probabilities(prior, shape)
-        self.set_log_belief(log_prior)
+            start = log_belief_from_probabilities(prior, shape)
+        self.set_log_belief(start)
         self.taps = 0
+        # What happened since the reset, in order: each tap's log likelihood (a float32 array) and each
+        # position shift (a float, in classes). Strategies replay it: SMC2 moves its prediction with the
+        # fingertip, adaptive SMC1 recovers the evidence of the step without its prior.
+        self.history: list[FloatArray | float] = []
 
     def set_log_belief(self, log_belief: npt.ArrayLike) -> None:
         """Replace the belief with a normalised log belief (used by strategies that mix beliefs)."""
@@ -336,6 +368,7 @@ class Perceiver:
             )
         self._log_belief, self._weights, self._total = update(self._log_belief, log_likelihood[None])
         self.taps += 1
+        self.history.append(log_likelihood)
 
     def shift_position(self, displacement_mm: float) -> None:
         """The fingertip moved ``displacement_mm`` toward the air (negative: toward the flat): shift the
@@ -345,12 +378,24 @@ class Perceiver:
             return
         shift = whole_shift(displacement_mm / width)
         self._log_belief = move_belief(self._log_belief, shift[None], self._weights)
+        self.history.append(float(shift))
         self._weights = probabilities(self._log_belief)
         self._total = self._weights.sum(axis=(1, 2))
 
     def shift_angle(self, steps: int) -> None:
         """Move the belief ``steps`` angle classes around the circle (a forward model's prediction)."""
         self.set_log_belief(shift_angles(self._log_belief, steps)[0])
+
+    @property
+    def moves_classes(self) -> list[float]:
+        """The position shifts (classes) applied since the reset, in order."""
+        return [event for event in self.history if isinstance(event, float)]
+
+    @property
+    def working_state(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The batch-of-one working form (log belief relative to its best class, its floored exponential,
+        their sum), as :func:`update` returns it: what the strategies read, exactly as the engine does."""
+        return self._log_belief, self._weights, self._total
 
     @property
     def log_posterior(self) -> FloatArray:
