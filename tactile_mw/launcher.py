@@ -73,6 +73,9 @@ class ModuleEntry(_Strict):
 class RouterEntry(_Strict):
     host: str = LOCAL
     listen: list[str] = Field(default_factory=lambda: [DEFAULT_ROUTER])
+    network: dict[str, Any] = Field(
+        default_factory=dict, description="the router's own profile: TLS, passwords, access control"
+    )
 
 
 class HostEntry(_Strict):
@@ -261,6 +264,10 @@ class Launcher:
             self.say(f"using the router already listening on {', '.join(router.listen)}")
             return
         args = ["router", *[a for e in router.listen for a in ("--listen", e)], "--log-level", "warning"]
+        if router.network:
+            profile = self._workdir / "router.network.yaml"
+            profile.write_text(yaml.safe_dump(router.network))
+            args += ["--network", str(profile)]
         self._router = self._spawn(args)
         self.say(f"router started on {', '.join(router.listen)} (pid {self._router.pid})")
 

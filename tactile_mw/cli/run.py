@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+import zenoh
 
 from tactile_mw.cli.common import (
     Connect,
@@ -25,7 +26,7 @@ from tactile_mw.cli.common import (
 )
 from tactile_mw.config import apply_overrides, read_yaml
 from tactile_mw.module import build_module
-from tactile_mw.network import DEFAULT_ROUTER, open_session
+from tactile_mw.network import DEFAULT_ROUTER, load_network, open_session
 
 PR_SET_PDEATHSIG = 1
 
@@ -96,12 +97,20 @@ def router_command(
     setup_logging(log_level)
     if parent_pid is not None:
         exit_with_parent(parent_pid)
+    # Zenoh's own log says why a session was refused (certificates, passwords); TMW's does not know.
+    zenoh.init_log_from_env_or("warn")
     with user_errors():
-        net = network_from(network, "router", connect or [], listen or [DEFAULT_ROUTER])
-        data = net.model_dump()
-        if not connect:
-            data["connect"] = [e for e in data["connect"] if e not in net.listen]
-        net = type(net).model_validate(data)
+        data = read_yaml(network) if network is not None else {}
+        if isinstance(data.get("network"), dict):
+            data = data["network"]
+        data["mode"] = "router"
+        if listen:
+            data["listen"] = listen
+        elif not data.get("listen"):
+            data["listen"] = [DEFAULT_ROUTER]
+        # A router connects to nothing unless told (the model's default endpoint is a client's).
+        data["connect"] = connect or data.get("connect") or []
+        net = load_network(data)
         stop = threading.Event()
         previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
         session = open_session(net)

@@ -160,3 +160,15 @@ def test_pub_tool_sends_a_typed_message_from_json(processes: Processes, network:
         bad = processes.run_tool("pub", "/ticker/ticks", "--json", '{"count": "four", "values": [1]}')
         assert bad.returncode == 1 and "count" in bad.stderr
         watcher.close()
+
+
+def test_router_listens_where_its_profile_says(processes: Processes, tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from tests.conftest import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    profile = tmp_path / "router.yaml"
+    profile.write_text(f"mode: router\nlisten: [{endpoint}]\n")
+    router = processes.tmw("router", "--network", str(profile))
+    assert wait_until(lambda: processes.run_tool("list", "--connect", endpoint).returncode == 0, 20.0)
+    router.send_signal(signal.SIGINT)
+    assert router.wait(timeout=10) == 0
