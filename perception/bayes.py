@@ -184,16 +184,26 @@ def decide(
 
 
 # --- motion of the belief ----------------------------------------------------------------------------------
+def _groups(values: IntArray) -> list[tuple[int, IntArray | slice]]:
+    """The distinct values of a batch's shifts and the rows holding each (a slice when all rows do): a
+    move shifts whole slabs, and a batch holds few distinct moves, so slab copies beat a gather."""
+    distinct = np.unique(values)
+    if distinct.size == 1:
+        return [(int(distinct[0]), slice(None))]
+    return [(int(value), np.flatnonzero(values == value)) for value in distinct]
+
+
 def _shift_whole(log_belief: FloatArray, shift: IntArray, posterior: FloatArray) -> FloatArray:
-    batch, n_angles, n_positions = log_belief.shape
+    n_positions = log_belief.shape[2]
     destinations = np.arange(n_positions)
-    source = destinations[None, :] - shift[:, None]
-    inside = (source >= 0) & (source < n_positions)
-    index = np.clip(source, 0, n_positions - 1)
-    offsets = (np.arange(batch) * (n_angles * n_positions))[:, None, None]
-    offsets = offsets + (np.arange(n_angles) * n_positions)[None, :, None]
-    shifted = log_belief.reshape(-1)[offsets + index[:, None, :]]
-    shifted[~np.broadcast_to(inside[:, None, :], shifted.shape)] = -np.inf
+    shifted = np.full(log_belief.shape, -np.inf, dtype=log_belief.dtype)
+    for value, rows in _groups(shift):
+        if value >= n_positions or value <= -n_positions:
+            continue  # every source leaves the range: all of it piles on the end class, below
+        if value >= 0:
+            shifted[rows, :, value:] = log_belief[rows, :, : n_positions - value]
+        else:
+            shifted[rows, :, : n_positions + value] = log_belief[rows, :, -value:]
     # The end classes collect every source pushed past them; their mass is summed in probability space
     # (a masked sum: a cumulative sum along the short position axis is ten times slower).
     with np.errstate(divide="ignore"):
@@ -258,9 +268,11 @@ def move_belief(
 def shift_angles(log_belief: FloatArray, steps: npt.ArrayLike) -> FloatArray:
     """Move a batch of log beliefs circularly along the angle axis: mass at angle i goes to i + steps."""
     batch, n_angles = log_belief.shape[:2]
-    step = np.broadcast_to(np.asarray(steps, dtype=np.int64), (batch,))
-    source = (np.arange(n_angles)[None, :] - step[:, None]) % n_angles
-    return np.take_along_axis(log_belief, source[:, :, None], axis=1)
+    step = np.broadcast_to(np.asarray(steps, dtype=np.int64), (batch,)) % n_angles
+    shifted = np.empty_like(log_belief)
+    for value, rows in _groups(step):
+        shifted[rows] = np.roll(log_belief[rows], value, axis=1)
+    return shifted
 
 
 def mix_log_beliefs(log_a: FloatArray, log_b: FloatArray, weight_a: float) -> FloatArray:

@@ -696,25 +696,38 @@ def strategy_sweep(
     threshold), in that order. Kept in ``ctx.sweeps``."""
     key = (strategy, options)
     if key not in ctx.sweeps:
+        progress = progress or _Silent()
         delta = known_delta_classes(ctx, options)
+        # Alpha 0 is chapter 4 bit for bit (tested) and the same for both strategies: run it once, as "none".
+        if ("none", options) not in ctx.sweeps:
+            ctx.sweeps["none", options] = _strategy_records(
+                ctx, options, [(StrategyConfig("none"), t) for t in options.thresholds], "chapter 4", progress
+            )
         configs = [
             (StrategyConfig(strategy, alpha, delta), threshold)
             for alpha in ALPHAS
+            if alpha > 0.0
             for threshold in options.thresholds
         ]
-        batch, n_runs = _circle_strategies(
-            ctx, options, configs, f"{strategy}: alpha sweep", progress or _Silent()
-        )
-        scores = ContourScores.of(ctx, batch)
-        ctx.sweeps[key] = [
-            {
-                "threshold": threshold,
-                "alpha": config.fixed_alpha,
-                **scores.record(threshold, _rows(i, n_runs)),
-            }
-            for i, (config, threshold) in enumerate(configs)
-        ]
+        chapter4 = [{**record, "alpha": 0.0} for record in ctx.sweeps["none", options]]
+        swept = _strategy_records(ctx, options, configs, f"{strategy}: alpha sweep", progress)
+        ctx.sweeps[key] = chapter4 + swept
     return ctx.sweeps[key]
+
+
+def _strategy_records(
+    ctx: Context,
+    options: ExperimentOptions,
+    configs: list[tuple[StrategyConfig, float]],
+    description: str,
+    progress: Progress,
+) -> list[dict[str, Any]]:
+    batch, n_runs = _circle_strategies(ctx, options, configs, description, progress)
+    scores = ContourScores.of(ctx, batch)
+    return [
+        {"threshold": threshold, "alpha": config.fixed_alpha, **scores.record(threshold, _rows(i, n_runs))}
+        for i, (config, threshold) in enumerate(configs)
+    ]
 
 
 def _rows(index: int, n_runs: int) -> slice:

@@ -356,8 +356,8 @@ def simulate_contours(
                     decided_position,
                     confidence[finished],
                 )
-                out_alpha[done, k] = state.alpha[slots]
-                out_delta[done, k] = state.delta[slots]
+                out_alpha[done, k] = state.alpha_of(slots)
+                out_delta[done, k] = state.delta_of(slots)
             out_angle[done, k] = decided_angle
             out_position[done, k] = decided_position
             out_true_angle[done, k] = true_angle[finished]

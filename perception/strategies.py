@@ -334,31 +334,12 @@ class StrategyBatch:
         # Diagnostics of each slot's last finished step.
         self.last_assessment = np.full(size, np.nan)
         self.last_reward = np.full(size, np.nan)
-
-    _FIELDS = (
-        "kind",
-        "adaptive_alpha",
-        "adaptive_delta",
-        "alpha",
-        "delta",
-        "has_prediction",
-        "prediction",
-        "predicted_angle",
-        "assessments",
-        "has_previous",
-        "previous_angle",
-        "transition_sums",
-        "shift_belief",
-        "last_event",
-        "evidence",
-        "evidence_weights",
-        "evidence_total",
-        "last_assessment",
-        "last_reward",
-    )
+        # The row of the arrays above that holds each slot: dropping slots drops rows from this map only.
+        self._row = np.arange(size)
 
     def assign(self, slots: IntArray, runs: RunStrategies, run_ids: IntArray) -> None:
         """Start fresh explorations in ``slots`` with the strategies of ``runs`` at ``run_ids``."""
+        slots = self._row[slots]
         self.kind[slots] = runs.kind[run_ids]
         self.adaptive_alpha[slots] = runs.adaptive_alpha[run_ids]
         self.adaptive_delta[slots] = runs.adaptive_delta[run_ids]
@@ -373,16 +354,24 @@ class StrategyBatch:
         self.last_event[slots] = -1
         self.last_assessment[slots] = np.nan
         self.last_reward[slots] = np.nan
-        self.reset_evidence(slots)
+        self._reset_evidence(slots)
 
     def keep(self, mask: BoolArray) -> None:
         """Drop the slots where ``mask`` is False (the engine's batch shrank)."""
-        for name in self._FIELDS:
-            setattr(self, name, getattr(self, name)[mask])
+        self._row = self._row[mask]
+
+    def alpha_of(self, slots: IntArray) -> npt.NDArray[np.float64]:
+        """The alpha each of ``slots`` holds for its next step."""
+        return np.asarray(self.alpha[self._row[slots]])
+
+    def delta_of(self, slots: IntArray) -> IntArray:
+        """The forward model's shift each of ``slots`` holds, angle classes."""
+        return np.asarray(self.delta[self._row[slots]])
 
     # --- the start of a step: SMC1's weighted prior (eqs. 5.2, 6.16) ---------------------------------------
     def weighted_priors(self, slots: IntArray) -> tuple[BoolArray, FloatArray]:
         """Which of ``slots`` start from a weighted prior, and those priors (log, not yet normalised)."""
+        slots = self._row[slots]
         uses = (self.kind[slots] == 1) & self.has_prediction[slots] & (self.alpha[slots] > 0.0)
         chosen = slots[uses]
         flat = np.broadcast_to(self.flat, (chosen.size, *self.flat.shape[1:]))
@@ -391,10 +380,14 @@ class StrategyBatch:
     # --- during a step: SMC2's prediction follows the fingertip -------------------------------------------
     def follows_moves(self, slots: IntArray) -> BoolArray:
         """Which of ``slots`` hold a prediction that SMC2 will mix, and so must move with the fingertip."""
-        return np.asarray((self.kind[slots] == 2) & self.has_prediction[slots] & (self.alpha[slots] > 0.0))
+        return self._follows(self._row[slots])
+
+    def _follows(self, rows: IntArray) -> BoolArray:
+        return np.asarray((self.kind[rows] == 2) & self.has_prediction[rows] & (self.alpha[rows] > 0.0))
 
     def move_predictions(self, slots: IntArray, shift_classes: npt.ArrayLike) -> None:
         """Apply the perceiver's motion model (shift and slip) to the predictions of ``slots``."""
+        slots = self._row[slots]
         prediction = self.prediction[slots]
         self.prediction[slots] = bayes.move_belief(prediction, shift_classes, bayes.probabilities(prediction))
 
@@ -402,16 +395,23 @@ class StrategyBatch:
     def needs_evidence(self, slots: IntArray) -> BoolArray:
         """Which of ``slots`` learn from a perception biased by their own prediction (adaptive SMC1) and so
         keep a flat-started shadow of it: the forward model is judged by the evidence, not by itself."""
-        return np.asarray((self.kind[slots] == 1) & (self.adaptive_alpha[slots] | self.adaptive_delta[slots]))
+        return self._needs_evidence(self._row[slots])
+
+    def _needs_evidence(self, rows: IntArray) -> BoolArray:
+        return np.asarray((self.kind[rows] == 1) & (self.adaptive_alpha[rows] | self.adaptive_delta[rows]))
 
     def reset_evidence(self, slots: IntArray) -> None:
         """Start the shadows of ``slots`` from the flat prior, as :meth:`Perceiver.reset` does."""
+        self._reset_evidence(self._row[slots])
+
+    def _reset_evidence(self, slots: IntArray) -> None:
         self.evidence[slots] = self.flat
         self.evidence_weights[slots] = bayes.probabilities(self.flat)
         self.evidence_total[slots] = self.evidence_weights[slots].sum(axis=(1, 2))
 
     def update_evidence(self, slots: IntArray, log_likelihood: FloatArray) -> None:
         """One tap's log likelihood (k, A, P) into the shadows of ``slots`` (eqs. 3.6-3.7)."""
+        slots = self._row[slots]
         relative, weights, total = bayes.update(self.evidence[slots], log_likelihood)
         self.evidence[slots], self.evidence_weights[slots], self.evidence_total[slots] = (
             relative,
@@ -421,6 +421,7 @@ class StrategyBatch:
 
     def move_evidence(self, slots: IntArray, shift_classes: npt.ArrayLike) -> None:
         """The fingertip moved: shift the shadows of ``slots`` as :meth:`Perceiver.shift_position` does."""
+        slots = self._row[slots]
         moved = bayes.move_belief(self.evidence[slots], shift_classes, self.evidence_weights[slots])
         self.evidence[slots] = moved
         self.evidence_weights[slots] = bayes.probabilities(moved)
@@ -443,6 +444,7 @@ class StrategyBatch:
         :func:`perception.bayes.update` returns them), its angle marginal and its decision (MAP indices and
         the compared belief); returns the decision to act on (SMC2's comes from the mixed posterior).
         """
+        slots = self._row[slots]
         angle_index, position_index = angle_index.copy(), position_index.copy()
         belief = np.asarray(belief, dtype=np.float64).copy()
         active = self.kind[slots] != 0
@@ -456,7 +458,7 @@ class StrategyBatch:
         final, final_angle = posterior, own_angle.copy()
         # What this step perceived: the perceiver's angle belief, or adaptive SMC1's flat-started shadow.
         perceived = own_angle.copy()
-        shadowed = np.flatnonzero(self.needs_evidence(s))
+        shadowed = np.flatnonzero(self._needs_evidence(s))
         if shadowed.size:
             slot = s[shadowed]
             evidence_angle, _ = bayes.marginals(self.evidence_weights[slot], self.evidence_total[slot])
@@ -464,7 +466,7 @@ class StrategyBatch:
             perceived[shadowed] = evidence_angle / evidence_angle.sum(axis=1, keepdims=True)
 
         # Eqs. 5.4-5.8 (6.17): SMC2 decides on the weighted posterior.
-        mixing = np.flatnonzero(self.follows_moves(s))
+        mixing = np.flatnonzero(self._follows(s))
         if mixing.size:
             mixed = bayes.normalise(
                 bayes.mix_log_belief_batch(
@@ -519,7 +521,7 @@ class StrategyBatch:
         self.predicted_angle[s] = np.take_along_axis(final_angle, source, axis=1).argmax(axis=1)
         self.has_prediction[s] = True
         if shadowed.size:
-            self.reset_evidence(s[shadowed])
+            self._reset_evidence(s[shadowed])
         return angle_index, position_index, belief
 
 

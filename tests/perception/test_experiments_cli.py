@@ -94,3 +94,25 @@ def test_one_sided_dataset_options_are_a_user_error(tmp_path: Path) -> None:
     result = CliRunner().invoke(experiment_app, ["edge-detection", "--train", str(tmp_path / "t.npz")])
     assert result.exit_code == 1
     assert "give both --train and --test" in result.output
+
+
+def test_alpha_zero_is_chapter_4_exactly_and_smc1_is_faster(results: Path) -> None:
+    contour = json.loads((results / "contour-following.json").read_text())["objects"]["circle"]["modes"]
+    for name in ("smc1", "smc2"):
+        records = json.loads((results / f"{name}.json").read_text())["modes"]["active"]
+        chapter4 = [{k: v for k, v in r.items() if k != "alpha"} for r in records if r["alpha"] == 0.0]
+        assert chapter4 == contour["active"]
+    smc1 = json.loads((results / "smc1.json").read_text())
+    taps = smc1["ours"]["mean_reaction_time_taps_by_alpha"]
+    assert taps["1"] < taps["0.5"] < taps["0"]
+
+
+def test_adaptive_reports_the_forward_model_and_alpha_along_the_exploration(results: Path) -> None:
+    adaptive = json.loads((results / "adaptive.json").read_text())
+    for strategy in ("smc1", "smc2"):
+        along = adaptive["along_exploration"][strategy]
+        assert len(along["alpha"]) == len(along["forward_model_error_deg"]) == len(THRESHOLDS)
+        steps = adaptive["config"]["contour_steps"]
+        assert all(len(trace) == steps for trace in along["alpha"])
+        assert all(0.0 <= value <= 1.0 for trace in along["alpha"] for value in trace)
+        assert {r["variant"] for r in adaptive["modes"][strategy]} == {"non-adaptive", "ideal", "adaptive"}
