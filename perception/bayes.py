@@ -353,8 +353,8 @@ class Perceiver:
         self.set_log_belief(start)
         self.taps = 0
         # What happened since the reset, in order: each tap's log likelihood (a float32 array) and each
-        # position shift (a float, in classes). Strategies replay it: SMC2 moves its prediction with the
-        # fingertip, adaptive SMC1 recovers the evidence of the step without its prior.
+        # position shift (a float, in classes). Adaptive SMC1 replays it to recover the step's evidence
+        # without its prior (perception.strategies).
         self.history: list[FloatArray | float] = []
 
     def set_log_belief(self, log_belief: npt.ArrayLike) -> None:

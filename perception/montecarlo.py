@@ -382,9 +382,6 @@ def simulate_contours(
             log_belief[moving] = bayes.move_belief(log_belief[moving], shift, weights[moving])
             if state is not None:
                 movers = np.flatnonzero(moving)
-                follow = state.follows_moves(movers)
-                if follow.any():
-                    state.move_predictions(movers[follow], shift[follow])
                 shadowed_movers = state.needs_evidence(movers)
                 if shadowed_movers.any():
                     state.move_evidence(movers[shadowed_movers], shift[shadowed_movers])

@@ -21,13 +21,15 @@ Readings of the thesis where it is loose (ours, and why)
   weighted prior), the mixed posterior for SMC2 (the thesis: "the new posterior is also used by the forward
   model"). Shifting is circular along the angle axis: mass at angle index i goes to i + Delta. The position
   axis is kept: the exploration move runs along the edge, so the offset from the edge carries over.
-* **SMC2 and repositioning.** Within a step the fingertip repositions (eq. 3.12) and the perceiver shifts
-  its belief with each move. The prediction describes the fingertip at the *start* of the step, so before
-  mixing it is moved by the same shifts, in the same order (:func:`perception.bayes.move_belief`, the
-  perceiver's own motion model). Without this, mixing would combine beliefs about two different places.
-  SMC1 needs nothing: its prior is inside the perceiver's belief and moves with it. The threshold test and
-  the reaction time stay those of the flat-started perception ("the weighted posterior ... is applied after
-  the active Bayesian perception process has finished").
+* **SMC2 and repositioning.** The prediction is mixed as it is, about the fingertip where the previous step
+  decided, not moved with this step's repositioning. We first moved it by each commanded move (a Bayes
+  filter's prediction step) and position errors grew 2 to 20 times: a repositioning move runs along the
+  *perceived* edge normal, the first flat-started taps often misjudge the angle by tens of degrees, so the
+  commanded displacement is a poor dead reckoning of the executed one; the perceiver's own belief recovers
+  by evidence, a prediction cannot. Active repositioning brings the fingertip back to the fixation class from
+  anywhere, so where the previous step decided describes where this one decides better. The threshold test
+  and the reaction time stay those of the flat-started perception ("the weighted posterior ... is applied
+  after the active Bayesian perception process has finished").
 * **Delta by PIG (6.1-6.3).** The "actions" a are the N candidate shifts d (N angle classes); at step t the
   previous step's final angle belief p and this step's perceived angle belief q (the perceiver's posterior:
   "the estimated observations are provided by the active Bayesian perception process") are compared.
@@ -377,19 +379,12 @@ class StrategyBatch:
         flat = np.broadcast_to(self.flat, (chosen.size, *self.flat.shape[1:]))
         return uses, bayes.mix_log_belief_batch(self.prediction[chosen], flat, self.alpha[chosen])
 
-    # --- during a step: SMC2's prediction follows the fingertip -------------------------------------------
-    def follows_moves(self, slots: IntArray) -> BoolArray:
-        """Which of ``slots`` hold a prediction that SMC2 will mix, and so must move with the fingertip."""
-        return self._follows(self._row[slots])
+    def mixes(self, slots: IntArray) -> BoolArray:
+        """Which of ``slots`` will decide on SMC2's weighted posterior when their step ends."""
+        return self._mixes(self._row[slots])
 
-    def _follows(self, rows: IntArray) -> BoolArray:
+    def _mixes(self, rows: IntArray) -> BoolArray:
         return np.asarray((self.kind[rows] == 2) & self.has_prediction[rows] & (self.alpha[rows] > 0.0))
-
-    def move_predictions(self, slots: IntArray, shift_classes: npt.ArrayLike) -> None:
-        """Apply the perceiver's motion model (shift and slip) to the predictions of ``slots``."""
-        slots = self._row[slots]
-        prediction = self.prediction[slots]
-        self.prediction[slots] = bayes.move_belief(prediction, shift_classes, bayes.probabilities(prediction))
 
     # --- during a step: adaptive SMC1 keeps the evidence apart from its prior -----------------------------
     def needs_evidence(self, slots: IntArray) -> BoolArray:
@@ -466,7 +461,7 @@ class StrategyBatch:
             perceived[shadowed] = evidence_angle / evidence_angle.sum(axis=1, keepdims=True)
 
         # Eqs. 5.4-5.8 (6.17): SMC2 decides on the weighted posterior.
-        mixing = np.flatnonzero(self._follows(s))
+        mixing = np.flatnonzero(self._mixes(s))
         if mixing.size:
             mixed = bayes.normalise(
                 bayes.mix_log_belief_batch(
@@ -607,10 +602,7 @@ class Strategy:
             return decision
         alpha_used = self.alpha
         delta_used = int(state.delta[0]) if state.has_prediction[0] else None
-        mixes = bool(state.follows_moves(_ONE)[0])
-        if mixes:
-            for shift in perceiver.moves_classes:
-                state.move_predictions(_ONE, np.array([shift]))
+        mixes = bool(state.mixes(_ONE)[0])
         if state.needs_evidence(_ONE)[0]:
             # Replay the step without its prior, exactly as the engine's shadow followed it tap by tap.
             state.reset_evidence(_ONE)

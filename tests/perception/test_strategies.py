@@ -223,7 +223,8 @@ def test_weighted_posterior_with_alpha_one_decides_the_prediction(setup) -> None
         assert decision.taps == raw.taps and decision.crossed == raw.crossed
 
 
-def test_weighted_posterior_prediction_moves_with_the_fingertip(setup) -> None:  # type: ignore[no-untyped-def]
+def test_weighted_posterior_prediction_stays_where_the_previous_step_decided(setup) -> None:  # type: ignore[no-untyped-def]
+    """The documented reading: repositioning within a step does not move SMC2's prediction."""
     model = setup[0]
     perceiver = Perceiver(model)
     strategy = Strategy(model, StrategyConfig("smc2", 1.0, 1))
@@ -236,7 +237,7 @@ def test_weighted_posterior_prediction_moves_with_the_fingertip(setup) -> None: 
     perceiver.shift_position(2 * model.position_width_mm)
     perceiver.update_log_likelihood(flat)
     decision = strategy.finish_step(perceiver, perceiver.decision(0.9))
-    assert (decision.angle_index, decision.position_index) == (5, 3)
+    assert (decision.angle_index, decision.position_index) == (5, 1)
 
 
 # --- Delta by PIG and DBN -----------------------------------------------------------------------------------
