@@ -356,8 +356,8 @@ def simulate_contours(
                     decided_position,
                     confidence[finished],
                 )
-                out_alpha[done, k] = state.alpha[slots]
-                out_delta[done, k] = state.delta[slots]
+                out_alpha[done, k] = state.alpha_of(slots)
+                out_delta[done, k] = state.delta_of(slots)
             out_angle[done, k] = decided_angle
             out_position[done, k] = decided_position
             out_true_angle[done, k] = true_angle[finished]
@@ -382,9 +382,6 @@ def simulate_contours(
             log_belief[moving] = bayes.move_belief(log_belief[moving], shift, weights[moving])
             if state is not None:
                 movers = np.flatnonzero(moving)
-                follow = state.follows_moves(movers)
-                if follow.any():
-                    state.move_predictions(movers[follow], shift[follow])
                 shadowed_movers = state.needs_evidence(movers)
                 if shadowed_movers.any():
                     state.move_evidence(movers[shadowed_movers], shift[shadowed_movers])

@@ -21,13 +21,15 @@ Readings of the thesis where it is loose (ours, and why)
   weighted prior), the mixed posterior for SMC2 (the thesis: "the new posterior is also used by the forward
   model"). Shifting is circular along the angle axis: mass at angle index i goes to i + Delta. The position
   axis is kept: the exploration move runs along the edge, so the offset from the edge carries over.
-* **SMC2 and repositioning.** Within a step the fingertip repositions (eq. 3.12) and the perceiver shifts
-  its belief with each move. The prediction describes the fingertip at the *start* of the step, so before
-  mixing it is moved by the same shifts, in the same order (:func:`perception.bayes.move_belief`, the
-  perceiver's own motion model). Without this, mixing would combine beliefs about two different places.
-  SMC1 needs nothing: its prior is inside the perceiver's belief and moves with it. The threshold test and
-  the reaction time stay those of the flat-started perception ("the weighted posterior ... is applied after
-  the active Bayesian perception process has finished").
+* **SMC2 and repositioning.** The prediction is mixed as it is, about the fingertip where the previous step
+  decided, not moved with this step's repositioning. We first moved it by each commanded move (a Bayes
+  filter's prediction step) and position errors grew 2 to 20 times: a repositioning move runs along the
+  *perceived* edge normal, the first flat-started taps often misjudge the angle by tens of degrees, so the
+  commanded displacement is a poor dead reckoning of the executed one; the perceiver's own belief recovers
+  by evidence, a prediction cannot. Active repositioning brings the fingertip back to the fixation class from
+  anywhere, so where the previous step decided describes where this one decides better. The threshold test
+  and the reaction time stay those of the flat-started perception ("the weighted posterior ... is applied
+  after the active Bayesian perception process has finished").
 * **Delta by PIG (6.1-6.3).** The "actions" a are the N candidate shifts d (N angle classes); at step t the
   previous step's final angle belief p and this step's perceived angle belief q (the perceiver's posterior:
   "the estimated observations are provided by the active Bayesian perception process") are compared.
@@ -334,31 +336,12 @@ class StrategyBatch:
         # Diagnostics of each slot's last finished step.
         self.last_assessment = np.full(size, np.nan)
         self.last_reward = np.full(size, np.nan)
-
-    _FIELDS = (
-        "kind",
-        "adaptive_alpha",
-        "adaptive_delta",
-        "alpha",
-        "delta",
-        "has_prediction",
-        "prediction",
-        "predicted_angle",
-        "assessments",
-        "has_previous",
-        "previous_angle",
-        "transition_sums",
-        "shift_belief",
-        "last_event",
-        "evidence",
-        "evidence_weights",
-        "evidence_total",
-        "last_assessment",
-        "last_reward",
-    )
+        # The row of the arrays above that holds each slot: dropping slots drops rows from this map only.
+        self._row = np.arange(size)
 
     def assign(self, slots: IntArray, runs: RunStrategies, run_ids: IntArray) -> None:
         """Start fresh explorations in ``slots`` with the strategies of ``runs`` at ``run_ids``."""
+        slots = self._row[slots]
         self.kind[slots] = runs.kind[run_ids]
         self.adaptive_alpha[slots] = runs.adaptive_alpha[run_ids]
         self.adaptive_delta[slots] = runs.adaptive_delta[run_ids]
@@ -373,45 +356,57 @@ class StrategyBatch:
         self.last_event[slots] = -1
         self.last_assessment[slots] = np.nan
         self.last_reward[slots] = np.nan
-        self.reset_evidence(slots)
+        self._reset_evidence(slots)
 
     def keep(self, mask: BoolArray) -> None:
         """Drop the slots where ``mask`` is False (the engine's batch shrank)."""
-        for name in self._FIELDS:
-            setattr(self, name, getattr(self, name)[mask])
+        self._row = self._row[mask]
+
+    def alpha_of(self, slots: IntArray) -> npt.NDArray[np.float64]:
+        """The alpha each of ``slots`` holds for its next step."""
+        return np.asarray(self.alpha[self._row[slots]])
+
+    def delta_of(self, slots: IntArray) -> IntArray:
+        """The forward model's shift each of ``slots`` holds, angle classes."""
+        return np.asarray(self.delta[self._row[slots]])
 
     # --- the start of a step: SMC1's weighted prior (eqs. 5.2, 6.16) ---------------------------------------
     def weighted_priors(self, slots: IntArray) -> tuple[BoolArray, FloatArray]:
         """Which of ``slots`` start from a weighted prior, and those priors (log, not yet normalised)."""
+        slots = self._row[slots]
         uses = (self.kind[slots] == 1) & self.has_prediction[slots] & (self.alpha[slots] > 0.0)
         chosen = slots[uses]
         flat = np.broadcast_to(self.flat, (chosen.size, *self.flat.shape[1:]))
         return uses, bayes.mix_log_belief_batch(self.prediction[chosen], flat, self.alpha[chosen])
 
-    # --- during a step: SMC2's prediction follows the fingertip -------------------------------------------
-    def follows_moves(self, slots: IntArray) -> BoolArray:
-        """Which of ``slots`` hold a prediction that SMC2 will mix, and so must move with the fingertip."""
-        return np.asarray((self.kind[slots] == 2) & self.has_prediction[slots] & (self.alpha[slots] > 0.0))
+    def mixes(self, slots: IntArray) -> BoolArray:
+        """Which of ``slots`` will decide on SMC2's weighted posterior when their step ends."""
+        return self._mixes(self._row[slots])
 
-    def move_predictions(self, slots: IntArray, shift_classes: npt.ArrayLike) -> None:
-        """Apply the perceiver's motion model (shift and slip) to the predictions of ``slots``."""
-        prediction = self.prediction[slots]
-        self.prediction[slots] = bayes.move_belief(prediction, shift_classes, bayes.probabilities(prediction))
+    def _mixes(self, rows: IntArray) -> BoolArray:
+        return np.asarray((self.kind[rows] == 2) & self.has_prediction[rows] & (self.alpha[rows] > 0.0))
 
     # --- during a step: adaptive SMC1 keeps the evidence apart from its prior -----------------------------
     def needs_evidence(self, slots: IntArray) -> BoolArray:
         """Which of ``slots`` learn from a perception biased by their own prediction (adaptive SMC1) and so
         keep a flat-started shadow of it: the forward model is judged by the evidence, not by itself."""
-        return np.asarray((self.kind[slots] == 1) & (self.adaptive_alpha[slots] | self.adaptive_delta[slots]))
+        return self._needs_evidence(self._row[slots])
+
+    def _needs_evidence(self, rows: IntArray) -> BoolArray:
+        return np.asarray((self.kind[rows] == 1) & (self.adaptive_alpha[rows] | self.adaptive_delta[rows]))
 
     def reset_evidence(self, slots: IntArray) -> None:
         """Start the shadows of ``slots`` from the flat prior, as :meth:`Perceiver.reset` does."""
+        self._reset_evidence(self._row[slots])
+
+    def _reset_evidence(self, slots: IntArray) -> None:
         self.evidence[slots] = self.flat
         self.evidence_weights[slots] = bayes.probabilities(self.flat)
         self.evidence_total[slots] = self.evidence_weights[slots].sum(axis=(1, 2))
 
     def update_evidence(self, slots: IntArray, log_likelihood: FloatArray) -> None:
         """One tap's log likelihood (k, A, P) into the shadows of ``slots`` (eqs. 3.6-3.7)."""
+        slots = self._row[slots]
         relative, weights, total = bayes.update(self.evidence[slots], log_likelihood)
         self.evidence[slots], self.evidence_weights[slots], self.evidence_total[slots] = (
             relative,
@@ -421,6 +416,7 @@ class StrategyBatch:
 
     def move_evidence(self, slots: IntArray, shift_classes: npt.ArrayLike) -> None:
         """The fingertip moved: shift the shadows of ``slots`` as :meth:`Perceiver.shift_position` does."""
+        slots = self._row[slots]
         moved = bayes.move_belief(self.evidence[slots], shift_classes, self.evidence_weights[slots])
         self.evidence[slots] = moved
         self.evidence_weights[slots] = bayes.probabilities(moved)
@@ -443,6 +439,7 @@ class StrategyBatch:
         :func:`perception.bayes.update` returns them), its angle marginal and its decision (MAP indices and
         the compared belief); returns the decision to act on (SMC2's comes from the mixed posterior).
         """
+        slots = self._row[slots]
         angle_index, position_index = angle_index.copy(), position_index.copy()
         belief = np.asarray(belief, dtype=np.float64).copy()
         active = self.kind[slots] != 0
@@ -456,7 +453,7 @@ class StrategyBatch:
         final, final_angle = posterior, own_angle.copy()
         # What this step perceived: the perceiver's angle belief, or adaptive SMC1's flat-started shadow.
         perceived = own_angle.copy()
-        shadowed = np.flatnonzero(self.needs_evidence(s))
+        shadowed = np.flatnonzero(self._needs_evidence(s))
         if shadowed.size:
             slot = s[shadowed]
             evidence_angle, _ = bayes.marginals(self.evidence_weights[slot], self.evidence_total[slot])
@@ -464,7 +461,7 @@ class StrategyBatch:
             perceived[shadowed] = evidence_angle / evidence_angle.sum(axis=1, keepdims=True)
 
         # Eqs. 5.4-5.8 (6.17): SMC2 decides on the weighted posterior.
-        mixing = np.flatnonzero(self.follows_moves(s))
+        mixing = np.flatnonzero(self._mixes(s))
         if mixing.size:
             mixed = bayes.normalise(
                 bayes.mix_log_belief_batch(
@@ -519,7 +516,7 @@ class StrategyBatch:
         self.predicted_angle[s] = np.take_along_axis(final_angle, source, axis=1).argmax(axis=1)
         self.has_prediction[s] = True
         if shadowed.size:
-            self.reset_evidence(s[shadowed])
+            self._reset_evidence(s[shadowed])
         return angle_index, position_index, belief
 
 
@@ -605,10 +602,7 @@ class Strategy:
             return decision
         alpha_used = self.alpha
         delta_used = int(state.delta[0]) if state.has_prediction[0] else None
-        mixes = bool(state.follows_moves(_ONE)[0])
-        if mixes:
-            for shift in perceiver.moves_classes:
-                state.move_predictions(_ONE, np.array([shift]))
+        mixes = bool(state.mixes(_ONE)[0])
         if state.needs_evidence(_ONE)[0]:
             # Replay the step without its prior, exactly as the engine's shadow followed it tap by tap.
             state.reset_evidence(_ONE)
