@@ -6,6 +6,8 @@ description: active Bayesian contour following of a simulated circle
 params:
   mode: active            # active | passive
   threshold: 0.9          # belief threshold
+  strategy: none          # none | smc1 | smc2 (thesis chapter 5)
+  alpha: 0.0              # confidence in the forward model, 0..1, or adaptive (chapter 6)
   radius_mm: 22.9         # one 2 mm step turns the edge by one angle class (5 degrees)
   step_mm: 2.0
   seed: 1
@@ -27,7 +29,7 @@ modules:
     module: tactile_sensor
   active_perception:
     module: active_perception
-    config: {mode: "${mode}", threshold: "${threshold}"}
+    config: {mode: "${mode}", threshold: "${threshold}", strategy: "${strategy}", alpha: "${alpha}"}
   action_generation:
     module: action_generation
     config: {step_mm: "${step_mm}"}

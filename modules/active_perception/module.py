@@ -11,7 +11,7 @@ configured training set (default: the synthetic one, generated on first use).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import Field
 
@@ -22,6 +22,7 @@ from perception.defaults import default_dataset_paths
 from perception.exploration import DEFAULT_MAX_TAPS, fixation_target_mm
 from perception.model import MeasurementModel
 from perception.policies import reposition
+from perception.strategies import Strategy, StrategyConfig
 from tactile_mw.module import Input, Module, ModuleConfig, Output, rpc_command
 from tactile_mw.ports import COMMAND, Fifo
 
@@ -37,6 +38,15 @@ class ActivePerceptionConfig(ModuleConfig):
     )
     max_taps: int = Field(default=DEFAULT_MAX_TAPS, ge=1, description="decide anyway after this many taps")
     decide_on: Literal["angle", "position"] = "angle"
+    strategy: Literal["none", "smc1", "smc2"] = Field(
+        default="none", description="experience across exploration steps: SMC1 weighted prior, SMC2 posterior"
+    )
+    alpha: Annotated[float, Field(ge=0, le=1)] | Literal["adaptive"] = Field(
+        default=0.0, description="confidence in the forward model, or 'adaptive' (thesis chapter 6)"
+    )
+    delta: int | Literal["adaptive"] | None = Field(
+        default=None, description="forward-model shift in angle classes per step; default: known, or adaptive"
+    )
 
 
 class ActivePerception(Module[ActivePerceptionConfig]):
@@ -59,12 +69,26 @@ class ActivePerception(Module[ActivePerceptionConfig]):
             else fixation_target_mm(self.model, train.edge_offset_mm)
         )
         self.perceiver = Perceiver(self.model, decide_on=self.config.decide_on)
+        self.strategy = Strategy(
+            self.model,
+            StrategyConfig(
+                strategy=self.config.strategy, alpha=self.config.alpha, delta_classes=self.config.delta
+            ),
+            decide_on=self.config.decide_on,
+        )
+        self.strategy.start_step(self.perceiver)
         self.step = 0
         self.decisions = 0
 
     @rpc_command("reset", "forget the evidence of the current step")
     def reset(self) -> int:
-        self.perceiver.reset()
+        self.strategy.start_step(self.perceiver)
+        return self.step
+
+    @rpc_command("restart", "a new exploration: forget the current step and the strategy's experience")
+    def restart(self) -> int:
+        self.strategy.restart()
+        self.strategy.start_step(self.perceiver)
         return self.step
 
     def on_tap(self, tap: Tap) -> None:
@@ -92,10 +116,13 @@ class ActivePerception(Module[ActivePerceptionConfig]):
             "command_id": tap.command_id,
         }
         if done:
+            # The strategy may decide otherwise (SMC2's weighted posterior), and learns for the next step.
+            final = self.strategy.finish_step(self.perceiver, outcome)
+            common.update(angle_deg=final.angle_deg, position_mm=final.position_mm)
             self.decision.publish(Decision(kind="decided", **common))
             self.decisions += 1
             self.step += 1
-            self.perceiver.reset()
+            self.strategy.start_step(self.perceiver)
             return
         kind = "reposition" if self.config.mode == "active" else "tap_again"
         self.decision.publish(Decision(kind=kind, move_mm=move, **common))
@@ -108,4 +135,7 @@ class ActivePerception(Module[ActivePerceptionConfig]):
             "taps_this_step": self.perceiver.taps,
             "decisions": self.decisions,
             "model_mb": round(self.model.nbytes / 1e6, 2),
+            "strategy": self.strategy.config.describe(),
+            "alpha_next": self.strategy.alpha,
+            "delta_classes": self.strategy.delta_classes,
         }

@@ -10,6 +10,7 @@ import pytest
 from perception.defaults import load_default_datasets
 from perception.exploration import ContourFollower, PerceptionSettings, fixation_target_mm
 from perception.model import MeasurementModel
+from perception.strategies import StrategyConfig
 from perception.world import Circle, DatasetTapSource, World
 from tests.conftest import REPO
 from tests.modules.apps import launch_app
@@ -21,9 +22,16 @@ def launch(out: Path, *sets: str) -> dict:  # type: ignore[type-arg]
     return launch_app(APP, out, *sets)
 
 
-def in_process(
-    mode: str, threshold: float, seed: int, steps: int, radius: float = 22.9, step_mm: float = 2.0
-):  # type: ignore[no-untyped-def]
+def in_process(  # type: ignore[no-untyped-def]
+    mode: str,
+    threshold: float,
+    seed: int,
+    steps: int,
+    radius: float = 22.9,
+    step_mm: float = 2.0,
+    strategy: str = "none",
+    alpha: float | str = 0.0,
+):
     train, test = load_default_datasets()
     model = MeasurementModel.from_dataset(train)
     world = World.for_dataset(Circle(radius), test)
@@ -32,24 +40,41 @@ def in_process(
         mode=mode,
         target_position_mm=fixation_target_mm(model, train.edge_offset_mm),  # type: ignore[arg-type]
     )
-    follower = ContourFollower(model, world, DatasetTapSource(test), settings, step_mm=step_mm)
+    follower = ContourFollower(
+        model,
+        world,
+        DatasetTapSource(test),
+        settings,
+        step_mm=step_mm,
+        strategy=StrategyConfig(strategy=strategy, alpha=alpha),  # type: ignore[arg-type]
+    )
     return follower.run(np.array([radius, 0.0]), steps, np.random.default_rng(seed))
 
 
-@pytest.mark.parametrize(("mode", "threshold", "seed"), [("active", 0.9, 5), ("passive", 0.6, 2)])
+@pytest.mark.parametrize(
+    ("mode", "threshold", "seed", "strategy", "alpha"),
+    [
+        ("active", 0.9, 5, "none", 0.0),
+        ("passive", 0.6, 2, "none", 0.0),
+        ("active", 0.9, 3, "smc2", 0.7),
+        ("active", 0.6, 4, "smc1", "adaptive"),
+    ],
+)
 def test_distributed_run_makes_the_in_process_decisions(
-    tmp_path: Path, mode: str, threshold: float, seed: int
+    tmp_path: Path, mode: str, threshold: float, seed: int, strategy: str, alpha: float | str
 ) -> None:
-    n = 6
+    n = 8 if strategy != "none" else 6
     results = launch(
         tmp_path,
         f"params.mode={mode}",
         f"params.threshold={threshold}",
         f"params.seed={seed}",
         f"params.max_steps={n}",
+        f"params.strategy={strategy}",
+        f"params.alpha={alpha}",
     )
     assert results["reason"] == f"step budget of {n} spent"
-    expected = in_process(mode, threshold, seed, n)
+    expected = in_process(mode, threshold, seed, n, strategy=strategy, alpha=alpha)
     got = results["steps"]
     assert len(got) == n
     for step, (live, reference) in enumerate(zip(got, expected, strict=True)):
