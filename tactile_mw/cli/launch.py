@@ -32,3 +32,31 @@ def launch_command(
     with user_errors():
         code = launch(app_file, sets or [], host=host, params=params, record=record)
     raise typer.Exit(code=code)
+
+
+def sweep_command(
+    app_file: Annotated[
+        Path,
+        typer.Argument(help="application YAML that writes ${out}/results.json", exists=True, dir_okay=False),
+    ],
+    vary: Annotated[list[str], typer.Option("--vary", help="key=v1,v2,... (repeatable: every combination)")],
+    out: Annotated[Path, typer.Option("--out", help="folder for the runs, sweep.json and sweep.md")],
+    sets: Sets = None,
+    timeout_s: Annotated[float, typer.Option("--timeout", help="seconds allowed per run")] = 600,
+) -> None:
+    """Launch an application once per combination of parameters and tabulate the results."""
+    from tactile_mw.sweep import parse_vary, sweep
+
+    with user_errors():
+        grid = parse_vary(vary)
+        rows = sweep(
+            app_file,
+            grid,
+            out,
+            sets or [],
+            timeout_s=timeout_s,
+            on_run=lambda name, code: typer.echo(f"{name}: {'done' if code == 0 else f'failed ({code})'}"),
+        )
+    typer.echo(f"{len(rows)} runs; table in {out / 'sweep.md'}")
+    if any(row["exit_code"] != 0 for row in rows):
+        raise typer.Exit(code=1)

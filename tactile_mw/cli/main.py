@@ -13,7 +13,7 @@ import typer
 
 from tactile_mw.cli import tools
 from tactile_mw.cli.certs import certs_app
-from tactile_mw.cli.launch import launch_command
+from tactile_mw.cli.launch import launch_command, sweep_command
 from tactile_mw.cli.record import play_command, record_command
 from tactile_mw.cli.run import router_command, run_command
 
@@ -28,6 +28,7 @@ app = typer.Typer(
 app.command("run")(run_command)
 app.command("router")(router_command)
 app.command("launch")(launch_command)
+app.command("sweep")(sweep_command)
 app.command("list")(tools.list_command)
 app.command("echo")(tools.echo_command)
 app.command("hz")(tools.hz_command)

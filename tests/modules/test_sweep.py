@@ -1,0 +1,36 @@
+"""`tmw sweep`: one application over a grid of parameters, results gathered in a table."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+from tests.conftest import REPO, free_port
+
+
+def test_sweep_runs_every_combination_and_tabulates_results(tmp_path: Path) -> None:
+    out = tmp_path / "sweep"
+    args = [
+        sys.executable,
+        "-m",
+        "tactile_mw.cli.main",
+        "sweep",
+        str(REPO / "configs" / "contour_following.yaml"),
+    ]
+    args += ["--vary", "params.alpha=0,1.0", "--set", "params.strategy=smc1", "--set", "params.max_steps=3"]
+    args += ["--set", f"router.listen=[tcp/127.0.0.1:{free_port()}]"]
+    args += ["--set", f"network.namespace=s{uuid.uuid4().hex[:8]}", "--out", str(out)]
+    done = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=180, check=False)
+    assert done.returncode == 0, done.stdout + done.stderr
+    rows = json.loads((out / "sweep.json").read_text())
+    assert [(r["run"], r["params.alpha"], r["exit_code"]) for r in rows] == [
+        ("alpha-0", 0, 0),
+        ("alpha-1.0", 1.0, 0),
+    ]
+    assert all(r["reason"] == "step budget of 3 spent" and r["angle_error_deg"] is not None for r in rows)
+    table = (out / "sweep.md").read_text()
+    assert table.count("\n") == 4 and "angle_error_deg" in table
+    assert (out / "alpha-1.0" / "contour.png").is_file()
