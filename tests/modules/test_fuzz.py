@@ -2,12 +2,7 @@
 
 from __future__ import annotations
 
-import json
 import os
-import signal
-import subprocess
-import sys
-import uuid
 
 import pytest
 import zenoh
@@ -18,9 +13,9 @@ from modules.messages import Clock, Reflex
 from tactile_mw.discovery import NodeWatcher, list_alive
 from tactile_mw.messages import encode
 from tactile_mw.module import Command, CommandReply
-from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
-from tests.conftest import REPO, free_port
+from tests.conftest import REPO
+from tests.modules.apps import running_app
 from tests.modules.test_distributed import in_process
 
 STEPS = 6
@@ -62,45 +57,18 @@ payloads = st.lists(
 @given(batch=payloads)
 def test_fuzzing_every_port_changes_nothing(tmp_path_factory, batch: list[bytes]) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path_factory.mktemp("fuzz")
-    endpoint, namespace = f"tcp/127.0.0.1:{free_port()}", f"f{uuid.uuid4().hex[:8]}"
     # Taps at 0.25 s, so the run outlasts the fuzzing and the status queries after it.
     slow_robot = "modules.motor_command.config.backend={id: sim, params: {tap_duration_s: 0.25}}"
-    args = [
-        "--set",
-        f"router.listen=[{endpoint}]",
-        "--set",
-        f"network.namespace={namespace}",
-        "--out",
-        str(out),
-    ]
-    args += ["--set", f"params.max_steps={STEPS}", "--set", "params.seed=5", "--set", slow_robot]
-    log = (out / "launch.log").open("w")
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "tactile_mw.cli.main",
-            "launch",
-            str(REPO / "configs" / "contour_following.yaml"),
-            *args,
-        ],
-        cwd=REPO,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        env=dict(os.environ, PYTHONUNBUFFERED="1"),
-    )
-    try:
-        network = NetworkConfig(connect=[endpoint], namespace=namespace, connect_timeout_s=20)
-        with Node("fuzzer", network, announce=False) as node:
-            watcher = NodeWatcher(node.session, namespace)
-            assert watcher.wait_for(lambda alive: alive >= MODULES, timeout=60), (
-                out / "launch.log"
-            ).read_text()
+    sets = (f"params.max_steps={STEPS}", "params.seed=5", slow_robot)
+    with running_app(REPO / "configs" / "contour_following.yaml", out, *sets) as run:
+        with Node("fuzzer", run.network(), announce=False) as node:
+            watcher = NodeWatcher(node.session, run.namespace)
+            assert watcher.wait_for(lambda alive: alive >= MODULES, timeout=60), run.log
             watcher.close()
             ports = sorted(
                 {
                     (p.direction, p.port)
-                    for info in list_alive(node.session, namespace).values()
+                    for info in list_alive(node.session, run.namespace).values()
                     for p in info.ports
                 }
             )
@@ -121,18 +89,12 @@ def test_fuzzing_every_port_changes_nothing(tmp_path_factory, batch: list[bytes]
                 status = client.call(Command(command="status")).data
                 assert status["state"] == "running", name
                 rejected[name] = status["rejected_total"]
-        assert sum(rejected.values()) > 0
         assert all(
             rejected[name] > 0
             for name in ("motor_command", "tactile_sensor", "active_perception", "controller")
         )
-        assert proc.wait(timeout=120) == 0, (out / "launch.log").read_text()[-3000:]
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            proc.wait(timeout=15)
-        log.close()
-    results = json.loads((out / "results.json").read_text())
+        assert run.wait(timeout=120) == 0, run.log[-3000:]
+        results = run.results()
     expected = in_process("active", 0.9, 5, STEPS)
     assert [s["perceived_angle_deg"] for s in results["steps"]] == [
         e.perception.decision.angle_deg for e in expected

@@ -2,63 +2,31 @@
 
 from __future__ import annotations
 
-import json
-import os
-import signal
-import subprocess
-import sys
 import threading
 import time
-import uuid
-from pathlib import Path
 
 import zenoh
 
 from modules.messages import SkinTap
 from tactile_mw.examples import Tick
 from tactile_mw.messages import encode
-from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 from tactile_mw.ports import Latest
-from tests.conftest import REPO, free_port
+from tests.conftest import REPO
+from tests.modules.apps import running_app
 from tests.modules.test_distributed import in_process
 
 STEPS = 6
 PUBLISHERS = 10
 
 
-def test_flooding_publishers_and_a_slow_subscriber_leave_the_experiment_unchanged(tmp_path: Path) -> None:
-    endpoint, namespace = f"tcp/127.0.0.1:{free_port()}", f"l{uuid.uuid4().hex[:8]}"
-    args = [
-        "--set",
-        f"router.listen=[{endpoint}]",
-        "--set",
-        f"network.namespace={namespace}",
-        "--out",
-        str(tmp_path),
-    ]
-    args += ["--set", f"params.max_steps={STEPS}", "--set", "params.seed=5"]
-    log = (tmp_path / "launch.log").open("w")
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "tactile_mw.cli.main",
-            "launch",
-            str(REPO / "configs" / "contour_following.yaml"),
-            *args,
-        ],
-        cwd=REPO,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        env=dict(os.environ, PYTHONUNBUFFERED="1"),
-    )
+def test_flooding_publishers_and_a_slow_subscriber_leave_the_experiment_unchanged(tmp_path) -> None:  # type: ignore[no-untyped-def]
     stop = threading.Event()
     sent = [0] * PUBLISHERS
     slow_seen: list[int] = []
-    try:
-        network = NetworkConfig(connect=[endpoint], namespace=namespace, connect_timeout_s=20)
-        with Node("load", network, announce=False) as node:
+    sets = (f"params.max_steps={STEPS}", "params.seed=5")
+    with running_app(REPO / "configs" / "contour_following.yaml", tmp_path, *sets) as run:
+        with Node("load", run.network(), announce=False) as node:
 
             def flood(index: int) -> None:
                 payload = encode(Tick(count=index, values=[float(index)] * 64))
@@ -82,19 +50,14 @@ def test_flooding_publishers_and_a_slow_subscriber_leave_the_experiment_unchange
             for thread in threads:
                 thread.start()
             try:
-                code = proc.wait(timeout=120)
+                code = run.wait(timeout=120)
             finally:
                 stop.set()
                 for thread in threads:
                     thread.join(timeout=10)
-        assert code == 0, (tmp_path / "launch.log").read_text()[-3000:]
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            proc.wait(timeout=15)
-        log.close()
+        assert code == 0, run.log[-3000:]
+        results = run.results()
     assert min(sent) > 100, f"the flood did not flow: {sent}"
-    results = json.loads((tmp_path / "results.json").read_text())
     expected = in_process("active", 0.9, 5, STEPS)
     assert [s["taps"] for s in results["steps"]] == [e.perception.decision.taps for e in expected]
     assert [s["perceived_angle_deg"] for s in results["steps"]] == [
