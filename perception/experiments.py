@@ -789,11 +789,13 @@ def smc2(ctx: Context, options: ExperimentOptions, progress: Progress | None = N
 
 
 def ideal_alpha(records: list[dict[str, Any]]) -> float:
-    """The "ideal" alpha of a chapter 5 sweep: the one > 0 with the lowest angle error averaged over the
-    thresholds (the whole curve, not one lucky threshold)."""
-    alphas = sorted({record["alpha"] for record in records if record["alpha"] > 0.0})
-    means = [np.mean([r["angle_error_deg"] for r in _of_alpha(records, alpha)]) for alpha in alphas]
-    return float(alphas[int(np.argmin(means))])
+    """The "ideal" alpha of a chapter 5 sweep: the one > 0 reaching the lowest angle error at any threshold
+    (the thesis's purple curves: chapter 5's best); ties go to the smaller alpha."""
+    best = min(
+        (record for record in records if record["alpha"] > 0.0),
+        key=lambda record: (record["angle_error_deg"], record["alpha"]),
+    )
+    return float(best["alpha"])
 
 
 def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None = None) -> dict[str, Any]:
