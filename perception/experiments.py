@@ -43,6 +43,7 @@ from perception.exploration import (
     check_same_classes,
     fixation_target_mm,
 )
+from perception.infogain import InformationGainPolicy
 from perception.model import MeasurementModel
 from perception.montecarlo import (
     ContourBatch,
@@ -117,6 +118,7 @@ THESIS: dict[str, dict[str, Any]] = {
             "delta": "small error after ~14 taps",
         },
     },
+    "infogain": {"note": "beyond the thesis: no thesis figures"},
     "contour-following": {
         "passive_angle_error_deg": 20,
         "active_angle_error_deg": 4,
@@ -874,6 +876,80 @@ def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None
     }
 
 
+# --- beyond the thesis: repositioning by information gain ---------------------------------------------------
+def infogain(ctx: Context, options: ExperimentOptions, progress: Progress | None = None) -> dict[str, Any]:
+    """Active discrimination with the fixation policy (eq. 3.12) against the information-gain policy
+    (:mod:`perception.infogain`), on the same trials: those of ``active-discrimination`` (its stream and
+    draws), so the fixation curve is that experiment's active curve exactly."""
+    progress = progress or _Silent()
+    check_same_classes(ctx.model, ctx.test)
+    rng = np.random.default_rng(_streams(options.seed, "active-discrimination"))
+    start_angle = rng.integers(0, ctx.model.n_angles, options.trials)
+    start_position = rng.integers(0, ctx.model.n_positions, options.trials)
+    uniforms = rng.random((options.trials, options.max_taps))
+    policies: dict[str, InformationGainPolicy | None] = {
+        "active": None,
+        "infogain": InformationGainPolicy(ctx.model),
+    }
+    modes: dict[str, list[dict[str, float]]] = {}
+    first_moves: dict[str, dict[str, float]] = {}
+    centres = ctx.model.position_centres_mm
+    for name, policy in policies.items():
+        progress.start(f"infogain: {name} repositioning", options.trials)
+        trajectories = simulate_trajectories(
+            ctx.model,
+            ctx.table,
+            ctx.test,
+            start_angle,
+            start_position,
+            uniforms=uniforms,
+            mode="active",
+            target_position_mm=ctx.target_mm,
+            stop_threshold=options.stop_threshold,
+            policy=policy,
+            progress=progress.advance,
+        )
+        modes[name] = [
+            _summary(decisions_at(trajectories, t, ctx.model, ctx.test)) for t in options.thresholds
+        ]
+        # Where the fingertip taps once it has moved: the policy's chosen classes, over all later taps.
+        later = trajectories.true_position[:, 1:]
+        tapped = centres[later[later >= 0]]
+        first_moves[name] = {
+            "mean_tap_position_mm": float(tapped.mean()) if tapped.size else float("nan"),
+            "tap_position_sd_mm": float(tapped.std()) if tapped.size else float("nan"),
+        }
+
+    def best(mode: str) -> dict[str, float]:
+        return min(modes[mode], key=lambda record: record["angle_error_deg"])
+
+    at = {t: i for i, t in enumerate(options.thresholds)}
+    shown = [t for t in (0.5, 0.9, 0.99) if t in at]
+    return {
+        "modes": modes,
+        "tap_positions": first_moves,
+        "fixation_mm": ctx.target_mm,
+        "ours": {
+            "fixation_best_angle_error_deg": best("active")["angle_error_deg"],
+            "infogain_best_angle_error_deg": best("infogain")["angle_error_deg"],
+            **{
+                f"reaction_time_taps_at_{t:g}": {
+                    "fixation": modes["active"][at[t]]["reaction_time_taps"],
+                    "infogain": modes["infogain"][at[t]]["reaction_time_taps"],
+                }
+                for t in shown
+            },
+            **{
+                f"angle_error_deg_at_{t:g}": {
+                    "fixation": modes["active"][at[t]]["angle_error_deg"],
+                    "infogain": modes["infogain"][at[t]]["angle_error_deg"],
+                }
+                for t in shown
+            },
+        },
+    }
+
+
 # --- registry -----------------------------------------------------------------------------------------------
 ExperimentFunction = Callable[[Context, ExperimentOptions, "Progress | None"], dict[str, Any]]
 
@@ -885,6 +961,7 @@ EXPERIMENTS: dict[str, ExperimentFunction] = {
     "smc1": smc1,
     "smc2": smc2,
     "adaptive": adaptive,
+    "infogain": infogain,
 }
 
 

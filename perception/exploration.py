@@ -22,6 +22,7 @@ import numpy.typing as npt
 
 from perception.bayes import Decision, DecisionVariable, Perceiver, check_threshold
 from perception.dataset import TactileDataset
+from perception.infogain import InformationGainPolicy
 from perception.model import MeasurementModel
 from perception.policies import Mode, circular_error_deg, reposition
 from perception.strategies import Strategy, StrategyConfig
@@ -94,11 +95,13 @@ def discrimination_trial(
     *,
     rng: np.random.Generator,
     settings: PerceptionSettings,
+    policy: InformationGainPolicy | None = None,
 ) -> DatasetTrial:
     """One Monte Carlo trial of section 3.5 (or Algorithm 1 with ``decide_on='position'``).
 
     The fingertip starts at a test class; each tap is one of that class's taps (one ``rng.random()``);
-    active repositioning moves it across position classes without changing the angle, clamped to the range.
+    active repositioning moves it across position classes without changing the angle, clamped to the range:
+    to the fixation class (eq. 3.12), or where the information-gain ``policy`` chooses.
     """
     model = perceiver.model
     source = DatasetTapSource(test)
@@ -115,7 +118,10 @@ def discrimination_trial(
         capped = not decision.crossed and perceiver.taps >= settings.max_taps
         if decision.crossed or capped:
             break
-        move = reposition(settings.mode, decision.position_mm, settings.target_position_mm)
+        if policy is not None and settings.mode == "active":
+            move = policy.move(perceiver)
+        else:
+            move = reposition(settings.mode, decision.position_mm, settings.target_position_mm)
         if move != 0.0:
             position = int(np.clip(position + round(move / width), 0, test.n_positions - 1))
             perceiver.shift_position(move)

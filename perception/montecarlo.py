@@ -29,6 +29,7 @@ import numpy.typing as npt
 
 from perception import bayes
 from perception.dataset import TactileDataset
+from perception.infogain import InformationGainPolicy
 from perception.model import MeasurementModel
 from perception.policies import Mode, circular_error_deg
 from perception.strategies import RunStrategies, StrategyBatch
@@ -91,10 +92,12 @@ def simulate_trajectories(
     target_position_mm: float,
     decide_on: bayes.DecisionVariable = "angle",
     stop_threshold: float = 0.99,
+    policy: InformationGainPolicy | None = None,
     progress: Callable[[int], None] | None = None,
 ) -> Trajectories:
     """Run trials (start classes, one uniform per tap in ``uniforms`` (n_trials, max_taps)) until each
-    one's belief exceeds ``stop_threshold`` or reaches ``max_taps = uniforms.shape[1]``."""
+    one's belief exceeds ``stop_threshold`` or reaches ``max_taps = uniforms.shape[1]``. Active trials move
+    to the fixation class (eq. 3.12), or where ``policy`` chooses."""
     if mode not in ("passive", "active"):
         raise ConfigError(f"mode: must be 'passive' or 'active', got {mode!r}")
     n_trials, max_taps = uniforms.shape
@@ -130,11 +133,14 @@ def simulate_trajectories(
                 last_tap[trial[stop]] = tap
                 keep = ~stop
                 trial, angle, position = trial[keep], angle[keep], position[keep]
-                log_belief, weights, p_map = log_belief[keep], weights[keep], p_map[keep]
+                log_belief, weights, total, p_map = log_belief[keep], weights[keep], total[keep], p_map[keep]
                 if trial.size == 0:
                     break
             if mode == "active" and tap < max_taps - 1:
-                move = target_position_mm - centres[p_map]
+                if policy is None:
+                    move = target_position_mm - centres[p_map]
+                else:
+                    move = policy.moves(log_belief, weights, total, p_map)
                 moving = move != 0.0
                 if moving.any():
                     shift = bayes.whole_shift(move[moving] / width)

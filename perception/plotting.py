@@ -451,6 +451,54 @@ def plot_adaptive(result: dict, out: Path) -> list[Path]:
     return written
 
 
+def plot_infogain(result: dict, out: Path) -> list[Path]:
+    """Fixation (eq. 3.12) against information-gain repositioning: errors and reaction time against
+    threshold, errors against reaction time (the layout of Fig. 3.14-3.15)."""
+    styles = {
+        "active": {
+            "color": ACTIVE_COLOUR,
+            "marker": "o",
+            "markersize": 3,
+            "label": "fixation point (eq. 3.12)",
+        },
+        "infogain": {"color": "#ff7f0e", "marker": "s", "markersize": 3, "label": "information gain"},
+    }
+    figure, axes = plt.subplots(2, 3, figsize=(13, 7))
+    for mode, records in result["modes"].items():
+        for column, (key, label) in enumerate((*ERRORS, REACTION)):
+            axes[0, column].plot(_series(records, "threshold"), _series(records, key), **styles[mode])
+            axes[0, column].set_xlabel("belief threshold")
+            axes[0, column].set_ylabel(label)
+        for column, (key, label) in enumerate(ERRORS):
+            axes[1, column].plot(
+                _series(records, "reaction_time_taps"), _series(records, key), **styles[mode]
+            )
+            axes[1, column].set_xlabel("reaction time (taps)")
+            axes[1, column].set_ylabel(label)
+    positions = result["tap_positions"]
+    names = list(positions)
+    axes[1, 2].bar(
+        [styles[name]["label"] for name in names],
+        [positions[name]["mean_tap_position_mm"] for name in names],
+        yerr=[positions[name]["tap_position_sd_mm"] for name in names],
+        color=[styles[name]["color"] for name in names],
+        capsize=4,
+    )
+    axes[1, 2].axhline(result["fixation_mm"], color="k", linestyle=":", linewidth=1)
+    axes[1, 2].set_ylabel("position of the taps after a move (mm, mean and sd)")
+    axes[1, 2].tick_params(axis="x", labelsize=7)
+    for ax in axes.ravel():
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_yscale("log")
+    axes[1, 0].set_yscale("log")
+    axes[0, 0].legend(fontsize=8)
+    figure.suptitle(
+        "active discrimination: fixation point against information-gain repositioning", fontsize=10
+    )
+    figure.tight_layout()
+    return [save(figure, out / "infogain-against-fixation.png")]
+
+
 EXPERIMENT_PLOTS = {
     "passive-discrimination": plot_passive_discrimination,
     "active-discrimination": plot_active_discrimination,
@@ -459,6 +507,7 @@ EXPERIMENT_PLOTS = {
     "smc1": plot_strategy_sweep,
     "smc2": plot_strategy_sweep,
     "adaptive": plot_adaptive,
+    "infogain": plot_infogain,
 }
 
 

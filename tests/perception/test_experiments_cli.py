@@ -39,10 +39,8 @@ def test_every_experiment_writes_json_png_and_markdown(results: Path) -> None:
     for name in EXPERIMENTS:
         result = json.loads((results / f"{name}.json").read_text())
         assert result["experiment"] == name
-        modes = (
-            ("passive", "active")
-            if name in CHAPTERS_3_4
-            else (("smc1", "smc2") if name == "adaptive" else ("active",))
+        modes = {"adaptive": ("smc1", "smc2"), "infogain": ("active", "infogain")}.get(
+            name, ("passive", "active") if name in CHAPTERS_3_4 else ("active",)
         )
         for mode in modes:
             thresholds = [r["threshold"] for r in result["modes"][mode]]
@@ -51,7 +49,7 @@ def test_every_experiment_writes_json_png_and_markdown(results: Path) -> None:
             for record in result["modes"][mode]:
                 for key in ("angle_error_deg", "position_error_mm", "reaction_time_taps"):
                     assert record[key] >= 0.0
-                if name not in CHAPTERS_3_4:
+                if name in ("smc1", "smc2", "adaptive"):
                     assert "alpha" in record
         report = (results / f"{name}.md").read_text()
         assert "| quantity | ours | thesis |" in report
