@@ -55,7 +55,7 @@ from perception.montecarlo import (
     simulate_trajectories,
 )
 from perception.policies import MODES, Mode
-from perception.strategies import ADAPTIVE, RunStrategies, StrategyConfig, StrategyName
+from perception.strategies import ADAPTIVE, RunStrategies, StrategyConfig, StrategyName, circle_delta_classes
 from perception.world import Circle, DatasetTapSource, Line, World
 from tactile_mw.errors import ConfigError
 
@@ -654,8 +654,7 @@ ALPHAS: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(11))
 def known_delta_classes(ctx: Context, options: ExperimentOptions) -> int:
     """The known forward model on the circle: the angle classes one exploration step moves around it
     (one, 5 degrees, with the default step of one class's arc)."""
-    arc_mm = 2.0 * np.pi * options.circle_radius_mm / ctx.model.n_angles
-    return max(1, round(contour_step_mm(ctx, options) / arc_mm))
+    return circle_delta_classes(options.circle_radius_mm, contour_step_mm(ctx, options), ctx.model.n_angles)
 
 
 def _circle_strategies(

@@ -196,6 +196,14 @@ class StrategyConfig:
         return f"{self.strategy}, alpha {self.alpha}, delta {delta}"
 
 
+def circle_delta_classes(radius_mm: float, step_mm: float, n_angles: int) -> int:
+    """The known forward model for contour following of a circle: the angle classes one exploration step of
+    ``step_mm`` moves around it (1, 5 degrees, for the thesis's step of one class's arc), at least one."""
+    if not (radius_mm > 0.0 and step_mm > 0.0 and n_angles > 0):
+        raise ConfigError("radius_mm, step_mm, n_angles: must be positive")
+    return max(1, round(step_mm / (2.0 * np.pi * radius_mm / n_angles)))
+
+
 # --- eqs. 6.1-6.3: the Predicted Information Gain ----------------------------------------------------------
 def information_loss(
     previous_angle: FloatArray, current_angle: FloatArray, smoothing: float = PIG_SMOOTHING
