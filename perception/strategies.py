@@ -30,16 +30,25 @@ Readings of the thesis where it is loose (ours, and why)
   anywhere, so where the previous step decided describes where this one decides better. The threshold test
   and the reaction time stay those of the flat-started perception ("the weighted posterior ... is applied
   after the active Bayesian perception process has finished").
+* **What "perception" is for learning (6.1, 6.11).** The step's *evidence*: the belief its taps give from
+  a flat prior. For SMC2 that is the perceiver's own posterior; SMC1's posterior began from the weighted
+  prior, which contains the prediction, so judging the forward model by it is circular. Adaptive SMC1
+  therefore keeps a flat-started shadow of its perception (:meth:`StrategyBatch.update_evidence`; the
+  stepwise :class:`Strategy` replays ``Perceiver.history``). With the prior-biased posterior instead (on
+  the default circle runs, 70 per threshold): alpha_t climbs to 0.43-0.94 at every threshold, as the thesis
+  reports, but the biased perception confirms the initial "no change" forward model: Delta ends right in
+  only 41/60/71/86 % of runs at thresholds 0.1/0.3/0.5/0.7 (99-100 % with the evidence), and the angle
+  error is 6.0/5.0/4.1/2.4 degrees against 1.9/1.6/1.5/1.3.
 * **Delta by PIG (6.1-6.3).** The "actions" a are the N candidate shifts d (N angle classes); at step t the
-  previous step's final angle belief p and this step's perceived angle belief q (the perceiver's posterior:
-  "the estimated observations are provided by the active Bayesian perception process") are compared.
-  Eq. 6.2 is the information lost by predicting with shift d instead of what was perceived:
-  ``L(d) = D_KL(q || p~_d)``, with ``p~_d`` = p shifted by d and mixed with :data:`PIG_SMOOTHING` of a
-  flat belief (a confident belief would otherwise give every wrong shift an infinite divergence). Eq. 6.1's
-  normaliser gamma scales the losses into [0, 1]: ``PIG(d) = L(d) / max_d L(d)``. Eq. 6.3: the observed
-  event is ``a_t = argmin_d PIG(d)``. The reward the DBN needs "in [0, 1], varying with the accuracy of
-  perception" is ``1 - PIG(a_t)``: near 1 when one shift explains the new belief far better than the worst,
-  0 when perception is uninformative (a flat q makes every shift equally good, e.g. in the air).
+  previous step's final angle belief p (what the forward model was applied to) and this step's perceived
+  angle belief q are compared. Eq. 6.2 is the information lost by predicting with shift d instead of what
+  was perceived: ``L(d) = D_KL(q || p~_d)``, with ``p~_d`` = p shifted by d and mixed with
+  :data:`PIG_SMOOTHING` of a flat belief (a confident belief would otherwise give every wrong shift an
+  infinite divergence). Eq. 6.1's normaliser gamma scales the losses into [0, 1]: ``PIG(d) = L(d) / max_d
+  L(d)``. Eq. 6.3: the observed event is ``a_t = argmin_d PIG(d)``. The reward the DBN needs "in [0, 1],
+  varying with the accuracy of perception" is ``1 - PIG(a_t)``: near 1 when one shift explains the new
+  belief far better than the worst, 0 when perception is uninformative (a flat q makes every shift equally
+  good, e.g. in the air).
 * **Delta by DBN (6.4-6.9).** X_t, the shift, takes N values. Eq. 6.7 is Cho et al.'s online estimate: each
   step the observed transition (X_{t-1} = a_{t-1}) -> (X_t = a_t) is rewarded with the PIG reward, all
   others with 0, in a running mean m_ij. Eqs. 6.6 and 6.8 normalise it into the transition matrix B_t; we
@@ -47,24 +56,22 @@ Readings of the thesis where it is loose (ours, and why)
   probability). The running mean's 1/t cancels in that normalisation, so we keep the reward sums. Each
   column starts with :data:`DBN_PRIOR_REWARD` (one full reward) spread uniformly: a column never observed
   is uniform (no knowledge), and a column's first reward counts in proportion to its size rather than
-  fixing the transition outright. Eq. 6.4 propagates P(X_t) = B_t P(X_{t-1}) from a uniform
-  P(X_0), and 6.9 takes ``Delta = argmax P(X_t)``: before any transition is seen that is shift 0, "no
-  change". Under a steady true shift the rewarded self-transition dominates and Delta locks onto it
-  (tested on synthetic sequences, including with outliers).
+  fixing the transition outright. Eq. 6.4 propagates P(X_t) = B_t P(X_{t-1}) from a uniform P(X_0), and
+  6.9 takes ``Delta = argmax P(X_t)``: before any transition is seen that is shift 0, "no change"; a tie
+  with the current estimate keeps it. Under a steady true shift the rewarded self-transition dominates and
+  Delta locks onto it (tested on synthetic sequences, including with outliers).
 * **alpha_t (6.11-6.15).** Eq. 6.14, ``alpha_t = (t-1)/t alpha_{t-1} + 1/t O_t(w_decision)``, is a running
   mean of an assessment in [0, 1]; 6.15 evaluates it at the class the forward model predicted,
   ``w_decision = argmax`` of the prediction. We take the assessment O_t as the perceived angle belief
   (eqs. 6.11-6.13 with the perception's term; O is a distribution, so eta is 1): O_t(w_decision) is the
-  probability this step's perception gives to what the forward model predicted, 1 for a certain agreement,
-  0 when perception rules the prediction out. We leave out 6.12's (t-1)/t weight on the prediction itself:
-  with it, O_t tends to the prediction as t grows and alpha_t would measure the prediction's *confidence*,
-  not its accuracy (6.2's stated purpose), and rise under any forward model, right or wrong. alpha_0 = 0:
-  no confidence before the first assessment, so adaptive runs start as chapter 4 and earn their experience.
-  t counts assessments (steps that had a prediction).
-
-For SMC1 the perceived belief is the posterior begun from the weighted prior, so a trusted prediction
-partly confirms itself: alpha_t rises, as the thesis reports (Fig. 6.3). For SMC2 the perception is
-flat-started, so the assessment is an honest test of the forward model.
+  probability this step's evidence gives to what the forward model predicted, 1 for a certain agreement,
+  0 when the evidence rules the prediction out. We leave out 6.12's (t-1)/t weight on the prediction
+  itself: with it, O_t tends to the prediction as t grows and alpha_t would measure the prediction's
+  *confidence*, not its accuracy (6.2's stated purpose), and rise under any forward model, right or wrong.
+  alpha_0 = 0: no confidence before the first assessment, so adaptive runs start as chapter 4 and earn
+  their experience. t counts assessments (steps that had a prediction). So alpha_t settles where the
+  evidence a step gathers before deciding supports the prediction: higher for higher thresholds, and for
+  SMC2 (which gathers chapter 4's evidence) than for SMC1 (which decides after 1-4 taps).
 
 One implementation, two drivers
 -------------------------------
