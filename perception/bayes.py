@@ -373,7 +373,7 @@ class Perceiver:
     def update_log_likelihood(self, log_likelihood: npt.ArrayLike) -> None:
         """Accumulate a tap given by its log likelihood over the classes (n_angles, n_positions); it is
         rounded to :data:`DTYPE` first, as the Monte Carlo engine's likelihood table is."""
-        log_likelihood = np.asarray(log_likelihood, dtype=DTYPE)
+        log_likelihood = np.array(log_likelihood, dtype=DTYPE)  # a copy: the history must not alias it
         if log_likelihood.shape != self.model.class_shape:
             raise DataError(
                 f"log likelihood: shape must be {self.model.class_shape}, got {log_likelihood.shape}"
@@ -397,11 +397,6 @@ class Perceiver:
     def shift_angle(self, steps: int) -> None:
         """Move the belief ``steps`` angle classes around the circle (a forward model's prediction)."""
         self.set_log_belief(shift_angles(self._log_belief, steps)[0])
-
-    @property
-    def moves_classes(self) -> list[float]:
-        """The position shifts (classes) applied since the reset, in order."""
-        return [event for event in self.history if isinstance(event, float)]
 
     @property
     def working_state(self) -> tuple[FloatArray, FloatArray, FloatArray]:

@@ -339,3 +339,28 @@ def test_mix_of_batch_weights_equals_the_scalar_mix() -> None:
     mixed = bayes.mix_log_belief_batch(a, b, np.array([0.0, 0.3, 1.0]))
     for row, weight in enumerate((0.0, 0.3, 1.0)):
         np.testing.assert_array_equal(mixed[row], bayes.mix_log_beliefs(a[row], b[row], weight))
+
+
+def test_adaptive_weighted_prior_judges_the_forward_model_by_the_evidence_alone(setup) -> None:  # type: ignore[no-untyped-def]
+    """SMC1's posterior contains its prediction; the assessment must come from the taps from a flat prior."""
+    model = setup[0]
+    rng = np.random.default_rng(4)
+    perceiver = Perceiver(model)
+    strategy = Strategy(model, StrategyConfig("smc1", "adaptive", 1))
+    for angle in (2, 3):  # two certain steps: the third starts from a weighted prior
+        strategy.start_step(perceiver)
+        perceiver.update_log_likelihood(_certain(model, angle, 2))
+        strategy.finish_step(perceiver, perceiver.decision(0.9))
+    assert strategy.alpha > 0.5
+    strategy.start_step(perceiver)
+    evidence = Perceiver(model)
+    weak = [rng.normal(0.0, 0.3, model.class_shape) for _ in range(2)]
+    for both in (perceiver, evidence):
+        both.update_log_likelihood(weak[0])
+        both.shift_position(model.position_width_mm)
+        both.update_log_likelihood(weak[1])
+    predicted = 4
+    strategy.finish_step(perceiver, perceiver.decision(0.9))
+    assert strategy.last is not None and strategy.last.assessment is not None
+    assert strategy.last.assessment == pytest.approx(evidence.angle_marginal[predicted], rel=1e-5)
+    assert abs(perceiver.angle_marginal[predicted] - evidence.angle_marginal[predicted]) > 0.1
