@@ -19,6 +19,7 @@ from perception import experiments
 from perception.dataset import load_dataset, save_dataset
 from perception.defaults import default_dataset_paths
 from perception.sensor import SensorParams, synthesize_pair
+from perception.strategies import ADAPTIVE, StrategyConfig
 from tactile_mw.errors import TmwError
 
 dataset_app = typer.Typer(help="Tactile datasets: synthesise, inspect, plot.", no_args_is_help=True)
@@ -123,6 +124,18 @@ TestOption = Annotated[
 TrialsOption = Annotated[int, typer.Option("--trials", help="Monte Carlo trials per threshold")]
 SeedOption = Annotated[int, typer.Option("--seed", help="seed of every random draw")]
 OutOption = Annotated[Path, typer.Option("--out", help="folder for the JSON, PNG and markdown results")]
+StrategyOption = Annotated[
+    str, typer.Option("--strategy", help="contour-following's strategy: none, smc1 or smc2 (chapter 5)")
+]
+AlphaOption = Annotated[
+    str, typer.Option("--alpha", help="the strategy's confidence factor in [0, 1], or adaptive")
+]
+DeltaOption = Annotated[
+    str | None,
+    typer.Option(
+        "--delta", help="forward model shift in angle classes per step, or adaptive (default: known)"
+    ),
+]
 DEFAULT_OUT = Path("out/experiments")
 
 
@@ -165,11 +178,40 @@ def write_results(result: dict[str, Any], out: Path) -> list[Path]:
     return [json_path, *figures, report]
 
 
+def strategy_config(strategy: str, alpha: str, delta: str | None) -> StrategyConfig:
+    """The command line's ``--strategy --alpha --delta`` as a validated configuration."""
+    mapping: dict[str, Any] = {"strategy": strategy, "alpha": alpha if alpha == ADAPTIVE else _number(alpha)}
+    if delta is not None:
+        mapping["delta"] = delta if delta == ADAPTIVE else _integer(delta)
+    return StrategyConfig.from_mapping(mapping)
+
+
+def _number(text: str) -> float | str:
+    try:
+        return float(text)
+    except ValueError:
+        return text  # StrategyConfig rejects it, naming the field
+
+
+def _integer(text: str) -> int | str:
+    try:
+        return int(text)
+    except ValueError:
+        return text
+
+
 def run_experiments(
-    names: list[str], train: Path | None, test: Path | None, *, trials: int, seed: int, out: Path
+    names: list[str],
+    train: Path | None,
+    test: Path | None,
+    *,
+    trials: int,
+    seed: int,
+    out: Path,
+    strategy: StrategyConfig | None = None,
 ) -> list[dict[str, Any]]:
     """Run experiments by name and write their results; a plain function the commands share."""
-    options = experiments.ExperimentOptions(trials=trials, seed=seed)
+    options = experiments.ExperimentOptions(trials=trials, seed=seed, strategy=strategy or StrategyConfig())
     context = _context(train, test)
     results = []
     columns = (
@@ -205,6 +247,9 @@ def _experiment_command(name: str) -> Callable[..., None]:
         trials: TrialsOption = 10_000,
         seed: SeedOption = 0,
         out: OutOption = DEFAULT_OUT,
+        strategy: StrategyOption = "none",
+        alpha: AlphaOption = "0",
+        delta: DeltaOption = None,
     ) -> None:
         names = [name, *(more or [])]
         unknown = [other for other in names if other not in experiments.EXPERIMENTS]
@@ -212,7 +257,8 @@ def _experiment_command(name: str) -> Callable[..., None]:
             choices = ", ".join(experiments.EXPERIMENTS)
             raise _fail(TmwError(f"experiment: unknown {', '.join(unknown)}; choose from {choices}"))
         try:
-            run_experiments(names, train, test, trials=trials, seed=seed, out=out)
+            config = strategy_config(strategy, alpha, delta)
+            run_experiments(names, train, test, trials=trials, seed=seed, out=out, strategy=config)
         except (TmwError, OSError) as error:
             raise _fail(error) from None
 

@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -167,6 +167,10 @@ class ExperimentOptions:
     """Exploration step along the edge; None: the arc of one angle class on the circle (1.75 mm)."""
     examples: int = 30
     """Trials drawn in the trajectory figures."""
+    strategy: StrategyConfig = field(default_factory=StrategyConfig)
+    """The chapter 5-6 strategy of ``contour-following`` (both modes, both objects); a known forward model
+    without a ``delta`` shifts 0 classes per step on the line and :func:`known_delta_classes` on the circle.
+    The ``smc1``, ``smc2`` and ``adaptive`` experiments choose their own."""
 
     def __post_init__(self) -> None:
         if isinstance(self.trials, bool) or not isinstance(self.trials, int) or self.trials < 1:
@@ -448,6 +452,14 @@ def contour_step_mm(ctx: Context, options: ExperimentOptions) -> float:
     return float(2.0 * np.pi * options.circle_radius_mm / ctx.model.n_angles)
 
 
+def object_strategy(ctx: Context, options: ExperimentOptions, name: str) -> StrategyConfig:
+    """``options.strategy`` for the object ``name``, with its known forward model when none is given."""
+    strategy = options.strategy
+    if strategy.strategy == "none" or strategy.delta_classes is not None or strategy.adaptive_delta:
+        return strategy
+    return replace(strategy, delta_classes=0 if name == "line" else known_delta_classes(ctx, options))
+
+
 @dataclass(frozen=True)
 class ContourRuns:
     """The runs of one object in contour following: worlds, starts, per-run seeds and their tap variates."""
@@ -551,6 +563,7 @@ def contour_following(
     for name in ("line", "circle"):
         runs = contour_runs(ctx, options, name)
         n_runs = runs.n_runs
+        strategy = object_strategy(ctx, options, name)
         # Every (mode, threshold) pair repeats the same runs: index the shared draws rather than copy them.
         run_of = np.tile(np.arange(n_runs), len(configs))
         run_threshold = np.repeat([t for _, t in configs], n_runs)
@@ -570,6 +583,9 @@ def contour_following(
             step_mm=step_mm,
             target_position_mm=ctx.target_mm,
             max_taps=options.max_taps,
+            strategies=None
+            if strategy.strategy == "none"
+            else RunStrategies.from_configs([strategy] * run_of.size),
             progress=progress.advance,
         )
         scores = ContourScores.of(ctx, batch)
@@ -578,7 +594,13 @@ def contour_following(
             modes[mode].append(scores.record(float(threshold), slice(index * n_runs, (index + 1) * n_runs)))
         objects[name] = {"modes": modes, "runs": n_runs}
         paths[name] = _example_paths(
-            ctx, options, world=runs.worlds[0], start=runs.starts[0], seed=runs.seeds[0], step_mm=step_mm
+            ctx,
+            options,
+            world=runs.worlds[0],
+            start=runs.starts[0],
+            seed=runs.seeds[0],
+            step_mm=step_mm,
+            strategy=strategy,
         )
     combined: dict[str, list[dict[str, float]]] = {
         mode: [
@@ -619,6 +641,7 @@ def _example_paths(
     start: npt.NDArray[np.float64],
     seed: np.random.SeedSequence,
     step_mm: float,
+    strategy: StrategyConfig,
 ) -> dict[str, Any]:
     """The traced paths of one run (its start and draws) with the stepwise controller, for Fig. 4.7/4.8."""
     shape = world.shape
@@ -628,7 +651,8 @@ def _example_paths(
     for mode in MODES:
         for label, threshold in (("low", options.low_threshold), ("high", options.high_threshold)):
             settings = PerceptionSettings(threshold, mode, ctx.target_mm, options.max_taps)
-            follower = ContourFollower(ctx.model, world, DatasetTapSource(ctx.test), settings, step_mm)
+            source = DatasetTapSource(ctx.test)
+            follower = ContourFollower(ctx.model, world, source, settings, step_mm, strategy)
             steps = follower.run(start, options.contour_steps, np.random.default_rng(seed))
             panels[f"{mode}-{label}"] = {
                 "threshold": threshold,

@@ -16,12 +16,17 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def results(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    data = tmp_path_factory.mktemp("data")
+def data(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("data")
+    synth = ["synth", "--out", str(folder), "--seed", "4", "--angle-step", "30", "--positions", "9"]
+    assert CliRunner().invoke(dataset_app, [*synth, "--taps-per-position", "3"]).exit_code == 0
+    return folder
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory: pytest.TempPathFactory, data: Path) -> Path:
     out = tmp_path_factory.mktemp("results")
     runner = CliRunner()
-    synth = ["synth", "--out", str(data), "--seed", "4", "--angle-step", "30", "--positions", "9"]
-    assert runner.invoke(dataset_app, [*synth, "--taps-per-position", "3"]).exit_code == 0
     arguments = ["all", "--train", str(data / "train.npz"), "--test", str(data / "test.npz")]
     result = runner.invoke(experiment_app, [*arguments, "--trials", "300", "--seed", "1", "--out", str(out)])
     assert result.exit_code == 0, result.output
@@ -114,3 +119,29 @@ def test_adaptive_reports_the_forward_model_and_alpha_along_the_exploration(resu
         assert all(len(trace) == steps for trace in along["alpha"])
         assert all(0.0 <= value <= 1.0 for trace in along["alpha"] for value in trace)
         assert {r["variant"] for r in adaptive["modes"][strategy]} == {"non-adaptive", "ideal", "adaptive"}
+
+
+def test_contour_following_runs_with_a_strategy_from_the_command_line(
+    data: Path, results: Path, tmp_path: Path
+) -> None:
+    datasets = ["--train", str(data / "train.npz"), "--test", str(data / "test.npz")]
+    common = [*datasets, "--trials", "300", "--seed", "1", "--out", str(tmp_path)]
+    result = CliRunner().invoke(
+        experiment_app, ["contour-following", *common, "--strategy", "smc1", "--alpha", "0.7"]
+    )
+    assert result.exit_code == 0, result.output
+    with_strategy = json.loads((tmp_path / "contour-following.json").read_text())
+    assert with_strategy["config"]["strategy"] == {"strategy": "smc1", "alpha": 0.7, "delta_classes": None}
+    plain = json.loads((results / "contour-following.json").read_text())
+    assert plain["config"]["strategy"]["strategy"] == "none"
+    faster = _record(with_strategy, "active", 0.9)["reaction_time_taps"]
+    assert faster < _record(plain, "active", 0.9)["reaction_time_taps"]
+
+
+def test_bad_strategy_options_are_a_user_error(data: Path, tmp_path: Path) -> None:
+    datasets = ["--train", str(data / "train.npz"), "--test", str(data / "test.npz"), "--out", str(tmp_path)]
+    result = CliRunner().invoke(
+        experiment_app, ["contour-following", *datasets, "--strategy", "smc1", "--alpha", "2"]
+    )
+    assert result.exit_code == 1
+    assert "alpha" in result.output
