@@ -113,10 +113,12 @@ def strategy_costs(context: experiments.Context) -> dict[str, dict[str, float]]:
         elapsed = time.perf_counter() - start
         out[label] = {
             "us_per_run_tap": 1e6 * elapsed / int(batch.taps.sum()),
+            "us_per_run_step": 1e6 * elapsed / batch.taps.size,
             "taps_per_step": float(batch.taps.mean()),
         }
     for figures in out.values():
         figures["ratio_to_none"] = figures["us_per_run_tap"] / out["none"]["us_per_run_tap"]
+        figures["step_ratio_to_none"] = figures["us_per_run_step"] / out["none"]["us_per_run_step"]
     # The live module's extra work per exploration step: finish_step and start_step, medians.
     settings = PerceptionSettings(0.9, "active", context.target_mm)
     for label, config in STRATEGY_CONFIGS.items():
@@ -137,7 +139,8 @@ def strategy_costs(context: experiments.Context) -> dict[str, dict[str, float]]:
     for label, figures in out.items():
         print(
             f"strategy {label}: engine {figures['us_per_run_tap']:.1f} us per run-tap "
-            f"({figures['ratio_to_none']:.2f}x none, {figures['taps_per_step']:.1f} taps per step); "
+            f"({figures['ratio_to_none']:.2f}x none), {figures['us_per_run_step']:.0f} us per run-step "
+            f"({figures['step_ratio_to_none']:.2f}x none, {figures['taps_per_step']:.1f} taps per step); "
             f"stepwise {figures['stepwise_ms_per_step']:.2f} ms per step"
         )
     return out
