@@ -1,4 +1,4 @@
-"""The offline experiments of thesis chapters 3 and 4, as functions returning JSON-ready results.
+"""The offline experiments of thesis chapters 3 to 6 (and one beyond), as functions returning JSON.
 
 =========================  ==============================================================  =============
 name                       what                                                            thesis
@@ -7,10 +7,16 @@ passive-discrimination     passive perception over every class, error by positio
 active-discrimination      passive vs active against threshold and reaction time           Fig. 3.14-15
 edge-detection             Algorithm 1, passive vs active, low and high threshold           Fig. 4.2-4.3
 contour-following          Algorithm 2 on a line and a circle                               Fig. 4.7-4.9
+smc1, smc2                 the weighted prior / posterior on the circle, alpha 0 to 1       Fig. 5.5, 5.6
+adaptive                   learned Delta and alpha_t against alpha 0 and the ideal          Fig. 6.2-6.5
+infogain                   repositioning by information gain against eq. 3.12              (beyond)
 =========================  ==============================================================  =============
 
 Each result holds ``modes``: for ``passive`` and ``active``, one record per threshold with at least the
 means of ``angle_error_deg``, ``position_error_mm`` and ``reaction_time_taps``, so other tools can read them.
+The chapter 5-6 results add the strategy's ``alpha`` to each record (one curve per alpha or variant); the
+chapter 5-6 and information-gain experiments reuse the trials of contour-following's circle and of
+active-discrimination (their streams and draws), so their baselines are those experiments' curves exactly.
 
 Monte Carlo design. A *trial* is one perception ending in a decision. Chapter 3 trials start at a random
 test class (``passive-discrimination`` visits every class equally often instead, to map the error per
