@@ -1,4 +1,4 @@
-"""The offline experiments of thesis chapters 3 and 4, as functions returning JSON-ready results.
+"""The offline experiments of thesis chapters 3 to 6 (and one beyond), as functions returning JSON.
 
 =========================  ==============================================================  =============
 name                       what                                                            thesis
@@ -7,10 +7,16 @@ passive-discrimination     passive perception over every class, error by positio
 active-discrimination      passive vs active against threshold and reaction time           Fig. 3.14-15
 edge-detection             Algorithm 1, passive vs active, low and high threshold           Fig. 4.2-4.3
 contour-following          Algorithm 2 on a line and a circle                               Fig. 4.7-4.9
+smc1, smc2                 the weighted prior / posterior on the circle, alpha 0 to 1       Fig. 5.5, 5.6
+adaptive                   learned Delta and alpha_t against alpha 0 and the ideal          Fig. 6.2-6.5
+infogain                   repositioning by information gain against eq. 3.12              (beyond)
 =========================  ==============================================================  =============
 
 Each result holds ``modes``: for ``passive`` and ``active``, one record per threshold with at least the
 means of ``angle_error_deg``, ``position_error_mm`` and ``reaction_time_taps``, so other tools can read them.
+The chapter 5-6 results add the strategy's ``alpha`` to each record (one curve per alpha or variant); the
+chapter 5-6 and information-gain experiments reuse the trials of contour-following's circle and of
+active-discrimination (their streams and draws), so their baselines are those experiments' curves exactly.
 
 Monte Carlo design. A *trial* is one perception ending in a decision. Chapter 3 trials start at a random
 test class (``passive-discrimination`` visits every class equally often instead, to map the error per
@@ -27,7 +33,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -43,6 +49,7 @@ from perception.exploration import (
     check_same_classes,
     fixation_target_mm,
 )
+from perception.infogain import InformationGainPolicy
 from perception.model import MeasurementModel
 from perception.montecarlo import (
     ContourBatch,
@@ -54,7 +61,7 @@ from perception.montecarlo import (
     simulate_trajectories,
 )
 from perception.policies import MODES, Mode
-from perception.strategies import ADAPTIVE, RunStrategies, StrategyConfig, StrategyName
+from perception.strategies import ADAPTIVE, RunStrategies, StrategyConfig, StrategyName, circle_delta_classes
 from perception.world import Circle, DatasetTapSource, Line, World
 from tactile_mw.errors import ConfigError
 
@@ -117,6 +124,7 @@ THESIS: dict[str, dict[str, Any]] = {
             "delta": "small error after ~14 taps",
         },
     },
+    "infogain": {"note": "beyond the thesis: no thesis figures"},
     "contour-following": {
         "passive_angle_error_deg": 20,
         "active_angle_error_deg": 4,
@@ -165,6 +173,10 @@ class ExperimentOptions:
     """Exploration step along the edge; None: the arc of one angle class on the circle (1.75 mm)."""
     examples: int = 30
     """Trials drawn in the trajectory figures."""
+    strategy: StrategyConfig = field(default_factory=StrategyConfig)
+    """The chapter 5-6 strategy of ``contour-following`` (both modes, both objects); a known forward model
+    without a ``delta`` shifts 0 classes per step on the line and :func:`known_delta_classes` on the circle.
+    The ``smc1``, ``smc2`` and ``adaptive`` experiments choose their own."""
 
     def __post_init__(self) -> None:
         if isinstance(self.trials, bool) or not isinstance(self.trials, int) or self.trials < 1:
@@ -446,6 +458,14 @@ def contour_step_mm(ctx: Context, options: ExperimentOptions) -> float:
     return float(2.0 * np.pi * options.circle_radius_mm / ctx.model.n_angles)
 
 
+def object_strategy(ctx: Context, options: ExperimentOptions, name: str) -> StrategyConfig:
+    """``options.strategy`` for the object ``name``, with its known forward model when none is given."""
+    strategy = options.strategy
+    if strategy.strategy == "none" or strategy.delta_classes is not None or strategy.adaptive_delta:
+        return strategy
+    return replace(strategy, delta_classes=0 if name == "line" else known_delta_classes(ctx, options))
+
+
 @dataclass(frozen=True)
 class ContourRuns:
     """The runs of one object in contour following: worlds, starts, per-run seeds and their tap variates."""
@@ -549,6 +569,7 @@ def contour_following(
     for name in ("line", "circle"):
         runs = contour_runs(ctx, options, name)
         n_runs = runs.n_runs
+        strategy = object_strategy(ctx, options, name)
         # Every (mode, threshold) pair repeats the same runs: index the shared draws rather than copy them.
         run_of = np.tile(np.arange(n_runs), len(configs))
         run_threshold = np.repeat([t for _, t in configs], n_runs)
@@ -568,6 +589,9 @@ def contour_following(
             step_mm=step_mm,
             target_position_mm=ctx.target_mm,
             max_taps=options.max_taps,
+            strategies=None
+            if strategy.strategy == "none"
+            else RunStrategies.from_configs([strategy] * run_of.size),
             progress=progress.advance,
         )
         scores = ContourScores.of(ctx, batch)
@@ -576,7 +600,13 @@ def contour_following(
             modes[mode].append(scores.record(float(threshold), slice(index * n_runs, (index + 1) * n_runs)))
         objects[name] = {"modes": modes, "runs": n_runs}
         paths[name] = _example_paths(
-            ctx, options, world=runs.worlds[0], start=runs.starts[0], seed=runs.seeds[0], step_mm=step_mm
+            ctx,
+            options,
+            world=runs.worlds[0],
+            start=runs.starts[0],
+            seed=runs.seeds[0],
+            step_mm=step_mm,
+            strategy=strategy,
         )
     combined: dict[str, list[dict[str, float]]] = {
         mode: [
@@ -617,6 +647,7 @@ def _example_paths(
     start: npt.NDArray[np.float64],
     seed: np.random.SeedSequence,
     step_mm: float,
+    strategy: StrategyConfig,
 ) -> dict[str, Any]:
     """The traced paths of one run (its start and draws) with the stepwise controller, for Fig. 4.7/4.8."""
     shape = world.shape
@@ -626,7 +657,8 @@ def _example_paths(
     for mode in MODES:
         for label, threshold in (("low", options.low_threshold), ("high", options.high_threshold)):
             settings = PerceptionSettings(threshold, mode, ctx.target_mm, options.max_taps)
-            follower = ContourFollower(ctx.model, world, DatasetTapSource(ctx.test), settings, step_mm)
+            source = DatasetTapSource(ctx.test)
+            follower = ContourFollower(ctx.model, world, source, settings, step_mm, strategy)
             steps = follower.run(start, options.contour_steps, np.random.default_rng(seed))
             panels[f"{mode}-{label}"] = {
                 "threshold": threshold,
@@ -652,8 +684,7 @@ ALPHAS: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(11))
 def known_delta_classes(ctx: Context, options: ExperimentOptions) -> int:
     """The known forward model on the circle: the angle classes one exploration step moves around it
     (one, 5 degrees, with the default step of one class's arc)."""
-    arc_mm = 2.0 * np.pi * options.circle_radius_mm / ctx.model.n_angles
-    return max(1, round(contour_step_mm(ctx, options) / arc_mm))
+    return circle_delta_classes(options.circle_radius_mm, contour_step_mm(ctx, options), ctx.model.n_angles)
 
 
 def _circle_strategies(
@@ -789,11 +820,13 @@ def smc2(ctx: Context, options: ExperimentOptions, progress: Progress | None = N
 
 
 def ideal_alpha(records: list[dict[str, Any]]) -> float:
-    """The "ideal" alpha of a chapter 5 sweep: the one > 0 with the lowest angle error averaged over the
-    thresholds (the whole curve, not one lucky threshold)."""
-    alphas = sorted({record["alpha"] for record in records if record["alpha"] > 0.0})
-    means = [np.mean([r["angle_error_deg"] for r in _of_alpha(records, alpha)]) for alpha in alphas]
-    return float(alphas[int(np.argmin(means))])
+    """The "ideal" alpha of a chapter 5 sweep: the one > 0 reaching the lowest angle error at any threshold
+    (the thesis's purple curves: chapter 5's best); ties go to the smaller alpha."""
+    best = min(
+        (record for record in records if record["alpha"] > 0.0),
+        key=lambda record: (record["angle_error_deg"], record["alpha"]),
+    )
+    return float(best["alpha"])
 
 
 def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None = None) -> dict[str, Any]:
@@ -872,6 +905,80 @@ def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None
     }
 
 
+# --- beyond the thesis: repositioning by information gain ---------------------------------------------------
+def infogain(ctx: Context, options: ExperimentOptions, progress: Progress | None = None) -> dict[str, Any]:
+    """Active discrimination with the fixation policy (eq. 3.12) against the information-gain policy
+    (:mod:`perception.infogain`), on the same trials: those of ``active-discrimination`` (its stream and
+    draws), so the fixation curve is that experiment's active curve exactly."""
+    progress = progress or _Silent()
+    check_same_classes(ctx.model, ctx.test)
+    rng = np.random.default_rng(_streams(options.seed, "active-discrimination"))
+    start_angle = rng.integers(0, ctx.model.n_angles, options.trials)
+    start_position = rng.integers(0, ctx.model.n_positions, options.trials)
+    uniforms = rng.random((options.trials, options.max_taps))
+    policies: dict[str, InformationGainPolicy | None] = {
+        "active": None,
+        "infogain": InformationGainPolicy(ctx.model),
+    }
+    modes: dict[str, list[dict[str, float]]] = {}
+    first_moves: dict[str, dict[str, float]] = {}
+    centres = ctx.model.position_centres_mm
+    for name, policy in policies.items():
+        progress.start(f"infogain: {name} repositioning", options.trials)
+        trajectories = simulate_trajectories(
+            ctx.model,
+            ctx.table,
+            ctx.test,
+            start_angle,
+            start_position,
+            uniforms=uniforms,
+            mode="active",
+            target_position_mm=ctx.target_mm,
+            stop_threshold=options.stop_threshold,
+            policy=policy,
+            progress=progress.advance,
+        )
+        modes[name] = [
+            _summary(decisions_at(trajectories, t, ctx.model, ctx.test)) for t in options.thresholds
+        ]
+        # Where the fingertip taps once it has moved: the policy's chosen classes, over all later taps.
+        later = trajectories.true_position[:, 1:]
+        tapped = centres[later[later >= 0]]
+        first_moves[name] = {
+            "mean_tap_position_mm": float(tapped.mean()) if tapped.size else float("nan"),
+            "tap_position_sd_mm": float(tapped.std()) if tapped.size else float("nan"),
+        }
+
+    def best(mode: str) -> dict[str, float]:
+        return min(modes[mode], key=lambda record: record["angle_error_deg"])
+
+    at = {t: i for i, t in enumerate(options.thresholds)}
+    shown = [t for t in (0.5, 0.9, 0.99) if t in at]
+    return {
+        "modes": modes,
+        "tap_positions": first_moves,
+        "fixation_mm": ctx.target_mm,
+        "ours": {
+            "fixation_best_angle_error_deg": best("active")["angle_error_deg"],
+            "infogain_best_angle_error_deg": best("infogain")["angle_error_deg"],
+            **{
+                f"reaction_time_taps_at_{t:g}": {
+                    "fixation": modes["active"][at[t]]["reaction_time_taps"],
+                    "infogain": modes["infogain"][at[t]]["reaction_time_taps"],
+                }
+                for t in shown
+            },
+            **{
+                f"angle_error_deg_at_{t:g}": {
+                    "fixation": modes["active"][at[t]]["angle_error_deg"],
+                    "infogain": modes["infogain"][at[t]]["angle_error_deg"],
+                }
+                for t in shown
+            },
+        },
+    }
+
+
 # --- registry -----------------------------------------------------------------------------------------------
 ExperimentFunction = Callable[[Context, ExperimentOptions, "Progress | None"], dict[str, Any]]
 
@@ -883,6 +990,7 @@ EXPERIMENTS: dict[str, ExperimentFunction] = {
     "smc1": smc1,
     "smc2": smc2,
     "adaptive": adaptive,
+    "infogain": infogain,
 }
 
 
