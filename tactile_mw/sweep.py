@@ -46,6 +46,7 @@ def sweep(
     sets: Iterable[str] = (),
     timeout_s: float = 600,
     on_run: Callable[[str, int], None] | None = None,
+    plot: Iterable[str] = (),
 ) -> list[dict[str, Any]]:
     """Launch ``app`` once per combination of ``grid``; returns (and writes) one row per run."""
     out.mkdir(parents=True, exist_ok=True)
@@ -85,7 +86,39 @@ def sweep(
             on_run(name, code)
     (out / "sweep.json").write_text(json.dumps(rows, indent=2))
     (out / "sweep.md").write_text(markdown_table(rows))
+    metrics = list(plot)
+    if metrics:
+        plot_sweep(rows, keys, metrics, out / "sweep.png")
     return rows
+
+
+def plot_sweep(rows: list[dict[str, Any]], keys: list[str], metrics: list[str], path: Path) -> Path:
+    """One panel per metric against the last varied key, one line per combination of the others."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x_key, line_keys = keys[-1], keys[:-1]
+    lines: dict[str, list[dict[str, Any]]] = {}
+    for row in rows:
+        label = ", ".join(f"{k.rsplit('.', 1)[-1]} {row[k]}" for k in line_keys) or "runs"
+        lines.setdefault(label, []).append(row)
+    figure, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics), 3.6), squeeze=False)
+    for ax, metric in zip(axes[0], metrics, strict=True):
+        for label, members in lines.items():
+            points = [(r[x_key], r[metric]) for r in members if isinstance(r.get(metric), int | float)]
+            if points:
+                xs, ys = zip(*points, strict=True)
+                ax.plot(xs, ys, "o-", label=label)
+        ax.set_xlabel(x_key.rsplit(".", 1)[-1])
+        ax.set_ylabel(metric)
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+    return path
 
 
 def markdown_table(rows: list[dict[str, Any]]) -> str:

@@ -43,6 +43,9 @@ def sweep_command(
     out: Annotated[Path, typer.Option("--out", help="folder for the runs, sweep.json and sweep.md")],
     sets: Sets = None,
     timeout_s: Annotated[float, typer.Option("--timeout", help="seconds allowed per run")] = 600,
+    plot: Annotated[
+        str, typer.Option("--plot", help="comma-separated result fields to plot against the last --vary key")
+    ] = "",
 ) -> None:
     """Launch an application once per combination of parameters and tabulate the results."""
     from tactile_mw.sweep import parse_vary, sweep
@@ -56,6 +59,7 @@ def sweep_command(
             sets or [],
             timeout_s=timeout_s,
             on_run=lambda name, code: typer.echo(f"{name}: {'done' if code == 0 else f'failed ({code})'}"),
+            plot=[m for m in plot.split(",") if m],
         )
     typer.echo(f"{len(rows)} runs; table in {out / 'sweep.md'}")
     if any(row["exit_code"] != 0 for row in rows):

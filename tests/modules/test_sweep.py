@@ -21,6 +21,7 @@ def test_sweep_runs_every_combination_and_tabulates_results(tmp_path: Path) -> N
         str(REPO / "configs" / "contour_following.yaml"),
     ]
     args += ["--vary", "params.alpha=0,1.0", "--set", "params.strategy=smc1", "--set", "params.max_steps=3"]
+    args += ["--plot", "angle_error_deg,reaction_time_taps"]
     args += ["--set", f"router.listen=[tcp/127.0.0.1:{free_port()}]"]
     args += ["--set", f"network.namespace=s{uuid.uuid4().hex[:8]}", "--out", str(out)]
     done = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=180, check=False)
@@ -34,3 +35,4 @@ def test_sweep_runs_every_combination_and_tabulates_results(tmp_path: Path) -> N
     table = (out / "sweep.md").read_text()
     assert table.count("\n") == 4 and "angle_error_deg" in table
     assert (out / "alpha-1.0" / "contour.png").is_file()
+    assert (out / "sweep.png").stat().st_size > 5_000
