@@ -119,7 +119,7 @@ def test_never_policy_stops_the_application_with_a_report(tmp_path: Path, launch
     app.wait_line("all modules alive")
     pids = app.pids()
     os.kill(pids["relay"], signal.SIGKILL)
-    assert app.proc.wait(timeout=15) == 1
+    assert app.proc.wait(timeout=45) == 1  # generous: a loaded machine stops processes slowly
     app.wait_line(r"application failed: module relay \(relay\) failed: killed by SIGKILL")
     assert not any(alive(pid) for pid in pids.values())
 
