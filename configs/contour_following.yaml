@@ -8,6 +8,7 @@ params:
   threshold: 0.9          # belief threshold
   strategy: none          # none | smc1 | smc2 (thesis chapter 5)
   alpha: 0.0              # confidence in the forward model, 0..1, or adaptive (chapter 6)
+  repositioning: fixation # fixation (eq. 3.12) | infogain (expected information gain)
   radius_mm: 22.9         # one 2 mm step turns the edge by one angle class (5 degrees)
   step_mm: 2.0
   seed: 1
@@ -29,7 +30,8 @@ modules:
     module: tactile_sensor
   active_perception:
     module: active_perception
-    config: {mode: "${mode}", threshold: "${threshold}", strategy: "${strategy}", alpha: "${alpha}"}
+    config: {mode: "${mode}", threshold: "${threshold}", strategy: "${strategy}", alpha: "${alpha}",
+             repositioning: "${repositioning}"}
   action_generation:
     module: action_generation
     config: {step_mm: "${step_mm}"}

@@ -181,8 +181,12 @@ def perceive_in_world(
     settings: PerceptionSettings,
     prior: npt.ArrayLike | None = None,
     strategy: Strategy | None = None,
+    policy: InformationGainPolicy | None = None,
 ) -> WorldPerception:
     """Tap, update, decide, and (active) reposition along the perceived edge normal until a decision.
+
+    Active repositioning goes to the fixation class (eq. 3.12), or where the information-gain ``policy``
+    chooses.
 
     With a ``strategy`` (chapters 5-6) the perception starts from :meth:`Strategy.start_step` instead of a
     reset to ``prior``, and the decision returned is the one :meth:`Strategy.finish_step` makes of the
@@ -202,7 +206,12 @@ def perceive_in_world(
         decision = perceiver.decision(settings.threshold)
         capped = not decision.crossed and perceiver.taps >= settings.max_taps
         done = decision.crossed or capped
-        move = 0.0 if done else reposition(settings.mode, decision.position_mm, settings.target_position_mm)
+        if done:
+            move = 0.0
+        elif policy is not None and settings.mode == "active":
+            move = policy.move(perceiver)
+        else:
+            move = reposition(settings.mode, decision.position_mm, settings.target_position_mm)
         events.append(TapEvent((float(current[0]), float(current[1])), angle, offset, decision, move))
         if done:
             if strategy is not None:
@@ -253,6 +262,7 @@ class ContourFollower:
         settings: PerceptionSettings,
         step_mm: float,
         strategy: StrategyConfig | None = None,
+        policy: InformationGainPolicy | None = None,
     ) -> None:
         if not step_mm > 0.0:
             raise ConfigError(f"step_mm: must be positive, got {step_mm}")
@@ -263,6 +273,7 @@ class ContourFollower:
         self.step_mm = float(step_mm)
         self.perceiver = Perceiver(model, decide_on=settings.decide_on)
         self.strategy = Strategy(model, strategy, decide_on=settings.decide_on)
+        self.policy = policy
 
     def step(self, pose: npt.ArrayLike, rng: np.random.Generator) -> tuple[ContourStep, FloatArray]:
         """One exploration step from ``pose``: returns its outcome and the next step's start pose."""
@@ -274,6 +285,7 @@ class ContourFollower:
             rng=rng,
             settings=self.settings,
             strategy=self.strategy,
+            policy=self.policy,
         )
         next_pose = self.world.move(perception.pose, self.step_mm, perception.decision.angle_deg + 90.0)[0]
         return score(self.model, perception), next_pose

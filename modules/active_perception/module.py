@@ -20,6 +20,7 @@ from perception.bayes import Perceiver
 from perception.dataset import load_dataset
 from perception.defaults import default_dataset_paths
 from perception.exploration import DEFAULT_MAX_TAPS, fixation_target_mm
+from perception.infogain import InformationGainPolicy
 from perception.model import MeasurementModel
 from perception.policies import reposition
 from perception.strategies import Strategy, StrategyConfig
@@ -32,6 +33,10 @@ class ActivePerceptionConfig(ModuleConfig):
         default=None, description="training dataset (.npz); default: the synthetic one"
     )
     mode: Literal["passive", "active"] = "active"
+    repositioning: Literal["fixation", "infogain"] = Field(
+        default="fixation",
+        description="active moves: to the fixation point (eq. 3.12) or by information gain",
+    )
     threshold: float = Field(default=0.9, ge=0, le=1, description="belief threshold of eq. 3.10")
     target_mm: float | None = Field(
         default=None, description="fixation offset; default: the edge under the centre"
@@ -77,6 +82,7 @@ class ActivePerception(Module[ActivePerceptionConfig]):
             decide_on=self.config.decide_on,
         )
         self.strategy.start_step(self.perceiver)
+        self.policy = InformationGainPolicy(self.model) if self.config.repositioning == "infogain" else None
         self.step = 0
         self.decisions = 0
 
@@ -105,7 +111,12 @@ class ActivePerception(Module[ActivePerceptionConfig]):
         outcome = self.perceiver.decision(self.config.threshold)
         capped = not outcome.crossed and self.perceiver.taps >= self.config.max_taps
         done = outcome.crossed or capped
-        move = 0.0 if done else reposition(self.config.mode, outcome.position_mm, self.target_mm)
+        if done:
+            move = 0.0
+        elif self.policy is not None and self.config.mode == "active":
+            move = self.policy.move(self.perceiver)
+        else:
+            move = reposition(self.config.mode, outcome.position_mm, self.target_mm)
         common: dict[str, Any] = {
             "step": self.step,
             "taps": outcome.taps,

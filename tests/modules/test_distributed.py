@@ -9,6 +9,7 @@ import pytest
 
 from perception.defaults import load_default_datasets
 from perception.exploration import ContourFollower, PerceptionSettings, fixation_target_mm
+from perception.infogain import InformationGainPolicy
 from perception.model import MeasurementModel
 from perception.strategies import StrategyConfig
 from perception.world import Circle, DatasetTapSource, World
@@ -31,6 +32,7 @@ def in_process(  # type: ignore[no-untyped-def]
     step_mm: float = 2.0,
     strategy: str = "none",
     alpha: float | str = 0.0,
+    repositioning: str = "fixation",
 ):
     train, test = load_default_datasets()
     model = MeasurementModel.from_dataset(train)
@@ -47,21 +49,29 @@ def in_process(  # type: ignore[no-untyped-def]
         settings,
         step_mm=step_mm,
         strategy=StrategyConfig(strategy=strategy, alpha=alpha),  # type: ignore[arg-type]
+        policy=InformationGainPolicy(model) if repositioning == "infogain" else None,
     )
     return follower.run(np.array([radius, 0.0]), steps, np.random.default_rng(seed))
 
 
 @pytest.mark.parametrize(
-    ("mode", "threshold", "seed", "strategy", "alpha"),
+    ("mode", "threshold", "seed", "strategy", "alpha", "repositioning"),
     [
-        ("active", 0.9, 5, "none", 0.0),
-        ("passive", 0.6, 2, "none", 0.0),
-        ("active", 0.9, 3, "smc2", 0.7),
-        ("active", 0.6, 4, "smc1", "adaptive"),
+        ("active", 0.9, 5, "none", 0.0, "fixation"),
+        ("passive", 0.6, 2, "none", 0.0, "fixation"),
+        ("active", 0.9, 3, "smc2", 0.7, "fixation"),
+        ("active", 0.6, 4, "smc1", "adaptive", "fixation"),
+        ("active", 0.9, 6, "none", 0.0, "infogain"),
     ],
 )
 def test_distributed_run_makes_the_in_process_decisions(
-    tmp_path: Path, mode: str, threshold: float, seed: int, strategy: str, alpha: float | str
+    tmp_path: Path,
+    mode: str,
+    threshold: float,
+    seed: int,
+    strategy: str,
+    alpha: float | str,
+    repositioning: str,
 ) -> None:
     n = 8 if strategy != "none" else 6
     results = launch(
@@ -72,9 +82,12 @@ def test_distributed_run_makes_the_in_process_decisions(
         f"params.max_steps={n}",
         f"params.strategy={strategy}",
         f"params.alpha={alpha}",
+        f"params.repositioning={repositioning}",
     )
     assert results["reason"] == f"step budget of {n} spent"
-    expected = in_process(mode, threshold, seed, n, strategy=strategy, alpha=alpha)
+    expected = in_process(
+        mode, threshold, seed, n, strategy=strategy, alpha=alpha, repositioning=repositioning
+    )
     got = results["steps"]
     assert len(got) == n
     for step, (live, reference) in enumerate(zip(got, expected, strict=True)):
