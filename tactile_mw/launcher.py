@@ -34,8 +34,8 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from collections.abc import Iterable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Literal
 
@@ -175,7 +175,6 @@ class ModuleProcess:
     restarts: int = 0
     exit_code: int | None = None
     state: str = "pending"
-    log_tail: list[str] = field(default_factory=list)
 
 
 def _port_open(endpoint: str, timeout: float = 0.3) -> bool:
@@ -238,7 +237,6 @@ class Launcher:
     def _pump(self, mp: ModuleProcess, stream: IO[str]) -> None:
         for raw in stream:
             line = raw.rstrip("\n")
-            mp.log_tail = [*mp.log_tail[-19:], line]
             with self._out_lock:
                 self.output.write(f"{mp.name:>{self._width}} | {line}\n")
                 self.output.flush()
@@ -387,9 +385,6 @@ class Launcher:
             shutil.rmtree(self._workdir, ignore_errors=True)
             self.report()
 
-    def request_stop(self) -> None:
-        self._events.put(("signal", signal.SIGTERM))
-
     def _run(self) -> int:
         if not self.processes and (self.app.router is None or self.app.router.host != self.host):
             raise LaunchError(f"nothing of {self.app.name} is placed on host {self.host!r}")
@@ -478,11 +473,7 @@ def launch(
     host: str = LOCAL,
     params: dict[str, Any] | None = None,
     output: IO[str] | None = None,
-    on_ready: Callable[[Launcher], None] | None = None,
     record: Path | None = None,
 ) -> int:
     app = load_application(path, overrides, params)
-    launcher = Launcher(app, host, output=output, record=record)
-    if on_ready is not None:
-        on_ready(launcher)
-    return launcher.run()
+    return Launcher(app, host, output=output, record=record).run()
