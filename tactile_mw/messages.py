@@ -175,10 +175,6 @@ def message_type(schema_name: str) -> type[Message]:
         ) from None
 
 
-def known_message_types() -> dict[str, type[Message]]:
-    return dict(_REGISTRY)
-
-
 def encode(msg: Message, *, seq: int | None = None, stamp: float | None = None) -> bytes:
     """Encode ``msg`` into one frame; ``seq`` and ``stamp`` replace the message's own when given."""
     cls = type(msg)

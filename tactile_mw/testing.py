@@ -133,12 +133,6 @@ class MockRuntime:
         module.lifecycle = "running"
         self.bus.runtimes.append(self)
 
-    def port_of(self, attr: str) -> str:
-        port = self.module._ports.get(attr)
-        if port is None:
-            raise ModuleError(f"{type(self.module).__name__} has no port attribute {attr!r}")
-        return port.port
-
     def feed(self, attr: str, msg: Message) -> None:
         """Deliver ``msg`` to the input ``attr`` and run the handlers it triggers."""
         self.feed_raw(attr, encode(msg, seq=msg.seq or 1, stamp=msg.stamp or time.time()))
