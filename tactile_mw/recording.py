@@ -99,11 +99,19 @@ class Recorder:
     """
 
     def __init__(
-        self, node: Node, path: str | Path, ports: list[str] | None = None, flush_s: float = 1.0
+        self,
+        node: Node,
+        path: str | Path,
+        ports: list[str] | None = None,
+        flush_s: float = 1.0,
+        limit: int = 0,
     ) -> None:
         self.node = node
         self.path = Path(path)
         self.flush_s = flush_s
+        self.limit = limit
+        #: Set once ``limit`` messages are written (never without a limit).
+        self.full = threading.Event()
         self.stats = RecorderStats()
         self._queue: deque[tuple[str, bytes, int]] = deque()
         self._cond = threading.Condition()
@@ -148,6 +156,8 @@ class Recorder:
                 return
 
     def _write(self, key: str, payload: bytes, received_ns: int) -> None:
+        if self.full.is_set():
+            return  # the limit is reached: what still arrives is not recorded
         try:
             frame = decode_frame(payload)
         except DecodeError:
@@ -179,6 +189,8 @@ class Recorder:
         self.stats.messages += 1
         self.stats.bytes_written += len(data)
         self.stats.per_port[port] += 1
+        if self.limit and self.stats.messages >= self.limit:
+            self.full.set()
 
     def close(self) -> None:
         """Stop, write what is queued, then the summary and index."""

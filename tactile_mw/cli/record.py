@@ -70,7 +70,7 @@ def record_command(
                 ready=False,
             ) as node,
         ):
-            recorder = Recorder(node, out, ports or None, flush_s=flush_s)
+            recorder = Recorder(node, out, ports or None, flush_s=flush_s, limit=count)
             node.declare_ready()  # subscribed: whoever waits for the recorder may start publishing
             started = time.monotonic()
             try:
@@ -85,7 +85,7 @@ def record_command(
                             f"{stats.bytes_written / 1e6:.2f} MB, "
                             f"{stats.messages / max(elapsed, 1e-9):.1f} msg/s, {elapsed:.0f} s"
                         )
-                        if (duration and elapsed >= duration) or (count and stats.messages >= count):
+                        if (duration and elapsed >= duration) or recorder.full.is_set():
                             break
             finally:
                 recorder.close()

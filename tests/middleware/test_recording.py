@@ -43,7 +43,7 @@ def test_a_recording_opens_with_a_plain_mcap_reader(
     assert recorder.wait(timeout=30) == 0
     _, err = recorder.communicate(timeout=5)
     recorded = re.search(r"recorded (\d+) messages on 1 ports", err)
-    assert recorded is not None and int(recorded.group(1)) >= 10, err
+    assert recorded is not None and int(recorded.group(1)) == 10, err
     with out.open("rb") as stream:
         reader = make_reader(stream)
         summary = reader.get_summary()
@@ -54,7 +54,7 @@ def test_a_recording_opens_with_a_plain_mcap_reader(
         assert schema.encoding == "jsonschema" and schema.name == "tmw.Tick/1"
         assert "values" in json.loads(schema.data)["properties"]
         messages = [json.loads(m.data) for _, _, m in reader.iter_messages()]
-    assert len(messages) >= 10
+    assert len(messages) == 10
     counts = [m["count"] for m in messages]
     assert counts == sorted(counts) and messages[0]["values"] == [float(counts[0] + i) for i in range(3)]
 
