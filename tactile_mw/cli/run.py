@@ -29,6 +29,7 @@ from tactile_mw.module import build_module
 from tactile_mw.network import DEFAULT_ROUTER, load_network, open_session
 
 PR_SET_PDEATHSIG = 1
+PARENT_EXIT_GRACE_S = 3.0
 
 Sets = Annotated[
     list[str] | None, typer.Option("--set", "-s", help="override a config value: key.sub=value (repeatable)")
@@ -67,21 +68,29 @@ def run_command(
 
 
 def exit_with_parent(parent_pid: int) -> None:
-    """SIGTERM this process when ``parent_pid`` (the launcher) dies, even by ``kill -9``: no orphans."""
+    """Stop this process when ``parent_pid`` (the launcher) dies, even by ``kill -9``: no orphans.
+
+    The kernel sends SIGTERM at once where it can (``PR_SET_PDEATHSIG`` on Linux), which stops the process
+    gracefully; a watcher thread also notices the parent's death and, should the graceful stop not finish
+    within ``PARENT_EXIT_GRACE_S``, ends the process outright.
+    """
     if os.getppid() != parent_pid:
         os.kill(os.getpid(), signal.SIGTERM)
         return
+    kernel_signals = False
     try:
         libc = ctypes.CDLL(None, use_errno=True)
-        if libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM) == 0 and os.getppid() == parent_pid:
-            return
+        kernel_signals = libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM) == 0 and os.getppid() == parent_pid
     except (OSError, AttributeError):
-        pass  # not Linux: watch the parent instead
+        kernel_signals = False  # not Linux: the watcher alone
 
     def watch() -> None:
         while os.getppid() == parent_pid:
             time.sleep(0.5)
-        os.kill(os.getpid(), signal.SIGTERM)
+        if not kernel_signals:
+            os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(PARENT_EXIT_GRACE_S)
+        os._exit(1)
 
     threading.Thread(target=watch, name="tmw-parent-watch", daemon=True).start()
 
