@@ -12,7 +12,7 @@ import sys
 import threading
 import time
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 import pytest
@@ -181,3 +181,9 @@ def alive(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
     except OSError:
         return False
+
+
+def all_gone(pids: Iterable[int], timeout: float = 10.0) -> bool:
+    """Wait (bounded) until none of ``pids`` runs any more."""
+    pids = list(pids)
+    return wait_until(lambda: not any(alive(pid) for pid in pids), timeout, interval=0.05)

@@ -13,7 +13,7 @@ import yaml
 
 from tactile_mw.errors import ConfigError
 from tactile_mw.launcher import load_application
-from tests.conftest import LaunchedApp, alive, free_port
+from tests.conftest import LaunchedApp, alive, all_gone, free_port
 
 
 def write_app(tmp_path: Path, **changes: object) -> tuple[Path, str]:
@@ -85,16 +85,7 @@ def test_killing_the_launcher_with_kill_9_leaves_no_orphans(tmp_path: Path, laun
     pids = app.pids()
     app.proc.send_signal(signal.SIGKILL)
     app.proc.wait(timeout=10)
-    assert _wait_gone(pids.values(), 10.0), "modules outlived their launcher"
-
-
-def _wait_gone(pids, timeout: float) -> bool:  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if not any(alive(pid) for pid in pids):
-            return True
-        time.sleep(0.05)
-    return not any(alive(pid) for pid in pids)
+    assert all_gone(pids.values()), "modules outlived their launcher"
 
 
 def test_on_failure_restarts_a_killed_module(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import time
 import uuid
 from collections import Counter
 from collections.abc import Iterator
@@ -14,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from tactile_mw.recording import read_messages
-from tests.conftest import REPO, LaunchedApp, Processes, alive, free_port
+from tests.conftest import REPO, LaunchedApp, Processes, all_gone, free_port
 
 APP = str(REPO / "configs" / "contour_following.yaml")
 
@@ -46,15 +45,6 @@ def start(
     return app
 
 
-def gone(pids: list[int], timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if not any(alive(pid) for pid in pids):
-            return True
-        time.sleep(0.05)
-    return False
-
-
 def test_a_module_killed_under_on_failure_comes_back_and_the_experiment_completes(
     tmp_path: Path, launched
 ) -> None:  # type: ignore[no-untyped-def]
@@ -69,7 +59,7 @@ def test_a_module_killed_under_on_failure_comes_back_and_the_experiment_complete
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["reason"] == "step budget of 6 spent" and len(results["steps"]) == 6
     assert all(step["angle_error_deg"] is not None for step in results["steps"])
-    assert gone(list(app.pids().values()))
+    assert all_gone(list(app.pids().values()))
 
 
 def test_a_module_killed_under_never_stops_the_application_with_a_report(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
@@ -80,7 +70,7 @@ def test_a_module_killed_under_never_stops_the_application_with_a_report(tmp_pat
     app.wait_line(
         r"application failed: module active_perception \(active_perception\) failed: killed by SIGKILL"
     )
-    assert gone(list(pids.values()))
+    assert all_gone(list(pids.values()))
 
 
 def test_modules_reconnect_to_a_restarted_router_and_no_command_runs_twice(
@@ -91,7 +81,7 @@ def test_modules_reconnect_to_a_restarted_router_and_no_command_runs_twice(
     app = start(launched, tmp_path, endpoint, record=recording)
     router = app.pids()["router"]
     os.kill(router, signal.SIGKILL)
-    assert gone([router])
+    assert all_gone([router])
     replacement = processes.tmw("router", "--listen", endpoint)
     assert app.proc.wait(timeout=90) == 0, "\n".join(app.lines[-40:])
     results = json.loads((tmp_path / "results.json").read_text())
