@@ -234,11 +234,11 @@ class Launcher:
             self.output.write(f"{'tmw':>{self._width}} | {text}\n")
             self.output.flush()
 
-    def _pump(self, mp: ModuleProcess, stream: IO[str]) -> None:
+    def _pump(self, name: str, stream: IO[str]) -> None:
         for raw in stream:
             line = raw.rstrip("\n")
             with self._out_lock:
-                self.output.write(f"{mp.name:>{self._width}} | {line}\n")
+                self.output.write(f"{name:>{self._width}} | {line}\n")
                 self.output.flush()
 
     # -- processes ----------------------------------------------------------------------------------
@@ -281,8 +281,7 @@ class Launcher:
             ["record", str(record_path), "--quiet", "--name", name, "--network", str(network_path)]
         )
         recorder = self._recorder
-        recorder_process = ModuleProcess(name, ModuleEntry(module="record"))
-        threading.Thread(target=self._pump, args=(recorder_process, recorder.stdout), daemon=True).start()
+        threading.Thread(target=self._pump, args=(name, recorder.stdout), daemon=True).start()
         if not watcher.wait_for(lambda names: name in names or recorder.poll() is not None, timeout=30.0):
             raise LaunchError("the recorder did not start within 30 s")
         if recorder.poll() is not None:
@@ -316,7 +315,7 @@ class Launcher:
         )
         mp.state = "starting"
         mp.exit_code = None
-        threading.Thread(target=self._pump, args=(mp, mp.proc.stdout), daemon=True).start()
+        threading.Thread(target=self._pump, args=(mp.name, mp.proc.stdout), daemon=True).start()
         proc = mp.proc
 
         def watch_exit() -> None:

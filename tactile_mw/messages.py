@@ -260,24 +260,34 @@ def decode_frame(data: bytes | bytearray | memoryview) -> Frame:
     return Frame(*_parse(data))
 
 
-def _parse(data: bytes | bytearray | memoryview) -> _Parsed:
-    if not isinstance(data, bytes):
-        data = bytes(data)
+def _body_start(data: bytes) -> int:
+    """Where the array data begin, once the prefix is checked."""
     size = len(data)
     if size < _PREFIX:
         raise DecodeError("truncated", f"{size} bytes is shorter than the {_PREFIX}-byte prefix")
     if data[:4] != MAGIC:
         raise DecodeError("not-a-frame", f"starts with {data[:4]!r}, not {MAGIC!r}")
     (head_len,) = _HEADER_LEN.unpack_from(data, 4)
-    body_start = _PREFIX + head_len
-    if head_len > MAX_HEADER_BYTES or body_start > size:
+    if head_len > MAX_HEADER_BYTES or _PREFIX + head_len > size:
         raise DecodeError("truncated", f"header of {head_len} bytes does not fit in {size} bytes")
+    return _PREFIX + head_len
+
+
+def _header(data: bytes, body_start: int) -> dict[str, Any]:
     try:
         header = pydantic_core.from_json(data[_PREFIX:body_start], allow_inf_nan=False)
     except ValueError as exc:
         raise DecodeError("bad-header", f"header is not JSON: {exc}") from None
     if not isinstance(header, dict):
         raise DecodeError("bad-header", "header is not a JSON object")
+    return header
+
+
+def _parse(data: bytes | bytearray | memoryview) -> _Parsed:
+    if not isinstance(data, bytes):
+        data = bytes(data)
+    body_start = _body_start(data)
+    header = _header(data, body_start)
     try:
         schema = header["schema"]
         version = header["version"]
@@ -343,22 +353,10 @@ def screen(data: bytes, cls: type[Message]) -> None:
 
     Raises :class:`DecodeError` as :func:`decode` would; a frame that passes may still fail full decoding.
     """
-    size = len(data)
-    if size < _PREFIX:
-        raise DecodeError("truncated", f"{size} bytes is shorter than the {_PREFIX}-byte prefix")
-    if data[:4] != MAGIC:
-        raise DecodeError("not-a-frame", f"starts with {data[:4]!r}, not {MAGIC!r}")
-    (head_len,) = _HEADER_LEN.unpack_from(data, 4)
-    if head_len > MAX_HEADER_BYTES or _PREFIX + head_len > size:
-        raise DecodeError("truncated", f"header of {head_len} bytes does not fit in {size} bytes")
+    body_start = _body_start(data)
     if data.startswith(cls._header_start, _PREFIX):
         return  # written by this library's encoder for this type: no need to parse the header here
-    try:
-        header = pydantic_core.from_json(data[_PREFIX : _PREFIX + head_len], allow_inf_nan=False)
-    except ValueError as exc:
-        raise DecodeError("bad-header", f"header is not JSON: {exc}") from None
-    if not isinstance(header, dict):
-        raise DecodeError("bad-header", "header is not a JSON object")
+    header = _header(data, body_start)
     if header.get("schema") != cls.schema_name:
         raise DecodeError(
             "wrong-schema", f"got {header.get('schema')!r}, this port carries {cls.schema_name!r}"
