@@ -216,7 +216,9 @@ class TmwPong:
         self.node = Node("bench-pong", network)
         try:
             self.pub = self.node.publisher(PONG_PORT, BenchTap, RTT_QOS)
-            self.sub = self.node.subscriber(PING_PORT, BenchTap, Fifo(depth=64), callback=self._echo)
+            self.sub = self.node.subscriber(
+                PING_PORT, BenchTap, Fifo(depth=64), callback=self._echo, inline=True
+            )
             self.stream_sub = self.node.subscriber(
                 STREAM_PORT, BenchTap, STREAM_BUFFERING, callback=self._count
             )

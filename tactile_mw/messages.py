@@ -5,11 +5,11 @@ nested models) travel as JSON; numpy array fields, declared with :class:`Array`,
 their dtype and shape. Every sample carries its schema name and version, a sequence number and a
 timestamp. The format is documented in ``docs/wire-format.md`` so that any Zenoh client can read it.
 
-Frame layout::
+Frame layout (all little endian)::
 
-    b"TMW1" | u32 header length (little endian) | header (UTF-8 JSON) | array bytes ...
+    b"TMW2" | u32 header length | u64 seq | f64 stamp | header (UTF-8 JSON) | array bytes ...
 
-Header: ``{"schema": str, "version": int, "seq": int, "stamp": float, "fields": {...},
+Header: ``{"schema": str, "version": int, "fields": {...},
 "arrays": {name: {"dtype": str, "shape": [int, ...], "offset": int, "nbytes": int}}}``; offsets count
 from the first byte after the header.
 """
@@ -30,9 +30,11 @@ from pydantic_core import core_schema
 
 from tactile_mw.errors import DecodeError, MessageError, RegistryError
 
-MAGIC = b"TMW1"
-_HEADER_LEN = struct.Struct("<I")
-_PREFIX = len(MAGIC) + _HEADER_LEN.size
+MAGIC = b"TMW2"
+# magic, header length, sequence number, stamp: fixed and binary, so the JSON header of a steady stream
+# is the same bytes in every sample.
+_FIXED = struct.Struct("<4sIQd")
+_PREFIX = _FIXED.size
 MAX_HEADER_BYTES = 1 << 20
 _JSON_SCALARS = (str, int, float, bool)
 
@@ -118,6 +120,7 @@ class Message(BaseModel):
     schema_version: ClassVar[int] = 1
     _array_fields: ClassVar[dict[str, Array]] = {}
     _header_start: ClassVar[bytes] = b""
+    _codec: ClassVar[_Codec]
 
     seq: int = 0
     stamp: float = 0.0
@@ -130,12 +133,8 @@ class Message(BaseModel):
     @classmethod
     def __pydantic_init_subclass__(cls, **kwargs: Any) -> None:
         super().__pydantic_init_subclass__(**kwargs)
-        arrays: dict[str, Array] = {}
-        for name, info in cls.model_fields.items():
-            for meta in info.metadata:
-                if isinstance(meta, Array):
-                    arrays[name] = meta
-        cls._array_fields = arrays
+        cls._codec = _Codec.of(cls)
+        cls._array_fields = cls._codec.arrays
         # How encode() begins every header of this type: lets screen() skip parsing our own frames.
         cls._header_start = f'{{"schema":"{cls.schema_name}","version":{cls.schema_version},'.encode()
         register_message(cls)
@@ -177,34 +176,25 @@ def message_type(schema_name: str) -> type[Message]:
 
 def encode(msg: Message, *, seq: int | None = None, stamp: float | None = None) -> bytes:
     """Encode ``msg`` into one frame; ``seq`` and ``stamp`` replace the message's own when given."""
-    cls = type(msg)
-    arrays = cls._array_fields
     values = msg.__dict__
-    fields = {name: values[name] for name in cls.model_fields if name not in arrays}
-    fields.pop("seq")
-    fields.pop("stamp")
-    if not all(v is None or type(v) in _JSON_SCALARS for v in fields.values()):
-        fields = msg.model_dump(mode="json", exclude={"seq", "stamp", *arrays})
-    checked = {}
-    for name, spec in arrays.items():
-        arr = values[name]
-        checked[name] = (
-            arr if arr.dtype == spec.np_dtype else spec.check(arr, name)
-        )  # assigned after validation
-    return _pack(
-        cls.schema_name,
-        cls.schema_version,
-        msg.seq if seq is None else seq,
-        msg.stamp if stamp is None else stamp,
-        fields,
-        checked,
+    return type(msg)._codec.encode(
+        msg, values["seq"] if seq is None else seq, values["stamp"] if stamp is None else stamp
     )
 
 
-def _pack(
-    schema: str, version: int, seq: int, stamp: float, fields: dict[str, Any], arrays: dict[str, np.ndarray]
-) -> bytes:
-    """The frame layout of docs/wire-format.md; ``arrays`` are little endian already."""
+def _fixed(head: bytes, seq: int, stamp: float, schema: str) -> bytes:
+    if not math.isfinite(stamp):
+        raise MessageError(f"{schema} cannot be encoded: stamp {stamp} is not finite")
+    try:
+        return _FIXED.pack(MAGIC, len(head), seq, stamp)
+    except struct.error:
+        raise MessageError(f"{schema} cannot be encoded: seq {seq} is not in 0 .. 2**64 - 1") from None
+
+
+def _header_json(
+    schema: str, version: int, fields: dict[str, Any], arrays: dict[str, np.ndarray]
+) -> tuple[bytes, list[bytes]]:
+    """The header of docs/wire-format.md and the array blobs it describes; ``arrays`` are little endian."""
     array_meta: dict[str, dict[str, Any]] = {}
     blobs: list[bytes] = []
     offset = 0
@@ -218,20 +208,19 @@ def _pack(
         }
         blobs.append(blob)
         offset += len(blob)
-    header = {
-        "schema": schema,
-        "version": version,
-        "seq": seq,
-        "stamp": stamp,
-        "fields": fields,
-        "arrays": array_meta,
-    }
+    header = {"schema": schema, "version": version, "fields": fields, "arrays": array_meta}
     try:
         # NaN becomes null, which no float field accepts: a non-finite value never passes silently.
-        head = pydantic_core.to_json(header, inf_nan_mode="null")
+        return pydantic_core.to_json(header, inf_nan_mode="null"), blobs
     except (TypeError, ValueError, pydantic_core.PydanticSerializationError) as exc:
         raise MessageError(f"{schema} cannot be encoded: {exc}") from exc
-    return b"".join([MAGIC, _HEADER_LEN.pack(len(head)), head, *blobs])
+
+
+def _pack(
+    schema: str, version: int, seq: int, stamp: float, fields: dict[str, Any], arrays: dict[str, np.ndarray]
+) -> bytes:
+    head, blobs = _header_json(schema, version, fields, arrays)
+    return b"".join([_fixed(head, seq, stamp, schema), head, *blobs])
 
 
 def encode_frame(frame: Frame) -> bytes:
@@ -252,25 +241,34 @@ class Frame:
     arrays: dict[str, np.ndarray]
 
 
-_Parsed = tuple[str, int, int, float, dict[str, Any], dict[str, np.ndarray]]
-
-
 def decode_frame(data: bytes | bytearray | memoryview) -> Frame:
     """Parse a frame without knowing its type; every check of sizes and layout happens here."""
-    return Frame(*_parse(data))
+    if not isinstance(data, bytes):
+        data = bytes(data)
+    body_start, seq, stamp = _prefix(data)
+    header = _header(data, body_start)
+    schema, version, fields, array_meta = _header_parts(header)
+    arrays = {name: _decode_array(name, meta, data, body_start) for name, meta in array_meta.items()}
+    return Frame(schema, version, seq, stamp, fields, arrays)
 
 
-def _body_start(data: bytes) -> int:
-    """Where the array data begin, once the prefix is checked."""
+def _prefix(data: bytes) -> tuple[int, int, float]:
+    """Where the array data begin, the sequence number and the stamp, once the fixed prefix is checked."""
     size = len(data)
+    if size >= 4 and not data.startswith(MAGIC):
+        if data.startswith(MAGIC[:3]):
+            raise DecodeError(
+                "not-a-frame", f"wire format {data[3:4]!r}, this reader knows {MAGIC[3:]!r}: re-encode it"
+            )
+        raise DecodeError("not-a-frame", f"starts with {data[:4]!r}, not {MAGIC!r}")
     if size < _PREFIX:
         raise DecodeError("truncated", f"{size} bytes is shorter than the {_PREFIX}-byte prefix")
-    if data[:4] != MAGIC:
-        raise DecodeError("not-a-frame", f"starts with {data[:4]!r}, not {MAGIC!r}")
-    (head_len,) = _HEADER_LEN.unpack_from(data, 4)
+    _, head_len, seq, stamp = _FIXED.unpack_from(data)
     if head_len > MAX_HEADER_BYTES or _PREFIX + head_len > size:
         raise DecodeError("truncated", f"header of {head_len} bytes does not fit in {size} bytes")
-    return _PREFIX + head_len
+    if not math.isfinite(stamp):
+        raise DecodeError("bad-header", "stamp is not finite")
+    return _PREFIX + head_len, seq, stamp
 
 
 def _header(data: bytes, body_start: int) -> dict[str, Any]:
@@ -283,35 +281,19 @@ def _header(data: bytes, body_start: int) -> dict[str, Any]:
     return header
 
 
-def _parse(data: bytes | bytearray | memoryview) -> _Parsed:
-    if not isinstance(data, bytes):
-        data = bytes(data)
-    body_start = _body_start(data)
-    header = _header(data, body_start)
+def _header_parts(header: dict[str, Any]) -> tuple[str, int, dict[str, Any], dict[str, Any]]:
     try:
         schema = header["schema"]
         version = header["version"]
-        seq = header["seq"]
-        stamp = header["stamp"]
         fields = header["fields"]
         array_meta = header["arrays"]
     except KeyError as exc:
         raise DecodeError("bad-header", f"header misses {exc.args[0]!r}") from None
     if not (
-        type(schema) is str
-        and type(version) is int
-        and type(seq) is int
-        and type(stamp) in (int, float)
-        and type(fields) is dict
-        and type(array_meta) is dict
+        type(schema) is str and type(version) is int and type(fields) is dict and type(array_meta) is dict
     ):
         raise DecodeError("bad-header", "header fields have the wrong JSON types")
-    if not math.isfinite(stamp):
-        raise DecodeError("bad-header", "stamp is not finite")
-    arrays: dict[str, np.ndarray] = {}
-    for name, meta in array_meta.items():
-        arrays[name] = _decode_array(name, meta, data, body_start)
-    return schema, version, seq, float(stamp), fields, arrays
+    return schema, version, fields, array_meta
 
 
 def _decode_array(name: str, meta: Any, data: bytes, body_start: int) -> np.ndarray:
@@ -353,7 +335,7 @@ def screen(data: bytes, cls: type[Message]) -> None:
 
     Raises :class:`DecodeError` as :func:`decode` would; a frame that passes may still fail full decoding.
     """
-    body_start = _body_start(data)
+    body_start = _prefix(data)[0]
     if data.startswith(cls._header_start, _PREFIX):
         return  # written by this library's encoder for this type: no need to parse the header here
     header = _header(data, body_start)
@@ -369,7 +351,9 @@ def screen(data: bytes, cls: type[Message]) -> None:
 
 def decode(data: bytes | bytearray | memoryview, cls: type[M]) -> M:
     """Decode a frame into ``cls``; raises :class:`DecodeError` with a stable ``reason`` on any mismatch."""
-    return _bind(cls, *_parse(data))
+    if not isinstance(data, bytes):
+        data = bytes(data)
+    return cls._codec.decode(data)
 
 
 def bind(frame: Frame, cls: type[M]) -> M:
@@ -405,6 +389,152 @@ def _bind(
         first = exc.errors()[0]
         where = ".".join(str(p) for p in first["loc"]) or "message"
         raise DecodeError("invalid", f"{where}: {first['msg']}") from None
+
+
+_CACHE_ENTRIES = 64
+_object_setattr = object.__setattr__
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """What a header said, checked once: the validated plain fields and where each array lies."""
+
+    fields: dict[str, Any]
+    arrays: tuple[tuple[str, np.dtype[Any], tuple[int, ...], int, int, bool], ...]
+    end: int  # bytes the arrays need after the header
+
+
+class _Codec:
+    """Encoding and decoding of one message type, with caches for the common case of a steady layout.
+
+    A sensor stream sends the same header again and again: only ``seq``, ``stamp`` (both outside the JSON)
+    and the array bytes change. So the encoder keeps the header bytes per (plain field values, array
+    dtypes and shapes), and the decoder keeps, per header bytes, the validated plain fields and the array
+    layout. A message is then built directly from checked parts, skipping pydantic's per-field validation,
+    whose outcome for the same header is already known. Types whose validation could depend on more than
+    each field's own value (model or field validators, ``model_post_init``, private attributes, extra
+    constraints on an array field) always take the full path.
+    """
+
+    def __init__(self, cls: type[Message], arrays: dict[str, Array], plain: list[str], direct: bool) -> None:
+        self.cls = cls
+        self.arrays = arrays
+        self.array_names = list(arrays)
+        self.plain = plain
+        self.direct = direct
+        self.field_names = list(cls.model_fields)
+        self.heads: dict[tuple[Any, ...], bytes] = {}
+        self.layouts: dict[bytes, _Layout] = {}
+
+    @classmethod
+    def of(cls, msg_type: type[Message]) -> _Codec:
+        arrays: dict[str, Array] = {}
+        extra_constraints = False
+        for name, info in msg_type.model_fields.items():
+            specs = [meta for meta in info.metadata if isinstance(meta, Array)]
+            if specs:
+                arrays[name] = specs[0]
+                extra_constraints |= len(info.metadata) > 1
+        decorators = msg_type.__pydantic_decorators__
+        direct = not (
+            extra_constraints
+            or decorators.validators
+            or decorators.field_validators
+            or decorators.root_validators
+            or decorators.model_validators
+            or msg_type.__pydantic_post_init__
+            or msg_type.__private_attributes__
+        )
+        plain = [
+            name for name in msg_type.model_fields if name not in arrays and name not in ("seq", "stamp")
+        ]
+        return cls(msg_type, arrays, plain, direct)
+
+    # ------------------------------------------------------------------------------------------ encode
+
+    def encode(self, msg: Message, seq: int, stamp: float) -> bytes:
+        values = msg.__dict__
+        arrays = [values[name] for name in self.array_names]
+        plain = tuple([values[name] for name in self.plain])
+        if all(v is None or type(v) in _JSON_SCALARS for v in plain):
+            # Types are part of the key: True == 1 == 1.0, but each is written differently.
+            key = (plain, tuple([type(v) for v in plain]), tuple([(a.dtype, a.shape) for a in arrays]))
+            head = self.heads.get(key)
+            if head is not None:
+                return b"".join(
+                    [_fixed(head, seq, stamp, self.cls.schema_name), head, *[a.tobytes() for a in arrays]]
+                )
+            fields = dict(zip(self.plain, plain, strict=True))
+        else:
+            key = None
+            fields = msg.model_dump(mode="json", exclude={"seq", "stamp", *self.array_names})
+        checked = {}
+        for name, value in zip(self.array_names, arrays, strict=True):
+            spec = self.arrays[name]
+            if value.dtype != spec.np_dtype:
+                key = None  # converted here, so the key's dtype is not what the header says
+            checked[name] = value if key is not None else spec.check(value, name)
+        head, blobs = _header_json(self.cls.schema_name, self.cls.schema_version, fields, checked)
+        if key is not None:
+            if len(self.heads) >= _CACHE_ENTRIES:
+                self.heads.clear()
+            self.heads[key] = head
+        return b"".join([_fixed(head, seq, stamp, self.cls.schema_name), head, *blobs])
+
+    # ------------------------------------------------------------------------------------------ decode
+
+    def decode(self, data: bytes) -> Any:
+        body_start, seq, stamp = _prefix(data)
+        head = data[_PREFIX:body_start]
+        layout = self.layouts.get(head)
+        if layout is None:
+            return self._decode_full(data, body_start, head, seq, stamp)
+        if body_start + layout.end > len(data):
+            raise DecodeError("truncated", "array data run past the end of the sample")
+        values = layout.fields.copy()
+        values["seq"] = seq
+        values["stamp"] = stamp
+        for name, dtype, shape, offset, count, finite in layout.arrays:
+            arr = np.frombuffer(data, dtype, count, body_start + offset).reshape(shape)
+            if finite and arr.size and not np.isfinite(arr).all():
+                raise DecodeError("invalid", f"{name}: field {name!r} holds NaN or infinity")
+            values[name] = arr
+        msg = self.cls.__new__(self.cls)
+        _object_setattr(msg, "__dict__", values)
+        _object_setattr(msg, "__pydantic_fields_set__", set(self.field_names))
+        _object_setattr(msg, "__pydantic_extra__", None)
+        _object_setattr(msg, "__pydantic_private__", None)
+        return msg
+
+    def _decode_full(self, data: bytes, body_start: int, head: bytes, seq: int, stamp: float) -> Any:
+        schema, version, fields, array_meta = _header_parts(_header(data, body_start))
+        arrays = {name: _decode_array(name, meta, data, body_start) for name, meta in array_meta.items()}
+        msg = _bind(self.cls, schema, version, seq, stamp, fields, arrays)
+        if self.direct:
+            self._remember(head, msg, array_meta)
+        return msg
+
+    def _remember(self, head: bytes, msg: Message, array_meta: dict[str, Any]) -> None:
+        values = msg.__dict__
+        plain = {name: values[name] for name in self.plain}
+        if not all(v is None or type(v) in _JSON_SCALARS for v in plain.values()):
+            return  # mutable values cannot be shared between messages
+        # In field order, with placeholders, so a copy has the order a validated message has.
+        fields = {name: plain.get(name) for name in self.field_names}
+        arrays = []
+        end = 0
+        for name in self.array_names:
+            meta = array_meta[name]
+            arr = values[name]
+            spec = self.arrays[name]
+            if arr.dtype != _dtype(meta["dtype"]):
+                return  # validation converted it: not a plain view of the bytes
+            finite = not spec.allow_nonfinite and arr.dtype.kind in "fc"
+            arrays.append((name, arr.dtype, arr.shape, int(meta["offset"]), arr.size, finite))
+            end = max(end, int(meta["offset"]) + int(meta["nbytes"]))
+        if len(self.layouts) >= _CACHE_ENTRIES:
+            self.layouts.clear()
+        self.layouts[head] = _Layout(fields, tuple(arrays), end)
 
 
 def from_jsonable(cls: type[M], data: Mapping[str, Any]) -> M:

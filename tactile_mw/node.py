@@ -104,10 +104,11 @@ class Node:
         msg_type: type[M],
         buffering: Buffering | None = None,
         callback: Callable[[M], None] | None = None,
+        inline: bool = False,
     ) -> Subscriber[M]:
         self._check_open()
         check_port_name(port)
-        sub = Subscriber(self.session, self.key(port), port, msg_type, buffering, callback)
+        sub = Subscriber(self.session, self.key(port), port, msg_type, buffering, callback, inline)
         self._track(sub, "in", msg_type.schema_id(), port)
         return sub
 

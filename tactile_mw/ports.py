@@ -275,7 +275,10 @@ class Subscriber(Generic[M]):
         msg_type: type[M],
         buffering: Buffering | None = None,
         callback: Callable[[M], None] | None = None,
+        inline: bool = False,
     ) -> None:
+        if inline and callback is None:
+            raise PortError(f"port {port}: inline=True runs a callback on Zenoh's thread; pass callback=")
         self.port = port
         self.key = key
         self.msg_type = msg_type
@@ -285,9 +288,10 @@ class Subscriber(Generic[M]):
         self._logged_reasons: set[str] = set()
         self._closed = False
         self._dispatcher: threading.Thread | None = None
+        self._inline = callback if inline else None
         # Without a session the subscriber is in-memory: ``inject`` feeds it (tests, tactile_mw.testing).
         self._subscriber = session.declare_subscriber(key, self._on_sample) if session is not None else None
-        if callback is not None:
+        if callback is not None and not inline:
             self._dispatcher = threading.Thread(
                 target=self._dispatch, args=(callback,), name=f"tmw-sub{port}", daemon=True
             )
@@ -303,6 +307,10 @@ class Subscriber(Generic[M]):
         A sample that is not a frame of this port's type is rejected here, before it takes a place in the
         buffer: garbage never pushes a real command out of a FIFO. Full validation happens on the reader.
         """
+        if self._inline is not None:
+            self.stats.received += 1
+            self._deliver(self._inline, payload)
+            return
         try:
             screen(payload, self.msg_type)
         except DecodeError as exc:
@@ -364,15 +372,17 @@ class Subscriber(Generic[M]):
     def _dispatch(self, callback: Callable[[M], None]) -> None:
         while not self._closed:
             payload = self._buffer.pop(None)
-            if payload is None:
-                continue
-            msg = self._decode(payload)
-            if msg is None:
-                continue
-            try:
-                callback(msg)
-            except Exception:
-                log.exception("port %s: callback failed; the subscriber keeps running", self.port)
+            if payload is not None:
+                self._deliver(callback, payload)
+
+    def _deliver(self, callback: Callable[[M], None], payload: bytes) -> None:
+        msg = self._decode(payload)
+        if msg is None or self._closed:
+            return
+        try:
+            callback(msg)
+        except Exception:
+            log.exception("port %s: callback failed; the subscriber keeps running", self.port)
 
     def close(self) -> None:
         if self._closed:

@@ -78,14 +78,15 @@ def test_shape_and_dtype_are_checked_when_building() -> None:
 
 
 def test_wire_format_is_readable_without_the_library() -> None:
-    """What docs/wire-format.md promises: magic, u32 length, JSON header, raw little-endian arrays."""
-    payload = encode(grid(n=4, fill=9), seq=3, stamp=1.0)
-    assert payload[:4] == b"TMW1"
-    (head_len,) = struct.unpack_from("<I", payload, 4)
-    header = json.loads(payload[8 : 8 + head_len])
-    assert header["schema"] == "test.Grid" and header["version"] == 2 and header["seq"] == 3
+    """What docs/wire-format.md promises: magic, u32 length, u64 seq, f64 stamp, JSON header, raw arrays."""
+    payload = encode(grid(n=4, fill=9), seq=3, stamp=1.5)
+    assert payload[:4] == b"TMW2"
+    head_len, seq, stamp = struct.unpack_from("<IQd", payload, 4)
+    assert (seq, stamp) == (3, 1.5)
+    header = json.loads(payload[24 : 24 + head_len])
+    assert header["schema"] == "test.Grid" and header["version"] == 2
     assert header["fields"] == {"label": "x", "gain": 1.0}
-    body = payload[8 + head_len :]
+    body = payload[24 + head_len :]
     meta = header["arrays"]["taxels"]
     taxels = np.frombuffer(body[meta["offset"] : meta["offset"] + meta["nbytes"]], meta["dtype"])
     assert taxels.reshape(meta["shape"]).shape == (12, 4) and set(taxels) == {9}
@@ -94,12 +95,15 @@ def test_wire_format_is_readable_without_the_library() -> None:
     assert np.frombuffer(body[pose["offset"] :], "<f8").tolist() == [1.0, 2.0, 3.0]
 
 
+def _frame(head: bytes, body: bytes = b"", seq: int = 1, stamp: float = 1.0, magic: bytes = b"TMW2") -> bytes:
+    return magic + struct.pack("<IQd", len(head), seq, stamp) + head + body
+
+
 def _tamper(payload: bytes, change) -> bytes:  # type: ignore[no-untyped-def]
     (head_len,) = struct.unpack_from("<I", payload, 4)
-    header = json.loads(payload[8 : 8 + head_len])
+    header = json.loads(payload[24 : 24 + head_len])
     change(header)
-    head = json.dumps(header).encode()
-    return b"TMW1" + struct.pack("<I", len(head)) + head + payload[8 + head_len :]
+    return _frame(json.dumps(header).encode(), payload[24 + head_len :])
 
 
 GOOD = encode(grid())
@@ -112,11 +116,13 @@ GOOD = encode(grid())
         (b"garbage!", "not-a-frame"),
         (GOOD[:-10], "truncated"),
         (GOOD[:20], "truncated"),
-        (b"TMW1" + struct.pack("<I", 5) + b"{nope", "bad-header"),
-        (b"TMW1" + struct.pack("<I", 2) + b"[]", "bad-header"),
+        (_frame(b"{nope"), "bad-header"),
+        (_frame(b"[]"), "bad-header"),
+        (_frame(b"{}", stamp=float("nan")), "bad-header"),
+        (_frame(b"{}", magic=b"TMW1"), "not-a-frame"),
         (_tamper(GOOD, lambda h: h.update(schema="test.Other")), "wrong-schema"),
         (_tamper(GOOD, lambda h: h.update(version=1)), "wrong-version"),
-        (_tamper(GOOD, lambda h: h.pop("seq")), "bad-header"),
+        (_tamper(GOOD, lambda h: h.pop("fields")), "bad-header"),
         (_tamper(GOOD, lambda h: h["arrays"]["taxels"].update(shape=[12, 99])), "bad-array"),
         (_tamper(GOOD, lambda h: h["arrays"]["taxels"].update(dtype="|O")), "bad-array"),
         (
@@ -206,3 +212,70 @@ def test_frame_is_readable_without_knowing_the_type() -> None:
     frame = decode_frame(encode(grid(n=2)))
     assert frame.schema == "test.Grid" and frame.arrays["taxels"].shape == (12, 2)
     assert frame.fields["label"] == "x"
+
+
+def test_a_steady_layout_decodes_the_same_on_the_cached_path() -> None:
+    first = encode(grid(fill=1), seq=1, stamp=1.0)
+    again = encode(grid(fill=2), seq=2, stamp=2.0)
+    head_len = struct.unpack_from("<I", first, 4)[0]
+    assert first[24 : 24 + head_len] == again[24 : 24 + head_len]  # only seq, stamp and arrays change
+    a, b = decode(first, Grid), decode(again, Grid)
+    assert (b.seq, b.stamp, b.label, b.gain) == (2, 2.0, "x", 1.0)
+    assert set(b.taxels.ravel()) == {2} and set(a.taxels.ravel()) == {1}
+    assert a.__pydantic_fields_set__ == b.__pydantic_fields_set__ == set(Grid.model_fields)
+    assert list(b.__dict__) == list(Grid.model_fields)
+    assert b.model_dump(exclude={"taxels", "pose"}) == {"seq": 2, "stamp": 2.0, "label": "x", "gain": 1.0}
+    b.label = "changed"
+    assert decode(again, Grid).label == "x"  # messages never share their plain fields
+
+
+def test_the_cached_path_still_checks_array_values_and_sizes() -> None:
+    good = encode(grid(), stamp=1.0)
+    decode(good, Grid)
+    bad = grid()
+    bad.pose = np.array([0.0, np.inf, 0.0])
+    with pytest.raises(DecodeError) as info:
+        decode(encode(bad), Grid)
+    assert info.value.reason == "invalid"
+    with pytest.raises(DecodeError) as info:
+        decode(good[:-1], Grid)
+    assert info.value.reason == "truncated"
+
+
+def test_equal_but_differently_typed_values_get_their_own_headers() -> None:
+    class Flag(Message):
+        schema_name = "test.Flag"
+        value: bool | int = 0
+
+    assert decode(encode(Flag(value=True)), Flag).value is True
+    assert type(decode(encode(Flag(value=1)), Flag).value) is int
+
+
+def test_types_with_validators_are_validated_in_full_every_time() -> None:
+    from pydantic import model_validator
+
+    class Even(Message):
+        schema_name = "test.Even"
+
+        @model_validator(mode="after")
+        def seq_is_even(self) -> Even:
+            if self.seq % 2:
+                raise ValueError("odd seq")
+            return self
+
+    assert decode(encode(Even(), seq=2), Even).seq == 2
+    with pytest.raises(DecodeError) as info:
+        decode(encode(Even(), seq=3), Even)  # same header bytes as the frame above
+    assert info.value.reason == "invalid"
+
+
+def test_out_of_range_seq_and_non_finite_stamp_are_refused_when_encoding() -> None:
+    with pytest.raises(MessageError, match="seq"):
+        encode(grid(), seq=-1)
+    with pytest.raises(MessageError, match="stamp"):
+        encode(grid(), stamp=float("inf"))
+
+
+def test_a_frame_of_the_old_wire_format_says_so() -> None:
+    with pytest.raises(DecodeError, match="wire format"):
+        decode(_frame(b"{}", magic=b"TMW1"), Grid)

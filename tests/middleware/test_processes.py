@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+import struct
 import time
 
 import zenoh
@@ -82,7 +83,7 @@ def test_bad_samples_sent_to_a_module_are_counted_and_it_keeps_working(
             for bad in (
                 b"not a frame at all",
                 encode(Tick(count=1, values=[1.0]))[:-3],
-                b"TMW1\x05\x00\x00\x00{nope",
+                b"TMW2" + struct.pack("<IQd", 5, 1, 1.0) + b"{nope",
             ):
                 pub.put(bad)
             pub.put(encode(Tick(count=5, values=[1.0, 2.0])))

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 import os
+import struct
 
 import pytest
 import zenoh
@@ -33,13 +35,21 @@ frame_of_another_type = st.sampled_from(
 )
 garbage = st.binary(max_size=3000)
 truncated = frame_of_another_type.flatmap(lambda b: st.integers(0, len(b) - 1).map(lambda n: b[:n]))
+
+
+def raw_frame(head: bytes, stamp: float = 1.0) -> bytes:
+    return b"TMW2" + struct.pack("<IQd", len(head), 1, stamp) + head
+
+
 non_finite = st.sampled_from(
     [
-        b'TMW1\x3a\x00\x00\x00{"schema":"motor.Move","version":1,"seq":1,"stamp":NaN,"fields":{},"arrays":{}}',
-        b'TMW1\x5b\x00\x00\x00{"schema":"tactile.Reflex","version":1,"seq":1,"stamp":1,"fields":{"pressure":1e999,"taxel":0},"arrays":{}}',
+        raw_frame(b'{"schema":"motor.Move","version":1,"fields":{},"arrays":{}}', stamp=math.nan),
+        raw_frame(
+            b'{"schema":"tactile.Reflex","version":1,"fields":{"pressure":1e999,"taxel":0},"arrays":{}}'
+        ),
     ]
 )
-huge_and_empty = st.sampled_from([b"", b"TMW1" + b"\xff" * 4 + os.urandom(300_000)])
+huge_and_empty = st.sampled_from([b"", b"TMW2" + b"\xff" * 20 + os.urandom(300_000)])
 payloads = st.lists(
     st.one_of(garbage, frame_of_another_type, truncated, non_finite, huge_and_empty), min_size=30, max_size=60
 )
