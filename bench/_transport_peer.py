@@ -16,15 +16,21 @@ benchmark never starts timing a half-connected pair.
 from __future__ import annotations
 
 import json
+import struct
 import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import Any, Protocol
 
+import numpy as np
 import zenoh
 
 from bench.transport import (
+    FLOOR_PING_KEY,
+    FLOOR_PONG_KEY,
+    FLOOR_STREAM_KEY,
     PING_PORT,
     PONG_PORT,
     RAW_PING_KEY,
@@ -34,6 +40,7 @@ from bench.transport import (
     STREAM_BUFFERING,
     STREAM_PORT,
     STREAM_QOS,
+    TAP_SHAPE,
     BenchTap,
     frame_tag,
     tagged_frame,
@@ -48,6 +55,7 @@ from tactile_mw.node import Node
 from tactile_mw.ports import Fifo, matching
 
 READY_TIMEOUT_S = 15.0
+FLOOR_PREFIX = struct.Struct("<4sIQd")
 
 
 def reply(data: dict[str, Any]) -> None:
@@ -65,8 +73,13 @@ def wait_for(predicate: Any, timeout: float, what: str) -> None:
 
 
 class Ping(Protocol):
-    def round_trip(self, tag: int, timeout: float) -> int | None:
-        """Nanoseconds for one echo of a tap carrying ``tag``; None if it did not come back in time."""
+    def prepare(self, tag: int) -> Any:
+        """What ``round_trip`` sends for ``tag``: the user's work, kept out of the measured path."""
+
+    def round_trip(self, sent: Any, tag: int, timeout: float, next_tag: int) -> tuple[int | None, Any]:
+        """Nanoseconds for one echo of ``sent`` (None if it did not come back in time), and the prepared
+        payload for ``next_tag``, built while the echo is in flight so that it delays neither this round
+        trip nor the next."""
 
     def stream(self, n: int) -> None: ...
 
@@ -88,23 +101,25 @@ class TmwPing:
         self.base = tap_taxels()
         self.stream_msg = BenchTap(taxels=self.base)
 
-    def round_trip(self, tag: int, timeout: float) -> int | None:
-        # Building the message is the user's work, not the transport's: it stays outside the timer.
-        msg = BenchTap(taxels=tagged_taxels(self.base, tag))
+    def prepare(self, tag: int) -> BenchTap:
+        return BenchTap(taxels=tagged_taxels(self.base, tag))
+
+    def round_trip(self, sent: BenchTap, tag: int, timeout: float, next_tag: int) -> tuple[int | None, Any]:
         start = time.perf_counter_ns()
         deadline = time.monotonic() + timeout
-        self.pub.publish(msg)
+        self.pub.publish(sent)
+        upcoming = self.prepare(next_tag)
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                return None
+                return None, upcoming
             try:
                 echoed = self.echo.read(timeout=remaining)
             except ReadTimeout:
-                return None
+                return None, upcoming
             # An echo of an earlier, timed-out round trip must not end this one.
             if taxels_tag(echoed.taxels) == tag:
-                return time.perf_counter_ns() - start
+                return time.perf_counter_ns() - start, upcoming
 
     def stream(self, n: int) -> None:
         pub = self.stream_pub
@@ -117,14 +132,20 @@ class TmwPing:
 
 
 class ZenohPing:
-    def __init__(self, network: NetworkConfig) -> None:
+    def __init__(
+        self,
+        network: NetworkConfig,
+        ping_key: str = RAW_PING_KEY,
+        pong_key: str = RAW_PONG_KEY,
+        stream_key: str = RAW_STREAM_KEY,
+    ) -> None:
         self.session = open_session(network)
         try:
-            self.pub = self.session.declare_publisher(RAW_PING_KEY, **RTT_QOS.publisher_options())
-            self.stream_pub = self.session.declare_publisher(RAW_STREAM_KEY, **STREAM_QOS.publisher_options())
-            self.echoes: deque[bytes] = deque()
+            self.pub = self.session.declare_publisher(ping_key, **RTT_QOS.publisher_options())
+            self.stream_pub = self.session.declare_publisher(stream_key, **STREAM_QOS.publisher_options())
+            self.echoes: deque[Any] = deque()
             self.arrived = threading.Event()
-            self.sub = self.session.declare_subscriber(RAW_PONG_KEY, self._on_echo)
+            self.sub = self.session.declare_subscriber(pong_key, self._on_echo)
             wait_for(lambda: matching(self.pub.matching_status), READY_TIMEOUT_S, "zenoh ping publisher")
             wait_for(
                 lambda: matching(self.stream_pub.matching_status), READY_TIMEOUT_S, "zenoh stream publisher"
@@ -139,20 +160,29 @@ class ZenohPing:
         self.echoes.append(sample.payload.to_bytes())
         self.arrived.set()
 
-    def round_trip(self, tag: int, timeout: float) -> int | None:
-        payload = tagged_frame(self.template, tag)
+    def prepare(self, tag: int) -> Any:
+        return tagged_frame(self.template, tag)
+
+    def send(self, sent: Any) -> None:
+        self.pub.put(sent)
+
+    def tag_of(self, echo: Any) -> int:
+        return frame_tag(echo)
+
+    def round_trip(self, sent: Any, tag: int, timeout: float, next_tag: int) -> tuple[int | None, Any]:
         start = time.perf_counter_ns()
         deadline = time.monotonic() + timeout
-        self.pub.put(payload)
+        self.send(sent)
+        upcoming = self.prepare(next_tag)
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0 or not self.arrived.wait(remaining):
-                return None
+                return None, upcoming
             # Cleared before draining: an echo appended after the drain sets it again, none is missed.
             self.arrived.clear()
             while self.echoes:
-                if frame_tag(self.echoes.popleft()) == tag:
-                    return time.perf_counter_ns() - start
+                if self.tag_of(self.echoes.popleft()) == tag:
+                    return time.perf_counter_ns() - start, upcoming
 
     def stream(self, n: int) -> None:
         put = self.stream_pub.put
@@ -162,6 +192,59 @@ class ZenohPing:
 
     def close(self) -> None:
         self.session.close()
+
+
+class FloorCodec:
+    """The least any typed Python port does per message, as a yardstick: no checks, no statistics.
+
+    Sending packs seq and stamp and joins a ready header with the array bytes; receiving makes one numpy
+    view and one bare message object. What tmw costs beyond raw zenoh-python can shrink towards this,
+    not below it, without leaving Python.
+    """
+
+    def __init__(self) -> None:
+        frame = encode(BenchTap(taxels=tap_taxels()), seq=1, stamp=1.0)
+        (head_len,) = struct.unpack_from("<I", frame, 4)
+        self.head = frame[24 : 24 + head_len]
+        self.body = 24 + head_len
+        self.seq = 0
+
+    def encode(self, msg: BenchTap) -> bytes:
+        self.seq += 1
+        prefix = FLOOR_PREFIX.pack(b"TMW2", len(self.head), self.seq, 1.0)
+        return b"".join([prefix, self.head, msg.taxels.tobytes()])
+
+    def decode(self, payload: bytes) -> BenchTap:
+        msg = BenchTap.__new__(BenchTap)
+        object.__setattr__(msg, "__dict__", {"taxels": np.ndarray(TAP_SHAPE, np.uint8, payload, self.body)})
+        return msg
+
+
+class FloorPing(ZenohPing):
+    def __init__(self, network: NetworkConfig) -> None:
+        super().__init__(network, FLOOR_PING_KEY, FLOOR_PONG_KEY, FLOOR_STREAM_KEY)
+        self.codec = FloorCodec()
+        self.base = tap_taxels()
+
+    def _on_echo(self, sample: zenoh.Sample) -> None:
+        self.echoes.append(self.codec.decode(sample.payload.to_bytes()).taxels)
+        self.arrived.set()
+
+    def prepare(self, tag: int) -> BenchTap:
+        return BenchTap(taxels=tagged_taxels(self.base, tag))
+
+    def send(self, sent: Any) -> None:
+        self.pub.put(self.codec.encode(sent))
+
+    def tag_of(self, echo: Any) -> int:
+        return taxels_tag(echo)
+
+    def stream(self, n: int) -> None:
+        put = self.stream_pub.put
+        encode_msg = self.codec.encode
+        msg = self.prepare(0)
+        for _ in range(n):
+            put(encode_msg(msg))
 
 
 class Counter:
@@ -211,16 +294,19 @@ class Pong(Protocol):
 
 
 class TmwPong:
-    def __init__(self, network: NetworkConfig) -> None:
+    """Echoes and counts in callbacks: on Zenoh's thread (``inline``, as the raw pong does) or, buffered,
+    on the port's own thread (what a module's handlers get by default)."""
+
+    def __init__(self, network: NetworkConfig, inline: bool) -> None:
         self.counter = Counter()
         self.node = Node("bench-pong", network)
         try:
             self.pub = self.node.publisher(PONG_PORT, BenchTap, RTT_QOS)
             self.sub = self.node.subscriber(
-                PING_PORT, BenchTap, Fifo(depth=64), callback=self._echo, inline=True
+                PING_PORT, BenchTap, Fifo(depth=64), callback=self._echo, inline=inline
             )
             self.stream_sub = self.node.subscriber(
-                STREAM_PORT, BenchTap, STREAM_BUFFERING, callback=self._count
+                STREAM_PORT, BenchTap, STREAM_BUFFERING, callback=self._count, inline=inline
             )
         except BaseException:
             self.node.close()
@@ -240,13 +326,19 @@ class TmwPong:
 
 
 class ZenohPong:
-    def __init__(self, network: NetworkConfig) -> None:
+    def __init__(
+        self,
+        network: NetworkConfig,
+        ping_key: str = RAW_PING_KEY,
+        pong_key: str = RAW_PONG_KEY,
+        stream_key: str = RAW_STREAM_KEY,
+    ) -> None:
         self.counter = Counter()
         self.session = open_session(network)
         try:
-            self.pub = self.session.declare_publisher(RAW_PONG_KEY, **RTT_QOS.publisher_options())
-            self.sub = self.session.declare_subscriber(RAW_PING_KEY, self._echo)
-            self.stream_sub = self.session.declare_subscriber(RAW_STREAM_KEY, self._count)
+            self.pub = self.session.declare_publisher(pong_key, **RTT_QOS.publisher_options())
+            self.sub = self.session.declare_subscriber(ping_key, self._echo)
+            self.stream_sub = self.session.declare_subscriber(stream_key, self._count)
         except BaseException:
             self.session.close()
             raise
@@ -266,11 +358,28 @@ class ZenohPong:
         self.session.close()
 
 
+class FloorPong(ZenohPong):
+    def __init__(self, network: NetworkConfig) -> None:
+        self.codec = FloorCodec()
+        super().__init__(network, FLOOR_PING_KEY, FLOOR_PONG_KEY, FLOOR_STREAM_KEY)
+
+    def _echo(self, sample: zenoh.Sample) -> None:
+        self.pub.put(self.codec.encode(self.codec.decode(sample.payload.to_bytes())))
+
+    def _count(self, sample: zenoh.Sample) -> None:
+        self.codec.decode(sample.payload.to_bytes())
+        self.counter.hit()
+
+
 def handshake(ping: Ping) -> None:
     # Matching says the ping's publisher has a subscriber; one echo proves the way back is up too.
     deadline = time.monotonic() + READY_TIMEOUT_S
     tag = 1
-    while ping.round_trip(tag, 0.2) is None:
+    sent = ping.prepare(tag)
+    while True:
+        rtt, sent = ping.round_trip(sent, tag, 0.2, tag + 1)
+        if rtt is not None:
+            return
         if time.monotonic() > deadline:
             raise TimeoutError(f"no echo within {READY_TIMEOUT_S} s")
         tag += 1
@@ -287,9 +396,11 @@ def serve_ping(ping: Ping) -> None:
             n, timeout = int(args[0]), float(args[1])
             samples: list[int] = []
             lost = 0
+            tag += 1
+            sent = ping.prepare(tag)
             for _ in range(n):
+                rtt, sent = ping.round_trip(sent, tag, timeout, tag + 1)
                 tag += 1
-                rtt = ping.round_trip(tag, timeout)
                 if rtt is None:
                     lost += 1
                 else:
@@ -327,15 +438,28 @@ def serve_pong(pong: Pong) -> None:
 
 def main(argv: list[str]) -> int:
     role, impl, endpoint = argv
-    network = NetworkConfig(connect=[endpoint])
+    # Each implementation in its own namespace: the two tmw pairs use the same node and port names.
+    network = NetworkConfig(connect=[endpoint], namespace=impl.replace("-", ""))
     if role == "ping":
-        ping: Ping = TmwPing(network) if impl == "tmw" else ZenohPing(network)
+        pings: dict[str, Callable[[NetworkConfig], Ping]] = {
+            "tmw": TmwPing,
+            "tmw-buffered": TmwPing,
+            "floor": FloorPing,
+            "zenoh": ZenohPing,
+        }
+        ping = pings[impl](network)
         try:
             serve_ping(ping)
         finally:
             ping.close()
     elif role == "pong":
-        pong: Pong = TmwPong(network) if impl == "tmw" else ZenohPong(network)
+        pongs: dict[str, Callable[[NetworkConfig], Pong]] = {
+            "tmw": lambda net: TmwPong(net, inline=True),
+            "tmw-buffered": lambda net: TmwPong(net, inline=False),
+            "floor": FloorPong,
+            "zenoh": ZenohPong,
+        }
+        pong = pongs[impl](network)
         try:
             serve_pong(pong)
         finally:

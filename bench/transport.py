@@ -71,6 +71,9 @@ STREAM_PORT = "/bench/stream"
 RAW_PING_KEY = "bench/raw/ping"
 RAW_PONG_KEY = "bench/raw/pong"
 RAW_STREAM_KEY = "bench/raw/stream"
+FLOOR_PING_KEY = "bench/floor/ping"
+FLOOR_PONG_KEY = "bench/floor/pong"
+FLOOR_STREAM_KEY = "bench/floor/stream"
 
 # One QoS per pattern, applied to both implementations: the raw side takes ``publisher_options()`` of the
 # same object, so the two can never drift apart. Blocking congestion control: nothing is dropped.
@@ -274,7 +277,9 @@ def bench_codec() -> dict[str, float]:
 
 # ------------------------------------------------------------------------------------------- transport
 
-IMPLS = ("tmw", "zenoh")
+# tmw: callbacks on Zenoh's thread, as the raw side; tmw-buffered: on the port's own thread, a module's
+# default; floor: raw zenoh-python plus the least a typed Python port does (see FloorCodec).
+IMPLS = ("tmw", "tmw-buffered", "floor", "zenoh")
 
 
 class Side:
@@ -425,6 +430,8 @@ def main() -> None:
     sides, rounds_done, elapsed = bench_transport()
     tmw = sides["tmw"].summary()
     raw = sides["zenoh"].summary()
+    buffered = sides["tmw-buffered"].summary()
+    floor = sides["floor"].summary()
     rtt_ratio = _ratio(tmw["rtt_median_us"], raw["rtt_median_us"])
     p99_ratio = _ratio(tmw["rtt_p99_us"], raw["rtt_p99_us"])
     throughput_ratio = _ratio(tmw["msgs_per_s"], raw["msgs_per_s"])
@@ -458,6 +465,14 @@ def main() -> None:
         f"{codec['raw_numpy_roundtrip_us']:.2f}"
     )
     print(f"  codec enc+dec one at a time, 1 ms apart (us): {codec['roundtrip_spaced_1ms_us']:.1f}")
+    others = {"tmw-buffered": buffered, "floor": floor}
+    for name, other in others.items():
+        rtt_x = _ratio(other["rtt_median_us"], raw["rtt_median_us"])
+        rate_x = _ratio(other["msgs_per_s"], raw["msgs_per_s"])
+        print(
+            f"  {name}: rtt {_cell(other['rtt_median_us'])} us (x{_cell(rtt_x, 2)}), "
+            f"{_cell(other['msgs_per_s'], 0)} msgs/s (x{_cell(rate_x, 2)})"
+        )
     print(
         f"  frame {codec['frame_bytes']:.0f} bytes; {rounds_done} rounds in {elapsed:.1f} s; "
         f"lost round trips tmw {tmw['rtt_lost']}, zenoh {raw['rtt_lost']}; "
@@ -467,6 +482,12 @@ def main() -> None:
     result = {
         "tmw": tmw,
         "zenoh": raw,
+        "tmw_buffered": buffered,
+        "floor": floor,
+        "floor_rtt_ratio": _ratio(floor["rtt_median_us"], raw["rtt_median_us"]),
+        "floor_throughput_ratio": _ratio(floor["msgs_per_s"], raw["msgs_per_s"]),
+        "buffered_rtt_ratio": _ratio(buffered["rtt_median_us"], raw["rtt_median_us"]),
+        "buffered_throughput_ratio": _ratio(buffered["msgs_per_s"], raw["msgs_per_s"]),
         "rtt_ratio": rtt_ratio,
         "rtt_p99_ratio": p99_ratio,
         "throughput_ratio": throughput_ratio,

@@ -34,9 +34,10 @@ MAGIC = b"TMW2"
 # magic, header length, sequence number, stamp: fixed and binary, so the JSON header of a steady stream
 # is the same bytes in every sample.
 _FIXED = struct.Struct("<4sIQd")
+_SEQ_STAMP = struct.Struct("<IQd")
 _PREFIX = _FIXED.size
 MAX_HEADER_BYTES = 1 << 20
-_JSON_SCALARS = (str, int, float, bool)
+_PLAIN_TYPES = frozenset([str, int, float, bool, type(None)])
 
 
 @dataclass(frozen=True)
@@ -400,7 +401,7 @@ class _Layout:
     """What a header said, checked once: the validated plain fields and where each array lies."""
 
     fields: dict[str, Any]
-    arrays: tuple[tuple[str, np.dtype[Any], tuple[int, ...], int, int, bool], ...]
+    arrays: tuple[tuple[str, np.dtype[Any], tuple[int, ...], int, bool], ...]
     end: int  # bytes the arrays need after the header
 
 
@@ -456,15 +457,17 @@ class _Codec:
         values = msg.__dict__
         arrays = [values[name] for name in self.array_names]
         plain = tuple([values[name] for name in self.plain])
-        if all(v is None or type(v) in _JSON_SCALARS for v in plain):
+        types = tuple(map(type, plain))
+        if _PLAIN_TYPES.issuperset(types):
             # Types are part of the key: True == 1 == 1.0, but each is written differently.
-            key = (plain, tuple([type(v) for v in plain]), tuple([(a.dtype, a.shape) for a in arrays]))
-            head = self.heads.get(key)
+            found = (plain, types, tuple([(a.dtype, a.shape) for a in arrays]))
+            head = self.heads.get(found)
             if head is not None:
                 return b"".join(
                     [_fixed(head, seq, stamp, self.cls.schema_name), head, *[a.tobytes() for a in arrays]]
                 )
             fields = dict(zip(self.plain, plain, strict=True))
+            key: tuple[Any, ...] | None = found
         else:
             key = None
             fields = msg.model_dump(mode="json", exclude={"seq", "stamp", *self.array_names})
@@ -484,27 +487,29 @@ class _Codec:
     # ------------------------------------------------------------------------------------------ decode
 
     def decode(self, data: bytes) -> Any:
+        size = len(data)
+        if size >= _PREFIX and data.startswith(MAGIC):
+            # The common case first, with the fewest calls: a known header on a whole frame.
+            head_len, seq, stamp = _SEQ_STAMP.unpack_from(data, 4)
+            body_start = _PREFIX + head_len
+            layout = self.layouts.get(data[_PREFIX:body_start])
+            if layout is not None and body_start + layout.end <= size and math.isfinite(stamp):
+                values = layout.fields.copy()
+                values["seq"] = seq
+                values["stamp"] = stamp
+                for name, dtype, shape, offset, finite in layout.arrays:
+                    arr = np.ndarray(shape, dtype, data, body_start + offset)
+                    if finite and arr.size and not np.isfinite(arr).all():
+                        raise DecodeError("invalid", f"{name}: field {name!r} holds NaN or infinity")
+                    values[name] = arr
+                msg = self.cls.__new__(self.cls)
+                _object_setattr(msg, "__dict__", values)
+                _object_setattr(msg, "__pydantic_fields_set__", set(self.field_names))
+                _object_setattr(msg, "__pydantic_extra__", None)
+                _object_setattr(msg, "__pydantic_private__", None)
+                return msg
         body_start, seq, stamp = _prefix(data)
-        head = data[_PREFIX:body_start]
-        layout = self.layouts.get(head)
-        if layout is None:
-            return self._decode_full(data, body_start, head, seq, stamp)
-        if body_start + layout.end > len(data):
-            raise DecodeError("truncated", "array data run past the end of the sample")
-        values = layout.fields.copy()
-        values["seq"] = seq
-        values["stamp"] = stamp
-        for name, dtype, shape, offset, count, finite in layout.arrays:
-            arr = np.frombuffer(data, dtype, count, body_start + offset).reshape(shape)
-            if finite and arr.size and not np.isfinite(arr).all():
-                raise DecodeError("invalid", f"{name}: field {name!r} holds NaN or infinity")
-            values[name] = arr
-        msg = self.cls.__new__(self.cls)
-        _object_setattr(msg, "__dict__", values)
-        _object_setattr(msg, "__pydantic_fields_set__", set(self.field_names))
-        _object_setattr(msg, "__pydantic_extra__", None)
-        _object_setattr(msg, "__pydantic_private__", None)
-        return msg
+        return self._decode_full(data, body_start, data[_PREFIX:body_start], seq, stamp)
 
     def _decode_full(self, data: bytes, body_start: int, head: bytes, seq: int, stamp: float) -> Any:
         schema, version, fields, array_meta = _header_parts(_header(data, body_start))
@@ -517,7 +522,7 @@ class _Codec:
     def _remember(self, head: bytes, msg: Message, array_meta: dict[str, Any]) -> None:
         values = msg.__dict__
         plain = {name: values[name] for name in self.plain}
-        if not all(v is None or type(v) in _JSON_SCALARS for v in plain.values()):
+        if not _PLAIN_TYPES.issuperset(map(type, plain.values())):
             return  # mutable values cannot be shared between messages
         # In field order, with placeholders, so a copy has the order a validated message has.
         fields = {name: plain.get(name) for name in self.field_names}
@@ -530,7 +535,7 @@ class _Codec:
             if arr.dtype != _dtype(meta["dtype"]):
                 return  # validation converted it: not a plain view of the bytes
             finite = not spec.allow_nonfinite and arr.dtype.kind in "fc"
-            arrays.append((name, arr.dtype, arr.shape, int(meta["offset"]), arr.size, finite))
+            arrays.append((name, arr.dtype, arr.shape, int(meta["offset"]), finite))
             end = max(end, int(meta["offset"]) + int(meta["nbytes"]))
         if len(self.layouts) >= _CACHE_ENTRIES:
             self.layouts.clear()

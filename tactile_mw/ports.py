@@ -13,6 +13,7 @@ Two buffer policies:
 
 from __future__ import annotations
 
+import itertools
 import logging
 import threading
 import time
@@ -136,8 +137,8 @@ class Publisher(Generic[M]):
         self.msg_type = msg_type
         self.qos = qos
         self.stats = PortStats()
-        self._seq = 0
-        self._lock = threading.Lock()
+        # next() on a count is atomic in CPython: publishers on several threads never share a number.
+        self._seq = itertools.count(1)
         self._closed = False
         # Without a session, frames go to ``sink`` instead of the network (tests, tactile_mw.testing).
         self._sink = sink
@@ -160,10 +161,13 @@ class Publisher(Generic[M]):
             )
         if self._closed:
             raise PortError(f"port {self.port} is closed")
-        with self._lock:
-            self._seq += 1
-            seq = self._seq
-        self.publish_bytes(encode(msg, seq=seq, stamp=msg.stamp or now()))
+        seq = next(self._seq)
+        frame = encode(msg, seq=seq, stamp=msg.stamp or now())
+        if self._publisher is not None:  # publish_bytes, written out: this is every sample's path
+            self._publisher.put(frame)
+        elif self._sink is not None:
+            self._sink(frame)
+        self.stats.published += 1
         return seq
 
     def publish_bytes(self, payload: bytes) -> None:

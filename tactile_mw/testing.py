@@ -93,8 +93,9 @@ class MockNode:
         msg_type: type[M],
         buffering: Buffering | None = None,
         callback: Callable[[M], None] | None = None,
+        inline: bool = False,
     ) -> Subscriber[M]:
-        sub = Subscriber(None, self.key(port), port, msg_type, buffering, callback)
+        sub = Subscriber(None, self.key(port), port, msg_type, buffering, callback, inline)
         self.bus.subscribers[port].append(sub)
         return sub
 

@@ -105,6 +105,46 @@ def test_callbacks_run_off_zenoh_threads_and_a_slow_one_does_not_stall_others(pa
     assert threads == {"tmw-sub/alpha/slow"}
 
 
+def test_inline_callbacks_run_on_zenoh_threads_in_order_and_survive_bad_input(pair, network) -> None:  # type: ignore[no-untyped-def]
+    a, b = pair
+    seen: list[int] = []
+    threads: set[str] = set()
+    done = threading.Event()
+
+    def on_tick(msg: Tick) -> None:
+        threads.add(threading.current_thread().name)
+        if msg.count == 3:
+            raise RuntimeError("a handler bug")
+        seen.append(msg.count)
+        if msg.count == 9:
+            done.set()
+
+    sub = b.subscriber("/alpha/ticks", Tick, Fifo(4), callback=on_tick, inline=True)
+    pub = a.publisher("/alpha/ticks", Tick, COMMAND)
+    connected(pub)
+    raw = zenoh.open(network.to_zenoh())
+    try:
+        garbage = raw.declare_publisher(b.key("/alpha/ticks"))
+        assert wait_until(lambda: bool(garbage.matching_status.matching), 5.0)
+        for i in range(10):
+            pub.publish(tick(i))
+            if i == 5:
+                garbage.put(b"not a frame at all")
+        assert done.wait(5.0)
+    finally:
+        raw.close()
+    assert seen == [0, 1, 2, 4, 5, 6, 7, 8, 9]
+    assert sub.stats.rejected == {"not-a-frame": 1} and sub.stats.delivered == 10
+    assert not any(name.startswith("tmw-sub") or name == "MainThread" for name in threads)
+    assert sub.pending() == 0  # nothing was buffered
+
+
+def test_inline_needs_a_callback(pair) -> None:  # type: ignore[no-untyped-def]
+    _, b = pair
+    with pytest.raises(PortError, match="callback"):
+        b.subscriber("/alpha/ticks", Tick, inline=True)
+
+
 def test_malformed_samples_from_a_raw_publisher_are_counted_and_skipped(pair, network) -> None:  # type: ignore[no-untyped-def]
     _, b = pair
     sub = b.subscriber("/alpha/ticks", Tick, Fifo(16))
