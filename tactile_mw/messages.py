@@ -336,10 +336,9 @@ def screen(data: bytes, cls: type[Message]) -> None:
 
     Raises :class:`DecodeError` as :func:`decode` would; a frame that passes may still fail full decoding.
     """
-    body_start = _prefix(data)[0]
-    if data.startswith(cls._header_start, _PREFIX):
+    if data.startswith(MAGIC) and data.startswith(cls._header_start, _PREFIX):
         return  # written by this library's encoder for this type: no need to parse the header here
-    header = _header(data, body_start)
+    header = _header(data, _prefix(data)[0])
     if header.get("schema") != cls.schema_name:
         raise DecodeError(
             "wrong-schema", f"got {header.get('schema')!r}, this port carries {cls.schema_name!r}"

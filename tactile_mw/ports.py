@@ -4,6 +4,10 @@ Like YARP's BufferedPort, a subscriber keeps what arrives in a bounded buffer fi
 and the reader (a blocking ``read``, a callback thread, or the module runtime) decodes it on its own
 thread. Zenoh's callback only copies bytes and appends them, so a slow reader never stalls the session.
 
+A callback given to a subscriber runs on the port's own thread, fed from the buffer. With ``inline=True``
+it runs on Zenoh's thread instead, decoded as the sample arrives: one thread handoff less per sample, for
+handlers that only forward or count. An inline handler that blocks stalls the whole session.
+
 Two buffer policies:
 
 - :class:`Latest` (default, for sensor streams): keep the newest ``depth`` samples, drop the oldest;
@@ -216,7 +220,7 @@ class _SampleBuffer:
                 if len(self._items) >= buffering.depth:
                     self._items.popleft()
                     self._stats.dropped += 1
-            else:
+            elif len(self._items) >= buffering.depth:
                 deadline = time.monotonic() + buffering.block_s
                 while len(self._items) >= buffering.depth and not self._closed:
                     remaining = deadline - time.monotonic()
