@@ -1,11 +1,20 @@
 """Transport overhead of tactile-mw ports against raw zenoh-python, side by side in one run.
 
-Both sides use the same topology: a router in this process on a free loopback port, and for each
-implementation a ping process and a pong (echo) process, clients of that router, started with
-``subprocess`` (``bench/_transport_peer.py``). The raw side sends the bytes of an encoded tap, so both
-carry the same byte count; the tmw side publishes a ``BenchTap`` and decodes and validates the echo, as
-users do. Rounds alternate the two implementations (and which goes first) so that the noise of this
-shared machine hits both alike.
+Every implementation uses the same topology: a router in this process on a free loopback port, and a
+ping process and a pong (echo) process, clients of that router, started with ``subprocess``
+(``bench/_transport_peer.py``). Four implementations:
+
+- ``tmw``: tactile-mw ports; the pong echoes and counts in inline callbacks (on Zenoh's thread, as the
+  raw pong does), the ping reads its echoes through a buffered port. These give the headline ratios.
+- ``tmw-buffered``: the same with callbacks on the ports' own threads, a module's default.
+- ``floor``: raw zenoh-python plus the least any typed Python port does per message (a frame packed on
+  send; one numpy view and one bare message object on receipt, no checks): how far towards raw zenoh
+  Python code can go at all.
+- ``zenoh``: raw zenoh-python sending the bytes of an encoded tap, so all carry the same byte count.
+
+Each ping builds its next payload while the echo is in flight, so the user's work never sits between an
+echo's arrival and the next send. Rounds alternate the implementations (and their order) so that the
+noise of this shared machine hits all alike.
 
 Figures: round-trip latency (median, p99 over all samples), one-way throughput (median over rounds of the
 receiver's rate over its receive window), and the in-process encode + decode time of one tap.
