@@ -22,6 +22,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
@@ -55,6 +56,19 @@ from tactile_mw.node import Node
 from tactile_mw.ports import Fifo, matching
 
 READY_TIMEOUT_S = 15.0
+
+
+@dataclass(frozen=True)
+class Keys:
+    """The raw Zenoh keys of one raw implementation's ping, pong and stream."""
+
+    ping: str
+    pong: str
+    stream: str
+
+
+RAW_KEYS = Keys(RAW_PING_KEY, RAW_PONG_KEY, RAW_STREAM_KEY)
+FLOOR_KEYS = Keys(FLOOR_PING_KEY, FLOOR_PONG_KEY, FLOOR_STREAM_KEY)
 FLOOR_PREFIX = struct.Struct("<4sIQd")
 
 
@@ -132,20 +146,14 @@ class TmwPing:
 
 
 class ZenohPing:
-    def __init__(
-        self,
-        network: NetworkConfig,
-        ping_key: str = RAW_PING_KEY,
-        pong_key: str = RAW_PONG_KEY,
-        stream_key: str = RAW_STREAM_KEY,
-    ) -> None:
+    def __init__(self, network: NetworkConfig, keys: Keys = RAW_KEYS) -> None:
         self.session = open_session(network)
         try:
-            self.pub = self.session.declare_publisher(ping_key, **RTT_QOS.publisher_options())
-            self.stream_pub = self.session.declare_publisher(stream_key, **STREAM_QOS.publisher_options())
+            self.pub = self.session.declare_publisher(keys.ping, **RTT_QOS.publisher_options())
+            self.stream_pub = self.session.declare_publisher(keys.stream, **STREAM_QOS.publisher_options())
             self.echoes: deque[Any] = deque()
             self.arrived = threading.Event()
-            self.sub = self.session.declare_subscriber(pong_key, self._on_echo)
+            self.sub = self.session.declare_subscriber(keys.pong, self._on_echo)
             wait_for(lambda: matching(self.pub.matching_status), READY_TIMEOUT_S, "zenoh ping publisher")
             wait_for(
                 lambda: matching(self.stream_pub.matching_status), READY_TIMEOUT_S, "zenoh stream publisher"
@@ -222,7 +230,7 @@ class FloorCodec:
 
 class FloorPing(ZenohPing):
     def __init__(self, network: NetworkConfig) -> None:
-        super().__init__(network, FLOOR_PING_KEY, FLOOR_PONG_KEY, FLOOR_STREAM_KEY)
+        super().__init__(network, FLOOR_KEYS)
         self.codec = FloorCodec()
         self.base = tap_taxels()
 
@@ -326,19 +334,13 @@ class TmwPong:
 
 
 class ZenohPong:
-    def __init__(
-        self,
-        network: NetworkConfig,
-        ping_key: str = RAW_PING_KEY,
-        pong_key: str = RAW_PONG_KEY,
-        stream_key: str = RAW_STREAM_KEY,
-    ) -> None:
+    def __init__(self, network: NetworkConfig, keys: Keys = RAW_KEYS) -> None:
         self.counter = Counter()
         self.session = open_session(network)
         try:
-            self.pub = self.session.declare_publisher(pong_key, **RTT_QOS.publisher_options())
-            self.sub = self.session.declare_subscriber(ping_key, self._echo)
-            self.stream_sub = self.session.declare_subscriber(stream_key, self._count)
+            self.pub = self.session.declare_publisher(keys.pong, **RTT_QOS.publisher_options())
+            self.sub = self.session.declare_subscriber(keys.ping, self._echo)
+            self.stream_sub = self.session.declare_subscriber(keys.stream, self._count)
         except BaseException:
             self.session.close()
             raise
@@ -361,7 +363,7 @@ class ZenohPong:
 class FloorPong(ZenohPong):
     def __init__(self, network: NetworkConfig) -> None:
         self.codec = FloorCodec()
-        super().__init__(network, FLOOR_PING_KEY, FLOOR_PONG_KEY, FLOOR_STREAM_KEY)
+        super().__init__(network, FLOOR_KEYS)
 
     def _echo(self, sample: zenoh.Sample) -> None:
         self.pub.put(self.codec.encode(self.codec.decode(sample.payload.to_bytes())))
