@@ -392,6 +392,8 @@ def _bind(
 
 
 _CACHE_ENTRIES = 64
+# Larger headers (long strings in plain fields) are not kept: a sender could otherwise fill memory.
+_CACHE_HEAD_BYTES = 4096
 _object_setattr = object.__setattr__
 
 
@@ -477,7 +479,7 @@ class _Codec:
                 key = None  # converted here, so the key's dtype is not what the header says
             checked[name] = value if key is not None else spec.check(value, name)
         head, blobs = _header_json(self.cls.schema_name, self.cls.schema_version, fields, checked)
-        if key is not None:
+        if key is not None and len(head) <= _CACHE_HEAD_BYTES:
             if len(self.heads) >= _CACHE_ENTRIES:
                 self.heads.clear()
             self.heads[key] = head
@@ -514,7 +516,7 @@ class _Codec:
         schema, version, fields, array_meta = _header_parts(_header(data, body_start))
         arrays = {name: _decode_array(name, meta, data, body_start) for name, meta in array_meta.items()}
         msg = _bind(self.cls, schema, version, seq, stamp, fields, arrays)
-        if self.direct:
+        if self.direct and len(head) <= _CACHE_HEAD_BYTES:
             self._remember(head, msg, array_meta)
         return msg
 

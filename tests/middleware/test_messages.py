@@ -279,3 +279,17 @@ def test_out_of_range_seq_and_non_finite_stamp_are_refused_when_encoding() -> No
 def test_a_frame_of_the_old_wire_format_says_so() -> None:
     with pytest.raises(DecodeError, match="wire format"):
         decode(_frame(b"{}", magic=b"TMW1"), Grid)
+
+
+def test_the_caches_stay_bounded_in_entries_and_size() -> None:
+    from tactile_mw.messages import _CACHE_ENTRIES, _CACHE_HEAD_BYTES
+
+    for i in range(3 * _CACHE_ENTRIES):
+        decode(encode(Grid(taxels=np.zeros((12, 1), np.uint8), pose=np.zeros(3), label=str(i))), Grid)
+    codec = Grid._codec
+    assert 0 < len(codec.heads) <= _CACHE_ENTRIES and 0 < len(codec.layouts) <= _CACHE_ENTRIES
+    codec.heads.clear()
+    codec.layouts.clear()
+    long = Grid(taxels=np.zeros((12, 1), np.uint8), pose=np.zeros(3), label="x" * _CACHE_HEAD_BYTES)
+    assert decode(encode(long), Grid).label == long.label
+    assert not codec.heads and not codec.layouts
