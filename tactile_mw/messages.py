@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 import struct
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
 
@@ -356,6 +356,16 @@ def decode(data: bytes | bytearray | memoryview, cls: type[M]) -> M:
     return cls._codec.decode(data)
 
 
+def encoder(cls: type[M]) -> Callable[[M, int, float], bytes]:
+    """``encode(msg, seq, stamp)`` for one type, looked up once: what a publisher calls for every sample."""
+    return cls._codec.encode
+
+
+def decoder(cls: type[M]) -> Callable[[bytes], M]:
+    """``decode(data)`` for one type and ``bytes`` only, looked up once: what a subscriber calls."""
+    return cls._codec.decode
+
+
 def bind(frame: Frame, cls: type[M]) -> M:
     """Validate a parsed frame against ``cls``."""
     return _bind(cls, frame.schema, frame.version, frame.seq, frame.stamp, dict(frame.fields), frame.arrays)
@@ -457,11 +467,18 @@ class _Codec:
     def encode(self, msg: Message, seq: int, stamp: float) -> bytes:
         values = msg.__dict__
         arrays = [values[name] for name in self.array_names]
+        if not self.plain:  # arrays only, the common sensor stream: the layout is the whole key
+            head = self.heads.get(tuple([(a.dtype, a.shape) for a in arrays]))
+            if head is not None:
+                return b"".join(
+                    [_fixed(head, seq, stamp, self.cls.schema_name), head, *[a.tobytes() for a in arrays]]
+                )
         plain = tuple([values[name] for name in self.plain])
         types = tuple(map(type, plain))
         if _PLAIN_TYPES.issuperset(types):
             # Types are part of the key: True == 1 == 1.0, but each is written differently.
-            found = (plain, types, tuple([(a.dtype, a.shape) for a in arrays]))
+            layout = tuple([(a.dtype, a.shape) for a in arrays])
+            found = (plain, types, layout) if self.plain else layout
             head = self.heads.get(found)
             if head is not None:
                 return b"".join(

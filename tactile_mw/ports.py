@@ -29,7 +29,7 @@ from typing import Any, Generic, Literal
 import zenoh
 
 from tactile_mw.errors import DecodeError, PortError, ReadTimeout
-from tactile_mw.messages import M, decode, encode, now, screen
+from tactile_mw.messages import M, decoder, encoder, now, screen
 
 log = logging.getLogger("tactile_mw.ports")
 
@@ -144,6 +144,7 @@ class Publisher(Generic[M]):
         # next() on a count is atomic in CPython: publishers on several threads never share a number.
         self._seq = itertools.count(1)
         self._closed = False
+        self._encode = encoder(msg_type)
         # Without a session, frames go to ``sink`` instead of the network (tests, tactile_mw.testing).
         self._sink = sink
         self._publisher = (
@@ -166,7 +167,7 @@ class Publisher(Generic[M]):
         if self._closed:
             raise PortError(f"port {self.port} is closed")
         seq = next(self._seq)
-        frame = encode(msg, seq=seq, stamp=msg.stamp or now())
+        frame = self._encode(msg, seq, msg.stamp or now())
         if self._publisher is not None:  # publish_bytes, written out: this is every sample's path
             self._publisher.put(frame)
         elif self._sink is not None:
@@ -297,8 +298,10 @@ class Subscriber(Generic[M]):
         self._closed = False
         self._dispatcher: threading.Thread | None = None
         self._inline = callback if inline else None
+        self._decode_frame = decoder(msg_type)
+        on_sample = self._on_sample_inline if inline else self._on_sample
         # Without a session the subscriber is in-memory: ``inject`` feeds it (tests, tactile_mw.testing).
-        self._subscriber = session.declare_subscriber(key, self._on_sample) if session is not None else None
+        self._subscriber = session.declare_subscriber(key, on_sample) if session is not None else None
         if callback is not None and not inline:
             self._dispatcher = threading.Thread(
                 target=self._dispatch, args=(callback,), name=f"tmw-sub{port}", daemon=True
@@ -308,6 +311,11 @@ class Subscriber(Generic[M]):
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on Zenoh's thread: a quick screen, copy the bytes and leave.
         self.inject(sample.payload.to_bytes())
+
+    def _on_sample_inline(self, sample: zenoh.Sample) -> None:
+        self.stats.received += 1
+        if self._inline is not None:
+            self._deliver(self._inline, sample.payload.to_bytes())
 
     def inject(self, payload: bytes) -> None:
         """Buffer a raw sample as if it had arrived from the network.
@@ -360,7 +368,7 @@ class Subscriber(Generic[M]):
 
     def _decode(self, payload: bytes) -> M | None:
         try:
-            msg = decode(payload, self.msg_type)
+            msg: M = self._decode_frame(payload)
         except DecodeError as exc:
             self._reject(exc)
             return None
@@ -384,8 +392,14 @@ class Subscriber(Generic[M]):
                 self._deliver(callback, payload)
 
     def _deliver(self, callback: Callable[[M], None], payload: bytes) -> None:
-        msg = self._decode(payload)
-        if msg is None or self._closed:
+        # _decode written out: an inline callback runs this for every sample, on Zenoh's thread.
+        try:
+            msg = self._decode_frame(payload)
+        except DecodeError as exc:
+            self._reject(exc)
+            return
+        self.stats.delivered += 1
+        if self._closed:
             return
         try:
             callback(msg)

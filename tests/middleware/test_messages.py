@@ -293,3 +293,16 @@ def test_the_caches_stay_bounded_in_entries_and_size() -> None:
     long = Grid(taxels=np.zeros((12, 1), np.uint8), pose=np.zeros(3), label="x" * _CACHE_HEAD_BYTES)
     assert decode(encode(long), Grid).label == long.label
     assert not codec.heads and not codec.layouts
+
+
+def test_an_arrays_only_type_round_trips_on_the_cached_paths() -> None:
+    class Image(Message):
+        schema_name = "test.Image"
+        pixels: Annotated[np.ndarray, Array("uint8", (None, None))]
+
+    rng = np.random.default_rng(3)
+    for shape in [(2, 3), (2, 3), (4, 1), (2, 3), (4, 1)]:
+        pixels = rng.integers(0, 256, shape, dtype=np.uint8)
+        out = decode(encode(Image(pixels=pixels), seq=5, stamp=2.0), Image)
+        assert out.pixels.shape == shape and np.array_equal(out.pixels, pixels) and out.seq == 5
+    assert len(Image._codec.heads) == 2 and len(Image._codec.layouts) == 2
