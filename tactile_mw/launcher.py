@@ -46,7 +46,7 @@ from tactile_mw.config import apply_overrides, read_yaml, validate_model
 from tactile_mw.discovery import NodeWatcher
 from tactile_mw.errors import ConfigError, LaunchError, NetworkError
 from tactile_mw.names import check_module_name
-from tactile_mw.network import DEFAULT_ROUTER, NetworkConfig, load_network
+from tactile_mw.network import DEFAULT_ROUTER, NetworkConfig, load_network, with_files_from
 from tactile_mw.node import Node
 
 log = logging.getLogger("tactile_mw.launcher")
@@ -160,9 +160,17 @@ def load_application(
     app = validate_model(
         Application, {**substitute(body, merged_params), "params": merged_params}, where="app"
     )
+    base_dir = path.resolve().parent
     for entry in app.modules.values():
         if entry.config_file is not None and not entry.config_file.is_absolute():
-            entry.config_file = (path.parent / entry.config_file).resolve()
+            entry.config_file = (base_dir / entry.config_file).resolve()
+    # Certificates and passwords named relative to the application file: every process gets the
+    # network as a copy in a temporary folder, so the paths are made absolute here, once.
+    app.network = with_files_from(app.network, base_dir)
+    for host_entry in app.hosts.values():
+        host_entry.network = with_files_from(host_entry.network, base_dir)
+    if app.router is not None:
+        app.router.network = with_files_from(app.router.network, base_dir)
     app.check_hosts()
     return app
 

@@ -29,19 +29,50 @@ class _Strict(BaseModel):
 def _existing_file(value: Path | None) -> Path | None:
     """A certificate, key or password file: an absolute path (``~`` expanded) to a file that exists.
 
-    Relative paths are refused: the launcher hands each module a copy of its host's network in a
-    temporary folder, so a relative path could not mean the same file everywhere.
+    A relative path in a profile file or an application file is made absolute against that file's folder
+    when it is read (:func:`with_files_from`); one that is still relative here came from nowhere in
+    particular, and is refused rather than guessed against the working directory.
     """
     if value is None:
         return None
     path = value.expanduser()
     if not path.is_absolute():
         raise ValueError(
-            f"{str(value)!r} is a relative path; give an absolute one (`tmw certs create DIR` prints them)"
+            f"{str(value)!r} is a relative path outside any profile file; give an absolute one "
+            "(`tmw certs create DIR` prints them)"
         )
     if not path.is_file():
         raise ValueError(f"no file {path}; make test certificates and passwords with `tmw certs create`")
     return path
+
+
+_FILE_FIELDS = {
+    "tls": (
+        "root_ca_certificate",
+        "listen_certificate",
+        "listen_private_key",
+        "connect_certificate",
+        "connect_private_key",
+    ),
+    "auth": ("password_file", "dictionary_file"),
+}
+
+
+def with_files_from(data: dict[str, Any], base_dir: Path) -> dict[str, Any]:
+    """``data`` (a network profile, or part of one) with relative certificate, key and password paths made
+    absolute against ``base_dir``, the folder of the file they were written in. Other values are kept."""
+    out = dict(data)
+    for section, names in _FILE_FIELDS.items():
+        values = out.get(section)
+        if not isinstance(values, dict):
+            continue
+        values = dict(values)
+        for name in names:
+            value = values.get(name)
+            if isinstance(value, str | Path) and not Path(value).expanduser().is_absolute():
+                values[name] = str((base_dir / value).resolve())
+        out[section] = values
+    return out
 
 
 class TlsConfig(_Strict):
@@ -55,13 +86,7 @@ class TlsConfig(_Strict):
     enable_mtls: bool = False
     verify_name_on_connect: bool = True
 
-    check_files = field_validator(
-        "root_ca_certificate",
-        "listen_certificate",
-        "listen_private_key",
-        "connect_certificate",
-        "connect_private_key",
-    )(_existing_file)
+    check_files = field_validator(*_FILE_FIELDS["tls"])(_existing_file)
 
 
 class UserPasswordConfig(_Strict):
@@ -76,7 +101,7 @@ class UserPasswordConfig(_Strict):
     password_file: Path | None = None
     dictionary_file: Path | None = None
 
-    check_files = field_validator("password_file", "dictionary_file")(_existing_file)
+    check_files = field_validator(*_FILE_FIELDS["auth"])(_existing_file)
 
     @model_validator(mode="after")
     def _one_password(self) -> UserPasswordConfig:

@@ -15,7 +15,7 @@ import typer
 
 from tactile_mw.config import read_yaml
 from tactile_mw.errors import TmwError
-from tactile_mw.network import NetworkConfig, load_network
+from tactile_mw.network import NetworkConfig, load_network, with_files_from
 
 NetworkFile = Annotated[
     Path | None,
@@ -53,6 +53,8 @@ def network_from(
     data: dict[str, Any] = read_yaml(network_file) if network_file is not None else {}
     if "network" in data and isinstance(data["network"], dict):
         data = data["network"]
+    if network_file is not None:
+        data = with_files_from(data, network_file.resolve().parent)
     env_connect = os.environ.get("TMW_CONNECT")
     if not connect and env_connect:
         connect = [e for e in env_connect.split(",") if e]

@@ -72,11 +72,11 @@ def test_each_client_profile_is_an_application_network(tmp_path: Path, name: str
         net.to_zenoh()
 
 
-def test_certificate_paths_must_be_absolute_and_exist(tmp_path: Path) -> None:
+def test_certificate_paths_are_absolute_or_relative_to_their_file_and_must_exist(tmp_path: Path) -> None:
     certs = make_certs(tmp_path / "certs")
     relative = {"root_ca_certificate": "certs/ca.pem"}
     with pytest.raises(
-        ConfigError, match=r"network.tls.root_ca_certificate: .*relative path; give an absolute"
+        ConfigError, match=r"network.tls.root_ca_certificate: .*relative path outside any profile file"
     ):
         load_network({"tls": relative})
     with pytest.raises(
@@ -89,12 +89,40 @@ def test_certificate_paths_must_be_absolute_and_exist(tmp_path: Path) -> None:
         load_network(
             {"auth": {"user": "robot", "password": "x", "password_file": str(certs / "robot.password")}}
         )
+    # In a profile file, a relative path means relative to that file, wherever the command runs from.
+    profile_file = tmp_path / "robot.network.yaml"
+    profile_file.write_text(
+        yaml.safe_dump({"tls": relative, "auth": {"user": "robot", "password_file": "certs/robot.password"}})
+    )
+    from_file = network_from(profile_file)
+    assert from_file.tls is not None and from_file.tls.root_ca_certificate == certs / "ca.pem"
+    assert from_file.auth is not None and from_file.auth.password_file == certs / "robot.password"
     # The launcher writes each module's network to a temporary file: absolute paths survive the trip.
     net = load_network({"tls": {"root_ca_certificate": str(certs / "ca.pem")}})
     copy = tmp_path / "elsewhere" / "module.network.yaml"
     copy.parent.mkdir()
     copy.write_text(yaml.safe_dump(net.model_dump(mode="json")))
     assert network_from(copy).tls == net.tls
+
+
+def test_an_application_names_certificates_relative_to_its_own_file(tmp_path: Path) -> None:
+    certs = make_certs(tmp_path / "lab" / "certs")
+    app = yaml.safe_load(APP.read_text())
+    app["network"] = {**app["network"], "tls": {"root_ca_certificate": "certs/ca.pem"}}
+    app["hosts"] = {
+        "local": {},
+        "B": {"network": {"auth": {"user": "robot", "password_file": "certs/robot.password"}}},
+    }
+    app["router"] = {"network": {"auth": {"dictionary_file": "certs/passwords.txt"}}}
+    path = tmp_path / "lab" / "app.yaml"
+    path.write_text(yaml.safe_dump(app))
+    loaded = load_application(path)
+    tls = loaded.host_network("local").tls
+    assert tls is not None and tls.root_ca_certificate == certs / "ca.pem"
+    auth = loaded.host_network("B").auth
+    assert auth is not None and auth.password_file == certs / "robot.password"
+    assert loaded.router is not None
+    assert loaded.router.network["auth"]["dictionary_file"] == str(certs / "passwords.txt")
 
 
 def test_a_listener_that_refuses_is_told_apart_from_no_listener() -> None:
