@@ -2,7 +2,7 @@
 # list by which only the controller machine's user may publish motor commands.
 # Make the files it names (on the hub; then copy ca.pem and each machine's own files to it):
 #   tmw certs create /etc/tmw/certs router=10.77.0.1 controller robot --user controller --user robot
-# Run it (paths must be absolute; see docs/operations.md):
+# Run it (relative paths would be taken from this file's folder; see docs/operations.md):
 #   tmw router --network configs/network/secure-router.yaml --listen tls/0.0.0.0:7447
 mode: router
 listen: [tls/0.0.0.0:7447]
