@@ -259,7 +259,9 @@ def _prefix(data: bytes) -> tuple[int, int, float]:
     if size >= 4 and not data.startswith(MAGIC):
         if data.startswith(MAGIC[:3]):
             raise DecodeError(
-                "not-a-frame", f"wire format {data[3:4]!r}, this reader knows {MAGIC[3:]!r}: re-encode it"
+                "not-a-frame",
+                f"wire format {data[3:4].decode(errors='replace')}, this reader knows "
+                f"{MAGIC[3:].decode()}: run the same tactile-mw release in every process",
             )
         raise DecodeError("not-a-frame", f"starts with {data[:4]!r}, not {MAGIC!r}")
     if size < _PREFIX:
