@@ -260,6 +260,16 @@ class _SampleBuffer:
             self._cond.notify_all()
             return item
 
+    def pop_all(self) -> list[bytes]:
+        """Every buffered payload, oldest first, waiting for at least one (or the buffer's closing)."""
+        with self._cond:
+            while not self._items and not self._closed:
+                self._cond.wait()
+            items = list(self._items)
+            self._items.clear()
+            self._cond.notify_all()
+            return items
+
     def __len__(self) -> int:
         return len(self._items)
 
@@ -386,9 +396,9 @@ class Subscriber(Generic[M]):
             )
 
     def _dispatch(self, callback: Callable[[M], None]) -> None:
+        # Everything buffered at once: under a stream, one lock round per batch instead of per sample.
         while not self._closed:
-            payload = self._buffer.pop(None)
-            if payload is not None:
+            for payload in self._buffer.pop_all():
                 self._deliver(callback, payload)
 
     def _deliver(self, callback: Callable[[M], None], payload: bytes) -> None:
