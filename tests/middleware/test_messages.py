@@ -306,3 +306,24 @@ def test_an_arrays_only_type_round_trips_on_the_cached_paths() -> None:
         out = decode(encode(Image(pixels=pixels), seq=5, stamp=2.0), Image)
         assert out.pixels.shape == shape and np.array_equal(out.pixels, pixels) and out.seq == 5
     assert len(Image._codec.heads) == 2 and len(Image._codec.layouts) == 2
+
+
+def _outcome(payload: bytes, warm: bool) -> object:
+    codec = Grid._codec
+    codec.layouts.clear()
+    if warm:
+        decode(GOOD, Grid)  # GOOD's header is now known: the cached path takes every frame that shares it
+    try:
+        msg = decode(payload, Grid)
+    except DecodeError as exc:
+        return exc.reason
+    return (msg.seq, msg.stamp, msg.label, msg.gain, msg.taxels.tobytes(), msg.pose.tobytes())
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, len(GOOD) - 1), st.integers(0, 255), st.integers(0, len(GOOD)))
+def test_the_cached_path_decides_as_the_full_path_does(index: int, value: int, length: int) -> None:
+    corrupted = bytearray(GOOD)
+    corrupted[index] = value
+    payload = bytes(corrupted)[:length]
+    assert _outcome(payload, warm=True) == _outcome(payload, warm=False)
