@@ -469,7 +469,8 @@ def main() -> None:
     )
     print(
         f"  codec parts (us): encode {codec['encode_us']:.1f}, decode {codec['decode_us']:.1f} "
-        f"(parse {codec['decode_frame_us']:.1f} + validate {codec['bind_us']:.1f}), "
+        f"(a header seen before; a new one: parse {codec['decode_frame_us']:.1f} + validate "
+        f"{codec['bind_us']:.1f}), "
         f"construct {codec['construct_us']:.1f}; numpy tobytes+frombuffer "
         f"{codec['raw_numpy_roundtrip_us']:.2f}"
     )
