@@ -427,7 +427,7 @@ class _Codec:
     layout. A message is then built directly from checked parts, skipping pydantic's per-field validation,
     whose outcome for the same header is already known. Types whose validation could depend on more than
     each field's own value (model or field validators, ``model_post_init``, private attributes, extra
-    constraints on an array field) always take the full path.
+    constraints on an array field) or that keep extra fields always take the full path.
     """
 
     def __init__(self, cls: type[Message], arrays: dict[str, Array], plain: list[str], direct: bool) -> None:
@@ -458,6 +458,7 @@ class _Codec:
             or decorators.model_validators
             or msg_type.__pydantic_post_init__
             or msg_type.__private_attributes__
+            or msg_type.model_config.get("extra") == "allow"
         )
         plain = [
             name for name in msg_type.model_fields if name not in arrays and name not in ("seq", "stamp")
