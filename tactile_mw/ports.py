@@ -333,6 +333,8 @@ class Subscriber(Generic[M]):
         A sample that is not a frame of this port's type is rejected here, before it takes a place in the
         buffer: garbage never pushes a real command out of a FIFO. Full validation happens on the reader.
         """
+        if not isinstance(payload, bytes):
+            payload = bytes(payload)
         if self._inline is not None:
             self.stats.received += 1
             self._deliver(self._inline, payload)
