@@ -115,10 +115,7 @@ class TactileDataset:
     @property
     def position_width_mm(self) -> float:
         """Spacing of the position classes (1 mm in the thesis); 0 with a single position class."""
-        centres = self.position_centres_mm
-        if centres.size < 2:
-            return 0.0
-        return float((centres[-1] - centres[0]) / (centres.size - 1))
+        return class_spacing_mm(self.position_centres_mm)
 
     @property
     def edge_offset_mm(self) -> float:
@@ -174,6 +171,13 @@ class TactileDataset:
 
 
 # --- validation helpers ------------------------------------------------------------------------------------
+def class_spacing_mm(centres: npt.NDArray[np.float64]) -> float:
+    """The spacing of evenly spaced class centres; 0 with a single class."""
+    if centres.size < 2:
+        return 0.0
+    return float((centres[-1] - centres[0]) / (centres.size - 1))
+
+
 def _validate_taps(taps: object) -> None:
     if not isinstance(taps, np.ndarray):
         raise DataError(f"taps: must be a numpy array, got {type(taps).__name__}")

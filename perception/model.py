@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from perception.dataset import TactileDataset
+from perception.dataset import TactileDataset, class_spacing_mm
 from tactile_mw.errors import ConfigError, DataError
 
 FloatArray = npt.NDArray[np.float64]
@@ -126,10 +126,7 @@ class MeasurementModel:
     @property
     def position_width_mm(self) -> float:
         """Spacing of the position classes; 0 with a single position class."""
-        centres = self.position_centres_mm
-        if centres.size < 2:
-            return 0.0
-        return float((centres[-1] - centres[0]) / (centres.size - 1))
+        return class_spacing_mm(self.position_centres_mm)
 
     @property
     def nbytes(self) -> int:

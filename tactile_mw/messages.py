@@ -470,27 +470,28 @@ class _Codec:
     def encode(self, msg: Message, seq: int, stamp: float) -> bytes:
         values = msg.__dict__
         arrays = [values[name] for name in self.array_names]
-        if not self.plain:  # arrays only, the common sensor stream: the layout is the whole key
-            head = self.heads.get(tuple([(a.dtype, a.shape) for a in arrays]))
-            if head is not None:
-                return b"".join(
-                    [_fixed(head, seq, stamp, self.cls.schema_name), head, *[a.tobytes() for a in arrays]]
-                )
-        plain = tuple([values[name] for name in self.plain])
-        types = tuple(map(type, plain))
-        if _PLAIN_TYPES.issuperset(types):
+        key: tuple[Any, ...] | None = tuple([(a.dtype, a.shape) for a in arrays])
+        if self.plain:
+            plain = tuple([values[name] for name in self.plain])
+            types = tuple(map(type, plain))
             # Types are part of the key: True == 1 == 1.0, but each is written differently.
-            layout = tuple([(a.dtype, a.shape) for a in arrays])
-            found = (plain, types, layout) if self.plain else layout
-            head = self.heads.get(found)
-            if head is not None:
-                return b"".join(
-                    [_fixed(head, seq, stamp, self.cls.schema_name), head, *[a.tobytes() for a in arrays]]
-                )
-            fields = dict(zip(self.plain, plain, strict=True))
-            key: tuple[Any, ...] | None = found
+            key = (plain, types, key) if _PLAIN_TYPES.issuperset(types) else None
+        head = self.heads.get(key) if key is not None else None
+        if head is not None:
+            blobs = [a.tobytes() for a in arrays]
         else:
-            key = None
+            head, blobs = self._new_header(msg, arrays, key)
+        return b"".join([_fixed(head, seq, stamp, self.cls.schema_name), head, *blobs])
+
+    def _new_header(
+        self, msg: Message, arrays: list[np.ndarray], key: tuple[Any, ...] | None
+    ) -> tuple[bytes, list[bytes]]:
+        """The header of a layout not seen yet, kept for next time when it can be; ``key`` is None when
+        plain fields hold more than JSON scalars."""
+        values = msg.__dict__
+        if key is not None:
+            fields = {name: values[name] for name in self.plain}
+        else:
             fields = msg.model_dump(mode="json", exclude={"seq", "stamp", *self.array_names})
         checked = {}
         for name, value in zip(self.array_names, arrays, strict=True):
@@ -503,7 +504,7 @@ class _Codec:
             if len(self.heads) >= _CACHE_ENTRIES:
                 self.heads.clear()
             self.heads[key] = head
-        return b"".join([_fixed(head, seq, stamp, self.cls.schema_name), head, *blobs])
+        return head, blobs
 
     # ------------------------------------------------------------------------------------------ decode
 

@@ -167,12 +167,7 @@ class Publisher(Generic[M]):
         if self._closed:
             raise PortError(f"port {self.port} is closed")
         seq = next(self._seq)
-        frame = self._encode(msg, seq, msg.stamp or now())
-        if self._publisher is not None:  # publish_bytes, written out: this is every sample's path
-            self._publisher.put(frame)
-        elif self._sink is not None:
-            self._sink(frame)
-        self.stats.published += 1
+        self.publish_bytes(self._encode(msg, seq, msg.stamp or now()))
         return seq
 
     def publish_bytes(self, payload: bytes) -> None:
@@ -309,9 +304,8 @@ class Subscriber(Generic[M]):
         self._dispatcher: threading.Thread | None = None
         self._inline = callback if inline else None
         self._decode_frame = decoder(msg_type)
-        on_sample = self._on_sample_inline if inline else self._on_sample
         # Without a session the subscriber is in-memory: ``inject`` feeds it (tests, tactile_mw.testing).
-        self._subscriber = session.declare_subscriber(key, on_sample) if session is not None else None
+        self._subscriber = session.declare_subscriber(key, self._on_sample) if session is not None else None
         if callback is not None and not inline:
             self._dispatcher = threading.Thread(
                 target=self._dispatch, args=(callback,), name=f"tmw-sub{port}", daemon=True
@@ -319,13 +313,8 @@ class Subscriber(Generic[M]):
             self._dispatcher.start()
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
-        # Runs on Zenoh's thread: a quick screen, copy the bytes and leave.
+        # Runs on Zenoh's thread: a quick screen, copy the bytes and leave (or, inline, deliver).
         self.inject(sample.payload.to_bytes())
-
-    def _on_sample_inline(self, sample: zenoh.Sample) -> None:
-        self.stats.received += 1
-        if self._inline is not None:
-            self._deliver(self._inline, sample.payload.to_bytes())
 
     def inject(self, payload: bytes) -> None:
         """Buffer a raw sample as if it had arrived from the network.
@@ -404,14 +393,8 @@ class Subscriber(Generic[M]):
                 self._deliver(callback, payload)
 
     def _deliver(self, callback: Callable[[M], None], payload: bytes) -> None:
-        # _decode written out: an inline callback runs this for every sample, on Zenoh's thread.
-        try:
-            msg = self._decode_frame(payload)
-        except DecodeError as exc:
-            self._reject(exc)
-            return
-        self.stats.delivered += 1
-        if self._closed:
+        msg = self._decode(payload)
+        if msg is None or self._closed:
             return
         try:
             callback(msg)

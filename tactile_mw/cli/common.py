@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import functools
+import inspect
 import logging
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Annotated, Any
@@ -42,6 +44,14 @@ Namespace = Annotated[
 LogLevel = Annotated[str, typer.Option("--log-level", help="debug | info | warning | error")]
 
 
+def read_network_file(path: Path) -> dict[str, Any]:
+    """A profile's settings, bare or under ``network:``, relative file paths taken from its folder."""
+    data: dict[str, Any] = read_yaml(path)
+    if isinstance(data.get("network"), dict):
+        data = data["network"]
+    return with_files_from(data, path.resolve().parent)
+
+
 def network_from(
     network_file: Path | None,
     mode: str | None = None,
@@ -50,15 +60,52 @@ def network_from(
     namespace: str | None = None,
 ) -> NetworkConfig:
     """The network profile (file or default) with the command-line flags applied over it."""
-    data: dict[str, Any] = read_yaml(network_file) if network_file is not None else {}
-    if "network" in data and isinstance(data["network"], dict):
-        data = data["network"]
-    if network_file is not None:
-        data = with_files_from(data, network_file.resolve().parent)
+    data = read_network_file(network_file) if network_file is not None else {}
     env_connect = os.environ.get("TMW_CONNECT")
     if not connect and env_connect:
         connect = [e for e in env_connect.split(",") if e]
     return load_network(data).with_overrides(mode=mode, connect=connect, listen=listen, namespace=namespace)
+
+
+def network_options(command: Callable[..., Any]) -> Callable[..., Any]:
+    """Give a typer command the shared network flags; it receives them resolved, as ``network``.
+
+    Typer has no groups of options, so the flags are added to the signature typer reads, and the wrapper
+    turns them into one :class:`NetworkConfig` before the command runs: a bad profile fails there, in one
+    line. The command declares ``*, network: NetworkConfig`` and nothing else of the network.
+    """
+    own = inspect.signature(command, eval_str=True)
+    if "network" not in own.parameters:
+        raise TypeError(f"{command.__name__} needs a keyword-only parameter `network: NetworkConfig`")
+    flags = [
+        inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=None, annotation=annotation)
+        for name, annotation in (
+            ("network_file", NetworkFile),
+            ("mode", Mode),
+            ("connect", Connect),
+            ("listen", Listen),
+            ("namespace", Namespace),
+        )
+    ]
+    params = [p for p in own.parameters.values() if p.name != "network"] + flags
+
+    @functools.wraps(command)
+    def with_network(
+        *args: Any,
+        network_file: Path | None = None,
+        mode: str | None = None,
+        connect: list[str] | None = None,
+        listen: list[str] | None = None,
+        namespace: str | None = None,
+        **kwargs: Any,
+    ) -> Any:
+        with user_errors():
+            network = network_from(network_file, mode, connect, listen, namespace)
+        return command(*args, network=network, **kwargs)
+
+    with_network.__signature__ = own.replace(parameters=params)  # type: ignore[attr-defined]
+    with_network.__annotations__ = {p.name: p.annotation for p in params}
+    return with_network
 
 
 def setup_logging(level: str = "info") -> None:

@@ -12,18 +12,10 @@ import typer
 from rich.console import Console
 from rich.live import Live
 
-from tactile_mw.cli.common import (
-    Connect,
-    Listen,
-    Mode,
-    Namespace,
-    NetworkFile,
-    import_message_packages,
-    network_from,
-    user_errors,
-)
+from tactile_mw.cli.common import import_message_packages, network_options, user_errors
 from tactile_mw.cli.run import exit_with_parent
 from tactile_mw.errors import ConfigError
+from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 from tactile_mw.recording import Recorded, Recorder, play
 
@@ -39,6 +31,7 @@ def _restore(previous: dict[int, object]) -> None:
         signal.signal(s, handler)  # type: ignore[arg-type]
 
 
+@network_options
 def record_command(
     out: Annotated[Path, typer.Argument(help="the .mcap file to write")],
     ports: Annotated[list[str] | None, typer.Argument(help="ports to record (default: every port)")] = None,
@@ -48,11 +41,8 @@ def record_command(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress line")] = False,
     name: Annotated[str | None, typer.Option("--name", help="announce the recorder under this name")] = None,
     parent_pid: Annotated[int | None, typer.Option("--parent-pid", hidden=True)] = None,
-    network: NetworkFile = None,
-    mode: Mode = None,
-    connect: Connect = None,
-    listen: Listen = None,
-    namespace: Namespace = None,
+    *,
+    network: NetworkConfig,
 ) -> None:
     """Record ports into MCAP (for the mcap tools and Foxglove) until Ctrl-C, --duration or --count."""
     import_message_packages()  # so each channel gets its type's full JSON Schema
@@ -65,7 +55,7 @@ def record_command(
             user_errors(),
             Node(
                 name or "_tmw_record",
-                network_from(network, mode, connect, listen, namespace),
+                network,
                 announce=name is not None,
                 ready=False,
             ) as node,
@@ -99,6 +89,7 @@ def record_command(
         _restore(previous)
 
 
+@network_options
 def play_command(
     recording: Annotated[Path, typer.Argument(help="the .mcap file to replay", exists=True, dir_okay=False)],
     rate: Annotated[float, typer.Option("--rate", help="speed factor on the original timing")] = 1.0,
@@ -106,11 +97,8 @@ def play_command(
     loop: Annotated[bool, typer.Option("--loop", help="start again at the end, until Ctrl-C")] = False,
     remap: Annotated[list[str] | None, typer.Option("--remap", help="OLD=NEW port name (repeatable)")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress line")] = False,
-    network: NetworkFile = None,
-    mode: Mode = None,
-    connect: Connect = None,
-    listen: Listen = None,
-    namespace: Namespace = None,
+    *,
+    network: NetworkConfig,
 ) -> None:
     """Republish a recording with its original timing, --rate, or --fast; --loop; --remap ports."""
     mapping: dict[str, str] = {}
@@ -127,9 +115,7 @@ def play_command(
         with user_errors():
             if not recording.suffix == ".mcap":
                 raise ConfigError(f"{recording} is not an .mcap recording")
-            with Node(
-                "_tmw_play", network_from(network, mode, connect, listen, namespace), announce=False
-            ) as node:
+            with Node("_tmw_play", network, announce=False) as node:
                 shown = [0]
                 with Live(
                     console=Console(stderr=True, quiet=quiet), refresh_per_second=4, transient=True

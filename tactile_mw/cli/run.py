@@ -17,16 +17,15 @@ from tactile_mw.cli.common import (
     Connect,
     Listen,
     LogLevel,
-    Mode,
-    Namespace,
     NetworkFile,
-    network_from,
+    network_options,
+    read_network_file,
     setup_logging,
     user_errors,
 )
 from tactile_mw.config import apply_overrides, read_yaml
 from tactile_mw.module import build_module
-from tactile_mw.network import DEFAULT_ROUTER, load_network, open_session
+from tactile_mw.network import DEFAULT_ROUTER, NetworkConfig, load_network, open_session
 
 PR_SET_PDEATHSIG = 1
 PARENT_EXIT_GRACE_S = 3.0
@@ -36,6 +35,7 @@ Sets = Annotated[
 ]
 
 
+@network_options
 def run_command(
     module: Annotated[str, typer.Argument(help="module type (see `tmw run --list`) or package.module:Class")],
     config: Annotated[
@@ -46,11 +46,8 @@ def run_command(
     name: Annotated[str | None, typer.Option("--name", help="instance name (default: the module's)")] = None,
     parent_pid: Annotated[int | None, typer.Option("--parent-pid", hidden=True)] = None,
     log_level: LogLevel = "info",
-    network: NetworkFile = None,
-    mode: Mode = None,
-    connect: Connect = None,
-    listen: Listen = None,
-    namespace: Namespace = None,
+    *,
+    network: NetworkConfig,
 ) -> None:
     """Run one module in the foreground until Ctrl-C, `tmw rpc NAME quit`, or it finishes."""
     setup_logging(log_level)
@@ -62,8 +59,7 @@ def run_command(
         if name is not None:
             data["name"] = name
         instance = build_module(module, data)
-        net = network_from(network, mode, connect, listen, namespace)
-        code = instance.run(net)
+        code = instance.run(network)
     raise typer.Exit(code=code)
 
 
@@ -109,9 +105,7 @@ def router_command(
     # Zenoh's own log says why a session was refused (certificates, passwords); TMW's does not know.
     zenoh.init_log_from_env_or("warn")
     with user_errors():
-        data = read_yaml(network) if network is not None else {}
-        if isinstance(data.get("network"), dict):
-            data = data["network"]
+        data = read_network_file(network) if network is not None else {}
         data["mode"] = "router"
         if listen:
             data["listen"] = listen

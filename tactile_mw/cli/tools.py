@@ -15,42 +15,32 @@ import numpy as np
 import typer
 import zenoh
 
-from tactile_mw.cli.common import (
-    Connect,
-    Listen,
-    Mode,
-    Namespace,
-    NetworkFile,
-    import_message_packages,
-    network_from,
-    user_errors,
-)
+from tactile_mw.cli.common import import_message_packages, network_options, user_errors
 from tactile_mw.discovery import list_alive
 from tactile_mw.errors import DecodeError, MessageError, NetworkError, PortError, RegistryError, RpcError
 from tactile_mw.messages import Frame, Message, bind, decode_frame, from_jsonable, message_type
 from tactile_mw.module import Command, CommandReply, modules
 from tactile_mw.names import check_port_name
+from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 
 JsonFlag = Annotated[bool, typer.Option("--json", help="machine-readable JSON output")]
 ToolTimeout = Annotated[float, typer.Option("--timeout", help="seconds to wait for an answer")]
 
 
-def _tool_node(network_file: Any, mode: Any, connect: Any, listen: Any, namespace: Any) -> Node:
-    return Node("_tmw_tool", network_from(network_file, mode, connect, listen, namespace), announce=False)
+def _tool_node(network: NetworkConfig) -> Node:
+    return Node("_tmw_tool", network, announce=False)
 
 
+@network_options
 def list_command(
     as_json: JsonFlag = False,
     timeout: ToolTimeout = 2.0,
-    network: NetworkFile = None,
-    mode: Mode = None,
-    connect: Connect = None,
-    listen: Listen = None,
-    namespace: Namespace = None,
+    *,
+    network: NetworkConfig,
 ) -> None:
     """List the modules alive and their ports, with message types."""
-    with user_errors(), _tool_node(network, mode, connect, listen, namespace) as node:
+    with user_errors(), _tool_node(network) as node:
         alive = list_alive(node.session, node.namespace, timeout=timeout)
     if as_json:
         typer.echo(
@@ -132,6 +122,7 @@ def _raw_subscription(node: Node, port: str) -> tuple[zenoh.Subscriber[None], qu
     return node.session.declare_subscriber(node.key(check_port_name(port)), on_sample), inbox
 
 
+@network_options
 def echo_command(
     port: Annotated[str, typer.Argument(help="port name, e.g. /ticker/ticks")],
     count: Annotated[int, typer.Option("--count", "-n", help="stop after N samples (0: never)")] = 0,
@@ -140,15 +131,12 @@ def echo_command(
     ] = 0,
     as_json: JsonFlag = False,
     full: Annotated[bool, typer.Option("--full", help="print whole arrays")] = False,
-    network: NetworkFile = None,
-    mode: Mode = None,
-    connect: Connect = None,
-    listen: Listen = None,
-    namespace: Namespace = None,
+    *,
+    network: NetworkConfig,
 ) -> None:
     """Print the samples arriving on a port, decoded (any type: the wire format describes itself)."""
     import_message_packages()
-    with user_errors(), _tool_node(network, mode, connect, listen, namespace) as node:
+    with user_errors(), _tool_node(network) as node:
         subscriber, inbox = _raw_subscription(node, port)
         shown = rejected = 0
         try:
@@ -183,18 +171,16 @@ def _validate_if_known(frame: Frame) -> None:
     bind(frame, cls)
 
 
+@network_options
 def hz_command(
     port: Annotated[str, typer.Argument(help="port name")],
     window: Annotated[int, typer.Option("--window", "-w", help="samples in the rate window")] = 100,
     duration: Annotated[float, typer.Option("--duration", help="stop after S seconds (0: never)")] = 0,
-    network: NetworkFile = None,
-    mode: Mode = None,
-    connect: Connect = None,
-    listen: Listen = None,
-    namespace: Namespace = None,
+    *,
+    network: NetworkConfig,
 ) -> None:
     """Print the rate at which samples arrive on a port, once a second."""
-    with user_errors(), _tool_node(network, mode, connect, listen, namespace) as node:
+    with user_errors(), _tool_node(network) as node:
         arrivals: deque[float] = deque(maxlen=max(window, 2))
         started = time.monotonic()
         next_report = started + 1.0
@@ -225,6 +211,7 @@ def hz_command(
             subscriber.undeclare()
 
 
+@network_options
 def pub_command(
     port: Annotated[str, typer.Argument(help="port name")],
     data: Annotated[str, typer.Option("--json", help="the message's fields as JSON")] = "{}",
@@ -234,14 +221,11 @@ def pub_command(
     count: Annotated[int, typer.Option("--count", "-n", help="how many times to publish")] = 1,
     rate: Annotated[float, typer.Option("--rate", help="messages per second when count > 1")] = 10.0,
     wait: Annotated[float, typer.Option("--wait", help="seconds to wait for a subscriber first")] = 2.0,
-    network: NetworkFile = None,
-    mode: Mode = None,
-    connect: Connect = None,
-    listen: Listen = None,
-    namespace: Namespace = None,
+    *,
+    network: NetworkConfig,
 ) -> None:
     """Publish a message given as JSON on a port; the type comes from discovery or --type."""
-    with user_errors(), _tool_node(network, mode, connect, listen, namespace) as node:
+    with user_errors(), _tool_node(network) as node:
         cls = _resolve_type(node, check_port_name(port), type_name)
         try:
             fields = json.loads(data)
@@ -263,6 +247,7 @@ def pub_command(
         typer.echo(f"published {count} x {cls.schema_id()} on {port}")
 
 
+@network_options
 def rpc_command(
     module: Annotated[str, typer.Argument(help="module name, e.g. ticker")],
     command: Annotated[
@@ -271,14 +256,11 @@ def rpc_command(
     args: Annotated[list[str] | None, typer.Argument(help="the command's arguments")] = None,
     as_json: JsonFlag = False,
     timeout: ToolTimeout = 5.0,
-    network: NetworkFile = None,
-    mode: Mode = None,
-    connect: Connect = None,
-    listen: Listen = None,
-    namespace: Namespace = None,
+    *,
+    network: NetworkConfig,
 ) -> None:
     """Send a command to a module's RPC port and print the answer."""
-    with user_errors(), _tool_node(network, mode, connect, listen, namespace) as node:
+    with user_errors(), _tool_node(network) as node:
         reply = _call(node, module, command, args or [], timeout)
     if as_json:
         typer.echo(json.dumps(reply.model_dump(mode="json", exclude={"seq", "stamp"}), indent=2))
@@ -297,23 +279,21 @@ def _call(node: Node, module: str, command: str, args: list[str], timeout: float
     return client.call(Command(command=command, args=args))
 
 
+@network_options
 def describe_command(
     module: Annotated[
         str, typer.Argument(help="a running module's name, or a module type (tmw run's names)")
     ],
     as_json: JsonFlag = False,
     timeout: ToolTimeout = 2.0,
-    network: NetworkFile = None,
-    mode: Mode = None,
-    connect: Connect = None,
-    listen: Listen = None,
-    namespace: Namespace = None,
+    *,
+    network: NetworkConfig,
 ) -> None:
     """Show a module's ports and parameters from their schemas (live if running, else from its type)."""
     with user_errors():
         info: dict[str, Any] | None = None
         try:
-            with _tool_node(network, mode, connect, listen, namespace) as node:
+            with _tool_node(network) as node:
                 info = _call(node, module, "describe", [], timeout).data
         except (RpcError, NetworkError):
             info = None  # not running (or no router): describe the type instead

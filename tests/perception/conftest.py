@@ -2,10 +2,34 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from perception.dataset import TactileDataset
+from perception.model import MeasurementModel
+from perception.sensor import SensorParams, synthesize_pair
+
+#: A coarse fingertip world (12 angles x 6 positions): the engines' tests run in seconds on it.
+SMALL = replace(SensorParams(), angle_step_deg=30.0, n_positions=6, taps_per_position=3)
+
+
+def small_setup(seed: int = 3) -> tuple[MeasurementModel, TactileDataset, np.ndarray]:
+    """A model fitted on SMALL's training set, its test set, and the test set's likelihood table."""
+    train, test = synthesize_pair(SMALL, seed=seed)
+    model = MeasurementModel.from_dataset(train)
+    return model, test, model.log_likelihood_table(test)
+
+
+class ReplayRng:
+    """Stands in for a Generator whose ``random()`` draws are given (the engine's pre-drawn uniforms)."""
+
+    def __init__(self, values: np.ndarray) -> None:
+        self.values = iter(values.tolist())
+
+    def random(self) -> float:
+        return next(self.values)
 
 
 def random_dataset(

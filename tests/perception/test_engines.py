@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
@@ -23,20 +21,9 @@ from perception.montecarlo import (
     simulate_contours,
     simulate_trajectories,
 )
-from perception.sensor import SensorParams, synthesize_pair
 from perception.world import Circle, DatasetTapSource, Line, World
 
-SMALL = replace(SensorParams(), angle_step_deg=30.0, n_positions=6, taps_per_position=3)
-
-
-class ReplayRng:
-    """Stands in for a Generator whose ``random()`` draws are given (the engine's pre-drawn uniforms)."""
-
-    def __init__(self, values: np.ndarray) -> None:
-        self.values = iter(values.tolist())
-
-    def random(self) -> float:
-        return next(self.values)
+from .conftest import ReplayRng, small_setup
 
 
 @pytest.fixture(autouse=True)
@@ -47,9 +34,7 @@ def small_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
 
 @pytest.fixture(scope="module")
 def setup() -> tuple[MeasurementModel, TactileDataset, np.ndarray]:
-    train, test = synthesize_pair(SMALL, seed=3)
-    model = MeasurementModel.from_dataset(train)
-    return model, test, model.log_likelihood_table(test)
+    return small_setup()
 
 
 @pytest.mark.parametrize("mode", ["passive", "active"])

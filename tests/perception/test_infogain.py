@@ -3,8 +3,6 @@ stepwise loop."""
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 
@@ -14,25 +12,15 @@ from perception.exploration import PerceptionSettings, discrimination_trial, fix
 from perception.infogain import InformationGainPolicy, expected_log_likelihood
 from perception.model import MeasurementModel
 from perception.montecarlo import decisions_at, simulate_trajectories
-from perception.sensor import SensorParams, synthesize_pair
 from tactile_mw.errors import ConfigError
 
-SMALL = replace(SensorParams(), angle_step_deg=30.0, n_positions=6, taps_per_position=3)
-
-
-class ReplayRng:
-    def __init__(self, values: np.ndarray) -> None:
-        self.values = iter(values.tolist())
-
-    def random(self) -> float:
-        return next(self.values)
+from .conftest import ReplayRng, small_setup
 
 
 @pytest.fixture(scope="module")
 def setup() -> tuple[MeasurementModel, TactileDataset, np.ndarray, InformationGainPolicy]:
-    train, test = synthesize_pair(SMALL, seed=3)
-    model = MeasurementModel.from_dataset(train)
-    return model, test, model.log_likelihood_table(test), InformationGainPolicy(model)
+    model, test, table = small_setup()
+    return model, test, table, InformationGainPolicy(model)
 
 
 def test_expected_log_likelihood_is_the_models_own_expectation(setup) -> None:  # type: ignore[no-untyped-def]

@@ -10,10 +10,10 @@ import pytest
 from perception import experiments
 from perception.exploration import ContourFollower, PerceptionSettings, fixation_target_mm
 from perception.model import MeasurementModel
-from perception.sensor import FingertipSensor, SensorParams, synthesize_pair
+from perception.sensor import FingertipSensor, synthesize_pair
 from perception.world import DatasetTapSource, Polygon, SensorTapSource, World
 
-SMALL = replace(SensorParams(), angle_step_deg=30.0, n_positions=6, taps_per_position=3)
+from .conftest import SMALL
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -17,7 +16,6 @@ from perception.dataset import TactileDataset
 from perception.exploration import ContourFollower, PerceptionSettings, fixation_target_mm
 from perception.model import MeasurementModel
 from perception.montecarlo import SharedWorld, simulate_contours
-from perception.sensor import SensorParams, synthesize_pair
 from perception.strategies import (
     RunStrategies,
     Strategy,
@@ -30,7 +28,8 @@ from perception.strategies import (
 from perception.world import Circle, DatasetTapSource, World
 from tactile_mw.errors import ConfigError
 
-SMALL = replace(SensorParams(), angle_step_deg=30.0, n_positions=6, taps_per_position=3)
+from .conftest import small_setup
+
 RADIUS_MM = 12.0
 
 
@@ -41,9 +40,7 @@ def small_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
 
 @pytest.fixture(scope="module")
 def setup() -> tuple[MeasurementModel, TactileDataset, np.ndarray]:
-    train, test = synthesize_pair(SMALL, seed=3)
-    model = MeasurementModel.from_dataset(train)
-    return model, test, model.log_likelihood_table(test)
+    return small_setup()
 
 
 # --- configuration ------------------------------------------------------------------------------------------
