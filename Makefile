@@ -12,7 +12,7 @@ help: ## list the targets
 
 install: $(STAMP) ## create .venv and install the project with its dev extra
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py tactile_mw/_fast.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[dev]"

@@ -17,11 +17,13 @@ from the first byte after the header.
 from __future__ import annotations
 
 import math
+import os
 import struct
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, ClassVar, TypeVar
+from types import ModuleType
+from typing import Any, ClassVar, NamedTuple, TypeVar
 
 import numpy as np
 import pydantic_core
@@ -38,6 +40,25 @@ _SEQ_STAMP = struct.Struct("<IQd")
 _PREFIX = _FIXED.size
 MAX_HEADER_BYTES = 1 << 20
 _PLAIN_TYPES = frozenset([str, int, float, bool, type(None)])
+
+
+def _load_compiled() -> ModuleType | None:
+    """The compiled hot path (``tactile_mw/_fast.c``), unless it was not built or ``TMW_PURE_PYTHON`` is set.
+
+    Both paths decide everything alike (the compiled one hands every case but the common one back to the
+    Python code); the compiled one only takes less time per sample.
+    """
+    if os.environ.get("TMW_PURE_PYTHON", "") not in ("", "0"):
+        return None
+    try:
+        from tactile_mw import _fast
+    except ImportError:
+        return None
+    return _fast
+
+
+#: The compiled hot path, or None; read when a port or codec accessor is made, so tests may switch it.
+COMPILED = _load_compiled()
 
 
 @dataclass(frozen=True)
@@ -178,7 +199,7 @@ def message_type(schema_name: str) -> type[Message]:
 def encode(msg: Message, *, seq: int | None = None, stamp: float | None = None) -> bytes:
     """Encode ``msg`` into one frame; ``seq`` and ``stamp`` replace the message's own when given."""
     values = msg.__dict__
-    return type(msg)._codec.encode(
+    return encoder(type(msg))(
         msg, values["seq"] if seq is None else seq, values["stamp"] if stamp is None else stamp
     )
 
@@ -355,17 +376,20 @@ def decode(data: bytes | bytearray | memoryview, cls: type[M]) -> M:
     """Decode a frame into ``cls``; raises :class:`DecodeError` with a stable ``reason`` on any mismatch."""
     if not isinstance(data, bytes):
         data = bytes(data)
-    return cls._codec.decode(data)
+    return decoder(cls)(data)
 
 
 def encoder(cls: type[M]) -> Callable[[M, int, float], bytes]:
     """``encode(msg, seq, stamp)`` for one type, looked up once: what a publisher calls for every sample."""
-    return cls._codec.encode
+    codec = cls._codec
+    return codec.compiled().encode if COMPILED is not None else codec.encode
 
 
 def decoder(cls: type[M]) -> Callable[[bytes], M]:
     """``decode(data)`` for one type and ``bytes`` only, looked up once: what a subscriber calls."""
-    return cls._codec.decode
+    codec = cls._codec
+    # Types that never cache a layout would only pass through the compiled decoder on their way back.
+    return codec.compiled().decode if COMPILED is not None and codec.direct else codec.decode
 
 
 def bind(frame: Frame, cls: type[M]) -> M:
@@ -409,9 +433,11 @@ _CACHE_HEAD_BYTES = 4096
 _object_setattr = object.__setattr__
 
 
-@dataclass(frozen=True)
-class _Layout:
-    """What a header said, checked once: the validated plain fields and where each array lies."""
+class _Layout(NamedTuple):
+    """What a header said, checked once: the validated plain fields and where each array lies.
+
+    A tuple, read as such by the compiled decoder: ``arrays`` holds (name, dtype, shape, offset, finite).
+    """
 
     fields: dict[str, Any]
     arrays: tuple[tuple[str, np.dtype[Any], tuple[int, ...], int, bool], ...]
@@ -439,6 +465,25 @@ class _Codec:
         self.field_names = list(cls.model_fields)
         self.heads: dict[tuple[Any, ...], bytes] = {}
         self.layouts: dict[bytes, _Layout] = {}
+        self._compiled: Any = None
+
+    def compiled(self) -> Any:
+        """This type's compiled codec (``tactile_mw._fast.Codec``), made on first use; needs COMPILED."""
+        if self._compiled is None:
+            if COMPILED is None:
+                raise RuntimeError("the compiled hot path is not loaded")
+            self._compiled = COMPILED.Codec(
+                self.cls, self, tuple(self.plain), tuple(self.array_names), self.field_names
+            )
+        return self._compiled
+
+    def forget(self) -> None:
+        """Drop every remembered header, here and in the compiled codec: the next frames take the full
+        path (tests of the caches; nothing else needs it)."""
+        self.heads.clear()
+        self.layouts.clear()
+        if self._compiled is not None:
+            self._compiled.forget()
 
     @classmethod
     def of(cls, msg_type: type[Message]) -> _Codec:
@@ -468,6 +513,27 @@ class _Codec:
     # ------------------------------------------------------------------------------------------ encode
 
     def encode(self, msg: Message, seq: int, stamp: float) -> bytes:
+        arrays, key = self._key(msg)
+        head = self.heads.get(key) if key is not None else None
+        if head is not None:
+            blobs = [a.tobytes() for a in arrays]
+        else:
+            head, blobs = self._new_header(msg, arrays, key)
+        return b"".join([_fixed(head, seq, stamp, self.cls.schema_name), head, *blobs])
+
+    def head_of(self, msg: Message) -> bytes | None:
+        """The header ``msg`` is sent with, if it may be reused for every message of the same plain values,
+        array dtypes and shapes (kept in the cache); None when the message must take the full path."""
+        arrays, key = self._key(msg)
+        if key is None:
+            return None
+        head = self.heads.get(key)
+        if head is None:
+            head, _ = self._new_header(msg, arrays, key)
+        return head if self.heads.get(key) is head else None
+
+    def _key(self, msg: Message) -> tuple[list[np.ndarray], tuple[Any, ...] | None]:
+        """The message's arrays, and its key in the header cache (None if it cannot have one)."""
         values = msg.__dict__
         arrays = [values[name] for name in self.array_names]
         key: tuple[Any, ...] | None = tuple([(a.dtype, a.shape) for a in arrays])
@@ -476,12 +542,7 @@ class _Codec:
             types = tuple(map(type, plain))
             # Types are part of the key: True == 1 == 1.0, but each is written differently.
             key = (plain, types, key) if _PLAIN_TYPES.issuperset(types) else None
-        head = self.heads.get(key) if key is not None else None
-        if head is not None:
-            blobs = [a.tobytes() for a in arrays]
-        else:
-            head, blobs = self._new_header(msg, arrays, key)
-        return b"".join([_fixed(head, seq, stamp, self.cls.schema_name), head, *blobs])
+        return arrays, key
 
     def _new_header(
         self, msg: Message, arrays: list[np.ndarray], key: tuple[Any, ...] | None

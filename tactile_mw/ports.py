@@ -28,6 +28,7 @@ from typing import Any, Generic, Literal
 
 import zenoh
 
+from tactile_mw import messages
 from tactile_mw.errors import DecodeError, PortError, ReadTimeout
 from tactile_mw.messages import M, decoder, encoder, now, screen
 
@@ -104,9 +105,12 @@ class Fifo:
 Buffering = Latest | Fifo
 
 
-@dataclass
+@dataclass(slots=True)
 class PortStats:
-    """What a port has seen; ``rejected`` counts undecodable samples by reason."""
+    """What a port has seen; ``rejected`` counts undecodable samples by reason.
+
+    Slots, not a dict: the compiled hot path counts straight into them.
+    """
 
     received: int = 0
     delivered: int = 0
@@ -156,19 +160,29 @@ class Publisher(Generic[M]):
             if session is not None
             else None
         )
+        self._sender: Any = None
+        if messages.COMPILED is not None:
+            put = self._publisher.put if self._publisher is not None else sink or _discard
+            self._sender = messages.COMPILED.Sender(msg_type._codec.compiled(), put, self.stats, self._refuse)
+            # The compiled publish, called directly: no Python frame runs per sample. Same checks, same
+            # errors (it calls _refuse), same counting as the method it stands in for.
+            self.publish = self._sender  # type: ignore[method-assign]
 
     def publish(self, msg: M) -> int:
         """Send ``msg``; returns its sequence number. ``stamp`` is now unless the message sets one."""
+        if type(msg) is not self.msg_type or self._closed:
+            self._refuse(msg)
+        seq = next(self._seq)
+        self.publish_bytes(self._encode(msg, seq, msg.stamp or now()))
+        return seq
+
+    def _refuse(self, msg: object) -> None:
         if type(msg) is not self.msg_type:
             raise PortError(
                 f"port {self.port} carries {self.msg_type.schema_name}, not {type(msg).__name__}; "
                 f"build a {self.msg_type.__name__}"
             )
-        if self._closed:
-            raise PortError(f"port {self.port} is closed")
-        seq = next(self._seq)
-        self.publish_bytes(self._encode(msg, seq, msg.stamp or now()))
-        return seq
+        raise PortError(f"port {self.port} is closed")
 
     def publish_bytes(self, payload: bytes) -> None:
         """Send an already encoded frame (replay of recordings); no type check."""
@@ -187,8 +201,14 @@ class Publisher(Generic[M]):
     def close(self) -> None:
         if not self._closed:
             self._closed = True
+            if self._sender is not None:
+                self._sender.closed = True
             if self._publisher is not None:
                 self._publisher.undeclare()
+
+
+def _discard(payload: bytes) -> None:
+    """Where a publisher with neither session nor sink sends its frames."""
 
 
 def matching(status: Any) -> bool:
@@ -201,68 +221,86 @@ class _SampleBuffer:
 
     def __init__(self, buffering: Buffering, stats: PortStats, port: str) -> None:
         self._buffering = buffering
+        self._depth = buffering.depth
         self._items: deque[bytes] = deque()
-        self._cond = threading.Condition()
+        # A plain lock: nothing here re-enters it, and it is taken twice per sample.
+        self._cond = threading.Condition(threading.Lock())
+        # Threads blocked in wait(), readers or a pusher waiting for room: nobody to notify when zero.
+        self._waiting = 0
         self._stats = stats
         self._port = port
         self._closed = False
         self.on_ready: Callable[[], None] | None = None
 
     def push(self, payload: bytes) -> None:
-        buffering = self._buffering
         with self._cond:
             self._stats.received += 1
-            if isinstance(buffering, Latest):
-                if len(self._items) >= buffering.depth:
-                    self._items.popleft()
-                    self._stats.dropped += 1
-            elif len(self._items) >= buffering.depth:
-                deadline = time.monotonic() + buffering.block_s
-                while len(self._items) >= buffering.depth and not self._closed:
-                    remaining = deadline - time.monotonic()
-                    if remaining <= 0:
-                        self._stats.dropped += 1
-                        if self._stats.dropped == 1:
-                            log.warning(
-                                "port %s: FIFO full for %.1f s, dropping (read faster or raise the depth)",
-                                self._port,
-                                buffering.block_s,
-                            )
-                        return
-                    self._cond.wait(remaining)
+            if len(self._items) >= self._depth and not self._make_room():
+                return
             self._items.append(payload)
-            self._cond.notify_all()
+            if self._waiting:
+                self._cond.notify_all()
         callback = self.on_ready
         if callback is not None:
             callback()
 
+    def _make_room(self) -> bool:
+        """With the lock held and the buffer full: drop the oldest (Latest) or wait for a reader (Fifo);
+        False when the new sample is dropped instead."""
+        buffering = self._buffering
+        if isinstance(buffering, Latest):
+            self._items.popleft()
+            self._stats.dropped += 1
+            return True
+        deadline = time.monotonic() + buffering.block_s
+        while len(self._items) >= self._depth and not self._closed:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self._stats.dropped += 1
+                if self._stats.dropped == 1:
+                    log.warning(
+                        "port %s: FIFO full for %.1f s, dropping (read faster or raise the depth)",
+                        self._port,
+                        buffering.block_s,
+                    )
+                return False
+            self._wait(remaining)
+        return True
+
+    def _wait(self, timeout: float | None) -> None:
+        self._waiting += 1
+        try:
+            self._cond.wait(timeout)
+        finally:
+            self._waiting -= 1
+
     def pop(self, timeout: float | None) -> bytes | None:
         """The oldest payload; waits up to ``timeout`` (None: forever, 0: not at all)."""
         with self._cond:
-            if timeout is None:
-                while not self._items and not self._closed:
-                    self._cond.wait()
-            elif not self._items and timeout > 0:
-                deadline = time.monotonic() + timeout
-                while not self._items and not self._closed:
-                    remaining = deadline - time.monotonic()
-                    if remaining <= 0:
+            items = self._items
+            if not items and timeout != 0:
+                deadline = None if timeout is None else time.monotonic() + timeout
+                while not items and not self._closed:
+                    remaining = None if deadline is None else deadline - time.monotonic()
+                    if remaining is not None and remaining <= 0:
                         break
-                    self._cond.wait(remaining)
-            if not self._items:
+                    self._wait(remaining)
+            if not items:
                 return None
-            item = self._items.popleft()
-            self._cond.notify_all()
+            item = items.popleft()
+            if self._waiting:
+                self._cond.notify_all()
             return item
 
     def pop_all(self) -> list[bytes]:
         """Every buffered payload, oldest first, waiting for at least one (or the buffer's closing)."""
         with self._cond:
             while not self._items and not self._closed:
-                self._cond.wait()
+                self._wait(None)
             items = list(self._items)
             self._items.clear()
-            self._cond.notify_all()
+            if self._waiting:
+                self._cond.notify_all()
             return items
 
     def __len__(self) -> int:
@@ -304,8 +342,35 @@ class Subscriber(Generic[M]):
         self._dispatcher: threading.Thread | None = None
         self._inline = callback if inline else None
         self._decode_frame = decoder(msg_type)
+        self._receiver: Any = None
+        on_sample: Callable[[zenoh.Sample], None] = self._on_sample
+        if messages.COMPILED is not None and msg_type._codec.direct:
+            # Zenoh calls the compiled receiver itself, with no Python frame of ours per sample. Inline, it
+            # counts, decodes and delivers; buffered, it passes our own frames of this type to the buffer
+            # and every other sample to inject(). Rejects and failing handlers go to the same methods.
+            buffered = (
+                {}
+                if inline
+                else {
+                    "push": self._buffer.push,
+                    "screen_start": msg_type._header_start,
+                    "inject": self.inject,
+                }
+            )
+            receiver = messages.COMPILED.Receiver(
+                msg_type._codec.compiled(),
+                self.stats,
+                self._inline,
+                self._reject,
+                self._failed,
+                DecodeError,
+                **buffered,
+            )
+            on_sample = receiver
+            self._receiver = receiver if inline else None
         # Without a session the subscriber is in-memory: ``inject`` feeds it (tests, tactile_mw.testing).
-        self._subscriber = session.declare_subscriber(key, self._on_sample) if session is not None else None
+        self._sample_handler = on_sample
+        self._subscriber = session.declare_subscriber(key, on_sample) if session is not None else None
         if callback is not None and not inline:
             self._dispatcher = threading.Thread(
                 target=self._dispatch, args=(callback,), name=f"tmw-sub{port}", daemon=True
@@ -324,6 +389,9 @@ class Subscriber(Generic[M]):
         """
         if not isinstance(payload, bytes):
             payload = bytes(payload)
+        if self._receiver is not None:
+            self._receiver.inject(payload)
+            return
         if self._inline is not None:
             self.stats.received += 1
             self._deliver(self._inline, payload)
@@ -342,10 +410,9 @@ class Subscriber(Generic[M]):
 
     def read(self, timeout: float | None = None) -> M:
         """The next valid message, waiting up to ``timeout`` seconds; raises :class:`ReadTimeout`."""
-        deadline = None if timeout is None else time.monotonic() + timeout
+        started = time.monotonic() if timeout else 0.0
+        payload = self._buffer.pop(timeout)
         while True:
-            remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
-            payload = self._buffer.pop(remaining)
             if payload is None:
                 if self._closed:
                     raise PortError(f"port {self.port} is closed")
@@ -353,6 +420,10 @@ class Subscriber(Generic[M]):
             msg = self._decode(payload)
             if msg is not None:
                 return msg
+            # A rejected sample: wait on for a valid one, within what is left of the timeout.
+            payload = self._buffer.pop(
+                None if timeout is None else max(0.0, started + timeout - time.monotonic())
+            )
 
     def try_read(self) -> M | None:
         """The next valid message if one is buffered, else None; never waits."""
@@ -398,13 +469,18 @@ class Subscriber(Generic[M]):
             return
         try:
             callback(msg)
-        except Exception:
-            log.exception("port %s: callback failed; the subscriber keeps running", self.port)
+        except Exception as exc:  # noqa: BLE001 - logged with its traceback by _failed
+            self._failed(exc)
+
+    def _failed(self, exc: Exception) -> None:
+        log.error("port %s: callback failed; the subscriber keeps running", self.port, exc_info=exc)
 
     def close(self) -> None:
         if self._closed:
             return
         self._closed = True
+        if self._receiver is not None:
+            self._receiver.closed = True
         if self._subscriber is not None:
             self._subscriber.undeclare()
         self._buffer.close()

@@ -288,8 +288,7 @@ def test_the_caches_stay_bounded_in_entries_and_size() -> None:
         decode(encode(Grid(taxels=np.zeros((12, 1), np.uint8), pose=np.zeros(3), label=str(i))), Grid)
     codec = Grid._codec
     assert 0 < len(codec.heads) <= _CACHE_ENTRIES and 0 < len(codec.layouts) <= _CACHE_ENTRIES
-    codec.heads.clear()
-    codec.layouts.clear()
+    codec.forget()
     long = Grid(taxels=np.zeros((12, 1), np.uint8), pose=np.zeros(3), label="x" * _CACHE_HEAD_BYTES)
     assert decode(encode(long), Grid).label == long.label
     assert not codec.heads and not codec.layouts
@@ -310,7 +309,7 @@ def test_an_arrays_only_type_round_trips_on_the_cached_paths() -> None:
 
 def _outcome(payload: bytes, warm: bool) -> object:
     codec = Grid._codec
-    codec.layouts.clear()
+    codec.forget()
     if warm:
         decode(GOOD, Grid)  # GOOD's header is now known: the cached path takes every frame that shares it
     try:

@@ -24,7 +24,8 @@ def tick(i: int) -> Tick:
 
 
 @pytest.fixture
-def pair(network: NetworkConfig):  # type: ignore[no-untyped-def]
+def pair(network: NetworkConfig, hot_path: str):  # type: ignore[no-untyped-def]
+    # Every test of ports between two nodes runs on both hot paths, compiled and pure Python.
     with Node("alpha", network) as a, Node("beta", network) as b:
         yield a, b
 

@@ -1,0 +1,1078 @@
+/* The per-sample hot path of tactile-mw ports, compiled: encode and decode of frames whose header is
+ * already known, the publisher's send and the inline subscriber's delivery.
+ *
+ * Everything here is an accelerator of tactile_mw/messages.py and tactile_mw/ports.py, never a second
+ * implementation of their rules: whatever is not the plain common case (a header not seen yet, a value
+ * that needs converting, a truncated or corrupted frame, a non-finite float) is handed to the Python code,
+ * which decides, raises and caches exactly as it does without this module. So the two paths cannot
+ * disagree on what is accepted; tests/middleware/test_fast_path.py checks that they do not.
+ *
+ * Frame layout (little endian), as in docs/wire-format.md:
+ *     "TMW2" | u32 header length | u64 seq | f64 stamp | header (JSON) | array bytes ...
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <structmember.h>
+
+#include <math.h>
+#include <string.h>
+#include <time.h>
+
+#define NPY_NO_DEPRECATED_API NPY_1_20_API_VERSION
+#include <numpy/arrayobject.h>
+
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
+#error "tactile_mw._fast assumes a little-endian host; without it tactile-mw runs its pure-Python path"
+#endif
+
+#define PREFIX 24
+
+static PyObject *str_dict;        /* "__dict__" */
+static PyObject *str_fields_set;  /* "__pydantic_fields_set__" */
+static PyObject *str_extra;       /* "__pydantic_extra__" */
+static PyObject *str_private;     /* "__pydantic_private__" */
+static PyObject *str_layouts;     /* "layouts" */
+static PyObject *str_head_of;     /* "head_of" */
+static PyObject *str_encode;      /* "encode" */
+static PyObject *str_decode;      /* "decode" */
+static PyObject *str_seq;         /* "seq" */
+static PyObject *str_stamp;       /* "stamp" */
+static PyObject *str_payload;     /* "payload" */
+static PyObject *str_to_bytes;    /* "to_bytes" */
+static PyObject *str_received;    /* "received" */
+static PyObject *str_delivered;   /* "delivered" */
+static PyObject *str_published;   /* "published" */
+static PyObject *empty_tuple;
+
+/* ------------------------------------------------------------------------------------- small helpers */
+
+static int
+bump(PyObject *obj, PyObject *name)
+{
+    /* stats.<name> += 1, as the Python path does it (PortStats is a plain dataclass). */
+    PyObject *old = PyObject_GetAttr(obj, name);
+    if (old == NULL)
+        return -1;
+    PyObject *one = PyLong_FromLong(1);
+    PyObject *new = one ? PyNumber_Add(old, one) : NULL;
+    Py_DECREF(old);
+    Py_XDECREF(one);
+    if (new == NULL)
+        return -1;
+    int rc = PyObject_SetAttr(obj, name, new);
+    Py_DECREF(new);
+    return rc;
+}
+
+/* Where a slot (``__slots__`` entry) of ``type`` lives in its instances; -1 if ``name`` is not one. */
+static Py_ssize_t
+slot_offset(PyTypeObject *type, PyObject *name)
+{
+    PyObject *descr = _PyType_Lookup(type, name);
+    if (descr == NULL || !Py_IS_TYPE(descr, &PyMemberDescr_Type))
+        return -1;
+    PyMemberDef *def = ((PyMemberDescrObject *)descr)->d_member;
+    if (def->type != T_OBJECT_EX || (def->flags & READONLY))
+        return -1;
+    return def->offset;
+}
+
+/* A counter of ``obj`` += 1: straight in its slot when it has one holding an int, else by attribute. */
+static int
+count(PyObject *obj, Py_ssize_t offset, PyObject *name)
+{
+    if (offset >= 0) {
+        PyObject **slot = (PyObject **)((char *)obj + offset);
+        PyObject *old = *slot;
+        if (old != NULL && PyLong_CheckExact(old)) {
+            Py_ssize_t value = PyLong_AsSsize_t(old);
+            if (value >= 0 && value < PY_SSIZE_T_MAX) {
+                PyObject *new = PyLong_FromSsize_t(value + 1);
+                if (new == NULL)
+                    return -1;
+                *slot = new;
+                Py_DECREF(old);
+                return 0;
+            }
+            PyErr_Clear();
+        }
+    }
+    return bump(obj, name);
+}
+
+/* Set a slot of a fresh object, whose slot is still empty; falls back to generic setattr. */
+static int
+set_slot(PyObject *obj, Py_ssize_t offset, PyObject *name, PyObject *value)
+{
+    if (offset < 0)
+        return PyObject_GenericSetAttr(obj, name, value);
+    PyObject **slot = (PyObject **)((char *)obj + offset);
+    Py_INCREF(value);
+    Py_XSETREF(*slot, value);
+    return 0;
+}
+
+static PyObject *
+instance_dict(PyObject *obj)
+{
+    PyObject *values = PyObject_GenericGetDict(obj, NULL);
+    if (values != NULL && !PyDict_Check(values)) {
+        Py_DECREF(values);
+        PyErr_SetString(PyExc_TypeError, "message __dict__ is not a dict");
+        return NULL;
+    }
+    return values;
+}
+
+/* ------------------------------------------------------------------------------------------- Codec */
+
+typedef struct {
+    PyObject *name;
+    PyArray_Descr *descr;
+    int ndim;
+    npy_intp dims[NPY_MAXDIMS];
+    Py_ssize_t offset;
+    Py_ssize_t nbytes;
+    int finite; /* 0: any value; else the type_num whose values must be finite */
+} ArraySlot;
+
+typedef struct {
+    PyObject_HEAD
+    PyObject *cls;        /* the message type */
+    PyObject *codec;      /* its tactile_mw.messages._Codec: the rules, the caches, the fallbacks */
+    PyObject *plain;      /* tuple of plain field names, in header order */
+    PyObject *arrays;     /* tuple of array field names */
+    PyObject *field_names;/* frozenset: every message's __pydantic_fields_set__ is a copy */
+    Py_ssize_t n_arrays;
+    Py_ssize_t fields_set_at, extra_at, private_at; /* slot offsets in messages, or -1 */
+
+    /* Encoder: the last layout sent and its header bytes. */
+    PyObject *enc_head;   /* bytes or NULL */
+    PyObject *enc_values; /* tuple of the plain values that header was written for */
+    ArraySlot *enc_slots; /* n_arrays: dtype and shape of each array */
+
+    /* Decoder: the last header received and what it says. */
+    PyObject *dec_head;   /* bytes or NULL */
+    PyObject *dec_fields; /* dict: validated plain fields in field order */
+    ArraySlot *dec_slots; /* n_arrays */
+    Py_ssize_t dec_end;   /* bytes the arrays need after the header */
+} Codec;
+
+static void
+clear_slots(ArraySlot *slots, Py_ssize_t n)
+{
+    for (Py_ssize_t i = 0; i < n; i++) {
+        Py_CLEAR(slots[i].name);
+        Py_CLEAR(slots[i].descr);
+    }
+}
+
+static void
+codec_forget_encoder(Codec *self)
+{
+    Py_CLEAR(self->enc_head);
+    Py_CLEAR(self->enc_values);
+    clear_slots(self->enc_slots, self->n_arrays);
+}
+
+static void
+codec_forget_decoder(Codec *self)
+{
+    Py_CLEAR(self->dec_head);
+    Py_CLEAR(self->dec_fields);
+    clear_slots(self->dec_slots, self->n_arrays);
+    self->dec_end = 0;
+}
+
+static int
+codec_traverse(Codec *self, visitproc visit, void *arg)
+{
+    Py_VISIT(self->cls);
+    Py_VISIT(self->codec);
+    Py_VISIT(self->enc_values);
+    Py_VISIT(self->dec_fields);
+    return 0;
+}
+
+static int
+codec_clear(Codec *self)
+{
+    Py_CLEAR(self->cls);
+    Py_CLEAR(self->codec);
+    Py_CLEAR(self->plain);
+    Py_CLEAR(self->arrays);
+    Py_CLEAR(self->field_names);
+    if (self->enc_slots)
+        codec_forget_encoder(self);
+    if (self->dec_slots)
+        codec_forget_decoder(self);
+    return 0;
+}
+
+static void
+codec_dealloc(Codec *self)
+{
+    PyObject_GC_UnTrack(self);
+    codec_clear(self);
+    PyMem_Free(self->enc_slots);
+    PyMem_Free(self->dec_slots);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int
+codec_init(Codec *self, PyObject *args, PyObject *kwds)
+{
+    static char *kwlist[] = {"cls", "codec", "plain", "arrays", "field_names", NULL};
+    PyObject *cls, *codec, *plain, *arrays, *field_names;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "OOO!O!O", kwlist, &cls, &codec, &PyTuple_Type, &plain,
+                                     &PyTuple_Type, &arrays, &field_names))
+        return -1;
+    if (!PyType_Check(cls)) {
+        PyErr_SetString(PyExc_TypeError, "cls must be a message type");
+        return -1;
+    }
+    if (self->enc_slots != NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "Codec is initialised once");
+        return -1;
+    }
+    self->n_arrays = PyTuple_GET_SIZE(arrays);
+    self->enc_slots = PyMem_Calloc(self->n_arrays ? self->n_arrays : 1, sizeof(ArraySlot));
+    self->dec_slots = PyMem_Calloc(self->n_arrays ? self->n_arrays : 1, sizeof(ArraySlot));
+    if (self->enc_slots == NULL || self->dec_slots == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    self->field_names = PyFrozenSet_New(field_names);
+    if (self->field_names == NULL)
+        return -1;
+    self->fields_set_at = slot_offset((PyTypeObject *)cls, str_fields_set);
+    self->extra_at = slot_offset((PyTypeObject *)cls, str_extra);
+    self->private_at = slot_offset((PyTypeObject *)cls, str_private);
+    Py_INCREF(cls);
+    self->cls = cls;
+    Py_INCREF(codec);
+    self->codec = codec;
+    Py_INCREF(plain);
+    self->plain = plain;
+    Py_INCREF(arrays);
+    self->arrays = arrays;
+    return 0;
+}
+
+/* An array the compiled encoder can copy as it is: an exact ndarray, C-contiguous, native byte order. */
+static PyArrayObject *
+plain_array(PyObject *values, PyObject *name)
+{
+    PyObject *arr = PyDict_GetItemWithError(values, name);
+    if (arr == NULL || !PyArray_CheckExact(arr))
+        return NULL;
+    PyArrayObject *a = (PyArrayObject *)arr;
+    if (!PyArray_IS_C_CONTIGUOUS(a) || !PyArray_ISNOTSWAPPED(a))
+        return NULL;
+    return a;
+}
+
+static int
+same_value(PyObject *a, PyObject *b)
+{
+    /* Types first: True == 1 == 1.0, but each is written differently in the header. */
+    if (Py_TYPE(a) != Py_TYPE(b))
+        return 0;
+    if (a == b)
+        return 1;
+    return PyObject_RichCompareBool(a, b, Py_EQ);
+}
+
+/* 1 if the message has the layout of the remembered header, 0 if not, -1 on error. */
+static int
+encoder_hit(Codec *self, PyObject *values)
+{
+    if (self->enc_head == NULL)
+        return 0;
+    Py_ssize_t n_plain = PyTuple_GET_SIZE(self->plain);
+    for (Py_ssize_t i = 0; i < n_plain; i++) {
+        PyObject *v = PyDict_GetItemWithError(values, PyTuple_GET_ITEM(self->plain, i));
+        if (v == NULL)
+            return PyErr_Occurred() ? -1 : 0;
+        int same = same_value(v, PyTuple_GET_ITEM(self->enc_values, i));
+        if (same != 1)
+            return same;
+    }
+    for (Py_ssize_t i = 0; i < self->n_arrays; i++) {
+        ArraySlot *slot = &self->enc_slots[i];
+        PyArrayObject *a = plain_array(values, slot->name);
+        if (a == NULL)
+            return PyErr_Occurred() ? -1 : 0;
+        PyArray_Descr *descr = PyArray_DESCR(a);
+        if (descr != slot->descr && !PyArray_EquivTypes(descr, slot->descr))
+            return 0;
+        if (PyArray_NDIM(a) != slot->ndim)
+            return 0;
+        if (memcmp(PyArray_DIMS(a), slot->dims, sizeof(npy_intp) * slot->ndim) != 0)
+            return 0;
+    }
+    return 1;
+}
+
+/* Remember ``head`` as the header of this message's layout; 0 if the message cannot be remembered. */
+static int
+encoder_remember(Codec *self, PyObject *values, PyObject *head)
+{
+    Py_ssize_t n_plain = PyTuple_GET_SIZE(self->plain);
+    codec_forget_encoder(self);
+    PyObject *kept = PyTuple_New(n_plain);
+    if (kept == NULL)
+        return -1;
+    for (Py_ssize_t i = 0; i < n_plain; i++) {
+        PyObject *v = PyDict_GetItemWithError(values, PyTuple_GET_ITEM(self->plain, i));
+        if (v == NULL) {
+            Py_DECREF(kept);
+            return PyErr_Occurred() ? -1 : 0;
+        }
+        Py_INCREF(v);
+        PyTuple_SET_ITEM(kept, i, v);
+    }
+    for (Py_ssize_t i = 0; i < self->n_arrays; i++) {
+        PyObject *name = PyTuple_GET_ITEM(self->arrays, i);
+        PyArrayObject *a = plain_array(values, name);
+        if (a == NULL) {
+            Py_DECREF(kept);
+            clear_slots(self->enc_slots, self->n_arrays);
+            return PyErr_Occurred() ? -1 : 0;
+        }
+        ArraySlot *slot = &self->enc_slots[i];
+        Py_INCREF(name);
+        slot->name = name;
+        Py_INCREF(PyArray_DESCR(a));
+        slot->descr = PyArray_DESCR(a);
+        slot->ndim = PyArray_NDIM(a);
+        memcpy(slot->dims, PyArray_DIMS(a), sizeof(npy_intp) * slot->ndim);
+    }
+    self->enc_values = kept;
+    Py_INCREF(head);
+    self->enc_head = head;
+    return 1;
+}
+
+static PyObject *
+pack_frame(Codec *self, PyObject *values, PyObject *head, unsigned long long seq, double stamp)
+{
+    Py_ssize_t head_len = PyBytes_GET_SIZE(head);
+    Py_ssize_t total = PREFIX + head_len;
+    for (Py_ssize_t i = 0; i < self->n_arrays; i++) {
+        PyArrayObject *a = (PyArrayObject *)PyDict_GetItem(values, PyTuple_GET_ITEM(self->arrays, i));
+        total += PyArray_NBYTES(a);
+    }
+    PyObject *frame = PyBytes_FromStringAndSize(NULL, total);
+    if (frame == NULL)
+        return NULL;
+    char *out = PyBytes_AS_STRING(frame);
+    uint32_t head_len32 = (uint32_t)head_len;
+    memcpy(out, "TMW2", 4);
+    memcpy(out + 4, &head_len32, 4);
+    memcpy(out + 8, &seq, 8);
+    memcpy(out + 16, &stamp, 8);
+    memcpy(out + PREFIX, PyBytes_AS_STRING(head), head_len);
+    char *at = out + PREFIX + head_len;
+    for (Py_ssize_t i = 0; i < self->n_arrays; i++) {
+        PyArrayObject *a = (PyArrayObject *)PyDict_GetItem(values, PyTuple_GET_ITEM(self->arrays, i));
+        Py_ssize_t nbytes = PyArray_NBYTES(a);
+        if (nbytes)
+            memcpy(at, PyArray_DATA(a), nbytes);
+        at += nbytes;
+    }
+    return frame;
+}
+
+static PyObject *
+python_encode(Codec *self, PyObject *msg, PyObject *seq, PyObject *stamp)
+{
+    return PyObject_CallMethodObjArgs(self->codec, str_encode, msg, seq, stamp, NULL);
+}
+
+/* Encode with seq and stamp already as C values; seq_obj and stamp_obj are built only for a fallback. */
+static PyObject *
+codec_encode_c(Codec *self, PyObject *msg, unsigned long long seq, double stamp)
+{
+    PyObject *values = instance_dict(msg);
+    if (values == NULL)
+        return NULL;
+    PyObject *frame = NULL;
+    if (isfinite(stamp)) {
+        int hit = encoder_hit(self, values);
+        if (hit < 0)
+            goto done;
+        if (hit == 0) {
+            PyObject *head = PyObject_CallMethodOneArg(self->codec, str_head_of, msg);
+            if (head == NULL)
+                goto done;
+            if (PyBytes_CheckExact(head) && PyBytes_GET_SIZE(head) <= UINT32_MAX)
+                hit = encoder_remember(self, values, head);
+            Py_DECREF(head);
+            if (hit < 0)
+                goto done;
+        }
+        if (hit == 1) {
+            frame = pack_frame(self, values, self->enc_head, seq, stamp);
+            goto done;
+        }
+    }
+    {
+        PyObject *seq_obj = PyLong_FromUnsignedLongLong(seq);
+        PyObject *stamp_obj = PyFloat_FromDouble(stamp);
+        if (seq_obj != NULL && stamp_obj != NULL)
+            frame = python_encode(self, msg, seq_obj, stamp_obj);
+        Py_XDECREF(seq_obj);
+        Py_XDECREF(stamp_obj);
+    }
+done:
+    Py_DECREF(values);
+    return frame;
+}
+
+static PyObject *
+codec_encode(Codec *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    if (nargs != 3) {
+        PyErr_SetString(PyExc_TypeError, "encode(msg, seq, stamp)");
+        return NULL;
+    }
+    PyObject *msg = args[0];
+    if (Py_TYPE(msg) != (PyTypeObject *)self->cls)
+        return python_encode(self, msg, args[1], args[2]);
+    unsigned long long seq = PyLong_Check(args[1]) ? PyLong_AsUnsignedLongLong(args[1]) : (unsigned long long)-1;
+    double stamp = PyFloat_Check(args[2]) || PyLong_Check(args[2]) ? PyFloat_AsDouble(args[2]) : NAN;
+    if (PyErr_Occurred() || !PyLong_Check(args[1])) {
+        /* Out of range, negative or not a number: the Python path says which, in its own words. */
+        PyErr_Clear();
+        return python_encode(self, msg, args[1], args[2]);
+    }
+    if (!isfinite(stamp))
+        return python_encode(self, msg, args[1], args[2]);
+    return codec_encode_c(self, msg, seq, stamp);
+}
+
+/* Take what the Python decoder learnt of ``head`` (a _Layout) into the decoder slots; 0 if it has not
+ * learnt it or the layout needs a check only the Python path does. */
+static int
+decoder_learn(Codec *self, PyObject *head)
+{
+    PyObject *layouts = PyObject_GetAttr(self->codec, str_layouts);
+    if (layouts == NULL)
+        return -1;
+    PyObject *layout = PyDict_Check(layouts) ? PyDict_GetItemWithError(layouts, head) : NULL;
+    Py_XINCREF(layout);
+    Py_DECREF(layouts);
+    if (layout == NULL)
+        return PyErr_Occurred() ? -1 : 0;
+    int rc = 0;
+    codec_forget_decoder(self);
+    /* _Layout is a NamedTuple: (fields, arrays, end); arrays: (name, dtype, shape, offset, finite). */
+    if (!PyTuple_Check(layout) || PyTuple_GET_SIZE(layout) != 3)
+        goto done;
+    PyObject *fields = PyTuple_GET_ITEM(layout, 0);
+    PyObject *arrays = PyTuple_GET_ITEM(layout, 1);
+    Py_ssize_t end = PyLong_AsSsize_t(PyTuple_GET_ITEM(layout, 2));
+    if (end < 0 || !PyDict_Check(fields) || !PyTuple_Check(arrays) || PyTuple_GET_SIZE(arrays) != self->n_arrays) {
+        PyErr_Clear();
+        goto done;
+    }
+    for (Py_ssize_t i = 0; i < self->n_arrays; i++) {
+        PyObject *spec = PyTuple_GET_ITEM(arrays, i);
+        if (!PyTuple_Check(spec) || PyTuple_GET_SIZE(spec) != 5)
+            goto fail;
+        PyObject *name = PyTuple_GET_ITEM(spec, 0);
+        PyObject *dtype = PyTuple_GET_ITEM(spec, 1);
+        PyObject *shape = PyTuple_GET_ITEM(spec, 2);
+        Py_ssize_t offset = PyLong_AsSsize_t(PyTuple_GET_ITEM(spec, 3));
+        int finite = PyObject_IsTrue(PyTuple_GET_ITEM(spec, 4));
+        if (offset < 0 || finite < 0 || !PyArray_DescrCheck(dtype) || !PyTuple_Check(shape) ||
+            PyTuple_GET_SIZE(shape) > NPY_MAXDIMS)
+            goto fail;
+        PyArray_Descr *descr = (PyArray_Descr *)dtype;
+        ArraySlot *slot = &self->dec_slots[i];
+        slot->ndim = (int)PyTuple_GET_SIZE(shape);
+        Py_ssize_t count = 1;
+        for (int d = 0; d < slot->ndim; d++) {
+            slot->dims[d] = PyLong_AsSsize_t(PyTuple_GET_ITEM(shape, d));
+            if (slot->dims[d] < 0)
+                goto fail;
+            count *= slot->dims[d];
+        }
+        slot->offset = offset;
+        slot->nbytes = count * PyDataType_ELSIZE(descr);
+        slot->finite = 0;
+        if (finite) {
+            int num = descr->type_num;
+            if (!PyArray_ISNBO(descr->byteorder) ||
+                (num != NPY_FLOAT && num != NPY_DOUBLE && num != NPY_CFLOAT && num != NPY_CDOUBLE))
+                goto fail; /* half, long double, swapped: the Python path checks those */
+            slot->finite = num;
+        }
+        Py_INCREF(name);
+        slot->name = name;
+        Py_INCREF(descr);
+        slot->descr = descr;
+    }
+    Py_INCREF(fields);
+    self->dec_fields = fields;
+    Py_INCREF(head);
+    self->dec_head = head;
+    self->dec_end = end;
+    rc = 1;
+    goto done;
+fail:
+    PyErr_Clear();
+    clear_slots(self->dec_slots, self->n_arrays);
+done:
+    Py_DECREF(layout);
+    return rc;
+}
+
+static int
+all_finite(const char *data, Py_ssize_t nbytes, int type_num)
+{
+    /* Element by element through memcpy: the array may start at any byte of the frame. */
+    if (type_num == NPY_FLOAT || type_num == NPY_CFLOAT) {
+        for (Py_ssize_t at = 0; at + 4 <= nbytes; at += 4) {
+            float v;
+            memcpy(&v, data + at, 4);
+            if (!isfinite(v))
+                return 0;
+        }
+    } else {
+        for (Py_ssize_t at = 0; at + 8 <= nbytes; at += 8) {
+            double v;
+            memcpy(&v, data + at, 8);
+            if (!isfinite(v))
+                return 0;
+        }
+    }
+    return 1;
+}
+
+static PyObject *
+python_decode(Codec *self, PyObject *data)
+{
+    return PyObject_CallMethodOneArg(self->codec, str_decode, data);
+}
+
+static PyObject *
+build_message(Codec *self, PyObject *data, Py_ssize_t body_start, unsigned long long seq, double stamp)
+{
+    PyObject *values = PyDict_Copy(self->dec_fields);
+    if (values == NULL)
+        return NULL;
+    PyObject *msg = NULL, *item = NULL;
+    if ((item = PyLong_FromUnsignedLongLong(seq)) == NULL || PyDict_SetItem(values, str_seq, item) < 0)
+        goto fail;
+    Py_CLEAR(item);
+    if ((item = PyFloat_FromDouble(stamp)) == NULL || PyDict_SetItem(values, str_stamp, item) < 0)
+        goto fail;
+    Py_CLEAR(item);
+    char *base = PyBytes_AS_STRING(data) + body_start;
+    for (Py_ssize_t i = 0; i < self->n_arrays; i++) {
+        ArraySlot *slot = &self->dec_slots[i];
+        Py_INCREF(slot->descr); /* stolen by NewFromDescr */
+        item = PyArray_NewFromDescr(&PyArray_Type, slot->descr, slot->ndim, slot->dims, NULL,
+                                    base + slot->offset, 0, NULL);
+        if (item == NULL)
+            goto fail;
+        /* The view starts anywhere in the frame: let numpy work out its alignment, as np.ndarray does. */
+        PyArray_UpdateFlags((PyArrayObject *)item, NPY_ARRAY_UPDATE_ALL);
+        Py_INCREF(data);
+        if (PyArray_SetBaseObject((PyArrayObject *)item, data) < 0)
+            goto fail;
+        if (PyDict_SetItem(values, slot->name, item) < 0)
+            goto fail;
+        Py_CLEAR(item);
+    }
+    msg = ((PyTypeObject *)self->cls)->tp_new((PyTypeObject *)self->cls, empty_tuple, NULL);
+    if (msg == NULL)
+        goto fail;
+    /* As object.__setattr__ does: past the model's own __setattr__, straight to the slots. */
+    if (PyObject_GenericSetDict(msg, values, NULL) < 0)
+        goto fail;
+    if ((item = PySet_New(self->field_names)) == NULL ||
+        set_slot(msg, self->fields_set_at, str_fields_set, item) < 0)
+        goto fail;
+    Py_CLEAR(item);
+    if (set_slot(msg, self->extra_at, str_extra, Py_None) < 0 ||
+        set_slot(msg, self->private_at, str_private, Py_None) < 0)
+        goto fail;
+    Py_DECREF(values);
+    return msg;
+fail:
+    Py_XDECREF(item);
+    Py_XDECREF(msg);
+    Py_DECREF(values);
+    return NULL;
+}
+
+static PyObject *
+codec_decode_c(Codec *self, PyObject *data)
+{
+    if (!PyBytes_CheckExact(data))
+        return python_decode(self, data);
+    const char *raw = PyBytes_AS_STRING(data);
+    Py_ssize_t size = PyBytes_GET_SIZE(data);
+    if (size < PREFIX || memcmp(raw, "TMW2", 4) != 0)
+        return python_decode(self, data);
+    uint32_t head_len;
+    unsigned long long seq;
+    double stamp;
+    memcpy(&head_len, raw + 4, 4);
+    memcpy(&seq, raw + 8, 8);
+    memcpy(&stamp, raw + 16, 8);
+    Py_ssize_t body_start = PREFIX + (Py_ssize_t)head_len;
+    if (body_start > size || !isfinite(stamp))
+        return python_decode(self, data);
+    const char *head = raw + PREFIX;
+    int known = self->dec_head != NULL && PyBytes_GET_SIZE(self->dec_head) == (Py_ssize_t)head_len &&
+                memcmp(PyBytes_AS_STRING(self->dec_head), head, head_len) == 0;
+    if (!known) {
+        PyObject *key = PyBytes_FromStringAndSize(head, head_len);
+        if (key == NULL)
+            return NULL;
+        int learnt = decoder_learn(self, key);
+        Py_DECREF(key);
+        if (learnt < 0)
+            return NULL;
+        if (learnt == 0)
+            return python_decode(self, data);
+    }
+    if (body_start + self->dec_end > size)
+        return python_decode(self, data);
+    for (Py_ssize_t i = 0; i < self->n_arrays; i++) {
+        ArraySlot *slot = &self->dec_slots[i];
+        if (slot->finite && !all_finite(raw + body_start + slot->offset, slot->nbytes, slot->finite))
+            return python_decode(self, data); /* which rejects it, with the field's name */
+    }
+    return build_message(self, data, body_start, seq, stamp);
+}
+
+static PyObject *
+codec_decode(Codec *self, PyObject *data)
+{
+    return codec_decode_c(self, data);
+}
+
+static PyObject *
+codec_forget(Codec *self, PyObject *Py_UNUSED(ignored))
+{
+    codec_forget_encoder(self);
+    codec_forget_decoder(self);
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef codec_methods[] = {
+    {"encode", (PyCFunction)(void (*)(void))codec_encode, METH_FASTCALL,
+     "encode(msg, seq, stamp) -> bytes: one frame, as _Codec.encode makes it"},
+    {"decode", (PyCFunction)codec_decode, METH_O, "decode(data) -> message, as _Codec.decode decides"},
+    {"forget", (PyCFunction)codec_forget, METH_NOARGS, "drop the remembered headers"},
+    {NULL},
+};
+
+static PyTypeObject CodecType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "tactile_mw._fast.Codec",
+    .tp_basicsize = sizeof(Codec),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_doc = "Compiled encode and decode of one message type, backed by its Python _Codec",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)codec_init,
+    .tp_dealloc = (destructor)codec_dealloc,
+    .tp_traverse = (traverseproc)codec_traverse,
+    .tp_clear = (inquiry)codec_clear,
+    .tp_methods = codec_methods,
+};
+
+/* ------------------------------------------------------------------------------------------ Sender */
+
+typedef struct {
+    PyObject_HEAD
+    Codec *codec;
+    PyObject *put;         /* called with each frame */
+    PyObject *stats;       /* PortStats: published += 1 */
+    PyObject *refuse;      /* refuse(msg) raises the port's error for a wrong type or a closed port */
+    Py_ssize_t published_at;
+    unsigned long long seq;
+    char closed;
+} Sender;
+
+static int
+sender_traverse(Sender *self, visitproc visit, void *arg)
+{
+    Py_VISIT(self->codec);
+    Py_VISIT(self->put);
+    Py_VISIT(self->stats);
+    Py_VISIT(self->refuse);
+    return 0;
+}
+
+static int
+sender_clear(Sender *self)
+{
+    Py_CLEAR(self->codec);
+    Py_CLEAR(self->put);
+    Py_CLEAR(self->stats);
+    Py_CLEAR(self->refuse);
+    return 0;
+}
+
+static void
+sender_dealloc(Sender *self)
+{
+    PyObject_GC_UnTrack(self);
+    sender_clear(self);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int
+sender_init(Sender *self, PyObject *args, PyObject *kwds)
+{
+    static char *kwlist[] = {"codec", "put", "stats", "refuse", NULL};
+    PyObject *codec, *put, *stats, *refuse;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOO", kwlist, &CodecType, &codec, &put, &stats, &refuse))
+        return -1;
+    Py_INCREF(codec);
+    Py_XSETREF(self->codec, (Codec *)codec);
+    Py_INCREF(put);
+    Py_XSETREF(self->put, put);
+    Py_INCREF(stats);
+    Py_XSETREF(self->stats, stats);
+    Py_INCREF(refuse);
+    Py_XSETREF(self->refuse, refuse);
+    self->published_at = slot_offset(Py_TYPE(stats), str_published);
+    self->seq = 0;
+    return 0;
+}
+
+static double
+wall_clock(void)
+{
+    /* What time.time() reads. */
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
+}
+
+static PyObject *
+sender_call(Sender *self, PyObject *args, PyObject *kwds)
+{
+    PyObject *msg;
+    if (kwds != NULL && PyDict_GET_SIZE(kwds) != 0) {
+        PyErr_SetString(PyExc_TypeError, "publish(msg) takes no keyword arguments");
+        return NULL;
+    }
+    if (!PyArg_UnpackTuple(args, "publish", 1, 1, &msg))
+        return NULL;
+    if (self->closed || Py_TYPE(msg) != (PyTypeObject *)self->codec->cls) {
+        PyObject *r = PyObject_CallOneArg(self->refuse, msg);
+        if (r == NULL)
+            return NULL;
+        Py_DECREF(r);
+        PyErr_SetString(PyExc_RuntimeError, "refuse() returned instead of raising");
+        return NULL;
+    }
+    /* Under the GIL: publishers on several threads never share a number. */
+    unsigned long long seq = ++self->seq;
+    PyObject *values = instance_dict(msg);
+    if (values == NULL)
+        return NULL;
+    PyObject *stamp_obj = PyDict_GetItemWithError(values, str_stamp);
+    double stamp = 0.0;
+    if (stamp_obj != NULL && PyFloat_CheckExact(stamp_obj))
+        stamp = PyFloat_AS_DOUBLE(stamp_obj);
+    else if (stamp_obj != NULL) {
+        stamp = PyFloat_AsDouble(stamp_obj);
+        if (stamp == -1.0 && PyErr_Occurred()) {
+            Py_DECREF(values);
+            return NULL;
+        }
+    }
+    Py_DECREF(values);
+    if (PyErr_Occurred())
+        return NULL;
+    if (stamp == 0.0)
+        stamp = wall_clock(); /* msg.stamp or now() */
+    PyObject *frame = codec_encode_c(self->codec, msg, seq, stamp);
+    if (frame == NULL)
+        return NULL;
+    PyObject *r = PyObject_CallOneArg(self->put, frame);
+    Py_DECREF(frame);
+    if (r == NULL)
+        return NULL;
+    Py_DECREF(r);
+    if (count(self->stats, self->published_at, str_published) < 0)
+        return NULL;
+    return PyLong_FromUnsignedLongLong(seq);
+}
+
+static PyMemberDef sender_members[] = {
+    {"closed", T_BOOL, offsetof(Sender, closed), 0, "set when the port closes: publish() then refuses"},
+    {"seq", T_ULONGLONG, offsetof(Sender, seq), READONLY, "the last sequence number sent"},
+    {NULL},
+};
+
+static PyTypeObject SenderType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "tactile_mw._fast.Sender",
+    .tp_basicsize = sizeof(Sender),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_doc = "A publisher's publish(msg): type check, sequence, stamp, encode, put, count",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)sender_init,
+    .tp_dealloc = (destructor)sender_dealloc,
+    .tp_traverse = (traverseproc)sender_traverse,
+    .tp_clear = (inquiry)sender_clear,
+    .tp_call = (ternaryfunc)sender_call,
+    .tp_members = sender_members,
+};
+
+/* ---------------------------------------------------------------------------------------- Receiver */
+
+typedef struct {
+    PyObject_HEAD
+    Codec *codec;
+    PyObject *stats;       /* PortStats: received and delivered */
+    PyObject *callback;    /* the user's handler */
+    PyObject *reject;      /* reject(DecodeError): count and log */
+    PyObject *failed;      /* failed(exc): log a handler's exception */
+    PyObject *decode_error;/* the DecodeError class */
+    PyObject *push;        /* buffered ports: the buffer's push(bytes), for frames that pass the screen */
+    PyObject *screen_start;/* bytes every frame of this type has after the prefix, as written by encode */
+    PyObject *inject;      /* buffered ports: the Python inject(bytes), for every other sample */
+    Py_ssize_t received_at, delivered_at;
+    char closed;
+} Receiver;
+
+static int
+receiver_traverse(Receiver *self, visitproc visit, void *arg)
+{
+    Py_VISIT(self->codec);
+    Py_VISIT(self->stats);
+    Py_VISIT(self->callback);
+    Py_VISIT(self->reject);
+    Py_VISIT(self->failed);
+    Py_VISIT(self->decode_error);
+    Py_VISIT(self->push);
+    Py_VISIT(self->inject);
+    return 0;
+}
+
+static int
+receiver_clear(Receiver *self)
+{
+    Py_CLEAR(self->codec);
+    Py_CLEAR(self->stats);
+    Py_CLEAR(self->callback);
+    Py_CLEAR(self->reject);
+    Py_CLEAR(self->failed);
+    Py_CLEAR(self->decode_error);
+    Py_CLEAR(self->push);
+    Py_CLEAR(self->screen_start);
+    Py_CLEAR(self->inject);
+    return 0;
+}
+
+static void
+receiver_dealloc(Receiver *self)
+{
+    PyObject_GC_UnTrack(self);
+    receiver_clear(self);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int
+receiver_init(Receiver *self, PyObject *args, PyObject *kwds)
+{
+    static char *kwlist[] = {"codec", "stats", "callback", "reject", "failed", "decode_error",
+                             "push", "screen_start", "inject", NULL};
+    PyObject *codec, *stats, *callback, *reject, *failed, *decode_error;
+    PyObject *push = NULL, *screen_start = NULL, *inject = NULL;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOO|OSO", kwlist, &CodecType, &codec, &stats, &callback,
+                                     &reject, &failed, &decode_error, &push, &screen_start, &inject))
+        return -1;
+    if ((push == NULL) != (inject == NULL) || (push == NULL) != (screen_start == NULL)) {
+        PyErr_SetString(PyExc_TypeError, "a buffered Receiver needs push, screen_start and inject together");
+        return -1;
+    }
+    Py_XINCREF(push);
+    Py_XSETREF(self->push, push);
+    Py_XINCREF(screen_start);
+    Py_XSETREF(self->screen_start, screen_start);
+    Py_XINCREF(inject);
+    Py_XSETREF(self->inject, inject);
+    Py_INCREF(codec);
+    Py_XSETREF(self->codec, (Codec *)codec);
+    Py_INCREF(stats);
+    Py_XSETREF(self->stats, stats);
+    Py_INCREF(callback);
+    Py_XSETREF(self->callback, callback);
+    Py_INCREF(reject);
+    Py_XSETREF(self->reject, reject);
+    Py_INCREF(failed);
+    Py_XSETREF(self->failed, failed);
+    Py_INCREF(decode_error);
+    Py_XSETREF(self->decode_error, decode_error);
+    self->received_at = slot_offset(Py_TYPE(stats), str_received);
+    self->delivered_at = slot_offset(Py_TYPE(stats), str_delivered);
+    return 0;
+}
+
+/* Hand the pending exception to handler(exc); 0 on success. */
+static int
+hand_over(PyObject *handler)
+{
+    PyObject *type, *exc, *tb;
+    PyErr_Fetch(&type, &exc, &tb);
+    PyErr_NormalizeException(&type, &exc, &tb);
+    if (tb != NULL)
+        PyException_SetTraceback(exc, tb);
+    Py_XDECREF(type);
+    Py_XDECREF(tb);
+    if (exc == NULL)
+        return -1;
+    PyObject *r = PyObject_CallOneArg(handler, exc);
+    Py_DECREF(exc);
+    if (r == NULL)
+        return -1;
+    Py_DECREF(r);
+    return 0;
+}
+
+static PyObject *
+receiver_deliver(Receiver *self, PyObject *data)
+{
+    if (count(self->stats, self->received_at, str_received) < 0)
+        return NULL;
+    PyObject *msg = codec_decode_c(self->codec, data);
+    if (msg == NULL) {
+        if (PyErr_ExceptionMatches(self->decode_error))
+            return hand_over(self->reject) < 0 ? NULL : Py_NewRef(Py_None);
+        return NULL;
+    }
+    if (count(self->stats, self->delivered_at, str_delivered) < 0 || self->closed) {
+        Py_DECREF(msg);
+        return PyErr_Occurred() ? NULL : Py_NewRef(Py_None);
+    }
+    PyObject *r = PyObject_CallOneArg(self->callback, msg);
+    Py_DECREF(msg);
+    if (r == NULL) {
+        if (PyErr_ExceptionMatches(PyExc_Exception))
+            return hand_over(self->failed) < 0 ? NULL : Py_NewRef(Py_None);
+        return NULL;
+    }
+    Py_DECREF(r);
+    Py_RETURN_NONE;
+}
+
+static PyObject *
+receiver_call(Receiver *self, PyObject *args, PyObject *kwds)
+{
+    PyObject *sample;
+    if (!PyArg_UnpackTuple(args, "on_sample", 1, 1, &sample))
+        return NULL;
+    PyObject *payload = PyObject_GetAttr(sample, str_payload);
+    if (payload == NULL)
+        return NULL;
+    PyObject *data = PyObject_CallMethodNoArgs(payload, str_to_bytes);
+    Py_DECREF(payload);
+    if (data == NULL)
+        return NULL;
+    PyObject *r;
+    if (self->push == NULL) {
+        r = receiver_deliver(self, data);
+    } else {
+        /* Buffered: our own frames of this type go straight to the buffer, the rest to the full screen. */
+        Py_ssize_t start_len = PyBytes_GET_SIZE(self->screen_start);
+        int ours = PyBytes_CheckExact(data) && PyBytes_GET_SIZE(data) >= PREFIX + start_len &&
+                   memcmp(PyBytes_AS_STRING(data), "TMW2", 4) == 0 &&
+                   memcmp(PyBytes_AS_STRING(data) + PREFIX, PyBytes_AS_STRING(self->screen_start), start_len) == 0;
+        r = PyObject_CallOneArg(ours ? self->push : self->inject, data);
+    }
+    Py_DECREF(data);
+    return r;
+}
+
+static PyObject *
+receiver_inject(Receiver *self, PyObject *data)
+{
+    if (!PyBytes_CheckExact(data)) {
+        PyErr_SetString(PyExc_TypeError, "inject() takes bytes");
+        return NULL;
+    }
+    return receiver_deliver(self, data);
+}
+
+static PyMethodDef receiver_methods[] = {
+    {"inject", (PyCFunction)receiver_inject, METH_O, "deliver one raw frame as if it had arrived"},
+    {NULL},
+};
+
+static PyMemberDef receiver_members[] = {
+    {"closed", T_BOOL, offsetof(Receiver, closed), 0, "set when the port closes: nothing is delivered"},
+    {NULL},
+};
+
+static PyTypeObject ReceiverType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "tactile_mw._fast.Receiver",
+    .tp_basicsize = sizeof(Receiver),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_doc = "An inline subscriber's Zenoh callback: take the bytes, count, decode, deliver",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)receiver_init,
+    .tp_dealloc = (destructor)receiver_dealloc,
+    .tp_traverse = (traverseproc)receiver_traverse,
+    .tp_clear = (inquiry)receiver_clear,
+    .tp_call = (ternaryfunc)receiver_call,
+    .tp_methods = receiver_methods,
+    .tp_members = receiver_members,
+};
+
+/* ------------------------------------------------------------------------------------------ module */
+
+static struct PyModuleDef fast_module = {
+    PyModuleDef_HEAD_INIT,
+    .m_name = "tactile_mw._fast",
+    .m_doc = "Compiled hot path of tactile-mw ports; tactile_mw runs without it, only slower.",
+    .m_size = -1,
+};
+
+#define INTERN(var, text)                                                                                   \
+    if ((var = PyUnicode_InternFromString(text)) == NULL)                                                  \
+        return NULL;
+
+PyMODINIT_FUNC
+PyInit__fast(void)
+{
+    import_array();
+    INTERN(str_dict, "__dict__");
+    INTERN(str_fields_set, "__pydantic_fields_set__");
+    INTERN(str_extra, "__pydantic_extra__");
+    INTERN(str_private, "__pydantic_private__");
+    INTERN(str_layouts, "layouts");
+    INTERN(str_head_of, "head_of");
+    INTERN(str_encode, "encode");
+    INTERN(str_decode, "decode");
+    INTERN(str_seq, "seq");
+    INTERN(str_stamp, "stamp");
+    INTERN(str_payload, "payload");
+    INTERN(str_to_bytes, "to_bytes");
+    INTERN(str_received, "received");
+    INTERN(str_delivered, "delivered");
+    INTERN(str_published, "published");
+    if ((empty_tuple = PyTuple_New(0)) == NULL)
+        return NULL;
+    if (PyType_Ready(&CodecType) < 0 || PyType_Ready(&SenderType) < 0 || PyType_Ready(&ReceiverType) < 0)
+        return NULL;
+    PyObject *m = PyModule_Create(&fast_module);
+    if (m == NULL)
+        return NULL;
+    if (PyModule_AddObjectRef(m, "Codec", (PyObject *)&CodecType) < 0 ||
+        PyModule_AddObjectRef(m, "Sender", (PyObject *)&SenderType) < 0 ||
+        PyModule_AddObjectRef(m, "Receiver", (PyObject *)&ReceiverType) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

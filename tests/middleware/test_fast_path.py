@@ -1,0 +1,306 @@
+"""The compiled hot path (tactile_mw/_fast.c) decides everything exactly as the Python code does.
+
+Each test runs the same input through both and compares the outcomes: frame bytes, decoded values, the
+error and its reason, sequence numbers, counters, what a handler saw.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from typing import Annotated, Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from tactile_mw import messages
+from tactile_mw.errors import DecodeError, MessageError, PortError
+from tactile_mw.messages import Array, Message
+from tactile_mw.ports import Fifo, Publisher, Subscriber
+
+COMPILED = messages.COMPILED
+
+
+class Reading(Message):
+    schema_name = "test.fast.Reading"
+    taxels: Annotated[np.ndarray, Array("uint8", (None, None))]
+    pressure: Annotated[np.ndarray, Array("float32", (None,))]
+    label: str = ""
+    gain: float = 1.0
+    flag: bool | int = False
+    note: str | None = None
+
+
+class Tagged(Message):
+    """A list among the plain fields: never cached, every frame takes the Python path."""
+
+    schema_name = "test.fast.Tagged"
+    pressure: Annotated[np.ndarray, Array("float32", (None,))]
+    tags: list[str] = []
+
+
+class Loose(Message):
+    schema_name = "test.fast.Loose"
+    values: Annotated[np.ndarray, Array("float64", None, allow_nonfinite=True)]
+
+
+def test_the_compiled_hot_path_is_built_and_loaded() -> None:
+    # `make install` builds it on every machine this project supports; the pure path is the fallback.
+    if os.environ.get("TMW_PURE_PYTHON", "") not in ("", "0"):
+        assert COMPILED is None
+    else:
+        assert COMPILED is not None, "tactile_mw._fast did not build: run `make install` and read its output"
+
+
+pytestmark = pytest.mark.skipif(COMPILED is None, reason="runs only beside the compiled hot path")
+
+
+def python_codec(cls: type[Message]) -> Any:
+    return cls._codec
+
+
+def compiled_codec(cls: type[Message]) -> Any:
+    return cls._codec.compiled()
+
+
+def outcome(fn: Any, *args: Any) -> object:
+    """What a call came to: the value, or the kind of error with its reason or message."""
+    try:
+        return ("ok", fn(*args))
+    except DecodeError as exc:
+        return ("DecodeError", exc.reason)
+    except MessageError as exc:
+        return ("MessageError", str(exc))
+
+
+def message_view(msg: Message) -> object:
+    """Everything a decoded message holds, comparable with ==."""
+    values = {
+        name: (value.dtype.str, value.shape, value.tobytes()) if isinstance(value, np.ndarray) else value
+        for name, value in msg.__dict__.items()
+    }
+    return (type(msg), values, list(msg.__dict__), msg.__pydantic_fields_set__, msg.__pydantic_extra__)
+
+
+def decided(cls: type[Message], decode: Any, data: bytes) -> object:
+    result = outcome(decode, data)
+    if result[0] == "ok":
+        return ("ok", message_view(result[1]))  # type: ignore[index]
+    return result
+
+
+scalars = {
+    "label": st.text(max_size=12),
+    "gain": st.floats(allow_nan=False, allow_infinity=False, width=64),
+    "flag": st.one_of(st.booleans(), st.integers(-3, 3)),
+    "note": st.one_of(st.none(), st.text(max_size=4)),
+}
+
+
+@st.composite
+def readings(draw: st.DrawFn) -> Reading:
+    rows = draw(st.integers(0, 3))
+    cols = draw(st.integers(0, 4))
+    taxels = draw(hnp.arrays(np.uint8, (rows, cols)))
+    pressure = draw(hnp.arrays(np.float32, draw(st.integers(0, 3)), elements=st.floats(-5, 5, width=32)))
+    fields = {name: draw(strategy) for name, strategy in scalars.items() if draw(st.booleans())}
+    return Reading(taxels=taxels, pressure=pressure, **fields)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(readings(), min_size=1, max_size=4), st.integers(0, 2**64 - 1), st.floats(0, 2e9))
+def test_compiled_and_python_encoders_write_the_same_bytes(
+    batch: list[Reading], seq: int, stamp: float
+) -> None:
+    # Several in a row: the compiled encoder remembers the last header and must notice every change.
+    for msg in batch:
+        assert compiled_codec(Reading).encode(msg, seq, stamp) == python_codec(Reading).encode(
+            msg, seq, stamp
+        )
+
+
+def test_a_known_layout_is_encoded_and_decoded_without_the_python_code(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    msg = Reading(taxels=np.ones((2, 2), np.uint8), pressure=np.ones(1, np.float32), label="x")
+    frame = compiled_codec(Reading).encode(msg, 1, 1.0)
+    compiled_codec(Reading).decode(frame)
+
+    def python_path(*args: object) -> None:
+        raise AssertionError("the compiled codec went back to the Python code")
+
+    for name in ("encode", "decode", "head_of"):
+        monkeypatch.setattr(Reading._codec, name, python_path)
+    assert compiled_codec(Reading).encode(msg, 2, 3.0)[24:] == frame[24:]
+    assert compiled_codec(Reading).decode(frame).label == "x"
+
+
+def test_uncacheable_plain_fields_take_the_python_path_alike() -> None:
+    for tags in (["a"], [], ["a", "b"], ["a"]):
+        msg = Tagged(pressure=np.ones(2, np.float32), tags=tags)
+        frame = compiled_codec(Tagged).encode(msg, 1, 2.0)
+        assert frame == python_codec(Tagged).encode(msg, 1, 2.0)
+        assert compiled_codec(Tagged).decode(frame).tags == tags
+
+
+def test_equal_values_of_another_type_or_rank_get_their_own_header() -> None:
+    # True == 1 and shapes (2,) and (2, 1) share a prefix: neither may reuse the other's header.
+    base = Reading(taxels=np.ones((1, 1), np.uint8), pressure=np.ones(1, np.float32))
+    for flag in (True, 1, True, 0, False):
+        msg = base.model_copy(update={"flag": flag})
+        assert compiled_codec(Reading).encode(msg, 1, 1.0) == python_codec(Reading).encode(msg, 1, 1.0)
+    for shape in [(2,), (2, 1), (2, 1, 1), (2,), (1, 2)]:
+        msg = Loose(values=np.ones(shape))
+        assert compiled_codec(Loose).encode(msg, 1, 1.0) == python_codec(Loose).encode(msg, 1, 1.0)
+
+
+def test_compiled_encoder_refuses_what_the_python_one_refuses() -> None:
+    msg = Reading(taxels=np.zeros((1, 1), np.uint8), pressure=np.zeros(1, np.float32))
+    for seq, stamp in [(-1, 1.0), (2**64, 1.0), (1, float("nan")), (1, float("inf"))]:
+        fast = outcome(compiled_codec(Reading).encode, msg, seq, stamp)
+        slow = outcome(python_codec(Reading).encode, msg, seq, stamp)
+        assert fast == slow and fast[0] == "MessageError"
+
+
+def test_arrays_that_need_converting_or_copying_are_encoded_alike() -> None:
+    base = Reading(taxels=np.arange(12, dtype=np.uint8).reshape(3, 4), pressure=np.ones(2, np.float32))
+    odd = [
+        base.model_copy(update={"taxels": base.taxels.T}),  # not C-contiguous
+        base.model_copy(update={"pressure": np.ones(2, ">f4")}),  # swapped byte order
+        base.model_copy(update={"pressure": np.ones(2, np.float64)}),  # another dtype: converted
+        base,
+    ]
+    for msg in odd + odd[::-1]:
+        assert compiled_codec(Reading).encode(msg, 3, 1.5) == python_codec(Reading).encode(msg, 3, 1.5)
+
+
+GOOD = python_codec(Reading).encode(
+    Reading(
+        taxels=np.arange(6, dtype=np.uint8).reshape(2, 3),
+        pressure=np.array([0.5, 1.5], np.float32),
+        label="x",
+    ),
+    7,
+    2.5,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, len(GOOD) - 1), st.integers(0, 255), st.integers(0, len(GOOD)), st.booleans())
+def test_compiled_and_python_decoders_decide_alike_on_damaged_frames(
+    index: int, value: int, length: int, warm: bool
+) -> None:
+    damaged = bytearray(GOOD)
+    damaged[index] = value
+    payload = bytes(damaged)[:length]
+    outcomes = []
+    for decode in (compiled_codec(Reading).decode, python_codec(Reading).decode):
+        Reading._codec.forget()
+        if warm:  # GOOD's header known on both: the cached paths take every frame that shares it
+            compiled_codec(Reading).decode(GOOD)
+        outcomes.append(decided(Reading, decode, payload))
+    assert outcomes[0] == outcomes[1]
+
+
+def test_non_finite_values_are_refused_or_kept_as_each_type_says() -> None:
+    good = Reading(taxels=np.zeros((1, 1), np.uint8), pressure=np.ones(2, np.float32))
+    frame = python_codec(Reading).encode(good, 1, 1.0)
+    nan_frame = frame[:-4] + np.array([np.nan], np.float32).tobytes()
+    for codec in (compiled_codec(Reading), python_codec(Reading)):
+        codec.decode(frame)  # the header is known: the cached path must still look at the values
+        assert outcome(codec.decode, nan_frame) == ("DecodeError", "invalid")
+    loose = python_codec(Loose).encode(Loose(values=np.array([np.inf, np.nan])), 1, 1.0)
+    for _ in range(2):
+        out = compiled_codec(Loose).decode(loose)
+        assert np.isinf(out.values[0]) and np.isnan(out.values[1])
+
+
+def test_a_decoded_message_is_a_real_model() -> None:
+    msg = compiled_codec(Reading).decode(GOOD)
+    again = compiled_codec(Reading).decode(GOOD)
+    assert message_view(msg) == message_view(python_codec(Reading).decode(GOOD))
+    assert not msg.taxels.flags.writeable  # a view of the received bytes, as np.ndarray gives
+    msg.label = "mine"
+    msg.__pydantic_fields_set__.discard("label")
+    assert again.label == "x" and "label" in again.__pydantic_fields_set__  # nothing is shared
+    assert Reading.model_validate(msg.model_dump()).label == "mine"
+
+
+# ------------------------------------------------------------------------------------------ ports
+
+
+def sample_reading(i: int) -> Reading:
+    return Reading(taxels=np.full((2, 2), i, np.uint8), pressure=np.array([i], np.float32), flag=i)
+
+
+def test_publishers_send_alike_on_both_paths(monkeypatch: pytest.MonkeyPatch) -> None:
+    sent: dict[str, list[bytes]] = {"compiled": [], "python": []}
+    fast = Publisher(None, "k", "/fast", Reading, sink=sent["compiled"].append)
+    monkeypatch.setattr(messages, "COMPILED", None)
+    slow = Publisher(None, "k", "/slow", Reading, sink=sent["python"].append)
+    assert type(fast.publish) is not type(slow.publish)  # one compiled, one a Python method
+    stamped = [sample_reading(i).model_copy(update={"stamp": 10.0 + i}) for i in range(5)]
+    assert [fast.publish(m) for m in stamped] == [slow.publish(m) for m in stamped] == [1, 2, 3, 4, 5]
+    assert sent["compiled"] == sent["python"]
+    assert fast.stats.as_dict() == slow.stats.as_dict() and fast.stats.published == 5
+    fast.publish(sample_reading(0))  # stamp 0: now, as on the Python path
+    assert sent["compiled"][-1][16:24] != bytes(8)
+    for pub in (fast, slow):
+        with pytest.raises(PortError, match="carries test.fast.Reading, not Loose"):
+            pub.publish(Loose(values=np.zeros(1)))  # type: ignore[arg-type]
+        pub.close()
+        with pytest.raises(PortError, match="closed"):
+            pub.publish(sample_reading(1))
+
+
+def test_inline_subscribers_deliver_reject_and_survive_alike(
+    hot_path: str, caplog: pytest.LogCaptureFixture
+) -> None:
+    seen: list[int] = []
+
+    def handler(msg: Reading) -> None:
+        if msg.flag == 2:
+            raise RuntimeError("a handler bug")
+        seen.append(int(msg.flag))
+
+    sub = Subscriber(None, "k", "/in", Reading, callback=handler, inline=True)
+    assert (sub._receiver is not None) == (hot_path == "compiled")
+    frames = [messages.encode(sample_reading(i), seq=i + 1, stamp=1.0) for i in range(5)]
+    with caplog.at_level(logging.WARNING, logger="tactile_mw.ports"):
+        for i, frame in enumerate(frames):
+            sub.inject(frame)
+            if i == 1:
+                sub.inject(b"garbage, twice")
+                sub.inject(frame[:-1])
+    assert seen == [0, 1, 3, 4]
+    assert sub.stats.as_dict() == {
+        "received": 7,
+        "delivered": 5,
+        "dropped": 0,
+        "published": 0,
+        "rejected": {"not-a-frame": 1, "truncated": 1},
+    }
+    assert "callback failed" in caplog.text and "a handler bug" in caplog.text
+    sub.close()
+    sub.inject(frames[0])
+    assert seen == [0, 1, 3, 4]  # nothing is delivered once closed
+
+
+def test_buffered_subscribers_screen_and_read_alike(hot_path: str) -> None:
+    sub = Subscriber(None, "k", "/buf", Reading, Fifo(depth=8))
+    other = messages.encode(Loose(values=np.zeros(2)), seq=1, stamp=1.0)
+
+    class Sample:
+        def __init__(self, data: bytes) -> None:
+            self.payload = type("Payload", (), {"to_bytes": staticmethod(lambda: data)})()
+
+    deliver = sub._sample_handler  # what Zenoh calls for each sample
+    for data in [messages.encode(sample_reading(1)), other, b"junk", messages.encode(sample_reading(3))]:
+        deliver(Sample(data))
+    assert sub.pending() == 2  # the two foreign samples never took a place in the buffer
+    assert [int(sub.read(timeout=1.0).flag) for _ in range(2)] == [1, 3]
+    assert sub.stats.rejected == {"wrong-schema": 1, "not-a-frame": 1}
+    assert sub.stats.received == 4 and sub.stats.delivered == 2
