@@ -446,6 +446,7 @@ def main(argv: list[str]) -> int:
         pings: dict[str, Callable[[NetworkConfig], Ping]] = {
             "tmw": TmwPing,
             "tmw-buffered": TmwPing,
+            "tmw-python": TmwPing,
             "floor": FloorPing,
             "zenoh": ZenohPing,
         }
@@ -458,6 +459,7 @@ def main(argv: list[str]) -> int:
         pongs: dict[str, Callable[[NetworkConfig], Pong]] = {
             "tmw": lambda net: TmwPong(net, inline=True),
             "tmw-buffered": lambda net: TmwPong(net, inline=False),
+            "tmw-python": lambda net: TmwPong(net, inline=True),
             "floor": FloorPong,
             "zenoh": ZenohPong,
         }

@@ -2,14 +2,15 @@
 
 Every implementation uses the same topology: a router in this process on a free loopback port, and a
 ping process and a pong (echo) process, clients of that router, started with ``subprocess``
-(``bench/_transport_peer.py``). Four implementations:
+(``bench/_transport_peer.py``). Five implementations:
 
 - ``tmw``: tactile-mw ports; the pong echoes and counts in inline callbacks (on Zenoh's thread, as the
   raw pong does), the ping reads its echoes through a buffered port. These give the headline ratios.
 - ``tmw-buffered``: the same with callbacks on the ports' own threads, a module's default.
+- ``tmw-python``: as ``tmw``, with ``TMW_PURE_PYTHON=1``: the ports without their compiled hot path.
 - ``floor``: raw zenoh-python plus the least any typed Python port does per message (a frame packed on
   send; one numpy view and one bare message object on receipt, no checks): how far towards raw zenoh
-  Python code can go at all.
+  code in pure Python can go at all.
 - ``zenoh``: raw zenoh-python sending the bytes of an encoded tap, so all carry the same byte count.
 
 Each ping builds its next payload while the echo is in flight, so the user's work never sits between an
@@ -44,7 +45,7 @@ from typing import Annotated, Any
 
 import numpy as np
 
-from tactile_mw.messages import Array, Message, bind, decode, decode_frame, encode
+from tactile_mw.messages import COMPILED, Array, Message, bind, decode, decode_frame, encode
 from tactile_mw.network import NetworkConfig, open_session
 from tactile_mw.ports import Fifo, QoS
 
@@ -144,6 +145,9 @@ class Peer:
     def __init__(self, role: str, impl: str, endpoint: str) -> None:
         self.name = f"{impl}-{role}"
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env.pop("TMW_PURE_PYTHON", None)
+        if impl in PURE_PYTHON_IMPLS:
+            env["TMW_PURE_PYTHON"] = "1"
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "bench._transport_peer", role, impl, endpoint],
             cwd=REPO,
@@ -266,11 +270,21 @@ def bench_codec() -> dict[str, float]:
     def roundtrip() -> BenchTap:
         return decode(encode(msg, seq=1, stamp=stamp), BenchTap)
 
+    python = BenchTap._codec  # the pure-Python codec, which the compiled one stands in front of
+
+    def python_roundtrip() -> BenchTap:
+        return python.decode(python.encode(msg, 1, stamp))
+
     # Warm the caches (dtype table, pydantic's validators) before timing.
     for _ in range(200):
         roundtrip()
+        python_roundtrip()
     return {
+        "compiled": float(COMPILED is not None),
         "roundtrip_us": _per_op_us(roundtrip),
+        "python_roundtrip_us": _per_op_us(python_roundtrip),
+        "python_encode_us": _per_op_us(lambda: python.encode(msg, 1, stamp)),
+        "python_decode_us": _per_op_us(lambda: python.decode(frame)),
         "roundtrip_spaced_1ms_us": _spaced_us(roundtrip),
         "encode_us": _per_op_us(lambda: encode(msg, seq=1, stamp=stamp)),
         "decode_us": _per_op_us(lambda: decode(frame, BenchTap)),
@@ -287,8 +301,10 @@ def bench_codec() -> dict[str, float]:
 # ------------------------------------------------------------------------------------------- transport
 
 # tmw: callbacks on Zenoh's thread, as the raw side; tmw-buffered: on the port's own thread, a module's
-# default; floor: raw zenoh-python plus the least a typed Python port does (see FloorCodec).
-IMPLS = ("tmw", "tmw-buffered", "floor", "zenoh")
+# default; tmw-python: as tmw, without the compiled hot path; floor: raw zenoh-python plus the least a
+# typed Python port does (see FloorCodec).
+IMPLS = ("tmw", "tmw-buffered", "tmw-python", "floor", "zenoh")
+PURE_PYTHON_IMPLS = frozenset(["tmw-python"])
 
 
 class Side:
@@ -440,6 +456,7 @@ def main() -> None:
     tmw = sides["tmw"].summary()
     raw = sides["zenoh"].summary()
     buffered = sides["tmw-buffered"].summary()
+    pure = sides["tmw-python"].summary()
     floor = sides["floor"].summary()
     rtt_ratio = _ratio(tmw["rtt_median_us"], raw["rtt_median_us"])
     p99_ratio = _ratio(tmw["rtt_p99_us"], raw["rtt_p99_us"])
@@ -467,15 +484,17 @@ def main() -> None:
         f"{'codec enc+dec (us)':22}{_cell(codec_us, 1):>12}{'':12}{'':11}  "
         f"{'<= ' + str(TARGET_CODEC_US):8} {_verdict(met['codec_roundtrip_us'])}"
     )
+    path = "compiled" if COMPILED is not None else "pure Python: tactile_mw._fast is not built"
     print(
-        f"  codec parts (us): encode {codec['encode_us']:.1f}, decode {codec['decode_us']:.1f} "
+        f"  codec parts (us, {path}): encode {codec['encode_us']:.2f}, decode {codec['decode_us']:.2f} "
         f"(a header seen before; a new one: parse {codec['decode_frame_us']:.1f} + validate "
-        f"{codec['bind_us']:.1f}), "
+        f"{codec['bind_us']:.1f}); pure Python: enc+dec {codec['python_roundtrip_us']:.1f} "
+        f"(encode {codec['python_encode_us']:.1f}, decode {codec['python_decode_us']:.1f}); "
         f"construct {codec['construct_us']:.1f}; numpy tobytes+frombuffer "
         f"{codec['raw_numpy_roundtrip_us']:.2f}"
     )
     print(f"  codec enc+dec one at a time, 1 ms apart (us): {codec['roundtrip_spaced_1ms_us']:.1f}")
-    others = {"tmw-buffered": buffered, "floor": floor}
+    others = {"tmw-buffered": buffered, "tmw-python": pure, "floor": floor}
     for name, other in others.items():
         rtt_x = _ratio(other["rtt_median_us"], raw["rtt_median_us"])
         rate_x = _ratio(other["msgs_per_s"], raw["msgs_per_s"])
@@ -493,11 +512,14 @@ def main() -> None:
         "tmw": tmw,
         "zenoh": raw,
         "tmw_buffered": buffered,
+        "tmw_python": pure,
         "floor": floor,
         "floor_rtt_ratio": _ratio(floor["rtt_median_us"], raw["rtt_median_us"]),
         "floor_throughput_ratio": _ratio(floor["msgs_per_s"], raw["msgs_per_s"]),
         "buffered_rtt_ratio": _ratio(buffered["rtt_median_us"], raw["rtt_median_us"]),
         "buffered_throughput_ratio": _ratio(buffered["msgs_per_s"], raw["msgs_per_s"]),
+        "python_rtt_ratio": _ratio(pure["rtt_median_us"], raw["rtt_median_us"]),
+        "python_throughput_ratio": _ratio(pure["msgs_per_s"], raw["msgs_per_s"]),
         "rtt_ratio": rtt_ratio,
         "rtt_p99_ratio": p99_ratio,
         "throughput_ratio": throughput_ratio,

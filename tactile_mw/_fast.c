@@ -392,11 +392,8 @@ python_encode(Codec *self, PyObject *msg, PyObject *seq, PyObject *stamp)
 
 /* Encode with seq and stamp already as C values; seq_obj and stamp_obj are built only for a fallback. */
 static PyObject *
-codec_encode_c(Codec *self, PyObject *msg, unsigned long long seq, double stamp)
+encode_values(Codec *self, PyObject *msg, PyObject *values, unsigned long long seq, double stamp)
 {
-    PyObject *values = instance_dict(msg);
-    if (values == NULL)
-        return NULL;
     PyObject *frame = NULL;
     if (isfinite(stamp)) {
         int hit = encoder_hit(self, values);
@@ -426,6 +423,16 @@ codec_encode_c(Codec *self, PyObject *msg, unsigned long long seq, double stamp)
         Py_XDECREF(stamp_obj);
     }
 done:
+    return frame;
+}
+
+static PyObject *
+codec_encode_c(Codec *self, PyObject *msg, unsigned long long seq, double stamp)
+{
+    PyObject *values = instance_dict(msg);
+    if (values == NULL)
+        return NULL;
+    PyObject *frame = encode_values(self, msg, values, seq, stamp);
     Py_DECREF(values);
     return frame;
 }
@@ -587,7 +594,10 @@ build_message(Codec *self, PyObject *data, Py_ssize_t body_start, unsigned long 
             goto fail;
         Py_CLEAR(item);
     }
-    msg = ((PyTypeObject *)self->cls)->tp_new((PyTypeObject *)self->cls, empty_tuple, NULL);
+    PyTypeObject *cls = (PyTypeObject *)self->cls;
+    /* object.__new__ would first give the instance attribute storage of its own, which the dict set
+     * below then replaces: allocate bare instead, unless the type has a __new__ of its own. */
+    msg = cls->tp_new == PyBaseObject_Type.tp_new ? cls->tp_alloc(cls, 0) : cls->tp_new(cls, empty_tuple, NULL);
     if (msg == NULL)
         goto fail;
     /* As object.__setattr__ does: past the model's own __setattr__, straight to the slots. */
@@ -694,6 +704,7 @@ typedef struct {
     PyObject *put;         /* called with each frame */
     PyObject *stats;       /* PortStats: published += 1 */
     PyObject *refuse;      /* refuse(msg) raises the port's error for a wrong type or a closed port */
+    vectorcallfunc vectorcall;
     Py_ssize_t published_at;
     unsigned long long seq;
     char closed;
@@ -727,6 +738,8 @@ sender_dealloc(Sender *self)
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
+static PyObject *sender_vectorcall(PyObject *, PyObject *const *, size_t, PyObject *);
+
 static int
 sender_init(Sender *self, PyObject *args, PyObject *kwds)
 {
@@ -743,6 +756,7 @@ sender_init(Sender *self, PyObject *args, PyObject *kwds)
     Py_INCREF(refuse);
     Py_XSETREF(self->refuse, refuse);
     self->published_at = slot_offset(Py_TYPE(stats), str_published);
+    self->vectorcall = sender_vectorcall;
     self->seq = 0;
     return 0;
 }
@@ -757,15 +771,8 @@ wall_clock(void)
 }
 
 static PyObject *
-sender_call(Sender *self, PyObject *args, PyObject *kwds)
+sender_send(Sender *self, PyObject *msg)
 {
-    PyObject *msg;
-    if (kwds != NULL && PyDict_GET_SIZE(kwds) != 0) {
-        PyErr_SetString(PyExc_TypeError, "publish(msg) takes no keyword arguments");
-        return NULL;
-    }
-    if (!PyArg_UnpackTuple(args, "publish", 1, 1, &msg))
-        return NULL;
     if (self->closed || Py_TYPE(msg) != (PyTypeObject *)self->codec->cls) {
         PyObject *r = PyObject_CallOneArg(self->refuse, msg);
         if (r == NULL)
@@ -790,12 +797,14 @@ sender_call(Sender *self, PyObject *args, PyObject *kwds)
             return NULL;
         }
     }
-    Py_DECREF(values);
-    if (PyErr_Occurred())
+    if (PyErr_Occurred()) {
+        Py_DECREF(values);
         return NULL;
+    }
     if (stamp == 0.0)
         stamp = wall_clock(); /* msg.stamp or now() */
-    PyObject *frame = codec_encode_c(self->codec, msg, seq, stamp);
+    PyObject *frame = encode_values(self->codec, msg, values, seq, stamp);
+    Py_DECREF(values);
     if (frame == NULL)
         return NULL;
     PyObject *r = PyObject_CallOneArg(self->put, frame);
@@ -808,6 +817,16 @@ sender_call(Sender *self, PyObject *args, PyObject *kwds)
     return PyLong_FromUnsignedLongLong(seq);
 }
 
+static PyObject *
+sender_vectorcall(PyObject *callable, PyObject *const *args, size_t nargsf, PyObject *kwnames)
+{
+    if (PyVectorcall_NARGS(nargsf) != 1 || (kwnames != NULL && PyTuple_GET_SIZE(kwnames) != 0)) {
+        PyErr_SetString(PyExc_TypeError, "publish(msg) takes one message");
+        return NULL;
+    }
+    return sender_send((Sender *)callable, args[0]);
+}
+
 static PyMemberDef sender_members[] = {
     {"closed", T_BOOL, offsetof(Sender, closed), 0, "set when the port closes: publish() then refuses"},
     {"seq", T_ULONGLONG, offsetof(Sender, seq), READONLY, "the last sequence number sent"},
@@ -817,14 +836,15 @@ static PyMemberDef sender_members[] = {
 static PyTypeObject SenderType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "tactile_mw._fast.Sender",
     .tp_basicsize = sizeof(Sender),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC | Py_TPFLAGS_HAVE_VECTORCALL,
+    .tp_vectorcall_offset = offsetof(Sender, vectorcall),
     .tp_doc = "A publisher's publish(msg): type check, sequence, stamp, encode, put, count",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)sender_init,
     .tp_dealloc = (destructor)sender_dealloc,
     .tp_traverse = (traverseproc)sender_traverse,
     .tp_clear = (inquiry)sender_clear,
-    .tp_call = (ternaryfunc)sender_call,
+    .tp_call = PyVectorcall_Call,
     .tp_members = sender_members,
 };
 
@@ -841,6 +861,7 @@ typedef struct {
     PyObject *push;        /* buffered ports: the buffer's push(bytes), for frames that pass the screen */
     PyObject *screen_start;/* bytes every frame of this type has after the prefix, as written by encode */
     PyObject *inject;      /* buffered ports: the Python inject(bytes), for every other sample */
+    vectorcallfunc vectorcall;
     Py_ssize_t received_at, delivered_at;
     char closed;
 } Receiver;
@@ -882,6 +903,8 @@ receiver_dealloc(Receiver *self)
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
+static PyObject *receiver_vectorcall(PyObject *, PyObject *const *, size_t, PyObject *);
+
 static int
 receiver_init(Receiver *self, PyObject *args, PyObject *kwds)
 {
@@ -916,6 +939,7 @@ receiver_init(Receiver *self, PyObject *args, PyObject *kwds)
     Py_XSETREF(self->decode_error, decode_error);
     self->received_at = slot_offset(Py_TYPE(stats), str_received);
     self->delivered_at = slot_offset(Py_TYPE(stats), str_delivered);
+    self->vectorcall = receiver_vectorcall;
     return 0;
 }
 
@@ -967,11 +991,8 @@ receiver_deliver(Receiver *self, PyObject *data)
 }
 
 static PyObject *
-receiver_call(Receiver *self, PyObject *args, PyObject *kwds)
+receiver_take(Receiver *self, PyObject *sample)
 {
-    PyObject *sample;
-    if (!PyArg_UnpackTuple(args, "on_sample", 1, 1, &sample))
-        return NULL;
     PyObject *payload = PyObject_GetAttr(sample, str_payload);
     if (payload == NULL)
         return NULL;
@@ -992,6 +1013,16 @@ receiver_call(Receiver *self, PyObject *args, PyObject *kwds)
     }
     Py_DECREF(data);
     return r;
+}
+
+static PyObject *
+receiver_vectorcall(PyObject *callable, PyObject *const *args, size_t nargsf, PyObject *kwnames)
+{
+    if (PyVectorcall_NARGS(nargsf) != 1 || (kwnames != NULL && PyTuple_GET_SIZE(kwnames) != 0)) {
+        PyErr_SetString(PyExc_TypeError, "a Receiver is called with one sample");
+        return NULL;
+    }
+    return receiver_take((Receiver *)callable, args[0]);
 }
 
 static PyObject *
@@ -1017,14 +1048,15 @@ static PyMemberDef receiver_members[] = {
 static PyTypeObject ReceiverType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "tactile_mw._fast.Receiver",
     .tp_basicsize = sizeof(Receiver),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_doc = "An inline subscriber's Zenoh callback: take the bytes, count, decode, deliver",
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC | Py_TPFLAGS_HAVE_VECTORCALL,
+    .tp_vectorcall_offset = offsetof(Receiver, vectorcall),
+    .tp_doc = "A subscriber's Zenoh callback: take the bytes; inline, count, decode and deliver them",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)receiver_init,
     .tp_dealloc = (destructor)receiver_dealloc,
     .tp_traverse = (traverseproc)receiver_traverse,
     .tp_clear = (inquiry)receiver_clear,
-    .tp_call = (ternaryfunc)receiver_call,
+    .tp_call = PyVectorcall_Call,
     .tp_methods = receiver_methods,
     .tp_members = receiver_members,
 };
