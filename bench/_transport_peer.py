@@ -88,12 +88,11 @@ def wait_for(predicate: Any, timeout: float, what: str) -> None:
 
 class Ping(Protocol):
     def prepare(self, tag: int) -> Any:
-        """What ``round_trip`` sends for ``tag``: the user's work, kept out of the measured path."""
+        """What ``round_trip`` sends for ``tag``: the user's work, done for a whole block before its
+        round trips, so that it never runs in, beside or between them."""
 
-    def round_trip(self, sent: Any, tag: int, timeout: float, next_tag: int) -> tuple[int | None, Any]:
-        """Nanoseconds for one echo of ``sent`` (None if it did not come back in time), and the prepared
-        payload for ``next_tag``, built while the echo is in flight so that it delays neither this round
-        trip nor the next."""
+    def round_trip(self, sent: Any, tag: int, timeout: float) -> int | None:
+        """Nanoseconds for one echo of ``sent``; None if it did not come back in time."""
 
     def stream(self, n: int) -> None: ...
 
@@ -118,22 +117,21 @@ class TmwPing:
     def prepare(self, tag: int) -> BenchTap:
         return BenchTap(taxels=tagged_taxels(self.base, tag))
 
-    def round_trip(self, sent: BenchTap, tag: int, timeout: float, next_tag: int) -> tuple[int | None, Any]:
+    def round_trip(self, sent: BenchTap, tag: int, timeout: float) -> int | None:
         start = time.perf_counter_ns()
         deadline = time.monotonic() + timeout
         self.pub.publish(sent)
-        upcoming = self.prepare(next_tag)
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
-                return None, upcoming
+                return None
             try:
                 echoed = self.echo.read(timeout=remaining)
             except ReadTimeout:
-                return None, upcoming
+                return None
             # An echo of an earlier, timed-out round trip must not end this one.
             if taxels_tag(echoed.taxels) == tag:
-                return time.perf_counter_ns() - start, upcoming
+                return time.perf_counter_ns() - start
 
     def stream(self, n: int) -> None:
         pub = self.stream_pub
@@ -177,20 +175,19 @@ class ZenohPing:
     def tag_of(self, echo: Any) -> int:
         return frame_tag(echo)
 
-    def round_trip(self, sent: Any, tag: int, timeout: float, next_tag: int) -> tuple[int | None, Any]:
+    def round_trip(self, sent: Any, tag: int, timeout: float) -> int | None:
         start = time.perf_counter_ns()
         deadline = time.monotonic() + timeout
         self.send(sent)
-        upcoming = self.prepare(next_tag)
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0 or not self.arrived.wait(remaining):
-                return None, upcoming
+                return None
             # Cleared before draining: an echo appended after the drain sets it again, none is missed.
             self.arrived.clear()
             while self.echoes:
                 if self.tag_of(self.echoes.popleft()) == tag:
-                    return time.perf_counter_ns() - start, upcoming
+                    return time.perf_counter_ns() - start
 
     def stream(self, n: int) -> None:
         put = self.stream_pub.put
@@ -377,9 +374,8 @@ def handshake(ping: Ping) -> None:
     # Matching says the ping's publisher has a subscriber; one echo proves the way back is up too.
     deadline = time.monotonic() + READY_TIMEOUT_S
     tag = 1
-    sent = ping.prepare(tag)
     while True:
-        rtt, sent = ping.round_trip(sent, tag, 0.2, tag + 1)
+        rtt = ping.round_trip(ping.prepare(tag), tag, 0.2)
         if rtt is not None:
             return
         if time.monotonic() > deadline:
@@ -398,11 +394,11 @@ def serve_ping(ping: Ping) -> None:
             n, timeout = int(args[0]), float(args[1])
             samples: list[int] = []
             lost = 0
-            tag += 1
-            sent = ping.prepare(tag)
-            for _ in range(n):
-                rtt, sent = ping.round_trip(sent, tag, timeout, tag + 1)
-                tag += 1
+            tags = range(tag + 1, tag + 1 + n)
+            tag += n
+            block = [(t, ping.prepare(t)) for t in tags]
+            for t, sent in block:
+                rtt = ping.round_trip(sent, t, timeout)
                 if rtt is None:
                     lost += 1
                 else:
