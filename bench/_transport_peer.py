@@ -134,10 +134,11 @@ class TmwPing:
                 return time.perf_counter_ns() - start
 
     def stream(self, n: int) -> None:
-        pub = self.stream_pub
+        # Looked up once, as the raw side does with its put.
+        publish = self.stream_pub.publish
         msg = self.stream_msg
         for _ in range(n):
-            pub.publish(msg)
+            publish(msg)
 
     def close(self) -> None:
         self.node.close()

@@ -60,7 +60,7 @@ RTT_WARMUP = 200
 # which showed as a +25 % order effect on whichever side ran second.
 RTT_BLOCK_WARMUP = 50
 RTT_TIMEOUT_S = 1.0
-STREAM_PER_ROUND = 20_000
+STREAM_PER_ROUND = 100_000
 STREAM_WARMUP = 2_000
 STREAM_TIMEOUT_S = 30.0
 CODEC_BATCHES = 100

@@ -39,30 +39,9 @@ static PyObject *str_seq;         /* "seq" */
 static PyObject *str_stamp;       /* "stamp" */
 static PyObject *str_payload;     /* "payload" */
 static PyObject *str_to_bytes;    /* "to_bytes" */
-static PyObject *str_received;    /* "received" */
-static PyObject *str_delivered;   /* "delivered" */
-static PyObject *str_published;   /* "published" */
 static PyObject *empty_tuple;
 
 /* ------------------------------------------------------------------------------------- small helpers */
-
-static int
-bump(PyObject *obj, PyObject *name)
-{
-    /* stats.<name> += 1, as the Python path does it (PortStats is a plain dataclass). */
-    PyObject *old = PyObject_GetAttr(obj, name);
-    if (old == NULL)
-        return -1;
-    PyObject *one = PyLong_FromLong(1);
-    PyObject *new = one ? PyNumber_Add(old, one) : NULL;
-    Py_DECREF(old);
-    Py_XDECREF(one);
-    if (new == NULL)
-        return -1;
-    int rc = PyObject_SetAttr(obj, name, new);
-    Py_DECREF(new);
-    return rc;
-}
 
 /* Where a slot (``__slots__`` entry) of ``type`` lives in its instances; -1 if ``name`` is not one. */
 static Py_ssize_t
@@ -75,29 +54,6 @@ slot_offset(PyTypeObject *type, PyObject *name)
     if (def->type != T_OBJECT_EX || (def->flags & READONLY))
         return -1;
     return def->offset;
-}
-
-/* A counter of ``obj`` += 1: straight in its slot when it has one holding an int, else by attribute. */
-static int
-count(PyObject *obj, Py_ssize_t offset, PyObject *name)
-{
-    if (offset >= 0) {
-        PyObject **slot = (PyObject **)((char *)obj + offset);
-        PyObject *old = *slot;
-        if (old != NULL && PyLong_CheckExact(old)) {
-            Py_ssize_t value = PyLong_AsSsize_t(old);
-            if (value >= 0 && value < PY_SSIZE_T_MAX) {
-                PyObject *new = PyLong_FromSsize_t(value + 1);
-                if (new == NULL)
-                    return -1;
-                *slot = new;
-                Py_DECREF(old);
-                return 0;
-            }
-            PyErr_Clear();
-        }
-    }
-    return bump(obj, name);
 }
 
 /* Set a slot of a fresh object, whose slot is still empty; falls back to generic setattr. */
@@ -702,11 +658,11 @@ typedef struct {
     PyObject_HEAD
     Codec *codec;
     PyObject *put;         /* called with each frame */
-    PyObject *stats;       /* PortStats: published += 1 */
     PyObject *refuse;      /* refuse(msg) raises the port's error for a wrong type or a closed port */
     vectorcallfunc vectorcall;
-    Py_ssize_t published_at;
     unsigned long long seq;
+    /* Counted here, read through PortStats.count_with: a Python int per sample would cost more. */
+    unsigned long long received, delivered, published;
     char closed;
 } Sender;
 
@@ -715,7 +671,6 @@ sender_traverse(Sender *self, visitproc visit, void *arg)
 {
     Py_VISIT(self->codec);
     Py_VISIT(self->put);
-    Py_VISIT(self->stats);
     Py_VISIT(self->refuse);
     return 0;
 }
@@ -725,7 +680,6 @@ sender_clear(Sender *self)
 {
     Py_CLEAR(self->codec);
     Py_CLEAR(self->put);
-    Py_CLEAR(self->stats);
     Py_CLEAR(self->refuse);
     return 0;
 }
@@ -743,19 +697,16 @@ static PyObject *sender_vectorcall(PyObject *, PyObject *const *, size_t, PyObje
 static int
 sender_init(Sender *self, PyObject *args, PyObject *kwds)
 {
-    static char *kwlist[] = {"codec", "put", "stats", "refuse", NULL};
-    PyObject *codec, *put, *stats, *refuse;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOO", kwlist, &CodecType, &codec, &put, &stats, &refuse))
+    static char *kwlist[] = {"codec", "put", "refuse", NULL};
+    PyObject *codec, *put, *refuse;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OO", kwlist, &CodecType, &codec, &put, &refuse))
         return -1;
     Py_INCREF(codec);
     Py_XSETREF(self->codec, (Codec *)codec);
     Py_INCREF(put);
     Py_XSETREF(self->put, put);
-    Py_INCREF(stats);
-    Py_XSETREF(self->stats, stats);
     Py_INCREF(refuse);
     Py_XSETREF(self->refuse, refuse);
-    self->published_at = slot_offset(Py_TYPE(stats), str_published);
     self->vectorcall = sender_vectorcall;
     self->seq = 0;
     return 0;
@@ -812,8 +763,7 @@ sender_send(Sender *self, PyObject *msg)
     if (r == NULL)
         return NULL;
     Py_DECREF(r);
-    if (count(self->stats, self->published_at, str_published) < 0)
-        return NULL;
+    self->published++;
     return PyLong_FromUnsignedLongLong(seq);
 }
 
@@ -830,6 +780,9 @@ sender_vectorcall(PyObject *callable, PyObject *const *args, size_t nargsf, PyOb
 static PyMemberDef sender_members[] = {
     {"closed", T_BOOL, offsetof(Sender, closed), 0, "set when the port closes: publish() then refuses"},
     {"seq", T_ULONGLONG, offsetof(Sender, seq), READONLY, "the last sequence number sent"},
+    {"received", T_ULONGLONG, offsetof(Sender, received), READONLY, "always 0: a sender receives nothing"},
+    {"delivered", T_ULONGLONG, offsetof(Sender, delivered), READONLY, "always 0"},
+    {"published", T_ULONGLONG, offsetof(Sender, published), READONLY, "frames handed to put"},
     {NULL},
 };
 
@@ -853,7 +806,6 @@ static PyTypeObject SenderType = {
 typedef struct {
     PyObject_HEAD
     Codec *codec;
-    PyObject *stats;       /* PortStats: received and delivered */
     PyObject *callback;    /* the user's handler */
     PyObject *reject;      /* reject(DecodeError): count and log */
     PyObject *failed;      /* failed(exc): log a handler's exception */
@@ -862,7 +814,7 @@ typedef struct {
     PyObject *screen_start;/* bytes every frame of this type has after the prefix, as written by encode */
     PyObject *inject;      /* buffered ports: the Python inject(bytes), for every other sample */
     vectorcallfunc vectorcall;
-    Py_ssize_t received_at, delivered_at;
+    unsigned long long received, delivered, published; /* inline ports only; see Sender */
     char closed;
 } Receiver;
 
@@ -870,7 +822,6 @@ static int
 receiver_traverse(Receiver *self, visitproc visit, void *arg)
 {
     Py_VISIT(self->codec);
-    Py_VISIT(self->stats);
     Py_VISIT(self->callback);
     Py_VISIT(self->reject);
     Py_VISIT(self->failed);
@@ -884,7 +835,6 @@ static int
 receiver_clear(Receiver *self)
 {
     Py_CLEAR(self->codec);
-    Py_CLEAR(self->stats);
     Py_CLEAR(self->callback);
     Py_CLEAR(self->reject);
     Py_CLEAR(self->failed);
@@ -908,11 +858,11 @@ static PyObject *receiver_vectorcall(PyObject *, PyObject *const *, size_t, PyOb
 static int
 receiver_init(Receiver *self, PyObject *args, PyObject *kwds)
 {
-    static char *kwlist[] = {"codec", "stats", "callback", "reject", "failed", "decode_error",
+    static char *kwlist[] = {"codec", "callback", "reject", "failed", "decode_error",
                              "push", "screen_start", "inject", NULL};
-    PyObject *codec, *stats, *callback, *reject, *failed, *decode_error;
+    PyObject *codec, *callback, *reject, *failed, *decode_error;
     PyObject *push = NULL, *screen_start = NULL, *inject = NULL;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOO|OSO", kwlist, &CodecType, &codec, &stats, &callback,
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOO|OSO", kwlist, &CodecType, &codec, &callback,
                                      &reject, &failed, &decode_error, &push, &screen_start, &inject))
         return -1;
     if ((push == NULL) != (inject == NULL) || (push == NULL) != (screen_start == NULL)) {
@@ -927,8 +877,6 @@ receiver_init(Receiver *self, PyObject *args, PyObject *kwds)
     Py_XSETREF(self->inject, inject);
     Py_INCREF(codec);
     Py_XSETREF(self->codec, (Codec *)codec);
-    Py_INCREF(stats);
-    Py_XSETREF(self->stats, stats);
     Py_INCREF(callback);
     Py_XSETREF(self->callback, callback);
     Py_INCREF(reject);
@@ -937,8 +885,6 @@ receiver_init(Receiver *self, PyObject *args, PyObject *kwds)
     Py_XSETREF(self->failed, failed);
     Py_INCREF(decode_error);
     Py_XSETREF(self->decode_error, decode_error);
-    self->received_at = slot_offset(Py_TYPE(stats), str_received);
-    self->delivered_at = slot_offset(Py_TYPE(stats), str_delivered);
     self->vectorcall = receiver_vectorcall;
     return 0;
 }
@@ -967,17 +913,17 @@ hand_over(PyObject *handler)
 static PyObject *
 receiver_deliver(Receiver *self, PyObject *data)
 {
-    if (count(self->stats, self->received_at, str_received) < 0)
-        return NULL;
+    self->received++;
     PyObject *msg = codec_decode_c(self->codec, data);
     if (msg == NULL) {
         if (PyErr_ExceptionMatches(self->decode_error))
             return hand_over(self->reject) < 0 ? NULL : Py_NewRef(Py_None);
         return NULL;
     }
-    if (count(self->stats, self->delivered_at, str_delivered) < 0 || self->closed) {
+    self->delivered++;
+    if (self->closed) {
         Py_DECREF(msg);
-        return PyErr_Occurred() ? NULL : Py_NewRef(Py_None);
+        Py_RETURN_NONE;
     }
     PyObject *r = PyObject_CallOneArg(self->callback, msg);
     Py_DECREF(msg);
@@ -1042,6 +988,9 @@ static PyMethodDef receiver_methods[] = {
 
 static PyMemberDef receiver_members[] = {
     {"closed", T_BOOL, offsetof(Receiver, closed), 0, "set when the port closes: nothing is delivered"},
+    {"received", T_ULONGLONG, offsetof(Receiver, received), READONLY, "samples taken inline"},
+    {"delivered", T_ULONGLONG, offsetof(Receiver, delivered), READONLY, "samples decoded inline"},
+    {"published", T_ULONGLONG, offsetof(Receiver, published), READONLY, "always 0"},
     {NULL},
 };
 
@@ -1090,9 +1039,6 @@ PyInit__fast(void)
     INTERN(str_stamp, "stamp");
     INTERN(str_payload, "payload");
     INTERN(str_to_bytes, "to_bytes");
-    INTERN(str_received, "received");
-    INTERN(str_delivered, "delivered");
-    INTERN(str_published, "published");
     if ((empty_tuple = PyTuple_New(0)) == NULL)
         return NULL;
     if (PyType_Ready(&CodecType) < 0 || PyType_Ready(&SenderType) < 0 || PyType_Ready(&ReceiverType) < 0)

@@ -14,17 +14,22 @@ class Codec:
 class Sender:
     closed: bool
     seq: int
+    received: int
+    delivered: int
+    published: int
     def __init__(
-        self, codec: Codec, put: Callable[[bytes], object], stats: Any, refuse: Callable[[Any], None]
+        self, codec: Codec, put: Callable[[bytes], object], refuse: Callable[[Any], None]
     ) -> None: ...
     def __call__(self, msg: Any) -> int: ...
 
 class Receiver:
     closed: bool
+    received: int
+    delivered: int
+    published: int
     def __init__(
         self,
         codec: Codec,
-        stats: Any,
         callback: Callable[[Any], object] | None,
         reject: Callable[[Exception], None],
         failed: Callable[[Exception], None],

@@ -23,7 +23,7 @@ import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Generic, Literal
 
 import zenoh
@@ -105,18 +105,50 @@ class Fifo:
 Buffering = Latest | Fifo
 
 
-@dataclass(slots=True)
 class PortStats:
     """What a port has seen; ``rejected`` counts undecodable samples by reason.
 
-    Slots, not a dict: the compiled hot path counts straight into them.
+    A port on the compiled hot path counts its samples in C (``count_with``): the figures read here add
+    those counts to the ones kept in Python, and writing a figure keeps the sum right.
     """
 
-    received: int = 0
-    delivered: int = 0
-    dropped: int = 0
-    published: int = 0
-    rejected: Counter[str] = field(default_factory=Counter)
+    __slots__ = ("_compiled", "_delivered", "_published", "_received", "dropped", "rejected")
+
+    def __init__(self) -> None:
+        self._received = 0
+        self._delivered = 0
+        self.dropped = 0
+        self._published = 0
+        self.rejected: Counter[str] = Counter()
+        self._compiled: Any = None
+
+    def count_with(self, compiled: Any) -> None:
+        """Add the ``received``, ``delivered`` and ``published`` counts of a compiled sender or receiver."""
+        self._compiled = compiled
+
+    @property
+    def received(self) -> int:
+        return self._received + (self._compiled.received if self._compiled is not None else 0)
+
+    @received.setter
+    def received(self, value: int) -> None:
+        self._received = value - (self._compiled.received if self._compiled is not None else 0)
+
+    @property
+    def delivered(self) -> int:
+        return self._delivered + (self._compiled.delivered if self._compiled is not None else 0)
+
+    @delivered.setter
+    def delivered(self, value: int) -> None:
+        self._delivered = value - (self._compiled.delivered if self._compiled is not None else 0)
+
+    @property
+    def published(self) -> int:
+        return self._published + (self._compiled.published if self._compiled is not None else 0)
+
+    @published.setter
+    def published(self, value: int) -> None:
+        self._published = value - (self._compiled.published if self._compiled is not None else 0)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -126,6 +158,9 @@ class PortStats:
             "published": self.published,
             "rejected": dict(self.rejected),
         }
+
+    def __repr__(self) -> str:
+        return f"PortStats({self.as_dict()})"
 
 
 class Publisher(Generic[M]):
@@ -163,7 +198,8 @@ class Publisher(Generic[M]):
         self._sender: Any = None
         if messages.COMPILED is not None:
             put = self._publisher.put if self._publisher is not None else sink or _discard
-            self._sender = messages.COMPILED.Sender(msg_type._codec.compiled(), put, self.stats, self._refuse)
+            self._sender = messages.COMPILED.Sender(msg_type._codec.compiled(), put, self._refuse)
+            self.stats.count_with(self._sender)
             # The compiled publish, called directly: no Python frame runs per sample. Same checks, same
             # errors (it calls _refuse), same counting as the method it stands in for.
             self.publish = self._sender  # type: ignore[method-assign]
@@ -359,7 +395,6 @@ class Subscriber(Generic[M]):
             )
             receiver = messages.COMPILED.Receiver(
                 msg_type._codec.compiled(),
-                self.stats,
                 self._inline,
                 self._reject,
                 self._failed,
@@ -367,7 +402,9 @@ class Subscriber(Generic[M]):
                 **buffered,
             )
             on_sample = receiver
-            self._receiver = receiver if inline else None
+            if inline:
+                self._receiver = receiver
+                self.stats.count_with(receiver)
         # Without a session the subscriber is in-memory: ``inject`` feeds it (tests, tactile_mw.testing).
         self._sample_handler = on_sample
         self._subscriber = session.declare_subscriber(key, on_sample) if session is not None else None
