@@ -450,8 +450,9 @@ decoder_learn(Codec *self, PyObject *head)
         Py_ssize_t offset = PyLong_AsSsize_t(PyTuple_GET_ITEM(spec, 3));
         int finite = PyObject_IsTrue(PyTuple_GET_ITEM(spec, 4));
         if (offset < 0 || finite < 0 || !PyArray_DescrCheck(dtype) || !PyTuple_Check(shape) ||
-            PyTuple_GET_SIZE(shape) > NPY_MAXDIMS)
-            goto fail;
+            PyTuple_GET_SIZE(shape) > NPY_MAXDIMS || !PyUnicode_Check(name) ||
+            PyUnicode_Compare(name, PyTuple_GET_ITEM(self->arrays, i)) != 0)
+            goto fail; /* the message is built in the order of the codec's array names */
         PyArray_Descr *descr = (PyArray_Descr *)dtype;
         ArraySlot *slot = &self->dec_slots[i];
         slot->ndim = (int)PyTuple_GET_SIZE(shape);
@@ -520,22 +521,25 @@ python_decode(Codec *self, PyObject *data)
     return PyObject_CallMethodOneArg(self->codec, str_decode, data);
 }
 
+#define STACK_ARRAYS 8
+
 static PyObject *
 build_message(Codec *self, PyObject *data, Py_ssize_t body_start, unsigned long long seq, double stamp)
 {
-    PyObject *values = PyDict_Copy(self->dec_fields);
-    if (values == NULL)
-        return NULL;
-    PyObject *msg = NULL, *item = NULL;
-    if ((item = PyLong_FromUnsignedLongLong(seq)) == NULL || PyDict_SetItem(values, str_seq, item) < 0)
-        goto fail;
-    Py_CLEAR(item);
-    if ((item = PyFloat_FromDouble(stamp)) == NULL || PyDict_SetItem(values, str_stamp, item) < 0)
-        goto fail;
-    Py_CLEAR(item);
+    /* The arrays first, from the decoder slots, before anything that may run the garbage collector (and
+     * with it arbitrary finalisers, which could decode another header and so rewrite the slots). */
+    Py_ssize_t n = self->n_arrays;
+    PyObject *stack[STACK_ARRAYS];
+    PyObject **arrays = n <= STACK_ARRAYS ? stack : PyMem_Calloc(n, sizeof(PyObject *));
+    if (arrays == NULL)
+        return PyErr_NoMemory();
+    PyObject *fields = self->dec_fields, *names_tuple = self->arrays;
+    Py_INCREF(fields);
+    PyObject *values = NULL, *msg = NULL, *item = NULL;
+    Py_ssize_t made = 0;
     char *base = PyBytes_AS_STRING(data) + body_start;
-    for (Py_ssize_t i = 0; i < self->n_arrays; i++) {
-        ArraySlot *slot = &self->dec_slots[i];
+    for (; made < n; made++) {
+        ArraySlot *slot = &self->dec_slots[made];
         Py_INCREF(slot->descr); /* stolen by NewFromDescr */
         item = PyArray_NewFromDescr(&PyArray_Type, slot->descr, slot->ndim, slot->dims, NULL,
                                     base + slot->offset, 0, NULL);
@@ -544,12 +548,25 @@ build_message(Codec *self, PyObject *data, Py_ssize_t body_start, unsigned long 
         /* The view starts anywhere in the frame: let numpy work out its alignment, as np.ndarray does. */
         PyArray_UpdateFlags((PyArrayObject *)item, NPY_ARRAY_UPDATE_ALL);
         Py_INCREF(data);
-        if (PyArray_SetBaseObject((PyArrayObject *)item, data) < 0)
+        if (PyArray_SetBaseObject((PyArrayObject *)item, data) < 0) {
+            Py_DECREF(item);
             goto fail;
-        if (PyDict_SetItem(values, slot->name, item) < 0)
-            goto fail;
-        Py_CLEAR(item);
+        }
+        arrays[made] = item;
     }
+    item = NULL;
+    if ((values = PyDict_Copy(fields)) == NULL)
+        goto fail;
+    /* Slots are filled in the order of the array names, which the codec keeps in a tuple of its own. */
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (PyDict_SetItem(values, PyTuple_GET_ITEM(names_tuple, i), arrays[i]) < 0)
+            goto fail;
+    if ((item = PyLong_FromUnsignedLongLong(seq)) == NULL || PyDict_SetItem(values, str_seq, item) < 0)
+        goto fail;
+    Py_CLEAR(item);
+    if ((item = PyFloat_FromDouble(stamp)) == NULL || PyDict_SetItem(values, str_stamp, item) < 0)
+        goto fail;
+    Py_CLEAR(item);
     PyTypeObject *cls = (PyTypeObject *)self->cls;
     /* object.__new__ would first give the instance attribute storage of its own, which the dict set
      * below then replaces: allocate bare instead, unless the type has a __new__ of its own. */
@@ -566,13 +583,18 @@ build_message(Codec *self, PyObject *data, Py_ssize_t body_start, unsigned long 
     if (set_slot(msg, self->extra_at, str_extra, Py_None) < 0 ||
         set_slot(msg, self->private_at, str_private, Py_None) < 0)
         goto fail;
-    Py_DECREF(values);
-    return msg;
+    goto done;
 fail:
     Py_XDECREF(item);
-    Py_XDECREF(msg);
-    Py_DECREF(values);
-    return NULL;
+    Py_CLEAR(msg);
+done:
+    for (Py_ssize_t i = 0; i < made; i++)
+        Py_DECREF(arrays[i]);
+    if (arrays != stack)
+        PyMem_Free(arrays);
+    Py_XDECREF(values);
+    Py_DECREF(fields);
+    return msg;
 }
 
 static PyObject *

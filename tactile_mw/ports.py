@@ -109,7 +109,8 @@ class PortStats:
     """What a port has seen; ``rejected`` counts undecodable samples by reason.
 
     A port on the compiled hot path counts its samples in C (``count_with``): the figures read here add
-    those counts to the ones kept in Python, and writing a figure keeps the sum right.
+    those counts to the ones kept in Python, and writing a figure keeps the sum right. The ports' own
+    Python code counts in the underscored fields, past the properties: it does so for every sample.
     """
 
     __slots__ = ("_compiled", "_delivered", "_published", "_received", "dropped", "rejected")
@@ -226,7 +227,7 @@ class Publisher(Generic[M]):
             self._publisher.put(payload)
         elif self._sink is not None:
             self._sink(payload)
-        self.stats.published += 1
+        self.stats._published += 1
 
     @property
     def has_subscribers(self) -> bool:
@@ -270,7 +271,7 @@ class _SampleBuffer:
 
     def push(self, payload: bytes) -> None:
         with self._cond:
-            self._stats.received += 1
+            self._stats._received += 1
             if len(self._items) >= self._depth and not self._make_room():
                 return
             self._items.append(payload)
@@ -430,13 +431,13 @@ class Subscriber(Generic[M]):
             self._receiver.inject(payload)
             return
         if self._inline is not None:
-            self.stats.received += 1
+            self.stats._received += 1
             self._deliver(self._inline, payload)
             return
         try:
             screen(payload, self.msg_type)
         except DecodeError as exc:
-            self.stats.received += 1
+            self.stats._received += 1
             self._reject(exc)
             return
         self._buffer.push(payload)
@@ -481,7 +482,7 @@ class Subscriber(Generic[M]):
         except DecodeError as exc:
             self._reject(exc)
             return None
-        self.stats.delivered += 1
+        self.stats._delivered += 1
         return msg
 
     def _reject(self, exc: DecodeError) -> None:

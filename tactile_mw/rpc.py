@@ -80,7 +80,7 @@ class RpcServer(Generic[Req, Rep]):
 
     def _serve(self, query: zenoh.Query) -> None:
         try:
-            self.stats.received += 1
+            self.stats._received += 1
             payload = query.payload
             try:
                 request = decode(payload.to_bytes() if payload is not None else b"", self.request_type)
@@ -107,7 +107,7 @@ class RpcServer(Generic[Req, Rep]):
                 encode(reply),
                 encoding=zenoh.Encoding(f"{ENCODING_PREFIX};{self.reply_type.schema_id()}"),
             )
-            self.stats.delivered += 1
+            self.stats._delivered += 1
         finally:
             query.drop()
 

@@ -304,3 +304,15 @@ def test_buffered_subscribers_screen_and_read_alike(hot_path: str) -> None:
     assert [int(sub.read(timeout=1.0).flag) for _ in range(2)] == [1, 3]
     assert sub.stats.rejected == {"wrong-schema": 1, "not-a-frame": 1}
     assert sub.stats.received == 4 and sub.stats.delivered == 2
+
+
+def test_counts_kept_in_c_and_in_python_add_up() -> None:
+    sub = Subscriber(None, "k", "/count", Reading, callback=lambda msg: None, inline=True)
+    frame = messages.encode(sample_reading(1))
+    for _ in range(3):
+        sub.inject(frame)
+    assert sub._receiver.received == 3 and sub.stats.received == 3
+    sub.stats.received += 2  # as Python code counts, with the C counts standing
+    sub.inject(frame)
+    assert sub.stats.received == 6 and sub.stats.delivered == 4
+    assert sub.stats.as_dict()["received"] == 6 and "received': 6" in repr(sub.stats)
