@@ -310,8 +310,10 @@ encoder_remember(Codec *self, PyObject *values, PyObject *head)
     return 1;
 }
 
+/* The frame, in a new bytes object, or written into ``buffer`` (a bytearray) when one is given. */
 static PyObject *
-pack_frame(Codec *self, PyObject *values, PyObject *head, unsigned long long seq, double stamp)
+pack_frame(Codec *self, PyObject *values, PyObject *head, unsigned long long seq, double stamp,
+           PyObject *buffer)
 {
     Py_ssize_t head_len = PyBytes_GET_SIZE(head);
     Py_ssize_t total = PREFIX + head_len;
@@ -319,10 +321,20 @@ pack_frame(Codec *self, PyObject *values, PyObject *head, unsigned long long seq
         PyArrayObject *a = (PyArrayObject *)PyDict_GetItem(values, PyTuple_GET_ITEM(self->arrays, i));
         total += PyArray_NBYTES(a);
     }
-    PyObject *frame = PyBytes_FromStringAndSize(NULL, total);
-    if (frame == NULL)
-        return NULL;
-    char *out = PyBytes_AS_STRING(frame);
+    PyObject *frame;
+    char *out;
+    if (buffer != NULL) {
+        if (PyByteArray_GET_SIZE(buffer) != total && PyByteArray_Resize(buffer, total) < 0)
+            return NULL;
+        Py_INCREF(buffer);
+        frame = buffer;
+        out = PyByteArray_AS_STRING(buffer);
+    } else {
+        frame = PyBytes_FromStringAndSize(NULL, total);
+        if (frame == NULL)
+            return NULL;
+        out = PyBytes_AS_STRING(frame);
+    }
     uint32_t head_len32 = (uint32_t)head_len;
     memcpy(out, "TMW2", 4);
     memcpy(out + 4, &head_len32, 4);
@@ -348,7 +360,8 @@ python_encode(Codec *self, PyObject *msg, PyObject *seq, PyObject *stamp)
 
 /* Encode with seq and stamp already as C values; seq_obj and stamp_obj are built only for a fallback. */
 static PyObject *
-encode_values(Codec *self, PyObject *msg, PyObject *values, unsigned long long seq, double stamp)
+encode_values(Codec *self, PyObject *msg, PyObject *values, unsigned long long seq, double stamp,
+              PyObject *buffer)
 {
     PyObject *frame = NULL;
     if (isfinite(stamp)) {
@@ -366,7 +379,7 @@ encode_values(Codec *self, PyObject *msg, PyObject *values, unsigned long long s
                 goto done;
         }
         if (hit == 1) {
-            frame = pack_frame(self, values, self->enc_head, seq, stamp);
+            frame = pack_frame(self, values, self->enc_head, seq, stamp, buffer);
             goto done;
         }
     }
@@ -388,7 +401,7 @@ codec_encode_c(Codec *self, PyObject *msg, unsigned long long seq, double stamp)
     PyObject *values = instance_dict(msg);
     if (values == NULL)
         return NULL;
-    PyObject *frame = encode_values(self, msg, values, seq, stamp);
+    PyObject *frame = encode_values(self, msg, values, seq, stamp, NULL);
     Py_DECREF(values);
     return frame;
 }
@@ -540,13 +553,14 @@ build_message(Codec *self, PyObject *data, Py_ssize_t body_start, unsigned long 
     char *base = PyBytes_AS_STRING(data) + body_start;
     for (; made < n; made++) {
         ArraySlot *slot = &self->dec_slots[made];
+        char *at = base + slot->offset;
+        /* The view starts anywhere in the frame: aligned or not, as np.ndarray would find it. Read-only,
+         * as a view of bytes is. */
+        int flags = (uintptr_t)at % (uintptr_t)PyDataType_ALIGNMENT(slot->descr) == 0 ? NPY_ARRAY_ALIGNED : 0;
         Py_INCREF(slot->descr); /* stolen by NewFromDescr */
-        item = PyArray_NewFromDescr(&PyArray_Type, slot->descr, slot->ndim, slot->dims, NULL,
-                                    base + slot->offset, 0, NULL);
+        item = PyArray_NewFromDescr(&PyArray_Type, slot->descr, slot->ndim, slot->dims, NULL, at, flags, NULL);
         if (item == NULL)
             goto fail;
-        /* The view starts anywhere in the frame: let numpy work out its alignment, as np.ndarray does. */
-        PyArray_UpdateFlags((PyArrayObject *)item, NPY_ARRAY_UPDATE_ALL);
         Py_INCREF(data);
         if (PyArray_SetBaseObject((PyArrayObject *)item, data) < 0) {
             Py_DECREF(item);
@@ -681,6 +695,8 @@ typedef struct {
     Codec *codec;
     PyObject *put;         /* called with each frame */
     PyObject *refuse;      /* refuse(msg) raises the port's error for a wrong type or a closed port */
+    PyObject *buffer;      /* bytearray each frame is written into, for a put that copies it; or NULL */
+    char putting;          /* the buffer is in a put right now (another thread publishing): not reused */
     vectorcallfunc vectorcall;
     unsigned long long seq;
     /* Counted here, read through PortStats.count_with: a Python int per sample would cost more. */
@@ -694,6 +710,7 @@ sender_traverse(Sender *self, visitproc visit, void *arg)
     Py_VISIT(self->codec);
     Py_VISIT(self->put);
     Py_VISIT(self->refuse);
+    Py_VISIT(self->buffer);
     return 0;
 }
 
@@ -703,6 +720,7 @@ sender_clear(Sender *self)
     Py_CLEAR(self->codec);
     Py_CLEAR(self->put);
     Py_CLEAR(self->refuse);
+    Py_CLEAR(self->buffer);
     return 0;
 }
 
@@ -719,9 +737,15 @@ static PyObject *sender_vectorcall(PyObject *, PyObject *const *, size_t, PyObje
 static int
 sender_init(Sender *self, PyObject *args, PyObject *kwds)
 {
-    static char *kwlist[] = {"codec", "put", "refuse", NULL};
+    static char *kwlist[] = {"codec", "put", "refuse", "put_copies", NULL};
     PyObject *codec, *put, *refuse;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OO", kwlist, &CodecType, &codec, &put, &refuse))
+    int put_copies = 0;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OO|p", kwlist, &CodecType, &codec, &put, &refuse,
+                                     &put_copies))
+        return -1;
+    /* A put that copies the frame before it returns (Zenoh's) lets one buffer serve every frame. */
+    Py_CLEAR(self->buffer);
+    if (put_copies && (self->buffer = PyByteArray_FromStringAndSize(NULL, 0)) == NULL)
         return -1;
     Py_INCREF(codec);
     Py_XSETREF(self->codec, (Codec *)codec);
@@ -776,11 +800,16 @@ sender_send(Sender *self, PyObject *msg)
     }
     if (stamp == 0.0)
         stamp = wall_clock(); /* msg.stamp or now() */
-    PyObject *frame = encode_values(self->codec, msg, values, seq, stamp);
+    int reuse = self->buffer != NULL && !self->putting;
+    PyObject *frame = encode_values(self->codec, msg, values, seq, stamp, reuse ? self->buffer : NULL);
     Py_DECREF(values);
     if (frame == NULL)
         return NULL;
+    if (reuse)
+        self->putting = 1;
     PyObject *r = PyObject_CallOneArg(self->put, frame);
+    if (reuse)
+        self->putting = 0;
     Py_DECREF(frame);
     if (r == NULL)
         return NULL;

@@ -199,7 +199,11 @@ class Publisher(Generic[M]):
         self._sender: Any = None
         if messages.COMPILED is not None:
             put = self._publisher.put if self._publisher is not None else sink or _discard
-            self._sender = messages.COMPILED.Sender(msg_type._codec.compiled(), put, self._refuse)
+            # Zenoh copies a payload before put returns, so one buffer can serve every frame; a sink may keep
+            # what it is given, so it gets bytes of its own each time.
+            self._sender = messages.COMPILED.Sender(
+                msg_type._codec.compiled(), put, self._refuse, put_copies=self._publisher is not None
+            )
             self.stats.count_with(self._sender)
             # The compiled publish, called directly: no Python frame runs per sample. Same checks, same
             # errors (it calls _refuse), same counting as the method it stands in for.

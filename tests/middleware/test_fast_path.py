@@ -79,7 +79,9 @@ def outcome(fn: Any, *args: Any) -> object:
 def message_view(msg: Message) -> object:
     """Everything a decoded message holds, comparable with ==."""
     values = {
-        name: (value.dtype.str, value.shape, value.tobytes()) if isinstance(value, np.ndarray) else value
+        name: (value.dtype.str, value.shape, value.tobytes(), value.flags.aligned, value.flags.writeable)
+        if isinstance(value, np.ndarray)
+        else value
         for name, value in msg.__dict__.items()
     }
     return (type(msg), values, list(msg.__dict__), msg.__pydantic_fields_set__, msg.__pydantic_extra__)
