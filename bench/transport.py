@@ -13,9 +13,11 @@ ping process and a pong (echo) process, clients of that router, started with ``s
   code in pure Python can go at all.
 - ``zenoh``: raw zenoh-python sending the bytes of an encoded tap, so all carry the same byte count.
 
-Each ping builds its next payload while the echo is in flight, so the user's work never sits between an
-echo's arrival and the next send. Rounds alternate the implementations (and their order) so that the
-noise of this shared machine hits all alike.
+Each ping builds every payload of a block of round trips before the first of them, so the user's work
+never runs in, beside or between timed round trips (on two cores, building the next payload while an echo
+was in flight delayed that echo). Rounds alternate the implementations (and their order), and within a
+round the round trips come in short slices taken in turn, so that the noise of this shared machine, and
+the advantage of whichever pair runs first, hit all alike.
 
 Figures: round-trip latency (median, p99 over all samples), one-way throughput (median over rounds of the
 receiver's rate over its receive window), and the in-process encode + decode time of one tap.
@@ -56,9 +58,10 @@ RESULTS = Path(__file__).resolve().parent / "results" / "transport.json"
 ROUNDS = 6
 RTT_PER_ROUND = 500
 RTT_WARMUP = 200
-# Discarded before every timed block: switching pairs leaves the one coming in cold (caches, scheduler),
-# which showed as a +25 % order effect on whichever side ran second.
-RTT_BLOCK_WARMUP = 50
+# Each round's round trips come in this many slices, the implementations taking turns.
+RTT_SLICES = 10
+# Discarded before every timed slice: switching pairs leaves the one coming in cold (caches, scheduler).
+RTT_SLICE_WARMUP = 10
 RTT_TIMEOUT_S = 1.0
 STREAM_PER_ROUND = 100_000
 STREAM_WARMUP = 2_000
@@ -382,14 +385,20 @@ def bench_transport() -> tuple[dict[str, Side], int, float]:
                 print(f"  time budget of {BUDGET_S:.0f} s spent: stopping after {rnd} rounds", flush=True)
                 break
             order = IMPLS if rnd % 2 == 0 else IMPLS[::-1]
-            for impl in order:
-                run_rtt(peers[impl, "ping"], RTT_BLOCK_WARMUP)
-                answer = run_rtt(peers[impl, "ping"], RTT_PER_ROUND)
-                side = sides[impl]
-                side.rtt_ns.extend(answer["samples_ns"])
-                side.lost += answer["lost"]
-                if answer["samples_ns"]:
-                    side.rtt_round_medians_us.append(statistics.median(answer["samples_ns"]) / 1000)
+            # Round trips in short slices, the implementations taking turns and swapping order each slice:
+            # whichever pair ran first after the streams was up to 25 % faster, an order effect that long
+            # blocks turned into a two-humped distribution.
+            round_ns: dict[str, list[int]] = {impl: [] for impl in IMPLS}
+            for piece in range(RTT_SLICES):
+                for impl in order if piece % 2 == 0 else order[::-1]:
+                    run_rtt(peers[impl, "ping"], RTT_SLICE_WARMUP)
+                    answer = run_rtt(peers[impl, "ping"], RTT_PER_ROUND // RTT_SLICES)
+                    round_ns[impl].extend(answer["samples_ns"])
+                    sides[impl].lost += answer["lost"]
+            for impl, samples in round_ns.items():
+                sides[impl].rtt_ns.extend(samples)
+                if samples:
+                    sides[impl].rtt_round_medians_us.append(statistics.median(samples) / 1000)
             for impl in order:
                 sent, got = run_stream(peers[impl, "ping"], peers[impl, "pong"], STREAM_PER_ROUND)
                 side = sides[impl]
@@ -458,6 +467,12 @@ def main() -> None:
     buffered = sides["tmw-buffered"].summary()
     pure = sides["tmw-python"].summary()
     floor = sides["floor"].summary()
+    # Round by round, each pair measured side by side: the spread of the ratio on this machine.
+    rtt_rounds = zip(tmw["rtt_round_medians_us"], raw["rtt_round_medians_us"], strict=False)
+    rtt_ratio_rounds = [round(a / b, 3) for a, b in rtt_rounds]
+    throughput_ratio_rounds = [
+        round(a / b, 3) for a, b in zip(tmw["msgs_per_s_rounds"], raw["msgs_per_s_rounds"], strict=False) if b
+    ]
     rtt_ratio = _ratio(tmw["rtt_median_us"], raw["rtt_median_us"])
     p99_ratio = _ratio(tmw["rtt_p99_us"], raw["rtt_p99_us"])
     throughput_ratio = _ratio(tmw["msgs_per_s"], raw["msgs_per_s"])
@@ -502,6 +517,11 @@ def main() -> None:
             f"  {name}: rtt {_cell(other['rtt_median_us'])} us (x{_cell(rtt_x, 2)}), "
             f"{_cell(other['msgs_per_s'], 0)} msgs/s (x{_cell(rate_x, 2)})"
         )
+    if rtt_ratio_rounds and throughput_ratio_rounds:
+        print(
+            f"  round by round: rtt ratio {min(rtt_ratio_rounds):.2f}-{max(rtt_ratio_rounds):.2f}, "
+            f"throughput ratio {min(throughput_ratio_rounds):.2f}-{max(throughput_ratio_rounds):.2f}"
+        )
     print(
         f"  frame {codec['frame_bytes']:.0f} bytes; {rounds_done} rounds in {elapsed:.1f} s; "
         f"lost round trips tmw {tmw['rtt_lost']}, zenoh {raw['rtt_lost']}; "
@@ -523,6 +543,8 @@ def main() -> None:
         "rtt_ratio": rtt_ratio,
         "rtt_p99_ratio": p99_ratio,
         "throughput_ratio": throughput_ratio,
+        "rtt_ratio_rounds": rtt_ratio_rounds,
+        "throughput_ratio_rounds": throughput_ratio_rounds,
         "codec_roundtrip_us": codec_us,
         "codec": codec,
         "targets": {
@@ -536,7 +558,8 @@ def main() -> None:
             "rounds_planned": ROUNDS,
             "rtt_per_round": RTT_PER_ROUND,
             "rtt_warmup": RTT_WARMUP,
-            "rtt_block_warmup": RTT_BLOCK_WARMUP,
+            "rtt_slices": RTT_SLICES,
+            "rtt_slice_warmup": RTT_SLICE_WARMUP,
             "stream_per_round": STREAM_PER_ROUND,
             "stream_warmup": STREAM_WARMUP,
             "rtt_qos": RTT_QOS.__dict__,

@@ -8,6 +8,10 @@ A callback given to a subscriber runs on the port's own thread, fed from the buf
 it runs on Zenoh's thread instead, decoded as the sample arrives: one thread handoff less per sample, for
 handlers that only forward or count. An inline handler that blocks stalls the whole session.
 
+Where the compiled hot path (``tactile_mw/_fast.c``) is built, a publisher's ``publish`` and the callback
+Zenoh calls for each sample are C objects: no Python frame of this module runs per sample. They count,
+check and refuse exactly as the Python code below, to which they hand every case but the common one.
+
 Two buffer policies:
 
 - :class:`Latest` (default, for sensor streams): keep the newest ``depth`` samples, drop the oldest;
