@@ -318,3 +318,26 @@ def test_counts_kept_in_c_and_in_python_add_up() -> None:
     sub.inject(frame)
     assert sub.stats.received == 6 and sub.stats.delivered == 4
     assert sub.stats.as_dict()["received"] == 6 and "received': 6" in repr(sub.stats)
+
+
+def test_a_reused_frame_buffer_never_changes_under_a_put() -> None:
+    # With a put that copies (Zenoh's), one buffer serves every frame; a publish made while a put is
+    # still running (another thread's) must leave that put's frame alone.
+    seen: list[tuple[bytes, bytes]] = []
+    nested = False
+
+    def put(frame: bytearray) -> None:
+        nonlocal nested
+        before = bytes(frame)
+        if not nested:
+            nested = True
+            sender(sample_reading(9))
+        seen.append((before, bytes(frame)))
+
+    sender = COMPILED.Sender(Reading._codec.compiled(), put, lambda msg: None, put_copies=True)
+    for i in range(3):
+        sender(sample_reading(i).model_copy(update={"stamp": 1.0}))
+    assert all(before == after for before, after in seen)
+    decoded = [Reading._codec.decode(after) for _, after in seen]
+    assert [(m.seq, int(m.flag)) for m in decoded] == [(2, 9), (1, 0), (3, 1), (4, 2)]
+    assert sender.published == 4
