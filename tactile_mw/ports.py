@@ -28,7 +28,7 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Generic, Literal
+from typing import Any, Generic, Literal, overload
 
 import zenoh
 
@@ -109,12 +109,38 @@ class Fifo:
 Buffering = Latest | Fifo
 
 
+class _CountedIn:
+    """A figure of PortStats: the count kept in Python, in slot ``own``, plus the compiled port's."""
+
+    def __init__(self, own: str) -> None:
+        self.own = own
+        self.name = own.lstrip("_")
+
+    def _compiled(self, stats: PortStats) -> int:
+        compiled = stats._compiled
+        return int(getattr(compiled, self.name)) if compiled is not None else 0
+
+    @overload
+    def __get__(self, stats: None, owner: type) -> _CountedIn: ...
+
+    @overload
+    def __get__(self, stats: PortStats, owner: type | None = None) -> int: ...
+
+    def __get__(self, stats: PortStats | None, owner: type | None = None) -> int | _CountedIn:
+        if stats is None:
+            return self
+        return int(getattr(stats, self.own)) + self._compiled(stats)
+
+    def __set__(self, stats: PortStats, value: int) -> None:
+        setattr(stats, self.own, value - self._compiled(stats))
+
+
 class PortStats:
     """What a port has seen; ``rejected`` counts undecodable samples by reason.
 
     A port on the compiled hot path counts its samples in C (``count_with``): the figures read here add
     those counts to the ones kept in Python, and writing a figure keeps the sum right. The ports' own
-    Python code counts in the underscored fields, past the properties: it does so for every sample.
+    Python code counts in the underscored slots directly: it does so for every sample.
     """
 
     __slots__ = ("_compiled", "_delivered", "_published", "_received", "dropped", "rejected")
@@ -131,29 +157,9 @@ class PortStats:
         """Add the ``received``, ``delivered`` and ``published`` counts of a compiled sender or receiver."""
         self._compiled = compiled
 
-    @property
-    def received(self) -> int:
-        return self._received + (self._compiled.received if self._compiled is not None else 0)
-
-    @received.setter
-    def received(self, value: int) -> None:
-        self._received = value - (self._compiled.received if self._compiled is not None else 0)
-
-    @property
-    def delivered(self) -> int:
-        return self._delivered + (self._compiled.delivered if self._compiled is not None else 0)
-
-    @delivered.setter
-    def delivered(self, value: int) -> None:
-        self._delivered = value - (self._compiled.delivered if self._compiled is not None else 0)
-
-    @property
-    def published(self) -> int:
-        return self._published + (self._compiled.published if self._compiled is not None else 0)
-
-    @published.setter
-    def published(self, value: int) -> None:
-        self._published = value - (self._compiled.published if self._compiled is not None else 0)
+    received = _CountedIn("_received")
+    delivered = _CountedIn("_delivered")
+    published = _CountedIn("_published")
 
     def as_dict(self) -> dict[str, Any]:
         return {
