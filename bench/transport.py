@@ -55,7 +55,7 @@ REPO = Path(__file__).resolve().parent.parent
 RESULTS = Path(__file__).resolve().parent / "results" / "transport.json"
 
 # Even, so each implementation goes first in as many rounds as the other.
-ROUNDS = 6
+ROUNDS = 10
 RTT_PER_ROUND = 500
 RTT_WARMUP = 200
 # Each round's round trips come in this many slices, the implementations taking turns.
