@@ -16,6 +16,8 @@ $(STAMP): pyproject.toml setup.py tactile_mw/_fast.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[dev]"
+	@$(PY) -c "import tactile_mw.messages as m; print('compiled hot path:', 'built' if m.COMPILED \
+		else 'not built (no C compiler?): ports run in pure Python, slower')"
 	touch $(STAMP)
 
 test: install ## run the test suite
@@ -33,4 +35,4 @@ demo: install ## the main job on the embedded single-machine default
 	$(VENV)/bin/tmw launch configs/contour_following.yaml --out runs/demo
 
 clean: ## remove the virtual environment and caches
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache build tactile_mw/_fast*.so
