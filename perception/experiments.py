@@ -56,7 +56,9 @@ from perception.montecarlo import (
     Decisions,
     LineBundle,
     SharedWorld,
+    Trajectories,
     decisions_at,
+    random_starts,
     simulate_contours,
     simulate_trajectories,
 )
@@ -207,6 +209,34 @@ class Context:
     """Chapter 5's alpha sweeps by strategy and options, kept for the adaptive experiment's reference
     curves (it runs them itself when ``smc1``/``smc2`` did not run first in the same process)."""
 
+    def simulate(
+        self,
+        start_angle: npt.NDArray[np.int64],
+        start_position: npt.NDArray[np.int64],
+        *,
+        uniforms: npt.NDArray[np.floating[Any]],
+        mode: Mode,
+        stop_threshold: float,
+        progress: Callable[[int], None],
+        decide_on: DecisionVariable = "angle",
+        policy: InformationGainPolicy | None = None,
+    ) -> Trajectories:
+        """:func:`simulate_trajectories` on this context's model, likelihood table, test set and target."""
+        return simulate_trajectories(
+            self.model,
+            self.table,
+            self.test,
+            start_angle,
+            start_position,
+            uniforms=uniforms,
+            mode=mode,
+            target_position_mm=self.target_mm,
+            decide_on=decide_on,
+            stop_threshold=stop_threshold,
+            policy=policy,
+            progress=progress,
+        )
+
     @property
     def memory_bytes(self) -> int:
         return int(self.model.nbytes + self.table.nbytes + self.train.taps.nbytes + self.test.taps.nbytes)
@@ -283,15 +313,11 @@ def passive_discrimination(
     result: dict[str, Any] = {"modes": {}, "by_position": {}, "class_map": {}}
     for mode in MODES:
         progress.start(f"{mode} perception over {n_angles * n_positions} classes", start_angle.size)
-        trajectories = simulate_trajectories(
-            ctx.model,
-            ctx.table,
-            ctx.test,
+        trajectories = ctx.simulate(
             start_angle,
             start_position,
             uniforms=uniforms,
             mode=mode,
-            target_position_mm=ctx.target_mm,
             stop_threshold=options.stop_threshold,
             progress=progress.advance,
         )
@@ -349,21 +375,15 @@ def _random_start_trials(
     the tap variates ((n_trials, max_taps) uniforms)."""
     check_same_classes(ctx.model, ctx.test)
     rng = np.random.default_rng(_streams(options.seed, experiment))
-    start_angle = rng.integers(0, ctx.model.n_angles, options.trials)
-    start_position = rng.integers(0, ctx.model.n_positions, options.trials)
-    uniforms = rng.random((options.trials, options.max_taps))
+    start_angle, start_position, uniforms = random_starts(ctx.model, rng, options.trials, options.max_taps)
     trajectories = {}
     for mode in MODES:
         progress.start(f"{experiment}: {mode}", options.trials)
-        trajectories[mode] = simulate_trajectories(
-            ctx.model,
-            ctx.table,
-            ctx.test,
+        trajectories[mode] = ctx.simulate(
             start_angle,
             start_position,
             uniforms=uniforms,
             mode=mode,
-            target_position_mm=ctx.target_mm,
             decide_on=decide_on,
             stop_threshold=options.stop_threshold,
             progress=progress.advance,
@@ -913,9 +933,7 @@ def infogain(ctx: Context, options: ExperimentOptions, progress: Progress | None
     progress = progress or _Silent()
     check_same_classes(ctx.model, ctx.test)
     rng = np.random.default_rng(_streams(options.seed, "active-discrimination"))
-    start_angle = rng.integers(0, ctx.model.n_angles, options.trials)
-    start_position = rng.integers(0, ctx.model.n_positions, options.trials)
-    uniforms = rng.random((options.trials, options.max_taps))
+    start_angle, start_position, uniforms = random_starts(ctx.model, rng, options.trials, options.max_taps)
     policies: dict[str, InformationGainPolicy | None] = {
         "active": None,
         "infogain": InformationGainPolicy(ctx.model),
@@ -925,15 +943,11 @@ def infogain(ctx: Context, options: ExperimentOptions, progress: Progress | None
     centres = ctx.model.position_centres_mm
     for name, policy in policies.items():
         progress.start(f"infogain: {name} repositioning", options.trials)
-        trajectories = simulate_trajectories(
-            ctx.model,
-            ctx.table,
-            ctx.test,
+        trajectories = ctx.simulate(
             start_angle,
             start_position,
             uniforms=uniforms,
             mode="active",
-            target_position_mm=ctx.target_mm,
             stop_threshold=options.stop_threshold,
             policy=policy,
             progress=progress.advance,

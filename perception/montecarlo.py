@@ -44,6 +44,17 @@ BoolArray = npt.NDArray[np.bool_]
 CHUNK = 128
 
 
+def random_starts(
+    model: MeasurementModel, rng: np.random.Generator, n_trials: int, max_taps: int
+) -> tuple[IntArray, IntArray, FloatArray]:
+    """Trials from random classes, for :func:`simulate_trajectories`: start angles, start positions
+    (``n_trials`` integers each), then the tap variates (``(n_trials, max_taps)`` uniforms), drawn from
+    ``rng`` in that order."""
+    start_angle = rng.integers(0, model.n_angles, n_trials)
+    start_position = rng.integers(0, model.n_positions, n_trials)
+    return start_angle, start_position, rng.random((n_trials, max_taps))
+
+
 def initial_log_belief(model: MeasurementModel) -> FloatArray:
     """The flat prior exactly as :meth:`Perceiver.reset` builds it, shape (1, A, P)."""
     return bayes.normalise(bayes.uniform_log_belief(*model.class_shape)[None])

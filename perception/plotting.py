@@ -189,6 +189,21 @@ def _against_reaction_time(axes: Sequence[Axes], modes: dict, keys: Sequence[tup
 ERRORS = (("angle_error_deg", "angle error (deg)"), ("position_error_mm", "position error (mm)"))
 
 
+def _error_grid(
+    axes: Any, records: list[dict[str, float]], style: dict[str, Any], top: Sequence[tuple[str, str]] = ERRORS
+) -> None:
+    """One curve on a grid of panels: each figure of ``top`` against the belief threshold (first row),
+    each error against the reaction time (second row)."""
+    for column, (key, label) in enumerate(top):
+        axes[0, column].plot(_series(records, "threshold"), _series(records, key), **style)
+        axes[0, column].set_xlabel("belief threshold")
+        axes[0, column].set_ylabel(label)
+    for column, (key, label) in enumerate(ERRORS):
+        axes[1, column].plot(_series(records, "reaction_time_taps"), _series(records, key), **style)
+        axes[1, column].set_xlabel("reaction time (taps)")
+        axes[1, column].set_ylabel(label)
+
+
 def plot_active_discrimination(result: dict, out: Path) -> list[Path]:
     """Fig. 3.14 (errors and reaction time against threshold) and Fig. 3.15 (errors against reaction time)."""
     modes = result["modes"]
@@ -322,14 +337,7 @@ def plot_contour_following(result: dict, out: Path) -> list[Path]:
     for name, marker in (("circle", "o"), ("line", "s")):
         modes = result["objects"][name]["modes"]
         for mode, records in modes.items():
-            style = {**_mode_style(mode), "marker": marker, "label": f"{mode}, {name}"}
-            for column, (key, label) in enumerate(ERRORS):
-                axes[0, column].plot(_series(records, "threshold"), _series(records, key), **style)
-                axes[0, column].set_xlabel("belief threshold")
-                axes[0, column].set_ylabel(label)
-                axes[1, column].plot(_series(records, "reaction_time_taps"), _series(records, key), **style)
-                axes[1, column].set_xlabel("reaction time (taps)")
-                axes[1, column].set_ylabel(label)
+            _error_grid(axes, records, {**_mode_style(mode), "marker": marker, "label": f"{mode}, {name}"})
     for ax in axes.ravel():
         ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7)
@@ -367,15 +375,7 @@ def plot_strategy_sweep(result: dict, out: Path) -> list[Path]:
     for alpha in result["alphas"]:
         curve = [record for record in records if record["alpha"] == alpha]
         style = {"color": _alpha_colour(alpha), "marker": "o", "markersize": 2.5, "linewidth": 1.1}
-        label = f"alpha {alpha:g}"
-        for column, (key, axis_label) in enumerate((*ERRORS, REACTION)):
-            axes[0, column].plot(_series(curve, "threshold"), _series(curve, key), label=label, **style)
-            axes[0, column].set_xlabel("belief threshold")
-            axes[0, column].set_ylabel(axis_label)
-        for column, (key, axis_label) in enumerate(ERRORS):
-            axes[1, column].plot(_series(curve, "reaction_time_taps"), _series(curve, key), **style)
-            axes[1, column].set_xlabel("reaction time (taps)")
-            axes[1, column].set_ylabel(axis_label)
+        _error_grid(axes, curve, {**style, "label": f"alpha {alpha:g}"}, (*ERRORS, REACTION))
     best = [min(r["angle_error_deg"] for r in records if r["alpha"] == alpha) for alpha in result["alphas"]]
     colours = [_alpha_colour(alpha) for alpha in result["alphas"]]
     axes[1, 2].bar([f"{alpha:g}" for alpha in result["alphas"]], best, color=colours, edgecolor="k")
@@ -407,14 +407,9 @@ def plot_adaptive(result: dict, out: Path) -> list[Path]:
             label = style["label"]
             if variant == "ideal":
                 label += f" = {curve[0]['alpha']:g}"
-            line = {"color": style["color"], "marker": "o", "markersize": 2.5, "label": label}
-            for column, (key, axis_label) in enumerate(ERRORS):
-                axes[0, column].plot(_series(curve, "threshold"), _series(curve, key), **line)
-                axes[0, column].set_xlabel("belief threshold")
-                axes[0, column].set_ylabel(axis_label)
-                axes[1, column].plot(_series(curve, "reaction_time_taps"), _series(curve, key), **line)
-                axes[1, column].set_xlabel("reaction time (taps)")
-                axes[1, column].set_ylabel(axis_label)
+            _error_grid(
+                axes, curve, {"color": style["color"], "marker": "o", "markersize": 2.5, "label": label}
+            )
         for ax in axes.ravel():
             ax.grid(alpha=0.3)
             ax.set_yscale("log")
@@ -465,16 +460,7 @@ def plot_infogain(result: dict, out: Path) -> list[Path]:
     }
     figure, axes = plt.subplots(2, 3, figsize=(13, 7))
     for mode, records in result["modes"].items():
-        for column, (key, label) in enumerate((*ERRORS, REACTION)):
-            axes[0, column].plot(_series(records, "threshold"), _series(records, key), **styles[mode])
-            axes[0, column].set_xlabel("belief threshold")
-            axes[0, column].set_ylabel(label)
-        for column, (key, label) in enumerate(ERRORS):
-            axes[1, column].plot(
-                _series(records, "reaction_time_taps"), _series(records, key), **styles[mode]
-            )
-            axes[1, column].set_xlabel("reaction time (taps)")
-            axes[1, column].set_ylabel(label)
+        _error_grid(axes, records, styles[mode], (*ERRORS, REACTION))
     positions = result["tap_positions"]
     names = list(positions)
     axes[1, 2].bar(

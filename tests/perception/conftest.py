@@ -22,6 +22,18 @@ def small_setup(seed: int = 3) -> tuple[MeasurementModel, TactileDataset, np.nda
     return model, test, model.log_likelihood_table(test)
 
 
+@pytest.fixture
+def small_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Chunks of 4 trials, so the engines' tests cross chunk boundaries."""
+    monkeypatch.setattr("perception.montecarlo.CHUNK", 4)
+
+
+@pytest.fixture(scope="module")
+def setup() -> tuple[MeasurementModel, TactileDataset, np.ndarray]:
+    """:func:`small_setup`, made once per test module."""
+    return small_setup()
+
+
 class ReplayRng:
     """Stands in for a Generator whose ``random()`` draws are given (the engine's pre-drawn uniforms)."""
 

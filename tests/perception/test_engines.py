@@ -6,35 +6,25 @@ import numpy as np
 import pytest
 
 from perception.bayes import Perceiver
-from perception.dataset import TactileDataset
 from perception.exploration import (
     ContourFollower,
     PerceptionSettings,
     discrimination_trial,
     fixation_target_mm,
 )
-from perception.model import MeasurementModel
 from perception.montecarlo import (
     LineBundle,
     SharedWorld,
     decisions_at,
+    random_starts,
     simulate_contours,
     simulate_trajectories,
 )
 from perception.world import Circle, DatasetTapSource, Line, World
 
-from .conftest import ReplayRng, small_setup
+from .conftest import ReplayRng
 
-
-@pytest.fixture(autouse=True)
-def small_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Chunks of 4 trials, so the tests cross chunk boundaries."""
-    monkeypatch.setattr("perception.montecarlo.CHUNK", 4)
-
-
-@pytest.fixture(scope="module")
-def setup() -> tuple[MeasurementModel, TactileDataset, np.ndarray]:
-    return small_setup()
+pytestmark = pytest.mark.usefixtures("small_chunks")
 
 
 @pytest.mark.parametrize("mode", ["passive", "active"])
@@ -43,9 +33,7 @@ def test_discrimination_engine_equals_stepwise(setup, mode, decide_on) -> None: 
     model, test, table = setup
     rng = np.random.default_rng(7)
     n_trials, max_taps = 80, 12
-    start_angle = rng.integers(0, model.n_angles, n_trials)
-    start_position = rng.integers(0, model.n_positions, n_trials)
-    uniforms = rng.random((n_trials, max_taps))
+    start_angle, start_position, uniforms = random_starts(model, rng, n_trials, max_taps)
     target = fixation_target_mm(model, test.edge_offset_mm)
     trajectories = simulate_trajectories(
         model,

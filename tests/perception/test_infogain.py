@@ -11,7 +11,7 @@ from perception.dataset import TactileDataset
 from perception.exploration import PerceptionSettings, discrimination_trial, fixation_target_mm
 from perception.infogain import InformationGainPolicy, expected_log_likelihood
 from perception.model import MeasurementModel
-from perception.montecarlo import decisions_at, simulate_trajectories
+from perception.montecarlo import decisions_at, random_starts, simulate_trajectories
 from tactile_mw.errors import ConfigError
 
 from .conftest import ReplayRng, small_setup
@@ -71,9 +71,7 @@ def test_engine_with_the_policy_equals_the_stepwise_trial(setup, monkeypatch: py
     model, test, table, policy = setup
     rng = np.random.default_rng(9)
     n_trials, max_taps = 24, 10
-    start_angle = rng.integers(0, model.n_angles, n_trials)
-    start_position = rng.integers(0, model.n_positions, n_trials)
-    uniforms = rng.random((n_trials, max_taps))
+    start_angle, start_position, uniforms = random_starts(model, rng, n_trials, max_taps)
     target = fixation_target_mm(model, test.edge_offset_mm)
     trajectories = simulate_trajectories(
         model,

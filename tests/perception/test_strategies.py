@@ -12,7 +12,6 @@ import pytest
 
 from perception import bayes
 from perception.bayes import Perceiver
-from perception.dataset import TactileDataset
 from perception.exploration import ContourFollower, PerceptionSettings, fixation_target_mm
 from perception.model import MeasurementModel
 from perception.montecarlo import SharedWorld, simulate_contours
@@ -28,19 +27,10 @@ from perception.strategies import (
 from perception.world import Circle, DatasetTapSource, World
 from tactile_mw.errors import ConfigError
 
-from .conftest import small_setup
-
 RADIUS_MM = 12.0
 
 
-@pytest.fixture(autouse=True)
-def small_chunks(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr("perception.montecarlo.CHUNK", 4)
-
-
-@pytest.fixture(scope="module")
-def setup() -> tuple[MeasurementModel, TactileDataset, np.ndarray]:
-    return small_setup()
+pytestmark = pytest.mark.usefixtures("small_chunks")
 
 
 # --- configuration ------------------------------------------------------------------------------------------
