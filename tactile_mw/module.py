@@ -68,6 +68,8 @@ class Command(Message):
     """A request to a module's RPC port: ``command`` and its arguments, as on a YARP rpc port."""
 
     schema_name = "tmw.Command"
+    # Each command travels on a key of its own, <ns>/<module>/rpc/<command>: access control tells them apart.
+    rpc_route_field: ClassVar[str] = "command"
     command: str
     args: list[str] = Field(default_factory=list)
 
