@@ -17,7 +17,15 @@ import zenoh
 
 from tactile_mw.cli.common import import_message_packages, network_options, user_errors
 from tactile_mw.discovery import list_alive
-from tactile_mw.errors import DecodeError, MessageError, NetworkError, PortError, RegistryError, RpcError
+from tactile_mw.errors import (
+    DecodeError,
+    MessageError,
+    NetworkError,
+    PortError,
+    RegistryError,
+    RpcError,
+    RpcNoServer,
+)
 from tactile_mw.messages import Frame, Message, bind, decode_frame, from_jsonable, message_type
 from tactile_mw.module import Command, CommandReply, modules
 from tactile_mw.names import check_port_name
@@ -276,7 +284,17 @@ def rpc_command(
 
 def _call(node: Node, module: str, command: str, args: list[str], timeout: float) -> CommandReply:
     client = node.rpc_client(f"/{module}/rpc", Command, CommandReply, timeout=timeout)
-    return client.call(Command(command=command, args=args))
+    try:
+        return client.call(Command(command=command, args=args))
+    except RpcNoServer:
+        if module not in list_alive(node.session, node.namespace, timeout=min(timeout, 1.0)):
+            raise
+        # Alive but silent at once: the router dropped the request, which is what access control does.
+        raise RpcNoServer(
+            f"{module} is alive but nothing answered `{command}` on /{module}/rpc/{command}: the router's "
+            "access control does not let this login send it (docs/operations.md, 'The security model'); "
+            "send it from a login that may"
+        ) from None
 
 
 @network_options

@@ -123,6 +123,22 @@ class Lab:
         self.started.append((proc, path))
         return proc
 
+    def python(self, host: str, module: str, *args: str, log: str) -> subprocess.Popen[str]:
+        """``python -m MODULE ARGS`` in host's namespace, talking over stdin and stdout (stderr to LOG)."""
+        path = self.workdir / log
+        with path.open("w") as sink:
+            proc = subprocess.Popen(
+                ["ip", "netns", "exec", self.netns[host], sys.executable, "-m", module, *args],
+                cwd=REPO,
+                env=self.env(),
+                stdout=subprocess.PIPE,
+                stderr=sink,
+                stdin=subprocess.PIPE,
+                text=True,
+            )
+        self.started.append((proc, path))
+        return proc
+
     def run(self, host: str, *args: str, timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
         """``tmw ARGS`` in host's namespace to its end (killed past ``timeout``)."""
         return subprocess.run(

@@ -131,3 +131,63 @@ def test_an_authenticated_user_but_the_controller_cannot_publish_motor_commands(
     assert status["duplicates"] == 0 and status["refused"] == 0, status
     for proc in robot_side:
         assert secured.stop(proc) == 0, secured.log(proc)
+
+
+def test_rpc_commands_follow_each_login_s_role_on_real_modules(
+    secured: Lab, tmp_path: Path, certs: Path
+) -> None:
+    namespace = f"t{uuid.uuid4().hex[:8]}"
+    robot = str(write_profile(tmp_path, "secure-robot.yaml", certs))
+    controller = str(write_profile(tmp_path, "secure-controller.yaml", certs))
+    modules = [
+        secured.tmw("B", "run", "motor_command", "--network", robot, "--namespace", namespace, log="mc.log"),
+        secured.tmw(
+            "A", "run", "action_generation", "--network", controller, "--namespace", namespace, log="ag.log"
+        ),
+    ]
+    for proc, name in zip(modules, ("motor_command", "action_generation"), strict=True):
+        assert secured.wait_log(proc, rf"{name} running", timeout=30), secured.log(proc)
+
+    def rpc(host: str, network: str, *words: str) -> tuple[int, str]:
+        result = secured.run(host, "rpc", *words, "--network", network, "--namespace", namespace)
+        return result.returncode, result.stdout + result.stderr
+
+    runs = {
+        # The robot machine's login may read any module's state...
+        ("robot", "status motor_command"): ("B", robot, "motor_command", "status"),
+        ("robot", "get action_generation"): ("B", robot, "action_generation", "get", "step_mm"),
+        # ...but not stop a module, change a parameter, or move the robot through action generation.
+        ("robot", "quit motor_command"): ("B", robot, "motor_command", "quit"),
+        ("robot", "set motor_command"): ("B", robot, "motor_command", "set", "watchdog_s", "9"),
+        ("robot", "start action_generation"): ("B", robot, "action_generation", "start", "30", "30"),
+        ("robot", "halt action_generation"): ("B", robot, "action_generation", "halt"),
+        # The controller's login is the operator's.
+        ("controller", "set action_generation"): (
+            "A",
+            controller,
+            "action_generation",
+            "set",
+            "step_mm",
+            "3",
+        ),
+    }
+    results = {what: rpc(*args) for what, args in runs.items()}
+    for (user, what), (code, output) in results.items():
+        allowed = user == "controller" or what.split()[0] in ("status", "get")
+        if allowed:
+            assert code == 0, (user, what, output)
+        else:
+            assert code == 1, (user, what, output)
+            assert "access control does not let this login send it" in output, (user, what, output)
+            assert output.count("\n") == 1, output  # one line
+    # Nothing the robot's login sent took effect: both modules still run, step_mm is the controller's 3.
+    for proc in modules:
+        assert proc.poll() is None, secured.log(proc)
+    code, output = rpc("A", controller, "action_generation", "get", "step_mm")
+    assert code == 0 and json.loads(output) == {"step_mm": 3.0}, output
+    code, output = rpc("A", controller, "motor_command", "status", "--json")
+    assert code == 0 and json.loads(output)["data"]["executed"] == 0, output
+    code, output = rpc("A", controller, "motor_command", "quit")
+    assert code == 0, output
+    assert modules[0].wait(timeout=10) == 0, secured.log(modules[0])
+    assert secured.stop(modules[1]) == 0, secured.log(modules[1])
