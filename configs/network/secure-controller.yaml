@@ -1,5 +1,6 @@
 # The controller machine (controller, action generation, perception) on the secured hub
-# (secure-router.yaml): the only user allowed to publish /motor_command/commands.
+# (secure-router.yaml): the only login allowed to publish /motor_command/commands, and the operator's
+# (every RPC command to every module).
 #   tmw launch APP --host A    with this as hosts.A.network of the application file
 mode: client
 connect: [tls/10.77.0.1:7447]

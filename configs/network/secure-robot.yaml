@@ -1,5 +1,6 @@
-# The robot machine (sensor, motor command, world) on the secured hub (secure-router.yaml): it may
-# subscribe to motor commands and publish everything else, but not publish motor commands.
+# The robot machine (sensor, motor command, world) on the secured hub (secure-router.yaml): it may read
+# every port and publish its own modules' (taps, reflexes, motor and world state), but not motor commands,
+# and send only read-only commands (help, status, describe, get); see docs/operations.md.
 #   tmw launch APP --host B    with this as hosts.B.network of the application file
 mode: client
 connect: [tls/10.77.0.1:7447]
