@@ -50,7 +50,7 @@ from bench.transport import (
     taxels_tag,
 )
 from tactile_mw.errors import ReadTimeout
-from tactile_mw.messages import encode
+from tactile_mw.messages import MAGIC, encode
 from tactile_mw.network import NetworkConfig, open_session
 from tactile_mw.node import Node
 from tactile_mw.ports import Fifo, matching
@@ -69,7 +69,7 @@ class Keys:
 
 RAW_KEYS = Keys(RAW_PING_KEY, RAW_PONG_KEY, RAW_STREAM_KEY)
 FLOOR_KEYS = Keys(FLOOR_PING_KEY, FLOOR_PONG_KEY, FLOOR_STREAM_KEY)
-FLOOR_PREFIX = struct.Struct("<4sIQd")
+FLOOR_PREFIX = struct.Struct("<4sIQdQ")
 
 
 def reply(data: dict[str, Any]) -> None:
@@ -211,13 +211,13 @@ class FloorCodec:
     def __init__(self) -> None:
         frame = encode(BenchTap(taxels=tap_taxels()), seq=1, stamp=1.0)
         (head_len,) = struct.unpack_from("<I", frame, 4)
-        self.head = frame[24 : 24 + head_len]
-        self.body = 24 + head_len
+        self.head = frame[FLOOR_PREFIX.size : FLOOR_PREFIX.size + head_len]
+        self.body = FLOOR_PREFIX.size + head_len
         self.seq = 0
 
     def encode(self, msg: BenchTap) -> bytes:
         self.seq += 1
-        prefix = FLOOR_PREFIX.pack(b"TMW2", len(self.head), self.seq, 1.0)
+        prefix = FLOOR_PREFIX.pack(MAGIC, len(self.head), self.seq, 1.0, 1)
         return b"".join([prefix, self.head, msg.taxels.tobytes()])
 
     def decode(self, payload: bytes) -> BenchTap:

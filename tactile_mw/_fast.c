@@ -8,7 +8,8 @@
  * disagree on what is accepted; tests/middleware/test_fast_path.py checks that they do not.
  *
  * Frame layout (little endian), as in docs/wire-format.md:
- *     "TMW2" | u32 header length | u64 seq | f64 stamp | header (JSON) | array bytes ...
+ *     "TMW3" | u32 header length | u64 seq | f64 stamp | u64 source | header (JSON) | array bytes ...
+ * and nothing after the last array: a frame's size is exactly what its prefix and header declare.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -25,7 +26,8 @@
 #error "tactile_mw._fast assumes a little-endian host; without it tactile-mw runs its pure-Python path"
 #endif
 
-#define PREFIX 24
+#define MAGIC "TMW3"
+#define PREFIX 32
 
 static PyObject *str_dict;        /* "__dict__" */
 static PyObject *str_fields_set;  /* "__pydantic_fields_set__" */
@@ -39,7 +41,9 @@ static PyObject *str_seq;         /* "seq" */
 static PyObject *str_stamp;       /* "stamp" */
 static PyObject *str_payload;     /* "payload" */
 static PyObject *str_to_bytes;    /* "to_bytes" */
+static PyObject *str_key_expr;    /* "key_expr" */
 static PyObject *empty_tuple;
+static PyObject *zero;            /* 0, the source of a frame encoded outside a port */
 
 /* ------------------------------------------------------------------------------------- small helpers */
 
@@ -111,7 +115,7 @@ typedef struct {
     PyObject *dec_head;   /* bytes or NULL */
     PyObject *dec_fields; /* dict: validated plain fields in field order */
     ArraySlot *dec_slots; /* n_arrays */
-    Py_ssize_t dec_end;   /* bytes the arrays need after the header */
+    Py_ssize_t dec_end;   /* bytes the arrays take after the header: all a frame of it holds there */
 } Codec;
 
 static void
@@ -313,7 +317,7 @@ encoder_remember(Codec *self, PyObject *values, PyObject *head)
 /* The frame, in a new bytes object, or written into ``buffer`` (a bytearray) when one is given. */
 static PyObject *
 pack_frame(Codec *self, PyObject *values, PyObject *head, unsigned long long seq, double stamp,
-           PyObject *buffer)
+           unsigned long long source, PyObject *buffer)
 {
     Py_ssize_t head_len = PyBytes_GET_SIZE(head);
     Py_ssize_t total = PREFIX + head_len;
@@ -336,10 +340,11 @@ pack_frame(Codec *self, PyObject *values, PyObject *head, unsigned long long seq
         out = PyBytes_AS_STRING(frame);
     }
     uint32_t head_len32 = (uint32_t)head_len;
-    memcpy(out, "TMW2", 4);
+    memcpy(out, MAGIC, 4);
     memcpy(out + 4, &head_len32, 4);
     memcpy(out + 8, &seq, 8);
     memcpy(out + 16, &stamp, 8);
+    memcpy(out + 24, &source, 8);
     memcpy(out + PREFIX, PyBytes_AS_STRING(head), head_len);
     char *at = out + PREFIX + head_len;
     for (Py_ssize_t i = 0; i < self->n_arrays; i++) {
@@ -353,15 +358,15 @@ pack_frame(Codec *self, PyObject *values, PyObject *head, unsigned long long seq
 }
 
 static PyObject *
-python_encode(Codec *self, PyObject *msg, PyObject *seq, PyObject *stamp)
+python_encode(Codec *self, PyObject *msg, PyObject *seq, PyObject *stamp, PyObject *source)
 {
-    return PyObject_CallMethodObjArgs(self->codec, str_encode, msg, seq, stamp, NULL);
+    return PyObject_CallMethodObjArgs(self->codec, str_encode, msg, seq, stamp, source, NULL);
 }
 
-/* Encode with seq and stamp already as C values; seq_obj and stamp_obj are built only for a fallback. */
+/* Encode with seq, stamp and source already as C values; their objects are built only for a fallback. */
 static PyObject *
 encode_values(Codec *self, PyObject *msg, PyObject *values, unsigned long long seq, double stamp,
-              PyObject *buffer)
+              unsigned long long source, PyObject *buffer)
 {
     PyObject *frame = NULL;
     if (isfinite(stamp)) {
@@ -379,29 +384,31 @@ encode_values(Codec *self, PyObject *msg, PyObject *values, unsigned long long s
                 goto done;
         }
         if (hit == 1) {
-            frame = pack_frame(self, values, self->enc_head, seq, stamp, buffer);
+            frame = pack_frame(self, values, self->enc_head, seq, stamp, source, buffer);
             goto done;
         }
     }
     {
         PyObject *seq_obj = PyLong_FromUnsignedLongLong(seq);
         PyObject *stamp_obj = PyFloat_FromDouble(stamp);
-        if (seq_obj != NULL && stamp_obj != NULL)
-            frame = python_encode(self, msg, seq_obj, stamp_obj);
+        PyObject *source_obj = PyLong_FromUnsignedLongLong(source);
+        if (seq_obj != NULL && stamp_obj != NULL && source_obj != NULL)
+            frame = python_encode(self, msg, seq_obj, stamp_obj, source_obj);
         Py_XDECREF(seq_obj);
         Py_XDECREF(stamp_obj);
+        Py_XDECREF(source_obj);
     }
 done:
     return frame;
 }
 
 static PyObject *
-codec_encode_c(Codec *self, PyObject *msg, unsigned long long seq, double stamp)
+codec_encode_c(Codec *self, PyObject *msg, unsigned long long seq, double stamp, unsigned long long source)
 {
     PyObject *values = instance_dict(msg);
     if (values == NULL)
         return NULL;
-    PyObject *frame = encode_values(self, msg, values, seq, stamp, NULL);
+    PyObject *frame = encode_values(self, msg, values, seq, stamp, source, NULL);
     Py_DECREF(values);
     return frame;
 }
@@ -409,23 +416,25 @@ codec_encode_c(Codec *self, PyObject *msg, unsigned long long seq, double stamp)
 static PyObject *
 codec_encode(Codec *self, PyObject *const *args, Py_ssize_t nargs)
 {
-    if (nargs != 3) {
-        PyErr_SetString(PyExc_TypeError, "encode(msg, seq, stamp)");
+    if (nargs != 3 && nargs != 4) {
+        PyErr_SetString(PyExc_TypeError, "encode(msg, seq, stamp, source=0)");
         return NULL;
     }
     PyObject *msg = args[0];
+    PyObject *source_obj = nargs == 4 ? args[3] : zero;
     if (Py_TYPE(msg) != (PyTypeObject *)self->cls)
-        return python_encode(self, msg, args[1], args[2]);
+        return python_encode(self, msg, args[1], args[2], source_obj);
     unsigned long long seq = PyLong_Check(args[1]) ? PyLong_AsUnsignedLongLong(args[1]) : (unsigned long long)-1;
     double stamp = PyFloat_Check(args[2]) || PyLong_Check(args[2]) ? PyFloat_AsDouble(args[2]) : NAN;
-    if (PyErr_Occurred() || !PyLong_Check(args[1])) {
+    unsigned long long source = PyLong_Check(source_obj) ? PyLong_AsUnsignedLongLong(source_obj) : 0;
+    if (PyErr_Occurred() || !PyLong_Check(args[1]) || !PyLong_Check(source_obj)) {
         /* Out of range, negative or not a number: the Python path says which, in its own words. */
         PyErr_Clear();
-        return python_encode(self, msg, args[1], args[2]);
+        return python_encode(self, msg, args[1], args[2], source_obj);
     }
     if (!isfinite(stamp))
-        return python_encode(self, msg, args[1], args[2]);
-    return codec_encode_c(self, msg, seq, stamp);
+        return python_encode(self, msg, args[1], args[2], source_obj);
+    return codec_encode_c(self, msg, seq, stamp, source);
 }
 
 /* Take what the Python decoder learnt of ``head`` (a _Layout) into the decoder slots; 0 if it has not
@@ -618,7 +627,7 @@ codec_decode_c(Codec *self, PyObject *data)
         return python_decode(self, data);
     const char *raw = PyBytes_AS_STRING(data);
     Py_ssize_t size = PyBytes_GET_SIZE(data);
-    if (size < PREFIX || memcmp(raw, "TMW2", 4) != 0)
+    if (size < PREFIX || memcmp(raw, MAGIC, 4) != 0)
         return python_decode(self, data);
     uint32_t head_len;
     unsigned long long seq;
@@ -643,7 +652,9 @@ codec_decode_c(Codec *self, PyObject *data)
         if (learnt == 0)
             return python_decode(self, data);
     }
-    if (body_start + self->dec_end > size)
+    /* Exactly the bytes the header declares: a padded or cut frame goes to the Python path, which says
+     * which it is. */
+    if (body_start + self->dec_end != size)
         return python_decode(self, data);
     for (Py_ssize_t i = 0; i < self->n_arrays; i++) {
         ArraySlot *slot = &self->dec_slots[i];
@@ -699,6 +710,7 @@ typedef struct {
     char putting;          /* the buffer is in a put right now (another thread publishing): not reused */
     vectorcallfunc vectorcall;
     unsigned long long seq;
+    unsigned long long source; /* the publisher's id, written into every frame */
     /* Counted here, read through PortStats.count_with: a Python int per sample would cost more. */
     unsigned long long received, delivered, published;
     char closed;
@@ -737,12 +749,14 @@ static PyObject *sender_vectorcall(PyObject *, PyObject *const *, size_t, PyObje
 static int
 sender_init(Sender *self, PyObject *args, PyObject *kwds)
 {
-    static char *kwlist[] = {"codec", "put", "refuse", "put_copies", NULL};
+    static char *kwlist[] = {"codec", "put", "refuse", "put_copies", "source", NULL};
     PyObject *codec, *put, *refuse;
     int put_copies = 0;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OO|p", kwlist, &CodecType, &codec, &put, &refuse,
-                                     &put_copies))
+    unsigned long long source = 0;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OO|pK", kwlist, &CodecType, &codec, &put, &refuse,
+                                     &put_copies, &source))
         return -1;
+    self->source = source;
     /* A put that copies the frame before it returns (Zenoh's) lets one buffer serve every frame. */
     Py_CLEAR(self->buffer);
     if (put_copies && (self->buffer = PyByteArray_FromStringAndSize(NULL, 0)) == NULL)
@@ -801,7 +815,8 @@ sender_send(Sender *self, PyObject *msg)
     if (stamp == 0.0)
         stamp = wall_clock(); /* msg.stamp or now() */
     int reuse = self->buffer != NULL && !self->putting;
-    PyObject *frame = encode_values(self->codec, msg, values, seq, stamp, reuse ? self->buffer : NULL);
+    PyObject *frame =
+        encode_values(self->codec, msg, values, seq, stamp, self->source, reuse ? self->buffer : NULL);
     Py_DECREF(values);
     if (frame == NULL)
         return NULL;
@@ -831,6 +846,7 @@ sender_vectorcall(PyObject *callable, PyObject *const *args, size_t nargsf, PyOb
 static PyMemberDef sender_members[] = {
     {"closed", T_BOOL, offsetof(Sender, closed), 0, "set when the port closes: publish() then refuses"},
     {"seq", T_ULONGLONG, offsetof(Sender, seq), READONLY, "the last sequence number sent"},
+    {"source", T_ULONGLONG, offsetof(Sender, source), READONLY, "the publisher id in every frame"},
     {"received", T_ULONGLONG, offsetof(Sender, received), READONLY, "always 0: a sender receives nothing"},
     {"delivered", T_ULONGLONG, offsetof(Sender, delivered), READONLY, "always 0"},
     {"published", T_ULONGLONG, offsetof(Sender, published), READONLY, "frames handed to put"},
@@ -852,6 +868,151 @@ static PyTypeObject SenderType = {
     .tp_members = sender_members,
 };
 
+/* -------------------------------------------------------------------------------------- SeenWindow */
+
+/* What a port has delivered, per publisher (the frame's source): the newest seq and a bitmap of the
+ * SEEN_DEPTH seqs at and below it, as IPsec's anti-replay window keeps them. A seq seen before, or too
+ * far behind the newest to tell, is a duplicate. At most SEEN_SOURCES publishers are kept; a new one
+ * takes the place of the one that delivered least recently. Source 0 (a frame encoded outside a port)
+ * is never checked. ports.SeenWindow is the same in Python, and decides alike. */
+
+#define SEEN_DEPTH 64
+#define SEEN_SOURCES 64
+
+enum { SEEN_NEW = 0, SEEN_BEFORE = 1, SEEN_TOO_OLD = 2 };
+
+typedef struct {
+    unsigned long long source, top, bits, used;
+} SeenEntry;
+
+typedef struct {
+    PyObject_HEAD
+    SeenEntry entries[SEEN_SOURCES];
+    Py_ssize_t count;          /* entries in use */
+    Py_ssize_t last;           /* the entry hit last: a port mostly hears one publisher */
+    unsigned long long tick;   /* counts deliveries: an entry's ``used`` is the tick of its last one */
+} SeenWindow;
+
+/* The verdict on (source, seq); with ``record``, a new one is remembered. Sets *top for a report. */
+static int
+seen_check(SeenWindow *w, unsigned long long source, unsigned long long seq, int record,
+           unsigned long long *top)
+{
+    *top = 0;
+    if (source == 0)
+        return SEEN_NEW;
+    SeenEntry *e = NULL;
+    if (w->count > 0 && w->entries[w->last].source == source)
+        e = &w->entries[w->last];
+    else
+        for (Py_ssize_t i = 0; i < w->count; i++)
+            if (w->entries[i].source == source) {
+                e = &w->entries[i];
+                w->last = i;
+                break;
+            }
+    if (e == NULL) {
+        if (!record)
+            return SEEN_NEW;
+        Py_ssize_t at = w->count;
+        if (at == SEEN_SOURCES) {
+            at = 0;
+            for (Py_ssize_t i = 1; i < SEEN_SOURCES; i++)
+                if (w->entries[i].used < w->entries[at].used)
+                    at = i;
+        } else {
+            w->count++;
+        }
+        e = &w->entries[at];
+        w->last = at;
+        e->source = source;
+        e->top = seq;
+        e->bits = 1;
+        e->used = ++w->tick;
+        return SEEN_NEW;
+    }
+    *top = e->top;
+    if (seq > e->top) {
+        if (record) {
+            unsigned long long ahead = seq - e->top;
+            e->bits = ahead >= SEEN_DEPTH ? 1 : (e->bits << ahead) | 1;
+            e->top = seq;
+            e->used = ++w->tick;
+        }
+        return SEEN_NEW;
+    }
+    unsigned long long behind = e->top - seq;
+    if (behind >= SEEN_DEPTH)
+        return SEEN_TOO_OLD;
+    if (e->bits & (1ULL << behind))
+        return SEEN_BEFORE;
+    if (record) {
+        e->bits |= 1ULL << behind;
+        e->used = ++w->tick;
+    }
+    return SEEN_NEW;
+}
+
+/* The frame's (source, seq); 0 if it is too short to hold them (then it is not checked here). */
+static int
+seen_key(PyObject *data, unsigned long long *source, unsigned long long *seq)
+{
+    if (!PyBytes_CheckExact(data) || PyBytes_GET_SIZE(data) < PREFIX)
+        return 0;
+    memcpy(seq, PyBytes_AS_STRING(data) + 8, 8);
+    memcpy(source, PyBytes_AS_STRING(data) + 24, 8);
+    return 1;
+}
+
+/* None for a frame not delivered before; else what DecodeError("duplicate", ...) says about it, worded as
+ * ports.SeenWindow words it. */
+static PyObject *
+seen_verdict(SeenWindow *w, PyObject *data, int record)
+{
+    unsigned long long source, seq, top;
+    if (!seen_key(data, &source, &seq))
+        Py_RETURN_NONE;
+    int verdict = seen_check(w, source, seq, record, &top);
+    char text[160];
+    if (verdict == SEEN_NEW)
+        Py_RETURN_NONE;
+    if (verdict == SEEN_BEFORE)
+        snprintf(text, sizeof text, "seq %llu of publisher %016llx was delivered before", seq, source);
+    else
+        snprintf(text, sizeof text, "seq %llu of publisher %016llx is %d or more behind its newest, %llu",
+                 seq, source, SEEN_DEPTH, top);
+    return PyUnicode_FromString(text);
+}
+
+static PyObject *
+seen_peek(SeenWindow *self, PyObject *data)
+{
+    return seen_verdict(self, data, 0);
+}
+
+static PyObject *
+seen_admit(SeenWindow *self, PyObject *data)
+{
+    return seen_verdict(self, data, 1);
+}
+
+static PyMethodDef seen_methods[] = {
+    {"peek", (PyCFunction)seen_peek, METH_O,
+     "peek(frame) -> None, or why it is a duplicate; remembers nothing (a screen before buffering)"},
+    {"admit", (PyCFunction)seen_admit, METH_O,
+     "admit(frame) -> None, remembering it as delivered, or why it is a duplicate"},
+    {NULL},
+};
+
+static PyTypeObject SeenWindowType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "tactile_mw._fast.SeenWindow",
+    .tp_basicsize = sizeof(SeenWindow),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "The (publisher, seq) pairs a port delivered: refuses duplicates, as ports.SeenWindow",
+    .tp_new = PyType_GenericNew,
+    .tp_methods = seen_methods,
+};
+
 /* ---------------------------------------------------------------------------------------- Receiver */
 
 typedef struct {
@@ -864,6 +1025,9 @@ typedef struct {
     PyObject *push;        /* buffered ports: the buffer's push(bytes), for frames that pass the screen */
     PyObject *screen_start;/* bytes every frame of this type has after the prefix, as written by encode */
     PyObject *inject;      /* buffered ports: the Python inject(bytes), for every other sample */
+    PyObject *key;         /* str: the port's key; a sample on any other key expression is refused */
+    PyObject *foreign;     /* foreign(key_str): count and log a sample put on another key expression */
+    SeenWindow *window;    /* what this port delivered: duplicates are refused */
     vectorcallfunc vectorcall;
     unsigned long long received, delivered, published; /* inline ports only; see Sender */
     char closed;
@@ -879,6 +1043,8 @@ receiver_traverse(Receiver *self, visitproc visit, void *arg)
     Py_VISIT(self->decode_error);
     Py_VISIT(self->push);
     Py_VISIT(self->inject);
+    Py_VISIT(self->foreign);
+    Py_VISIT(self->window);
     return 0;
 }
 
@@ -893,6 +1059,9 @@ receiver_clear(Receiver *self)
     Py_CLEAR(self->push);
     Py_CLEAR(self->screen_start);
     Py_CLEAR(self->inject);
+    Py_CLEAR(self->key);
+    Py_CLEAR(self->foreign);
+    Py_CLEAR(self->window);
     return 0;
 }
 
@@ -909,13 +1078,20 @@ static PyObject *receiver_vectorcall(PyObject *, PyObject *const *, size_t, PyOb
 static int
 receiver_init(Receiver *self, PyObject *args, PyObject *kwds)
 {
-    static char *kwlist[] = {"codec", "callback", "reject", "failed", "decode_error",
-                             "push", "screen_start", "inject", NULL};
-    PyObject *codec, *callback, *reject, *failed, *decode_error;
+    static char *kwlist[] = {"codec", "callback", "reject", "failed", "decode_error", "key", "foreign",
+                             "window", "push", "screen_start", "inject", NULL};
+    PyObject *codec, *callback, *reject, *failed, *decode_error, *key, *foreign, *window;
     PyObject *push = NULL, *screen_start = NULL, *inject = NULL;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOO|OSO", kwlist, &CodecType, &codec, &callback,
-                                     &reject, &failed, &decode_error, &push, &screen_start, &inject))
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOUOO!|OSO", kwlist, &CodecType, &codec, &callback,
+                                     &reject, &failed, &decode_error, &key, &foreign, &SeenWindowType,
+                                     &window, &push, &screen_start, &inject))
         return -1;
+    Py_INCREF(key);
+    Py_XSETREF(self->key, key);
+    Py_INCREF(foreign);
+    Py_XSETREF(self->foreign, foreign);
+    Py_INCREF(window);
+    Py_XSETREF(self->window, (SeenWindow *)window);
     if ((push == NULL) != (inject == NULL) || (push == NULL) != (screen_start == NULL)) {
         PyErr_SetString(PyExc_TypeError, "a buffered Receiver needs push, screen_start and inject together");
         return -1;
@@ -971,6 +1147,20 @@ receiver_deliver(Receiver *self, PyObject *data)
             return hand_over(self->reject) < 0 ? NULL : Py_NewRef(Py_None);
         return NULL;
     }
+    /* A whole, valid frame: only now may it move the window, so no broken frame can shut real ones out. */
+    PyObject *duplicate = seen_verdict(self->window, data, 1);
+    if (duplicate != Py_None) {
+        Py_DECREF(msg);
+        if (duplicate == NULL)
+            return NULL;
+        PyObject *exc = PyObject_CallFunction(self->decode_error, "sN", "duplicate", duplicate);
+        if (exc == NULL)
+            return NULL;
+        PyObject *r = PyObject_CallOneArg(self->reject, exc);
+        Py_DECREF(exc);
+        return r;
+    }
+    Py_DECREF(duplicate);
     self->delivered++;
     if (self->closed) {
         Py_DECREF(msg);
@@ -990,6 +1180,23 @@ receiver_deliver(Receiver *self, PyObject *data)
 static PyObject *
 receiver_take(Receiver *self, PyObject *sample)
 {
+    /* Zenoh delivers a put on any key expression that intersects ours (a wildcard such as "ns/x/ *" or
+     * "ns/ **", spaces added here): only a sample put on exactly our key is ours. */
+    PyObject *key_expr = PyObject_GetAttr(sample, str_key_expr);
+    if (key_expr == NULL)
+        return NULL;
+    PyObject *key = PyObject_Str(key_expr);
+    Py_DECREF(key_expr);
+    if (key == NULL)
+        return NULL;
+    int exact = key == self->key || (PyUnicode_GET_LENGTH(key) == PyUnicode_GET_LENGTH(self->key) &&
+                                     PyUnicode_Compare(key, self->key) == 0);
+    if (!exact) {
+        PyObject *r = PyErr_Occurred() ? NULL : PyObject_CallOneArg(self->foreign, key);
+        Py_DECREF(key);
+        return r;
+    }
+    Py_DECREF(key);
     PyObject *payload = PyObject_GetAttr(sample, str_payload);
     if (payload == NULL)
         return NULL;
@@ -1004,8 +1211,13 @@ receiver_take(Receiver *self, PyObject *sample)
         /* Buffered: our own frames of this type go straight to the buffer, the rest to the full screen. */
         Py_ssize_t start_len = PyBytes_GET_SIZE(self->screen_start);
         int ours = PyBytes_CheckExact(data) && PyBytes_GET_SIZE(data) >= PREFIX + start_len &&
-                   memcmp(PyBytes_AS_STRING(data), "TMW2", 4) == 0 &&
+                   memcmp(PyBytes_AS_STRING(data), MAGIC, 4) == 0 &&
                    memcmp(PyBytes_AS_STRING(data) + PREFIX, PyBytes_AS_STRING(self->screen_start), start_len) == 0;
+        if (ours) {
+            /* A frame delivered before takes no place in the buffer: inject() refuses and counts it. */
+            unsigned long long source = 0, seq = 0, top;
+            ours = !seen_key(data, &source, &seq) || seen_check(self->window, source, seq, 0, &top) == SEEN_NEW;
+        }
         r = PyObject_CallOneArg(ours ? self->push : self->inject, data);
     }
     Py_DECREF(data);
@@ -1090,16 +1302,19 @@ PyInit__fast(void)
     INTERN(str_stamp, "stamp");
     INTERN(str_payload, "payload");
     INTERN(str_to_bytes, "to_bytes");
-    if ((empty_tuple = PyTuple_New(0)) == NULL)
+    INTERN(str_key_expr, "key_expr");
+    if ((empty_tuple = PyTuple_New(0)) == NULL || (zero = PyLong_FromLong(0)) == NULL)
         return NULL;
-    if (PyType_Ready(&CodecType) < 0 || PyType_Ready(&SenderType) < 0 || PyType_Ready(&ReceiverType) < 0)
+    if (PyType_Ready(&CodecType) < 0 || PyType_Ready(&SenderType) < 0 || PyType_Ready(&ReceiverType) < 0 ||
+        PyType_Ready(&SeenWindowType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&fast_module);
     if (m == NULL)
         return NULL;
     if (PyModule_AddObjectRef(m, "Codec", (PyObject *)&CodecType) < 0 ||
         PyModule_AddObjectRef(m, "Sender", (PyObject *)&SenderType) < 0 ||
-        PyModule_AddObjectRef(m, "Receiver", (PyObject *)&ReceiverType) < 0) {
+        PyModule_AddObjectRef(m, "Receiver", (PyObject *)&ReceiverType) < 0 ||
+        PyModule_AddObjectRef(m, "SeenWindow", (PyObject *)&SeenWindowType) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -7,11 +7,14 @@ timestamp. The format is documented in ``docs/wire-format.md`` so that any Zenoh
 
 Frame layout (all little endian)::
 
-    b"TMW2" | u32 header length | u64 seq | f64 stamp | header (UTF-8 JSON) | array bytes ...
+    b"TMW3" | u32 header length | u64 seq | f64 stamp | u64 source | header (UTF-8 JSON) | array bytes ...
 
 Header: ``{"schema": str, "version": int, "fields": {...},
 "arrays": {name: {"dtype": str, "shape": [int, ...], "offset": int, "nbytes": int}}}``; offsets count
-from the first byte after the header.
+from the first byte after the header. A frame is exact: the arrays lie end to end from that byte and the
+last one ends where the frame ends, so every byte of a frame is declared by its prefix or its header.
+``source`` names the publisher (0: none, a frame encoded outside a port); ports use it with ``seq`` to
+refuse duplicates.
 """
 
 from __future__ import annotations
@@ -32,12 +35,14 @@ from pydantic_core import core_schema
 
 from tactile_mw.errors import DecodeError, MessageError, RegistryError
 
-MAGIC = b"TMW2"
-# magic, header length, sequence number, stamp: fixed and binary, so the JSON header of a steady stream
-# is the same bytes in every sample.
-_FIXED = struct.Struct("<4sIQd")
+MAGIC = b"TMW3"
+# magic, header length, sequence number, stamp, source: fixed and binary, so the JSON header of a steady
+# stream is the same bytes in every sample.
+_FIXED = struct.Struct("<4sIQdQ")
 _SEQ_STAMP = struct.Struct("<IQd")
 _PREFIX = _FIXED.size
+_HEADER_KEYS = frozenset(["schema", "version", "fields", "arrays"])
+_ARRAY_KEYS = frozenset(["dtype", "shape", "offset", "nbytes"])
 MAX_HEADER_BYTES = 1 << 20
 _PLAIN_TYPES = frozenset([str, int, float, bool, type(None)])
 
@@ -196,19 +201,32 @@ def message_type(schema_name: str) -> type[Message]:
         ) from None
 
 
-def encode(msg: Message, *, seq: int | None = None, stamp: float | None = None) -> bytes:
-    """Encode ``msg`` into one frame; ``seq`` and ``stamp`` replace the message's own when given."""
+def encode(msg: Message, *, seq: int | None = None, stamp: float | None = None, source: int = 0) -> bytes:
+    """Encode ``msg`` into one frame; ``seq`` and ``stamp`` replace the message's own when given.
+
+    ``source`` is the publisher's id (docs/wire-format.md); 0, the default, says the frame has none.
+    """
     values = msg.__dict__
     return encoder(type(msg))(
-        msg, values["seq"] if seq is None else seq, values["stamp"] if stamp is None else stamp
+        msg, values["seq"] if seq is None else seq, values["stamp"] if stamp is None else stamp, source
     )
 
 
-def _fixed(head: bytes, seq: int, stamp: float, schema: str) -> bytes:
+def new_source() -> int:
+    """A fresh publisher id: random, 64 bits, never 0 (which means "no publisher")."""
+    while True:
+        source = int.from_bytes(os.urandom(8), "little")
+        if source:
+            return source
+
+
+def _fixed(head: bytes, seq: int, stamp: float, source: int, schema: str) -> bytes:
     if not math.isfinite(stamp):
         raise MessageError(f"{schema} cannot be encoded: stamp {stamp} is not finite")
+    if not 0 <= source < 1 << 64:
+        raise MessageError(f"{schema} cannot be encoded: source {source} is not in 0 .. 2**64 - 1")
     try:
-        return _FIXED.pack(MAGIC, len(head), seq, stamp)
+        return _FIXED.pack(MAGIC, len(head), seq, stamp, source)
     except struct.error:
         raise MessageError(f"{schema} cannot be encoded: seq {seq} is not in 0 .. 2**64 - 1") from None
 
@@ -238,17 +256,11 @@ def _header_json(
         raise MessageError(f"{schema} cannot be encoded: {exc}") from exc
 
 
-def _pack(
-    schema: str, version: int, seq: int, stamp: float, fields: dict[str, Any], arrays: dict[str, np.ndarray]
-) -> bytes:
-    head, blobs = _header_json(schema, version, fields, arrays)
-    return b"".join([_fixed(head, seq, stamp, schema), head, *blobs])
-
-
 def encode_frame(frame: Frame) -> bytes:
     """The frame's bytes again (replay of a recording); no type is needed."""
     little = {name: arr.astype(arr.dtype.newbyteorder("<"), copy=False) for name, arr in frame.arrays.items()}
-    return _pack(frame.schema, frame.version, frame.seq, frame.stamp, frame.fields, little)
+    head, blobs = _header_json(frame.schema, frame.version, frame.fields, little)
+    return b"".join([_fixed(head, frame.seq, frame.stamp, frame.source, frame.schema), head, *blobs])
 
 
 @dataclass(frozen=True)
@@ -261,6 +273,8 @@ class Frame:
     stamp: float
     fields: dict[str, Any]
     arrays: dict[str, np.ndarray]
+    #: The publisher's id from the prefix; 0 when the frame names none.
+    source: int = 0
 
 
 def decode_frame(data: bytes | bytearray | memoryview) -> Frame:
@@ -270,8 +284,8 @@ def decode_frame(data: bytes | bytearray | memoryview) -> Frame:
     body_start, seq, stamp = _prefix(data)
     header = _header(data, body_start)
     schema, version, fields, array_meta = _header_parts(header)
-    arrays = {name: _decode_array(name, meta, data, body_start) for name, meta in array_meta.items()}
-    return Frame(schema, version, seq, stamp, fields, arrays)
+    arrays = _decode_arrays(array_meta, data, body_start)
+    return Frame(schema, version, seq, stamp, fields, arrays, _FIXED.unpack_from(data)[4])
 
 
 def _prefix(data: bytes) -> tuple[int, int, float]:
@@ -287,7 +301,7 @@ def _prefix(data: bytes) -> tuple[int, int, float]:
         raise DecodeError("not-a-frame", f"starts with {data[:4]!r}, not {MAGIC!r}")
     if size < _PREFIX:
         raise DecodeError("truncated", f"{size} bytes is shorter than the {_PREFIX}-byte prefix")
-    _, head_len, seq, stamp = _FIXED.unpack_from(data)
+    _, head_len, seq, stamp, _source = _FIXED.unpack_from(data)
     if head_len > MAX_HEADER_BYTES or _PREFIX + head_len > size:
         raise DecodeError("truncated", f"header of {head_len} bytes does not fit in {size} bytes")
     if not math.isfinite(stamp):
@@ -296,6 +310,9 @@ def _prefix(data: bytes) -> tuple[int, int, float]:
 
 
 def _header(data: bytes, body_start: int) -> dict[str, Any]:
+    # Exactly one JSON object fills the declared length: no bytes before or after it, not even blanks.
+    if data[_PREFIX : _PREFIX + 1] != b"{" or data[body_start - 1 : body_start] != b"}":
+        raise DecodeError("bad-header", "the header is not exactly one JSON object, '{' to '}'")
     try:
         header = pydantic_core.from_json(data[_PREFIX:body_start], allow_inf_nan=False)
     except ValueError as exc:
@@ -317,27 +334,67 @@ def _header_parts(header: dict[str, Any]) -> tuple[str, int, dict[str, Any], dic
         type(schema) is str and type(version) is int and type(fields) is dict and type(array_meta) is dict
     ):
         raise DecodeError("bad-header", "header fields have the wrong JSON types")
+    if len(header) != len(_HEADER_KEYS):
+        raise DecodeError("bad-header", f"header has unknown keys {sorted(header.keys() - _HEADER_KEYS)}")
     return schema, version, fields, array_meta
 
 
-def _decode_array(name: str, meta: Any, data: bytes, body_start: int) -> np.ndarray:
+class _ArraySpec(NamedTuple):
+    name: str
+    dtype: np.dtype[Any]
+    shape: tuple[int, ...]
+    offset: int
+    nbytes: int
+
+
+def _decode_arrays(array_meta: dict[str, Any], data: bytes, body_start: int) -> dict[str, np.ndarray]:
+    """Every array the header describes, once their descriptors are checked to tile the rest of the frame
+    exactly: end to end from its first byte after the header, the last one ending with the frame."""
+    specs = [_array_spec(name, meta) for name, meta in array_meta.items()]
+    end = 0
+    for spec in sorted(specs, key=lambda spec: (spec.offset, spec.nbytes)):
+        if spec.offset != end:
+            raise DecodeError(
+                "bad-array", f"array {spec.name!r} starts at byte {spec.offset}, not {end}: arrays lie end to end"
+            )
+        end += spec.nbytes
+    body = len(data) - body_start
+    if end > body:
+        raise DecodeError("truncated", f"the arrays take {end} bytes, the sample holds {body} after its header")
+    if end < body:
+        raise DecodeError("trailing-bytes", f"{body - end} bytes follow the last array the header declares")
+    return {
+        spec.name: np.frombuffer(
+            data, dtype=spec.dtype, count=spec.nbytes // spec.dtype.itemsize, offset=body_start + spec.offset
+        ).reshape(spec.shape)
+        for spec in specs
+    }
+
+
+def _array_spec(name: str, meta: Any) -> _ArraySpec:
     try:
+        if meta.keys() != _ARRAY_KEYS:
+            raise ValueError(f"keys {sorted(meta)}, not {sorted(_ARRAY_KEYS)}")
         dtype = _dtype(meta["dtype"])
-        shape = tuple([int(s) for s in meta["shape"]])
-        offset = int(meta["offset"])
-        nbytes = int(meta["nbytes"])
-    except (KeyError, TypeError, ValueError) as exc:
+        shape = tuple([_count(s) for s in meta["shape"]])
+        offset = _count(meta["offset"])
+        nbytes = _count(meta["nbytes"])
+    except (AttributeError, KeyError, TypeError, ValueError) as exc:
         raise DecodeError("bad-array", f"array {name!r} has a bad descriptor: {exc}") from None
-    if dtype.kind not in "biufc":
+    if dtype.kind not in "biufc" or dtype.itemsize == 0:
         raise DecodeError("bad-array", f"array {name!r} has unsupported dtype {dtype}")
-    count = math.prod(shape)
     if offset < 0 or min(shape, default=0) < 0:
         raise DecodeError("bad-array", f"array {name!r} has a negative size or offset")
-    if count * dtype.itemsize != nbytes:
+    if math.prod(shape) * dtype.itemsize != nbytes:
         raise DecodeError("bad-array", f"array {name!r}: {nbytes} bytes do not make shape {shape} of {dtype}")
-    if body_start + offset + nbytes > len(data):
-        raise DecodeError("truncated", f"array {name!r} runs past the end of the sample")
-    return np.frombuffer(data, dtype=dtype, count=count, offset=body_start + offset).reshape(shape)
+    return _ArraySpec(name, dtype, shape, offset, nbytes)
+
+
+def _count(value: Any) -> int:
+    """A size or offset of an array descriptor: a JSON integer, nothing that merely converts to one."""
+    if type(value) is not int:
+        raise TypeError(f"{value!r} is not an integer")
+    return value
 
 
 _DTYPES: dict[str, np.dtype[Any]] = {}
@@ -379,8 +436,9 @@ def decode(data: bytes | bytearray | memoryview, cls: type[M]) -> M:
     return decoder(cls)(data)
 
 
-def encoder(cls: type[M]) -> Callable[[M, int, float], bytes]:
-    """``encode(msg, seq, stamp)`` for one type, looked up once: what a publisher calls for every sample."""
+def encoder(cls: type[M]) -> Callable[[M, int, float, int], bytes]:
+    """``encode(msg, seq, stamp, source)`` for one type, looked up once: what a publisher calls for every
+    sample."""
     codec = cls._codec
     return codec.compiled().encode if COMPILED is not None else codec.encode
 
@@ -441,7 +499,7 @@ class _Layout(NamedTuple):
 
     fields: dict[str, Any]
     arrays: tuple[tuple[str, np.dtype[Any], tuple[int, ...], int, bool], ...]
-    end: int  # bytes the arrays need after the header
+    end: int  # bytes the arrays take after the header: exactly what the frame holds after it
 
 
 class _Codec:
@@ -512,14 +570,14 @@ class _Codec:
 
     # ------------------------------------------------------------------------------------------ encode
 
-    def encode(self, msg: Message, seq: int, stamp: float) -> bytes:
+    def encode(self, msg: Message, seq: int, stamp: float, source: int = 0) -> bytes:
         arrays, key = self._key(msg)
         head = self.heads.get(key) if key is not None else None
         if head is not None:
             blobs = [a.tobytes() for a in arrays]
         else:
             head, blobs = self._new_header(msg, arrays, key)
-        return b"".join([_fixed(head, seq, stamp, self.cls.schema_name), head, *blobs])
+        return b"".join([_fixed(head, seq, stamp, source, self.cls.schema_name), head, *blobs])
 
     def head_of(self, msg: Message) -> bytes | None:
         """The header ``msg`` is sent with, if it may be reused for every message of the same plain values,
@@ -576,7 +634,8 @@ class _Codec:
             head_len, seq, stamp = _SEQ_STAMP.unpack_from(data, 4)
             body_start = _PREFIX + head_len
             layout = self.layouts.get(data[_PREFIX:body_start])
-            if layout is not None and body_start + layout.end <= size and math.isfinite(stamp):
+            # Exactly the bytes the layout declares: a padded or cut frame takes the full path, which says why.
+            if layout is not None and body_start + layout.end == size and math.isfinite(stamp):
                 values = layout.fields.copy()
                 values["seq"] = seq
                 values["stamp"] = stamp
@@ -596,7 +655,7 @@ class _Codec:
 
     def _decode_full(self, data: bytes, body_start: int, head: bytes, seq: int, stamp: float) -> Any:
         schema, version, fields, array_meta = _header_parts(_header(data, body_start))
-        arrays = {name: _decode_array(name, meta, data, body_start) for name, meta in array_meta.items()}
+        arrays = _decode_arrays(array_meta, data, body_start)
         msg = _bind(self.cls, schema, version, seq, stamp, fields, arrays)
         if self.direct and len(head) <= _CACHE_HEAD_BYTES:
             self._remember(head, msg, array_meta)

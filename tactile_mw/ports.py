@@ -12,6 +12,10 @@ Where the compiled hot path (``tactile_mw/_fast.c``) is built, a publisher's ``p
 Zenoh calls for each sample are C objects: no Python frame of this module runs per sample. They count,
 check and refuse exactly as the Python code below, to which they hand every case but the common one.
 
+A subscriber takes a sample only when it was put on exactly the port's key (Zenoh also delivers puts on
+key expressions that merely intersect it, such as ``ns/**``), and only once: each publisher writes its
+id (``source``) into every frame, and the port refuses a (source, seq) it delivered before.
+
 Two buffer policies:
 
 - :class:`Latest` (default, for sensor streams): keep the newest ``depth`` samples, drop the oldest;
@@ -23,9 +27,10 @@ from __future__ import annotations
 
 import itertools
 import logging
+import struct
 import threading
 import time
-from collections import Counter, deque
+from collections import Counter, OrderedDict, deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Generic, Literal, overload
@@ -34,7 +39,7 @@ import zenoh
 
 from tactile_mw import messages
 from tactile_mw.errors import DecodeError, PortError, ReadTimeout
-from tactile_mw.messages import M, decoder, encoder, now, screen
+from tactile_mw.messages import M, decoder, encoder, new_source, now, screen
 
 log = logging.getLogger("tactile_mw.ports")
 
@@ -191,6 +196,8 @@ class Publisher(Generic[M]):
         self.msg_type = msg_type
         self.qos = qos
         self.stats = PortStats()
+        #: This publisher's id in every frame it sends: subscribers tell its frames from a restarted one's.
+        self.source = new_source()
         # next() on a count is atomic in CPython: publishers on several threads never share a number.
         self._seq = itertools.count(1)
         self._closed = False
@@ -212,7 +219,11 @@ class Publisher(Generic[M]):
             # Zenoh copies a payload before put returns, so one buffer can serve every frame; a sink may keep
             # what it is given, so it gets bytes of its own each time.
             self._sender = messages.COMPILED.Sender(
-                msg_type._codec.compiled(), put, self._refuse, put_copies=self._publisher is not None
+                msg_type._codec.compiled(),
+                put,
+                self._refuse,
+                put_copies=self._publisher is not None,
+                source=self.source,
             )
             self.stats.count_with(self._sender)
             # The compiled publish, called directly: no Python frame runs per sample. Same checks, same
@@ -224,7 +235,7 @@ class Publisher(Generic[M]):
         if type(msg) is not self.msg_type or self._closed:
             self._refuse(msg)
         seq = next(self._seq)
-        self.publish_bytes(self._encode(msg, seq, msg.stamp or now()))
+        self.publish_bytes(self._encode(msg, seq, msg.stamp or now(), self.source))
         return seq
 
     def _refuse(self, msg: object) -> None:
@@ -236,7 +247,7 @@ class Publisher(Generic[M]):
         raise PortError(f"port {self.port} is closed")
 
     def publish_bytes(self, payload: bytes) -> None:
-        """Send an already encoded frame (replay of recordings); no type check."""
+        """Send an already encoded frame as it is (its seq and source included); no type check."""
         if self._publisher is not None:
             self._publisher.put(payload)
         elif self._sink is not None:
@@ -265,6 +276,77 @@ def _discard(payload: bytes) -> None:
 def matching(status: Any) -> bool:
     # The type stubs say bool; at run time it is a MatchingStatus with a ``matching`` field.
     return bool(getattr(status, "matching", status))
+
+# A frame's seq (bytes 8-15) and source (bytes 24-31).
+_SEQ_SOURCE = struct.Struct("<Q8xQ")
+SEEN_DEPTH = 64
+SEEN_SOURCES = 64
+_ALL_BITS = (1 << SEEN_DEPTH) - 1
+
+
+class SeenWindow:
+    """What a port has delivered, per publisher: the newest seq and which of the ``SEEN_DEPTH`` seqs at
+    and below it came (IPsec's anti-replay window). A seq seen before, or too far behind the newest to
+    tell, is a duplicate. At most ``SEEN_SOURCES`` publishers are kept; a new one takes the place of the
+    one that delivered least recently. Source 0 (a frame encoded outside a port) is never checked.
+
+    The compiled ``tactile_mw._fast.SeenWindow`` is the same, and decides alike.
+    """
+
+    def __init__(self) -> None:
+        # source -> [newest seq, bitmap: bit i set when newest - i was delivered]; least recent first.
+        self._entries: OrderedDict[int, list[int]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def peek(self, frame: bytes) -> str | None:
+        """None, or why ``frame`` is a duplicate; remembers nothing (a screen before buffering)."""
+        with self._lock:
+            return self._verdict(frame, record=False)
+
+    def admit(self, frame: bytes) -> str | None:
+        """None, remembering ``frame`` as delivered, or why it is a duplicate."""
+        with self._lock:
+            return self._verdict(frame, record=True)
+
+    def _verdict(self, frame: bytes, record: bool) -> str | None:
+        if len(frame) < messages._PREFIX:
+            return None  # not a frame: the decoder says why
+        seq, source = _SEQ_SOURCE.unpack_from(frame, 8)
+        if source == 0:
+            return None
+        entry = self._entries.get(source)
+        if entry is None:
+            if record:
+                if len(self._entries) >= SEEN_SOURCES:
+                    self._entries.popitem(last=False)
+                self._entries[source] = [seq, 1]
+            return None
+        top, bits = entry
+        if seq > top:
+            if record:
+                ahead = seq - top
+                entry[0] = seq
+                entry[1] = 1 if ahead >= SEEN_DEPTH else ((bits << ahead) | 1) & _ALL_BITS
+                self._entries.move_to_end(source)
+            return None
+        behind = top - seq
+        if behind >= SEEN_DEPTH:
+            return f"seq {seq} of publisher {source:016x} is {SEEN_DEPTH} or more behind its newest, {top}"
+        if bits >> behind & 1:
+            return f"seq {seq} of publisher {source:016x} was delivered before"
+        if record:
+            entry[1] = bits | 1 << behind
+            self._entries.move_to_end(source)
+        return None
+
+
+def key_error(key: str, port_key: str) -> DecodeError:
+    """Why a sample put on ``key`` is refused by the port of ``port_key``."""
+    if "*" in key:
+        return DecodeError(
+            "wildcard-key", f"put on key expression {key!r}, not on this port's key {port_key!r}"
+        )
+    return DecodeError("foreign-key", f"put on key {key!r}, not on this port's key {port_key!r}")
 
 
 class _SampleBuffer:
@@ -394,6 +476,7 @@ class Subscriber(Generic[M]):
         self._inline = callback if inline else None
         self._decode_frame = decoder(msg_type)
         self._receiver: Any = None
+        self._window: Any = messages.COMPILED.SeenWindow() if messages.COMPILED is not None else SeenWindow()
         on_sample: Callable[[zenoh.Sample], None] = self._on_sample
         if messages.COMPILED is not None and msg_type._codec.direct:
             # Zenoh calls the compiled receiver itself, with no Python frame of ours per sample. Inline, it
@@ -414,6 +497,9 @@ class Subscriber(Generic[M]):
                 self._reject,
                 self._failed,
                 DecodeError,
+                key,
+                self._foreign,
+                self._window,
                 **buffered,
             )
             on_sample = receiver
@@ -431,13 +517,23 @@ class Subscriber(Generic[M]):
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on Zenoh's thread: a quick screen, copy the bytes and leave (or, inline, deliver).
+        key = str(sample.key_expr)
+        if key != self.key:
+            self._foreign(key)
+            return
         self.inject(sample.payload.to_bytes())
 
-    def inject(self, payload: bytes) -> None:
-        """Buffer a raw sample as if it had arrived from the network.
+    def _foreign(self, key: str) -> None:
+        """Count and log a sample put on another key expression than the port's own (``ns/**``, say)."""
+        self.stats._received += 1
+        self._reject(key_error(key, self.key))
 
-        A sample that is not a frame of this port's type is rejected here, before it takes a place in the
-        buffer: garbage never pushes a real command out of a FIFO. Full validation happens on the reader.
+    def inject(self, payload: bytes) -> None:
+        """Buffer a raw sample as if it had arrived from the network on the port's own key.
+
+        A sample that is not a frame of this port's type, or that was delivered before, is rejected here,
+        before it takes a place in the buffer: garbage never pushes a real command out of a FIFO. Full
+        validation happens on the reader.
         """
         if not isinstance(payload, bytes):
             payload = bytes(payload)
@@ -450,6 +546,9 @@ class Subscriber(Generic[M]):
             return
         try:
             screen(payload, self.msg_type)
+            duplicate = self._window.peek(payload)
+            if duplicate is not None:
+                raise DecodeError("duplicate", duplicate)
         except DecodeError as exc:
             self.stats._received += 1
             self._reject(exc)
@@ -493,6 +592,10 @@ class Subscriber(Generic[M]):
     def _decode(self, payload: bytes) -> M | None:
         try:
             msg: M = self._decode_frame(payload)
+            # Only a whole, valid frame moves the window: no broken frame can shut real ones out.
+            duplicate = self._window.admit(payload)
+            if duplicate is not None:
+                raise DecodeError("duplicate", duplicate)
         except DecodeError as exc:
             self._reject(exc)
             return None

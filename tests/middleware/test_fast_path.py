@@ -244,9 +244,12 @@ def test_publishers_send_alike_on_both_paths(monkeypatch: pytest.MonkeyPatch) ->
     monkeypatch.setattr(messages, "COMPILED", None)
     slow = Publisher(None, "k", "/slow", Reading, sink=sent["python"].append)
     assert type(fast.publish) is not type(slow.publish)  # one compiled, one a Python method
+    assert fast.source != slow.source and 0 not in (fast.source, slow.source)
+    slow.source = fast.source  # each publisher has an id of its own; the same here, for equal frames
     stamped = [sample_reading(i).model_copy(update={"stamp": 10.0 + i}) for i in range(5)]
     assert [fast.publish(m) for m in stamped] == [slow.publish(m) for m in stamped] == [1, 2, 3, 4, 5]
     assert sent["compiled"] == sent["python"]
+    assert {messages.decode_frame(frame).source for frame in sent["compiled"]} == {fast.source}
     assert fast.stats.as_dict() == slow.stats.as_dict() and fast.stats.published == 5
     fast.publish(sample_reading(0))  # stamp 0: now, as on the Python path
     assert sent["compiled"][-1][16:24] != bytes(8)
@@ -296,6 +299,8 @@ def test_buffered_subscribers_screen_and_read_alike(hot_path: str) -> None:
     other = messages.encode(Loose(values=np.zeros(2)), seq=1, stamp=1.0)
 
     class Sample:
+        key_expr = "k"  # the port's own key; str() of it is what the port compares
+
         def __init__(self, data: bytes) -> None:
             self.payload = type("Payload", (), {"to_bytes": staticmethod(lambda: data)})()
 

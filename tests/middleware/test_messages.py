@@ -16,14 +16,18 @@ from pydantic import BaseModel, ValidationError
 
 from tactile_mw.errors import DecodeError, MessageError, RegistryError
 from tactile_mw.messages import (
+    MAGIC,
     Array,
     Message,
     decode,
     decode_frame,
     encode,
+    encode_frame,
     from_jsonable,
     message_type,
 )
+
+PREFIX = 32
 
 
 class Grid(Message):
@@ -78,15 +82,17 @@ def test_shape_and_dtype_are_checked_when_building() -> None:
 
 
 def test_wire_format_is_readable_without_the_library() -> None:
-    """What docs/wire-format.md promises: magic, u32 length, u64 seq, f64 stamp, JSON header, raw arrays."""
-    payload = encode(grid(n=4, fill=9), seq=3, stamp=1.5)
-    assert payload[:4] == b"TMW2"
-    head_len, seq, stamp = struct.unpack_from("<IQd", payload, 4)
-    assert (seq, stamp) == (3, 1.5)
-    header = json.loads(payload[24 : 24 + head_len])
+    """What docs/wire-format.md promises: magic, u32 length, u64 seq, f64 stamp, u64 source, JSON header,
+    raw arrays end to end up to the frame's last byte."""
+    payload = encode(grid(n=4, fill=9), seq=3, stamp=1.5, source=0xABC)
+    assert payload[:4] == b"TMW3"
+    head_len, seq, stamp, source = struct.unpack_from("<IQdQ", payload, 4)
+    assert (seq, stamp, source) == (3, 1.5, 0xABC)
+    header = json.loads(payload[PREFIX : PREFIX + head_len])
     assert header["schema"] == "test.Grid" and header["version"] == 2
     assert header["fields"] == {"label": "x", "gain": 1.0}
-    body = payload[24 + head_len :]
+    body = payload[PREFIX + head_len :]
+    assert sum(a["nbytes"] for a in header["arrays"].values()) == len(body)
     meta = header["arrays"]["taxels"]
     taxels = np.frombuffer(body[meta["offset"] : meta["offset"] + meta["nbytes"]], meta["dtype"])
     assert taxels.reshape(meta["shape"]).shape == (12, 4) and set(taxels) == {9}
@@ -95,15 +101,28 @@ def test_wire_format_is_readable_without_the_library() -> None:
     assert np.frombuffer(body[pose["offset"] :], "<f8").tolist() == [1.0, 2.0, 3.0]
 
 
-def _frame(head: bytes, body: bytes = b"", seq: int = 1, stamp: float = 1.0, magic: bytes = b"TMW2") -> bytes:
-    return magic + struct.pack("<IQd", len(head), seq, stamp) + head + body
+def _frame(head: bytes, body: bytes = b"", seq: int = 1, stamp: float = 1.0, magic: bytes = MAGIC) -> bytes:
+    return magic + struct.pack("<IQdQ", len(head), seq, stamp, 0) + head + body
 
 
-def _tamper(payload: bytes, change) -> bytes:  # type: ignore[no-untyped-def]
+def _tamper(payload: bytes, change, retile: bool = True) -> bytes:  # type: ignore[no-untyped-def]
+    """``payload`` with its header changed; with ``retile``, the body is rebuilt to the new sizes (each
+    array's bytes cut or zero-filled to its new ``nbytes``, end to end), so only the change is wrong."""
     (head_len,) = struct.unpack_from("<I", payload, 4)
-    header = json.loads(payload[24 : 24 + head_len])
+    header = json.loads(payload[PREFIX : PREFIX + head_len])
+    body = payload[PREFIX + head_len :]
+    old = {name: dict(meta) for name, meta in header["arrays"].items()}
     change(header)
-    return _frame(json.dumps(header).encode(), payload[24 + head_len :])
+    if retile:
+        parts, offset = [], 0
+        for name, meta in header["arrays"].items():
+            start = old[name]["offset"] if name in old else 0
+            part = body[start : start + meta["nbytes"]]
+            parts.append(part + bytes(meta["nbytes"] - len(part)))
+            meta["offset"] = offset
+            offset += meta["nbytes"]
+        body = b"".join(parts)
+    return _frame(json.dumps(header).encode(), body)
 
 
 GOOD = encode(grid())
@@ -120,6 +139,18 @@ GOOD = encode(grid())
         (_frame(b"[]"), "bad-header"),
         (_frame(b"{}", stamp=float("nan")), "bad-header"),
         (_frame(b"{}", magic=b"TMW1"), "not-a-frame"),
+        (_frame(b"{}", magic=b"TMW2"), "not-a-frame"),
+        (GOOD + b"GARBAGE" * 100, "trailing-bytes"),
+        (GOOD + b"\0", "trailing-bytes"),
+        (GOOD + GOOD, "trailing-bytes"),
+        (GOOD[:-1], "truncated"),
+        (GOOD[: PREFIX - 1], "truncated"),
+        (_tamper(GOOD, lambda h: h["arrays"]["pose"].update(offset=1201), retile=False), "bad-array"),
+        (_tamper(GOOD, lambda h: h["arrays"]["pose"].update(offset=1199), retile=False), "bad-array"),
+        (_tamper(GOOD, lambda h: h["arrays"]["pose"].update(offset=0), retile=False), "bad-array"),
+        (_tamper(GOOD, lambda h: h["arrays"]["pose"].update(offset=1200.0), retile=False), "bad-array"),
+        (_tamper(GOOD, lambda h: h["arrays"]["pose"].update(note="x")), "bad-array"),
+        (_tamper(GOOD, lambda h: h.update(note="x")), "bad-header"),
         (_tamper(GOOD, lambda h: h.update(schema="test.Other")), "wrong-schema"),
         (_tamper(GOOD, lambda h: h.update(version=1)), "wrong-version"),
         (_tamper(GOOD, lambda h: h.pop("fields")), "bad-header"),
@@ -143,6 +174,41 @@ def test_bad_samples_are_rejected_with_a_reason(payload: bytes, reason: str) -> 
     with pytest.raises(DecodeError) as info:
         decode(payload, Grid)
     assert info.value.reason == reason
+
+
+def _padded_header(payload: bytes, before: bytes, after: bytes) -> bytes:
+    (head_len,) = struct.unpack_from("<I", payload, 4)
+    head = payload[PREFIX : PREFIX + head_len]
+    return _frame(before + head + after, payload[PREFIX + head_len :])
+
+
+@pytest.mark.parametrize(("before", "after"), [(b"", b" "), (b"\n", b""), (b"", b"\0"), (b" ", b"\t")])
+def test_bytes_around_the_header_json_are_refused(before: bytes, after: bytes) -> None:
+    # JSON parsers skip blanks around a value; a frame must not hide bytes there either.
+    with pytest.raises(DecodeError) as info:
+        decode(_padded_header(GOOD, before, after), Grid)
+    assert info.value.reason == "bad-header"
+
+
+@pytest.mark.parametrize(
+    ("payload", "reason"),
+    [(GOOD + b"x", "trailing-bytes"), (GOOD[:-1], "truncated"), (_padded_header(GOOD, b"", b" "), "bad-header")],
+)
+def test_a_frame_read_without_its_type_is_exact_too(payload: bytes, reason: str) -> None:
+    # What tmw echo and the recorder parse: the same checks of sizes as a typed port.
+    with pytest.raises(DecodeError) as info:
+        decode_frame(payload)
+    assert info.value.reason == reason
+
+
+def test_source_travels_in_the_prefix_and_survives_a_replayed_frame() -> None:
+    payload = encode(grid(), seq=7, stamp=2.0, source=2**64 - 1)
+    frame = decode_frame(payload)
+    assert (frame.seq, frame.source) == (7, 2**64 - 1)
+    assert encode_frame(frame) == payload
+    assert decode_frame(encode(grid())).source == 0
+    with pytest.raises(MessageError, match="source"):
+        encode(grid(), source=2**64)
 
 
 def test_nan_in_an_array_is_rejected_on_decode() -> None:
@@ -218,7 +284,7 @@ def test_a_steady_layout_decodes_the_same_on_the_cached_path() -> None:
     first = encode(grid(fill=1), seq=1, stamp=1.0)
     again = encode(grid(fill=2), seq=2, stamp=2.0)
     head_len = struct.unpack_from("<I", first, 4)[0]
-    assert first[24 : 24 + head_len] == again[24 : 24 + head_len]  # only seq, stamp and arrays change
+    assert first[PREFIX : PREFIX + head_len] == again[PREFIX : PREFIX + head_len]  # only seq, stamp and arrays change
     a, b = decode(first, Grid), decode(again, Grid)
     assert (b.seq, b.stamp, b.label, b.gain) == (2, 2.0, "x", 1.0)
     assert set(b.taxels.ravel()) == {2} and set(a.taxels.ravel()) == {1}

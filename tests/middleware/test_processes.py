@@ -11,7 +11,7 @@ import zenoh
 
 from tactile_mw.discovery import NodeWatcher, list_alive
 from tactile_mw.examples import Tick
-from tactile_mw.messages import encode
+from tactile_mw.messages import MAGIC, encode
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 from tactile_mw.ports import Fifo
@@ -83,7 +83,7 @@ def test_bad_samples_sent_to_a_module_are_counted_and_it_keeps_working(
             for bad in (
                 b"not a frame at all",
                 encode(Tick(count=1, values=[1.0]))[:-3],
-                b"TMW2" + struct.pack("<IQd", 5, 1, 1.0) + b"{nope",
+                MAGIC + struct.pack("<IQdQ", 5, 1, 1.0, 0) + b"{nope",
             ):
                 pub.put(bad)
             pub.put(encode(Tick(count=5, values=[1.0, 2.0])))

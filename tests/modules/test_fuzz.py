@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from modules.messages import Clock, Reflex
 from tactile_mw.discovery import NodeWatcher, list_alive
-from tactile_mw.messages import encode
+from tactile_mw.messages import MAGIC, encode
 from tactile_mw.module import Command, CommandReply
 from tactile_mw.node import Node
 from tests.conftest import REPO
@@ -38,7 +38,7 @@ truncated = frame_of_another_type.flatmap(lambda b: st.integers(0, len(b) - 1).m
 
 
 def raw_frame(head: bytes, stamp: float = 1.0) -> bytes:
-    return b"TMW2" + struct.pack("<IQd", len(head), 1, stamp) + head
+    return MAGIC + struct.pack("<IQdQ", len(head), 1, stamp, 0) + head
 
 
 non_finite = st.sampled_from(
@@ -49,7 +49,7 @@ non_finite = st.sampled_from(
         ),
     ]
 )
-huge_and_empty = st.sampled_from([b"", b"TMW2" + b"\xff" * 20 + os.urandom(300_000)])
+huge_and_empty = st.sampled_from([b"", MAGIC + b"\xff" * 28 + os.urandom(300_000)])
 payloads = st.lists(
     st.one_of(garbage, frame_of_another_type, truncated, non_finite, huge_and_empty), min_size=30, max_size=60
 )
