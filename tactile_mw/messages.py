@@ -355,12 +355,15 @@ def _decode_arrays(array_meta: dict[str, Any], data: bytes, body_start: int) -> 
     for spec in sorted(specs, key=lambda spec: (spec.offset, spec.nbytes)):
         if spec.offset != end:
             raise DecodeError(
-                "bad-array", f"array {spec.name!r} starts at byte {spec.offset}, not {end}: arrays lie end to end"
+                "bad-array",
+                f"array {spec.name!r} starts at byte {spec.offset}, not {end}: arrays lie end to end",
             )
         end += spec.nbytes
     body = len(data) - body_start
     if end > body:
-        raise DecodeError("truncated", f"the arrays take {end} bytes, the sample holds {body} after its header")
+        raise DecodeError(
+            "truncated", f"the arrays take {end} bytes, the sample holds {body} after its header"
+        )
     if end < body:
         raise DecodeError("trailing-bytes", f"{body - end} bytes follow the last array the header declares")
     return {
@@ -634,7 +637,7 @@ class _Codec:
             head_len, seq, stamp = _SEQ_STAMP.unpack_from(data, 4)
             body_start = _PREFIX + head_len
             layout = self.layouts.get(data[_PREFIX:body_start])
-            # Exactly the bytes the layout declares: a padded or cut frame takes the full path, which says why.
+            # The exact size the layout declares only: a padded or cut frame goes the full path, to say why.
             if layout is not None and body_start + layout.end == size and math.isfinite(stamp):
                 values = layout.fields.copy()
                 values["seq"] = seq

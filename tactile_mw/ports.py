@@ -277,6 +277,7 @@ def matching(status: Any) -> bool:
     # The type stubs say bool; at run time it is a MatchingStatus with a ``matching`` field.
     return bool(getattr(status, "matching", status))
 
+
 # A frame's seq (bytes 8-15) and source (bytes 24-31).
 _SEQ_SOURCE = struct.Struct("<Q8xQ")
 SEEN_DEPTH = 64

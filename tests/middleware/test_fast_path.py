@@ -19,7 +19,7 @@ from hypothesis.extra import numpy as hnp
 from tactile_mw import messages
 from tactile_mw.errors import DecodeError, MessageError, PortError
 from tactile_mw.messages import Array, Message
-from tactile_mw.ports import Fifo, Publisher, Subscriber
+from tactile_mw.ports import Fifo, Publisher, SeenWindow, Subscriber
 
 COMPILED = messages.COMPILED
 
@@ -45,6 +45,14 @@ class Tagged(Message):
 class Loose(Message):
     schema_name = "test.fast.Loose"
     values: Annotated[np.ndarray, Array("float64", None, allow_nonfinite=True)]
+
+
+class Bare(Message):
+    """No arrays at all: a frame ends with its header."""
+
+    schema_name = "test.fast.Bare"
+    count: int = 0
+    name: str = ""
 
 
 def test_the_compiled_hot_path_is_built_and_loaded() -> None:
@@ -122,6 +130,83 @@ def test_compiled_and_python_encoders_write_the_same_bytes(
         assert compiled_codec(Reading).encode(msg, seq, stamp) == python_codec(Reading).encode(
             msg, seq, stamp
         )
+
+
+@st.composite
+def any_message(draw: st.DrawFn) -> Message:
+    """A message of any of the test types, with random values."""
+    kind = draw(st.sampled_from(["reading", "tagged", "loose", "bare"]))
+    if kind == "reading":
+        return draw(readings())
+    if kind == "tagged":
+        pressure = draw(hnp.arrays(np.float32, draw(st.integers(0, 3)), elements=st.floats(-5, 5, width=32)))
+        return Tagged(pressure=pressure, tags=draw(st.lists(st.text(max_size=3), max_size=3)))
+    if kind == "loose":
+        shape = draw(hnp.array_shapes(min_dims=0, max_dims=3, min_side=0, max_side=3))
+        return Loose(values=draw(hnp.arrays(np.float64, shape)))
+    return Bare(count=draw(st.integers(-(2**40), 2**40)), name=draw(st.text(max_size=8)))
+
+
+@st.composite
+def damaged_frames(draw: st.DrawFn) -> tuple[type[Message], bytes, bytes, str | None]:
+    """(type, the whole frame, the frame as damaged, the reason it must be refused for; None if intact)."""
+    msg = draw(any_message())
+    frame = python_codec(type(msg)).encode(
+        msg, draw(st.integers(0, 2**64 - 1)), draw(st.floats(0, 2e9)), draw(st.integers(0, 2**64 - 1))
+    )
+    damage = draw(st.sampled_from(["intact", "truncated", "padded", "repeated"]))
+    if damage == "truncated":
+        return type(msg), frame, frame[: draw(st.integers(0, len(frame) - 1))], "truncated"
+    if damage == "padded":
+        return type(msg), frame, frame + draw(st.binary(min_size=1, max_size=64)), "trailing-bytes"
+    if damage == "repeated":
+        return type(msg), frame, frame * draw(st.integers(2, 4)), "trailing-bytes"
+    return type(msg), frame, frame, None
+
+
+@settings(max_examples=400, deadline=None)
+@given(damaged_frames(), st.booleans())
+def test_both_decoders_refuse_every_cut_padded_or_repeated_frame_for_its_reason(
+    case: tuple[type[Message], bytes, bytes, str | None], warm: bool
+) -> None:
+    cls, frame, payload, reason = case
+    outcomes = []
+    for decode in (compiled_codec(cls).decode, python_codec(cls).decode):
+        cls._codec.forget()
+        if warm:  # the whole frame's header known: the cached paths see the damaged one first
+            compiled_codec(cls).decode(frame)
+        outcomes.append(decided(cls, decode, payload))
+    assert outcomes[0] == outcomes[1]
+    if reason is None:
+        assert outcomes[0][0] == "ok"  # type: ignore[index]
+    else:
+        assert outcomes[0] == ("DecodeError", reason)
+        assert outcome(messages.decode_frame, payload) == ("DecodeError", reason)  # tmw echo, the recorder
+
+
+def frame_prefix(seq: int, source: int) -> bytes:
+    """The part of a frame a SeenWindow reads: seq at bytes 8-15, source at 24-31."""
+    return (
+        messages.MAGIC
+        + (0).to_bytes(4, "little")
+        + seq.to_bytes(8, "little")
+        + bytes(8)
+        + (source.to_bytes(8, "little"))
+    )
+
+
+seqs = st.one_of(st.integers(0, 300), st.integers(2**64 - 200, 2**64 - 1))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 70), seqs, st.booleans()), max_size=400))
+def test_compiled_and_python_seen_windows_decide_alike(steps: list[tuple[int, int, bool]]) -> None:
+    # Up to 71 publishers for a window of 64: eviction of the least recent is exercised too.
+    fast, slow = COMPILED.SeenWindow(), SeenWindow()
+    for publisher, seq, record in steps:
+        frame = frame_prefix(seq, publisher * 0x9E3779B97F4A7C15 % 2**64)
+        method = "admit" if record else "peek"
+        assert getattr(fast, method)(frame) == getattr(slow, method)(frame)
 
 
 def test_a_known_layout_is_encoded_and_decoded_without_the_python_code(

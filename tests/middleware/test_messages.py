@@ -192,7 +192,11 @@ def test_bytes_around_the_header_json_are_refused(before: bytes, after: bytes) -
 
 @pytest.mark.parametrize(
     ("payload", "reason"),
-    [(GOOD + b"x", "trailing-bytes"), (GOOD[:-1], "truncated"), (_padded_header(GOOD, b"", b" "), "bad-header")],
+    [
+        (GOOD + b"x", "trailing-bytes"),
+        (GOOD[:-1], "truncated"),
+        (_padded_header(GOOD, b"", b" "), "bad-header"),
+    ],
 )
 def test_a_frame_read_without_its_type_is_exact_too(payload: bytes, reason: str) -> None:
     # What tmw echo and the recorder parse: the same checks of sizes as a typed port.
@@ -284,7 +288,9 @@ def test_a_steady_layout_decodes_the_same_on_the_cached_path() -> None:
     first = encode(grid(fill=1), seq=1, stamp=1.0)
     again = encode(grid(fill=2), seq=2, stamp=2.0)
     head_len = struct.unpack_from("<I", first, 4)[0]
-    assert first[PREFIX : PREFIX + head_len] == again[PREFIX : PREFIX + head_len]  # only seq, stamp and arrays change
+    assert (
+        first[PREFIX : PREFIX + head_len] == again[PREFIX : PREFIX + head_len]
+    )  # only seq, stamp and arrays change
     a, b = decode(first, Grid), decode(again, Grid)
     assert (b.seq, b.stamp, b.label, b.gain) == (2, 2.0, "x", 1.0)
     assert set(b.taxels.ravel()) == {2} and set(a.taxels.ravel()) == {1}
