@@ -1026,6 +1026,7 @@ typedef struct {
     PyObject *screen_start;/* bytes every frame of this type has after the prefix, as written by encode */
     PyObject *inject;      /* buffered ports: the Python inject(bytes), for every other sample */
     PyObject *key;         /* str: the port's key; a sample on any other key expression is refused */
+    PyObject *key_expr;    /* the same as a zenoh.KeyExpr, or None: compared with a sample's without a str */
     PyObject *foreign;     /* foreign(key_str): count and log a sample put on another key expression */
     SeenWindow *window;    /* what this port delivered: duplicates are refused */
     vectorcallfunc vectorcall;
@@ -1060,6 +1061,7 @@ receiver_clear(Receiver *self)
     Py_CLEAR(self->screen_start);
     Py_CLEAR(self->inject);
     Py_CLEAR(self->key);
+    Py_CLEAR(self->key_expr);
     Py_CLEAR(self->foreign);
     Py_CLEAR(self->window);
     return 0;
@@ -1079,15 +1081,17 @@ static int
 receiver_init(Receiver *self, PyObject *args, PyObject *kwds)
 {
     static char *kwlist[] = {"codec", "callback", "reject", "failed", "decode_error", "key", "foreign",
-                             "window", "push", "screen_start", "inject", NULL};
+                             "window", "key_expr", "push", "screen_start", "inject", NULL};
     PyObject *codec, *callback, *reject, *failed, *decode_error, *key, *foreign, *window;
-    PyObject *push = NULL, *screen_start = NULL, *inject = NULL;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOUOO!|OSO", kwlist, &CodecType, &codec, &callback,
+    PyObject *key_expr = Py_None, *push = NULL, *screen_start = NULL, *inject = NULL;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "O!OOOOUOO!|OOSO", kwlist, &CodecType, &codec, &callback,
                                      &reject, &failed, &decode_error, &key, &foreign, &SeenWindowType,
-                                     &window, &push, &screen_start, &inject))
+                                     &window, &key_expr, &push, &screen_start, &inject))
         return -1;
     Py_INCREF(key);
     Py_XSETREF(self->key, key);
+    Py_INCREF(key_expr);
+    Py_XSETREF(self->key_expr, key_expr);
     Py_INCREF(foreign);
     Py_XSETREF(self->foreign, foreign);
     Py_INCREF(window);
@@ -1177,30 +1181,91 @@ receiver_deliver(Receiver *self, PyObject *data)
     Py_RETURN_NONE;
 }
 
+/* Reads of a Zenoh sample's attributes and its payload's bytes, by the descriptors themselves once they
+ * are known for the types Zenoh uses: what PyObject_GetAttr and a method call would find, without looking
+ * them up for every sample. As CPython's own attribute caches do, a descriptor is used only while its
+ * type's version tag is the one it was found under (any change to the type clears the tag). Anything
+ * else (a test's stand-in for a sample) is read generically. */
+typedef struct {
+    PyTypeObject *type;   /* NULL until learnt */
+    unsigned int tag;     /* type->tp_version_tag when ``descr`` was found */
+    PyObject *descr;      /* a data descriptor of ``type``, or a method descriptor for method_of */
+} Known;
+
+static Known known_key_expr, known_payload, known_to_bytes;
+
+static inline int
+is_known(Known *known, PyObject *obj)
+{
+    PyTypeObject *type = Py_TYPE(obj);
+    return type == known->type && PyType_HasFeature(type, Py_TPFLAGS_VALID_VERSION_TAG) &&
+           type->tp_version_tag == known->tag;
+}
+
+static void
+learn(Known *known, PyObject *obj, PyObject *name, int method)
+{
+    PyTypeObject *type = Py_TYPE(obj);
+    PyObject *descr = _PyType_Lookup(type, name); /* borrowed; gives the type a valid version tag */
+    if (descr == NULL || !PyType_HasFeature(type, Py_TPFLAGS_VALID_VERSION_TAG))
+        return;
+    if (method ? !Py_IS_TYPE(descr, &PyMethodDescr_Type)
+               : Py_TYPE(descr)->tp_descr_get == NULL || Py_TYPE(descr)->tp_descr_set == NULL)
+        return; /* a plain attribute, or one an instance could shadow */
+    Py_INCREF(type);
+    Py_INCREF(descr);
+    Py_XSETREF(known->type, type);
+    Py_XSETREF(known->descr, descr);
+    known->tag = type->tp_version_tag;
+}
+
+static PyObject *
+attr_of(Known *known, PyObject *obj, PyObject *name)
+{
+    if (is_known(known, obj))
+        return Py_TYPE(known->descr)->tp_descr_get(known->descr, obj, (PyObject *)known->type);
+    learn(known, obj, name, 0);
+    return PyObject_GetAttr(obj, name);
+}
+
+static PyObject *
+method_of(Known *known, PyObject *obj, PyObject *name)
+{
+    if (is_known(known, obj))
+        return PyObject_Vectorcall(known->descr, &obj, 1, NULL);
+    learn(known, obj, name, 1);
+    return PyObject_CallMethodNoArgs(obj, name);
+}
+
 static PyObject *
 receiver_take(Receiver *self, PyObject *sample)
 {
     /* Zenoh delivers a put on any key expression that intersects ours (a wildcard such as "ns/x/ *" or
      * "ns/ **", spaces added here): only a sample put on exactly our key is ours. */
-    PyObject *key_expr = PyObject_GetAttr(sample, str_key_expr);
+    PyObject *key_expr = attr_of(&known_key_expr, sample, str_key_expr);
     if (key_expr == NULL)
         return NULL;
-    PyObject *key = PyObject_Str(key_expr);
-    Py_DECREF(key_expr);
-    if (key == NULL)
-        return NULL;
-    int exact = key == self->key || (PyUnicode_GET_LENGTH(key) == PyUnicode_GET_LENGTH(self->key) &&
-                                     PyUnicode_Compare(key, self->key) == 0);
-    if (!exact) {
-        PyObject *r = PyErr_Occurred() ? NULL : PyObject_CallOneArg(self->foreign, key);
-        Py_DECREF(key);
+    int exact;
+    if (Py_IS_TYPE(key_expr, Py_TYPE(self->key_expr))) {
+        /* Key expressions are canonical, so equal ones are the same string: no str needed to tell. */
+        exact = PyObject_RichCompareBool(key_expr, self->key_expr, Py_EQ);
+    } else {
+        PyObject *key = PyObject_Str(key_expr);
+        exact = key == NULL ? -1 : PyUnicode_Compare(key, self->key) == 0;
+        Py_XDECREF(key);
+    }
+    if (exact != 1) {
+        PyObject *key = exact < 0 ? NULL : PyObject_Str(key_expr);
+        PyObject *r = key == NULL ? NULL : PyObject_CallOneArg(self->foreign, key);
+        Py_XDECREF(key);
+        Py_DECREF(key_expr);
         return r;
     }
-    Py_DECREF(key);
-    PyObject *payload = PyObject_GetAttr(sample, str_payload);
+    Py_DECREF(key_expr);
+    PyObject *payload = attr_of(&known_payload, sample, str_payload);
     if (payload == NULL)
         return NULL;
-    PyObject *data = PyObject_CallMethodNoArgs(payload, str_to_bytes);
+    PyObject *data = method_of(&known_to_bytes, payload, str_to_bytes);
     Py_DECREF(payload);
     if (data == NULL)
         return NULL;

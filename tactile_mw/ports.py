@@ -501,6 +501,8 @@ class Subscriber(Generic[M]):
                 key,
                 self._foreign,
                 self._window,
+                # Compared with each sample's own: cheaper than its str. In memory there are no samples.
+                zenoh.KeyExpr(key) if session is not None else None,
                 **buffered,
             )
             on_sample = receiver

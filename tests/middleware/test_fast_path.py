@@ -431,3 +431,26 @@ def test_a_reused_frame_buffer_never_changes_under_a_put() -> None:
     decoded = [Reading._codec.decode(after) for _, after in seen]
     assert [(m.seq, int(m.flag)) for m in decoded] == [(2, 9), (1, 0), (3, 1), (4, 2)]
     assert sender.published == 4
+
+
+def test_the_receiver_reads_a_changed_sample_type_afresh() -> None:
+    # The compiled receiver keeps the descriptors it found on a sample's type; a change to the type must
+    # be seen at once, as Python's own attribute lookup sees it.
+    class Sample:
+        key_expr = property(lambda self: "k")
+        payload = property(lambda self: self._payload)
+
+        def __init__(self, data: bytes) -> None:
+            self._payload = type("Payload", (), {"to_bytes": staticmethod(lambda: data)})()
+
+    got: list[int] = []
+    sub = Subscriber(None, "k", "/keys", Reading, callback=lambda msg: got.append(int(msg.flag)), inline=True)
+    frames: list[bytes] = []
+    pub = Publisher(None, "k", "/keys", Reading, sink=frames.append)
+    for i in range(3):
+        pub.publish(sample_reading(i))
+    sub._sample_handler(Sample(frames[0]))
+    sub._sample_handler(Sample(frames[1]))
+    Sample.key_expr = property(lambda self: "k/**")  # type: ignore[assignment]
+    sub._sample_handler(Sample(frames[2]))
+    assert got == [0, 1] and sub.stats.rejected == {"wildcard-key": 1}
