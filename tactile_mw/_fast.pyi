@@ -7,18 +7,28 @@ class Codec:
     def __init__(
         self, cls: type, codec: Any, plain: tuple[str, ...], arrays: tuple[str, ...], field_names: Any
     ) -> None: ...
-    def encode(self, msg: Any, seq: int, stamp: float) -> bytes: ...
+    def encode(self, msg: Any, seq: int, stamp: float, source: int = 0) -> bytes: ...
     def decode(self, data: bytes) -> Any: ...
     def forget(self) -> None: ...
+
+class SeenWindow:
+    def peek(self, frame: bytes) -> str | None: ...
+    def admit(self, frame: bytes) -> str | None: ...
 
 class Sender:
     closed: bool
     seq: int
+    source: int
     received: int
     delivered: int
     published: int
     def __init__(
-        self, codec: Codec, put: Callable[[bytes], object], refuse: Callable[[Any], None]
+        self,
+        codec: Codec,
+        put: Callable[[bytes], object],
+        refuse: Callable[[Any], None],
+        put_copies: bool = ...,
+        source: int = ...,
     ) -> None: ...
     def __call__(self, msg: Any) -> int: ...
 
@@ -34,6 +44,10 @@ class Receiver:
         reject: Callable[[Exception], None],
         failed: Callable[[Exception], None],
         decode_error: type[Exception],
+        key: str,
+        foreign: Callable[[str], None],
+        window: SeenWindow,
+        key_expr: Any = ...,
         push: Callable[[bytes], None] = ...,
         screen_start: bytes = ...,
         inject: Callable[[bytes], None] = ...,
