@@ -1088,34 +1088,22 @@ receiver_init(Receiver *self, PyObject *args, PyObject *kwds)
                                      &reject, &failed, &decode_error, &key, &foreign, &SeenWindowType,
                                      &window, &key_expr, &push, &screen_start, &inject))
         return -1;
-    Py_INCREF(key);
-    Py_XSETREF(self->key, key);
-    Py_INCREF(key_expr);
-    Py_XSETREF(self->key_expr, key_expr);
-    Py_INCREF(foreign);
-    Py_XSETREF(self->foreign, foreign);
-    Py_INCREF(window);
-    Py_XSETREF(self->window, (SeenWindow *)window);
+    Py_XSETREF(self->key, Py_NewRef(key));
+    Py_XSETREF(self->key_expr, Py_NewRef(key_expr));
+    Py_XSETREF(self->foreign, Py_NewRef(foreign));
+    Py_XSETREF(self->window, (SeenWindow *)Py_NewRef(window));
     if ((push == NULL) != (inject == NULL) || (push == NULL) != (screen_start == NULL)) {
         PyErr_SetString(PyExc_TypeError, "a buffered Receiver needs push, screen_start and inject together");
         return -1;
     }
-    Py_XINCREF(push);
-    Py_XSETREF(self->push, push);
-    Py_XINCREF(screen_start);
-    Py_XSETREF(self->screen_start, screen_start);
-    Py_XINCREF(inject);
-    Py_XSETREF(self->inject, inject);
-    Py_INCREF(codec);
-    Py_XSETREF(self->codec, (Codec *)codec);
-    Py_INCREF(callback);
-    Py_XSETREF(self->callback, callback);
-    Py_INCREF(reject);
-    Py_XSETREF(self->reject, reject);
-    Py_INCREF(failed);
-    Py_XSETREF(self->failed, failed);
-    Py_INCREF(decode_error);
-    Py_XSETREF(self->decode_error, decode_error);
+    Py_XSETREF(self->push, Py_XNewRef(push));
+    Py_XSETREF(self->screen_start, Py_XNewRef(screen_start));
+    Py_XSETREF(self->inject, Py_XNewRef(inject));
+    Py_XSETREF(self->codec, (Codec *)Py_NewRef(codec));
+    Py_XSETREF(self->callback, Py_NewRef(callback));
+    Py_XSETREF(self->reject, Py_NewRef(reject));
+    Py_XSETREF(self->failed, Py_NewRef(failed));
+    Py_XSETREF(self->decode_error, Py_NewRef(decode_error));
     self->vectorcall = receiver_vectorcall;
     return 0;
 }

@@ -65,6 +65,15 @@ def sink_publisher(frames: list[bytes]) -> Publisher[Tick]:
     return Publisher(None, "ns/x/commands", "/x/commands", Tick, COMMAND, sink=frames.append)
 
 
+def published(n: int, first: int = 0) -> tuple[Publisher[Tick], list[bytes]]:
+    """A publisher of its own, and the frames of ticks ``first`` .. ``first + n - 1`` it sent."""
+    frames: list[bytes] = []
+    pub = sink_publisher(frames)
+    for i in range(first, first + n):
+        pub.publish(tick(i))
+    return pub, frames
+
+
 # ------------------------------------------------------------------------------------------ duplicates
 
 
@@ -118,10 +127,7 @@ def test_a_window_keeps_the_publishers_that_delivered_most_recently(window: Any)
 def test_a_port_delivers_each_frame_of_a_publisher_once(
     received: Received, caplog: pytest.LogCaptureFixture
 ) -> None:
-    frames: list[bytes] = []
-    pub = sink_publisher(frames)
-    for i in range(3):
-        pub.publish(tick(i))
+    _, frames = published(3)
     with caplog.at_level(logging.WARNING, logger="tactile_mw.ports"):
         for frame in [frames[0], frames[0], frames[2], frames[1], frames[2], frames[0]]:
             received.port.inject(frame)
@@ -132,13 +138,8 @@ def test_a_port_delivers_each_frame_of_a_publisher_once(
 
 
 def test_a_restarted_publisher_is_heard_from_its_first_frame(received: Received) -> None:
-    before: list[bytes] = []
-    after: list[bytes] = []
-    old, new = sink_publisher(before), sink_publisher(after)
-    for i in range(3):
-        old.publish(tick(i))
-    for i in range(3):
-        new.publish(tick(10 + i))  # seq 1, 2, 3 again, from another publisher id
+    _, before = published(3)
+    _, after = published(3, first=10)  # seq 1, 2, 3 again, from another publisher id
     for frame in before + after:
         received.port.inject(frame)
     assert received.read_all() == [0, 1, 2, 10, 11, 12]
@@ -180,10 +181,7 @@ class Sample:
 def test_a_port_takes_samples_put_on_its_own_key_only(
     received: Received, caplog: pytest.LogCaptureFixture
 ) -> None:
-    frames: list[bytes] = []
-    pub = sink_publisher(frames)
-    for i in range(7):
-        pub.publish(tick(i))
+    pub, frames = published(7)
     deliver = received.port._sample_handler  # what Zenoh calls for each sample
     keys = ["ns/x/*", "ns/**", "**", "ns/x/$*", "ns/x/comm$*", "ns/x/other", "ns/x/commands"]
     with caplog.at_level(logging.WARNING, logger="tactile_mw.ports"):
