@@ -22,7 +22,10 @@ from perception.sensor import SensorParams, synthesize_pair
 from perception.strategies import ADAPTIVE, StrategyConfig
 from tactile_mw.errors import TmwError
 
-dataset_app = typer.Typer(help="Tactile datasets: synthesise, inspect, plot.", no_args_is_help=True)
+dataset_app = typer.Typer(
+    help="Tactile datasets (.npz): synthesise a pair (synth), summarise a file (info), draw its taps (plot).",
+    no_args_is_help=True,
+)
 experiment_app = typer.Typer(help="The thesis's offline experiments (chapters 3 to 6).", no_args_is_help=True)
 
 

@@ -25,6 +25,7 @@ import json
 import os
 import tempfile
 import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,6 +37,9 @@ from tactile_mw.errors import DataError
 
 REQUIRED_KEYS = ("taps", "angles_deg", "offsets_mm", "taps_per_position", "sample_rate_hz")
 META_KEY = "meta"
+#: What reading a damaged ``.npz`` raises: a bad zip structure or CRC, a corrupt deflate stream, a cut
+#: file, a bad ``.npy`` header or an unknown compression method.
+UNREADABLE_ARCHIVE = (zipfile.BadZipFile, zlib.error, OSError, ValueError, EOFError, NotImplementedError)
 
 
 @dataclass(frozen=True, eq=False)
@@ -220,10 +224,20 @@ def load_dataset(path: str | os.PathLike[str]) -> TactileDataset:
     if not path.is_file():
         raise DataError(f"{path}: no such dataset file (create one with `tmw dataset synth --out DIR`)")
     try:
-        with np.load(path, allow_pickle=False) as archive:
-            arrays = {name: archive[name] for name in archive.files}
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as error:
-        raise DataError(f"{path}: not a readable .npz dataset ({error})") from error
+        # The file is opened here, so it is closed whatever numpy raises on a damaged archive.
+        with path.open("rb") as stream:
+            archive = np.load(stream, allow_pickle=False)
+            if not isinstance(archive, np.lib.npyio.NpzFile):
+                raise ValueError("a single .npy array, not an .npz archive of named arrays")
+            with archive:
+                arrays = {name: archive[name] for name in archive.files}
+    except UNREADABLE_ARCHIVE as error:
+        # A damaged archive fails deep in zipfile, zlib or numpy's header parser, each its own way.
+        detail = str(error) or type(error).__name__
+        raise DataError(
+            f"{path} is not a readable dataset ({detail}): regenerate it with "
+            "`tmw dataset synth --out DIR` or copy it again"
+        ) from error
     missing = [key for key in REQUIRED_KEYS if key not in arrays]
     if missing:
         raise DataError(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -150,8 +151,41 @@ def test_missing_and_unreadable_files(tmp_path: Path) -> None:
         load_dataset(tmp_path / "absent.npz")
     garbage = tmp_path / "garbage.npz"
     garbage.write_bytes(b"this is not a zip archive")
-    with pytest.raises(DataError, match=r"not a readable \.npz"):
+    with pytest.raises(DataError, match=r"is not a readable dataset .*regenerate it with `tmw dataset synth"):
         load_dataset(garbage)
+
+
+def flip_byte_in_member(path: Path, member: str, at: int = 0) -> Path:
+    """Invert one byte of ``member``'s compressed data inside the archive (the CRC is left as it was)."""
+    with zipfile.ZipFile(path) as archive:
+        info = archive.getinfo(member)
+    data = bytearray(path.read_bytes())
+    # The member's data follows its 30-byte local header, its name and its local extra field.
+    name_length = int.from_bytes(data[info.header_offset + 26 : info.header_offset + 28], "little")
+    extra_length = int.from_bytes(data[info.header_offset + 28 : info.header_offset + 30], "little")
+    data[info.header_offset + 30 + name_length + extra_length + at] ^= 0xFF
+    path.write_bytes(bytes(data))
+    return path
+
+
+def test_a_corrupt_deflate_stream_is_a_data_error(tmp_path: Path, small_dataset: TactileDataset) -> None:
+    # The first byte of a deflate stream holds its block header: inverted, zlib refuses the stream.
+    path = flip_byte_in_member(save_dataset(small_dataset, tmp_path / "set.npz"), "taps.npy")
+    with pytest.raises(DataError, match=r"set\.npz is not a readable dataset \(Error -3 while decompressing"):
+        load_dataset(path)
+
+
+def test_any_flipped_byte_loads_or_is_a_data_error(tmp_path: Path, small_dataset: TactileDataset) -> None:
+    good = save_dataset(small_dataset, tmp_path / "good.npz").read_bytes()
+    damaged = tmp_path / "damaged.npz"
+    for offset in range(len(good)):
+        data = bytearray(good)
+        data[offset] ^= 0xFF
+        damaged.write_bytes(bytes(data))
+        try:
+            load_dataset(damaged)
+        except DataError:
+            continue
 
 
 def test_class_geometry(small_dataset: TactileDataset) -> None:

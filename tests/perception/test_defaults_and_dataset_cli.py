@@ -7,10 +7,12 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from perception.cli import dataset_app
+from perception.cli import dataset_app, experiment_app
 from perception.dataset import load_dataset
 from perception.defaults import default_dataset_paths, load_default_datasets
 from perception.sensor import SensorParams
+
+from .test_dataset import flip_byte_in_member
 
 TINY = replace(SensorParams(), angle_step_deg=90.0, n_positions=3, taps_per_position=2)
 TINY_OPTIONS = ["--angle-step", "90", "--positions", "3", "--taps-per-position", "2"]
@@ -65,3 +67,33 @@ def test_user_errors_are_one_line_and_exit_1(tmp_path: Path) -> None:
     result = runner.invoke(dataset_app, ["synth", "--out", str(tmp_path), "--angle-step", "7"])
     assert result.exit_code == 1
     assert "angle_step_deg: must divide 360" in result.output
+
+
+def test_a_damaged_dataset_is_a_one_line_error_with_what_to_do(tmp_path: Path) -> None:
+    runner = CliRunner()
+    assert runner.invoke(dataset_app, ["synth", "--out", str(tmp_path), *TINY_OPTIONS]).exit_code == 0
+    damaged = flip_byte_in_member(tmp_path / "train.npz", "taps.npy")
+    for args in (
+        ["info", str(damaged)],
+        ["plot", str(damaged), "--out", str(tmp_path / "png")],
+    ):
+        result = runner.invoke(dataset_app, args)
+        assert result.exit_code == 1 and isinstance(result.exception, SystemExit), result.output
+        lines = result.output.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: "), result.output
+        assert "is not a readable dataset" in lines[0] and "tmw dataset synth" in lines[0]
+    result = runner.invoke(
+        experiment_app,
+        ["edge-detection", "--train", str(damaged), "--test", str(tmp_path / "test.npz"), "--trials", "10"],
+    )
+    assert result.exit_code == 1 and isinstance(result.exception, SystemExit), result.output
+    assert result.output.strip().splitlines()[-1].startswith("error: ")
+    assert "train.npz is not a readable dataset" in result.output
+
+
+def test_the_group_help_names_what_each_command_does() -> None:
+    result = CliRunner().invoke(dataset_app, ["--help"])
+    assert result.exit_code == 0
+    assert "inspect" not in result.output
+    for what in ("synthesise a pair (synth)", "summarise a file (info)", "draw its taps (plot)"):
+        assert what in " ".join(result.output.split()), result.output
