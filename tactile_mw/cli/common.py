@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from typer.core import TyperGroup
 
 from tactile_mw.config import read_yaml
 from tactile_mw.errors import TmwError
@@ -128,6 +129,24 @@ def user_errors() -> Iterator[None]:
     except TmwError as exc:
         typer.echo(f"error: {exc}", err=True)
         raise typer.Exit(code=1) from None
+
+
+class OneLineValueErrors(TyperGroup):
+    """The ``tmw`` group: a bad or missing value on the command line is a user error: one line, exit 1.
+
+    Typer checks ``exists=True`` paths, typed values and required arguments before a command runs and
+    reports a failure in a multi-line box with exit code 2. Every sub-command's arguments are parsed
+    inside this group's ``invoke``, so catching the error here covers every command, plug-in groups
+    included. An unknown option keeps typer's usage message (with its suggestions) and exit code 2.
+    """
+
+    def invoke(self, ctx: typer.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except typer.BadParameter as exc:
+            command = exc.ctx.command_path if exc.ctx is not None else ctx.command_path
+            typer.echo(f"error: {exc.format_message().rstrip('.')}; see `{command} --help`", err=True)
+            raise typer.Exit(code=1) from None
 
 
 def import_message_packages() -> None:

@@ -13,12 +13,14 @@ import typer
 
 from tactile_mw.cli import tools
 from tactile_mw.cli.certs import certs_app
+from tactile_mw.cli.common import OneLineValueErrors
 from tactile_mw.cli.launch import launch_command, sweep_command
 from tactile_mw.cli.record import play_command, record_command
 from tactile_mw.cli.run import router_command, run_command
 
 app = typer.Typer(
     name="tmw",
+    cls=OneLineValueErrors,
     help="tactile-mw: ports, modules and applications over Zenoh. Start with `tmw router` and `tmw run`.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
@@ -57,7 +59,7 @@ def _mount_plugins(argv: list[str]) -> None:
 
 def main() -> None:
     _mount_plugins(sys.argv[1:])
-    app()
+    app(prog_name="tmw")  # also as `python -m tactile_mw.cli.main`, as the launcher starts its processes
 
 
 if __name__ == "__main__":
