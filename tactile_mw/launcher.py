@@ -6,12 +6,19 @@ prefixes and collects their logs, restarts failed modules under ``restart: on-fa
 all on Ctrl-C, when a module marked ``ends_application`` finishes, or when one fails for good.
 ``--host NAME`` starts only the share of the application placed on host NAME.
 
+The router it starts, and the recorder of ``--record FILE``, are supervised like modules: a death is
+reported and the process restarted (the router on the same endpoints, under the ``router:`` entry's
+``restart``/``max_restarts``; the recorder into the next file part, ``FILE.part2.mcap`` ...). A router
+that was already listening is used as it is and not supervised. The files handed to the processes live
+in a temporary folder ``tmw-launch-<pid>-*``, removed on exit; one left by a launcher killed with
+``kill -9`` is removed by the next launcher once that PID is gone.
+
 An application file::
 
     name: demo
     params: {gain: 2.0}                 # referenced as ${gain}; overridable with --set params.gain=3
     network: {namespace: demo}          # shared by every process (see NetworkConfig)
-    router: {host: local, listen: [tcp/127.0.0.1:7447]}
+    router: {host: local, listen: [tcp/127.0.0.1:7447], restart: on-failure, max_restarts: 3}
     hosts:
       local: {}                          # per-host network overrides, e.g. {connect: [tcp/10.0.0.1:7447]}
     modules:
@@ -29,12 +36,13 @@ import re
 import shutil
 import signal
 import socket
+import stat
 import subprocess
 import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Literal
@@ -53,6 +61,12 @@ log = logging.getLogger("tactile_mw.launcher")
 
 LOCAL = "local"
 STOP_GRACE_S = 3.0
+#: How long a restarted router may take to listen, and a restarted recorder to announce itself.
+HELPER_START_TIMEOUT_S = 30.0
+#: The recorder of ``--record`` is restarted this many times into new parts before the application fails.
+RECORDER_MAX_RESTARTS = 3
+WORKDIR_PREFIX = "tmw-launch-"
+Policy = Literal["never", "on-failure"]
 
 
 class _Strict(BaseModel):
@@ -64,7 +78,7 @@ class ModuleEntry(_Strict):
     host: str = LOCAL
     config: dict[str, Any] = Field(default_factory=dict)
     config_file: Path | None = None
-    restart: Literal["never", "on-failure"] = "never"
+    restart: Policy = "never"
     max_restarts: int = Field(default=3, ge=0)
     ends_application: bool = Field(default=False, description="its clean exit stops the application")
     start_timeout_s: float = Field(default=30.0, gt=0)
@@ -76,6 +90,10 @@ class RouterEntry(_Strict):
     network: dict[str, Any] = Field(
         default_factory=dict, description="the router's own profile: TLS, passwords, access control"
     )
+    restart: Policy = Field(
+        default="on-failure", description="restart the router the launcher started when it exits"
+    )
+    max_restarts: int = Field(default=3, ge=0)
 
 
 class HostEntry(_Strict):
@@ -185,6 +203,23 @@ class ModuleProcess:
     state: str = "pending"
 
 
+@dataclass
+class HelperProcess:
+    """A process the launcher starts for the application beside its modules: the router, the recorder.
+
+    The application cannot go on as asked without it, so any exit of one while the application runs is
+    a failure, reported and restarted under ``restart``/``max_restarts`` like a module's.
+    """
+
+    name: str
+    restart: Policy
+    max_restarts: int
+    proc: subprocess.Popen[str] | None = None
+    restarts: int = 0
+    exit_code: int | None = None
+    state: str = "pending"
+
+
 def _port_open(endpoint: str, timeout: float = 0.3) -> bool:
     proto, _, address = endpoint.partition("/")
     if proto not in ("tcp", "tls"):
@@ -205,6 +240,70 @@ def _exit_text(code: int | None) -> str:
             return f"killed by {signal.Signals(-code).name}"
         return f"killed by signal {-code}"
     return f"exit code {code}"
+
+
+def record_part(path: Path, part: int) -> Path:
+    """The file of the ``part``-th recorder of one ``--record`` run: ``run.mcap``, ``run.part2.mcap``..."""
+    return path if part == 1 else path.with_name(f"{path.stem}.part{part}{path.suffix}")
+
+
+def _earlier_parts(path: Path) -> list[Path]:
+    """Parts ``run.partN.mcap`` left beside ``run.mcap`` by an earlier run of the same name."""
+    pattern = re.compile(rf"{re.escape(path.stem)}\.part\d+{re.escape(path.suffix)}")
+    if not path.parent.is_dir():
+        return []
+    return sorted(p for p in path.parent.iterdir() if pattern.fullmatch(p.name) and p.is_file())
+
+
+# -- the temporary folder of a launcher ---------------------------------------------------------------------
+_WORKDIR_NAME = re.compile(rf"{re.escape(WORKDIR_PREFIX)}(\d+)-")
+
+
+def make_workdir(root: Path | None = None) -> Path:
+    """A private folder for the files handed to the processes, named with this launcher's PID."""
+    return Path(tempfile.mkdtemp(prefix=f"{WORKDIR_PREFIX}{os.getpid()}-", dir=root))
+
+
+def remove_stale_workdirs(root: Path | None = None) -> list[Path]:
+    """Remove the folders of launchers that are gone (``kill -9`` leaves its folder); returns them.
+
+    A folder is stale when the PID in its name runs no process (or only a zombie) and it is this user's.
+    Folders of running launchers, of other users and without a PID in their name are left alone.
+    """
+    root = Path(root) if root is not None else Path(tempfile.gettempdir())
+    try:
+        entries = list(root.iterdir())
+    except OSError:
+        return []
+    removed = []
+    for entry in entries:
+        match = _WORKDIR_NAME.match(entry.name)
+        if match is None:
+            continue
+        try:
+            info = entry.lstat()
+        except OSError:
+            continue
+        if not stat.S_ISDIR(info.st_mode) or info.st_uid != os.getuid() or _running(int(match.group(1))):
+            continue
+        shutil.rmtree(entry, ignore_errors=True)
+        removed.append(entry)
+    return removed
+
+
+def _running(pid: int) -> bool:
+    """Whether ``pid`` is a live process; a zombie (dead, not yet reaped) is not."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # another user's process
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0]
+    except (OSError, IndexError):
+        return True  # no /proc to ask (not Linux): it runs
+    return state != "Z"
 
 
 class Launcher:
@@ -228,12 +327,24 @@ class Launcher:
         self.output = output or sys.stdout
         self.processes = {n: ModuleProcess(n, e) for n, e in app.modules.items() if e.host == host}
         self._events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
-        self._workdir = Path(tempfile.mkdtemp(prefix="tmw-launch-"))
-        self._router: subprocess.Popen[str] | None = None
+        self._workdir: Path | None = None
+        router = app.router
+        self._router = (
+            HelperProcess("router", router.restart, router.max_restarts)
+            if router is not None and router.host == host
+            else None
+        )
         self.record = record
-        self._recorder: subprocess.Popen[str] | None = None
+        self._recorder = HelperProcess("recorder", "on-failure", RECORDER_MAX_RESTARTS) if record else None
+        self._helper_exits: queue.SimpleQueue[tuple[HelperProcess, subprocess.Popen[str], int]] = (
+            queue.SimpleQueue()
+        )
+        self._watcher: NodeWatcher | None = None
+        self._tending = False
+        self._stopping = False
         self._out_lock = threading.Lock()
-        self._width = max((len(n) for n in self.processes), default=6)
+        helpers = [h.name for h in (self._router, self._recorder) if h is not None]
+        self._width = max((len(n) for n in [*self.processes, *helpers]), default=6)
         self.failure: str | None = None
 
     # -- output -------------------------------------------------------------------------------------
@@ -250,6 +361,12 @@ class Launcher:
                 self.output.flush()
 
     # -- processes ----------------------------------------------------------------------------------
+    @property
+    def workdir(self) -> Path:
+        if self._workdir is None:
+            raise LaunchError("the launcher's temporary folder is made by run()")
+        return self._workdir
+
     def _spawn(self, args: list[str]) -> subprocess.Popen[str]:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         return subprocess.Popen(
@@ -262,50 +379,177 @@ class Launcher:
             start_new_session=True,  # Ctrl-C in the terminal reaches the launcher only; it stops children
         )
 
+    def _adopt(self, helper: HelperProcess, proc: subprocess.Popen[str]) -> None:
+        """Show a helper's lines and report its exit to the supervisor (``_tend_helpers``)."""
+        helper.proc = proc
+        helper.state = "running"
+        helper.exit_code = None
+        threading.Thread(target=self._pump, args=(helper.name, proc.stdout), daemon=True).start()
+
+        def watch_exit() -> None:
+            code = proc.wait()
+            self._helper_exits.put((helper, proc, code))
+            self._events.put(("helper", None))
+            if self._watcher is not None:
+                self._watcher.poke()  # wakes a wait for a module that cannot come alive without the router
+
+        threading.Thread(target=watch_exit, daemon=True).start()
+
     def _start_router(self) -> None:
         router = self.app.router
-        if router is None or router.host != self.host:
+        if router is None or self._router is None:
             return
         if any(_port_open(e) for e in router.listen):
-            self.say(f"using the router already listening on {', '.join(router.listen)}")
+            self.say(
+                f"using the router already listening on {', '.join(router.listen)} "
+                "(not started by this launcher, so not supervised)"
+            )
+            self._router = None
             return
+        self._spawn_router(router)
+
+    def _spawn_router(self, router: RouterEntry) -> subprocess.Popen[str]:
+        if self._router is None:
+            raise LaunchError("this launcher does not run the router")
         args = ["router", *[a for e in router.listen for a in ("--listen", e)], "--log-level", "warning"]
         if router.network:
-            profile = self._workdir / "router.network.yaml"
+            profile = self.workdir / "router.network.yaml"
             profile.write_text(yaml.safe_dump(router.network))
             args += ["--network", str(profile)]
-        self._router = self._spawn(args)
-        self.say(f"router started on {', '.join(router.listen)} (pid {self._router.pid})")
+        proc = self._spawn(args)
+        self._adopt(self._router, proc)
+        self.say(f"router started on {', '.join(router.listen)} (pid {proc.pid})")
+        return proc
+
+    def _restart_router(self) -> None:
+        """Start the router again on the same endpoints; the clients reconnect by themselves."""
+        router = self.app.router
+        if router is None:
+            return
+        proc = self._spawn_router(router)
+        reachable = [e for e in router.listen if e.partition("/")[0] in ("tcp", "tls")]
+        deadline = time.monotonic() + HELPER_START_TIMEOUT_S
+        while reachable and proc.poll() is None and not any(_port_open(e) for e in reachable):
+            if time.monotonic() > deadline:
+                self.say(f"the router did not listen within {HELPER_START_TIMEOUT_S:g} s: stopping it")
+                proc.kill()  # its exit counts as the next failure
+                return
+            time.sleep(0.1)
+
+    def _spawn_recorder(self, part: int) -> tuple[str, subprocess.Popen[str], Path]:
+        if self.record is None or self._recorder is None:
+            raise LaunchError("this launcher does not record")
+        name = f"recorder_{self.host}"
+        path = record_part(self.record, part)
+        network_path = self.workdir / "recorder.network.yaml"
+        network_path.write_text(yaml.safe_dump(self.network.model_dump(mode="json")))
+        proc = self._spawn(["record", str(path), "--quiet", "--name", name, "--network", str(network_path)])
+        self._adopt(self._recorder, proc)
+        return name, proc, path
 
     def _start_recorder(self, watcher: NodeWatcher) -> None:
         """Record every port of the namespace from before the first module starts."""
-        record_path = self.record
-        if record_path is None:
+        if self.record is None:
             return
-        name = f"recorder_{self.host}"
-        network_path = self._workdir / "recorder.network.yaml"
-        network_path.write_text(yaml.safe_dump(self.network.model_dump(mode="json")))
-        self._recorder = self._spawn(
-            ["record", str(record_path), "--quiet", "--name", name, "--network", str(network_path)]
-        )
-        recorder = self._recorder
-        threading.Thread(target=self._pump, args=(name, recorder.stdout), daemon=True).start()
-        if not watcher.wait_for(lambda names: name in names or recorder.poll() is not None, timeout=30.0):
-            raise LaunchError("the recorder did not start within 30 s")
+        for old in _earlier_parts(self.record):
+            old.unlink()
+            self.say(f"removed {old}, a part of an earlier recording into {self.record}")
+        name, recorder, path = self._spawn_recorder(part=1)
+        if not self._wait_alive(
+            watcher, lambda names: name in names or recorder.poll() is not None, HELPER_START_TIMEOUT_S
+        ):
+            raise LaunchError(f"the recorder did not start within {HELPER_START_TIMEOUT_S:g} s")
         if recorder.poll() is not None:
             raise LaunchError(f"the recorder exited ({_exit_text(recorder.returncode)}); its lines are above")
-        self.say(f"recording every port into {record_path} (pid {recorder.pid})")
+        self.say(f"recording every port into {path} (pid {recorder.pid})")
+
+    def _restart_recorder(self, watcher: NodeWatcher) -> None:
+        """Record on into the next part, so nothing after the restart is lost."""
+        if self._recorder is None:
+            return
+        name = f"recorder_{self.host}"
+        # The dead recorder's announcement goes with its connection; waiting for that keeps the wait below
+        # from taking the old announcement for the new recorder.
+        watcher.wait_for(lambda names: name not in names, timeout=10.0)
+        _, recorder, path = self._spawn_recorder(part=self._recorder.restarts + 1)
+        if self._wait_alive(
+            watcher, lambda names: name in names or recorder.poll() is not None, HELPER_START_TIMEOUT_S
+        ):
+            if recorder.poll() is None:
+                self.say(f"recording every port into {path} (pid {recorder.pid})")
+            return  # an exit while starting is the next failure
+        self.say(f"the recorder did not start within {HELPER_START_TIMEOUT_S:g} s: stopping it")
+        recorder.kill()
+
+    def _tend_helpers(self) -> None:
+        """Report the router's and recorder's exits and restart them under their policy.
+
+        Raises :class:`LaunchError` when one has failed for good, which fails the application.
+        """
+        if self._tending:
+            return
+        self._tending = True
+        try:
+            while True:
+                try:
+                    helper, proc, code = self._helper_exits.get_nowait()
+                except queue.Empty:
+                    return
+                if proc is not helper.proc or self._stopping:
+                    continue  # an exit of a process already replaced, or of the stop
+                self._helper_failed(helper, code)
+        finally:
+            self._tending = False
+
+    def _helper_failed(self, helper: HelperProcess, code: int) -> None:
+        helper.exit_code = code
+        helper.state = "failed"
+        what = _exit_text(code)
+        self.say(f"{helper.name} failed ({what})" if code else f"{helper.name} stopped ({what})")
+        if helper.restart == "never":
+            raise LaunchError(f"{helper.name} failed: {what} (its restart policy is never)")
+        if helper.restarts >= helper.max_restarts:
+            parts = ""
+            if helper is self._recorder and self.record is not None:
+                last = record_part(self.record, helper.restarts + 1)
+                parts = f"; what it recorded is in {self.record} .. {last.name}"
+            raise LaunchError(
+                f"{helper.name} failed: {what}, after {helper.restarts} restart(s) "
+                f"(max_restarts: {helper.max_restarts}){parts}"
+            )
+        helper.restarts += 1
+        self.say(f"restarting the {helper.name} ({helper.restarts}/{helper.max_restarts})")
+        if helper is self._router:
+            self._restart_router()
+        elif self._watcher is not None:
+            self._restart_recorder(self._watcher)
+
+    def _wait_alive(
+        self, watcher: NodeWatcher, predicate: Callable[[set[str]], bool], timeout: float
+    ) -> bool:
+        """``watcher.wait_for``, tending the router and recorder meanwhile (time spent on them is extra)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            held = watcher.wait_for(
+                lambda names: predicate(names) or (not self._tending and not self._helper_exits.empty()),
+                timeout=max(0.0, deadline - time.monotonic()),
+            )
+            if self._tending or self._helper_exits.empty():
+                return held
+            started = time.monotonic()
+            self._tend_helpers()
+            deadline += time.monotonic() - started
 
     def _open_node(self, timeout: float = 20.0) -> Node:
         deadline = time.monotonic() + timeout
+        router = self._router.proc if self._router is not None else None
         while True:
             try:
                 return Node(f"_launcher_{os.getpid()}", self.network, announce=False)
             except NetworkError:
-                if self._router is not None and self._router.poll() is not None:
-                    out = self._router.stdout.read() if self._router.stdout else ""
+                if router is not None and router.poll() is not None:
                     raise LaunchError(
-                        f"the router exited ({_exit_text(self._router.returncode)}): {out.strip()}"
+                        f"the router exited ({_exit_text(router.returncode)}); its lines are above"
                     ) from None
                 if time.monotonic() > deadline:
                     raise
@@ -314,8 +558,8 @@ class Launcher:
         config: dict[str, Any] = read_yaml(mp.entry.config_file) if mp.entry.config_file else {}
         config.update(mp.entry.config)
         config["name"] = mp.name
-        config_path = self._workdir / f"{mp.name}.yaml"
-        network_path = self._workdir / f"{mp.name}.network.yaml"
+        config_path = self.workdir / f"{mp.name}.yaml"
+        network_path = self.workdir / f"{mp.name}.network.yaml"
         config_path.write_text(yaml.safe_dump(config))
         network_path.write_text(yaml.safe_dump(self.network.model_dump(mode="json")))
         mp.proc = self._spawn(
@@ -331,8 +575,8 @@ class Launcher:
             watcher.poke()  # a module that dies while starting must not be waited for until the timeout
 
         threading.Thread(target=watch_exit, daemon=True).start()
-        alive = watcher.wait_for(
-            lambda names: mp.name in names or proc.poll() is not None, timeout=mp.entry.start_timeout_s
+        alive = self._wait_alive(
+            watcher, lambda names: mp.name in names or proc.poll() is not None, mp.entry.start_timeout_s
         )
         if proc.poll() is not None:
             proc.wait()
@@ -347,6 +591,7 @@ class Launcher:
 
     def stop_all(self) -> None:
         """SIGINT every module in reverse start order, wait, then SIGKILL what is left; then the router."""
+        self._stopping = True
         running = [
             (mp, mp.proc)
             for mp in reversed(self.processes.values())
@@ -367,29 +612,40 @@ class Launcher:
             if mp.proc is not None and mp.proc.returncode is not None and mp.state in ("running", "starting"):
                 mp.state = "stopped"
                 mp.exit_code = mp.proc.returncode
-        # The recorder after the modules, so it keeps their last words; the router last of all.
+        # The recorder after the modules, so it keeps their last words (and writes its summary); the
+        # router last of all.
         for helper in (self._recorder, self._router):
-            if helper is not None and helper.poll() is None:
-                helper.send_signal(signal.SIGINT)
+            if helper is None or helper.proc is None:
+                continue
+            if helper.proc.poll() is None:
+                helper.proc.send_signal(signal.SIGINT)
                 try:
-                    helper.wait(timeout=STOP_GRACE_S * 3)
+                    helper.proc.wait(timeout=STOP_GRACE_S * 3)
                 except subprocess.TimeoutExpired:
-                    helper.kill()
-                    helper.wait(timeout=5)
+                    self.say(f"the {helper.name} did not stop in {STOP_GRACE_S * 3:g} s: killing it")
+                    helper.proc.kill()
+                    helper.proc.wait(timeout=5)
+            if helper.state == "running":
+                helper.state = "stopped"
+                helper.exit_code = helper.proc.returncode
 
     # -- the run ------------------------------------------------------------------------------------
     def run(self, install_signals: bool = True) -> int:
         previous: dict[int, Any] = {}
         if install_signals and threading.current_thread() is threading.main_thread():
-            for signum in (signal.SIGINT, signal.SIGTERM):
+            for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
                 previous[signum] = signal.signal(signum, lambda s, f: self._events.put(("signal", s)))
         try:
+            for stale in remove_stale_workdirs():
+                self.say(f"removed {stale}, the temporary folder of a launcher that is gone")
+            self._workdir = make_workdir()
             return self._run()
         finally:
             self.stop_all()
             for number, handler in previous.items():
                 signal.signal(number, handler)
-            shutil.rmtree(self._workdir, ignore_errors=True)
+            if self._workdir is not None:
+                shutil.rmtree(self._workdir, ignore_errors=True)
             self.report()
 
     def _run(self) -> int:
@@ -400,7 +656,7 @@ class Launcher:
         )
         self._start_router()
         with self._open_node() as node:
-            watcher = NodeWatcher(node.session, self.network.namespace)
+            watcher = self._watcher = NodeWatcher(node.session, self.network.namespace)
             try:
                 if self.record is not None:
                     self._start_recorder(watcher)
@@ -415,6 +671,7 @@ class Launcher:
                 self.say(f"error: {exc}")
                 return 1
             finally:
+                self._watcher = None
                 watcher.close()
 
     def _stop_requested_now(self) -> bool:
@@ -441,6 +698,9 @@ class Launcher:
             if kind == "signal":
                 self.say(f"{signal.Signals(value).name}: stopping the application")
                 return 0
+            if kind == "helper":
+                self._tend_helpers()
+                continue
             mp, proc, code = value
             if proc is not mp.proc:
                 continue  # an exit of a process already replaced
@@ -464,11 +724,13 @@ class Launcher:
 
     def report(self) -> None:
         self.say("summary:")
-        for mp in self.processes.values():
-            pid = mp.proc.pid if mp.proc is not None else "-"
-            restarts = f", {mp.restarts} restart(s)" if mp.restarts else ""
+        rows: list[ModuleProcess | HelperProcess] = [*self.processes.values()]
+        rows += [h for h in (self._router, self._recorder) if h is not None and h.proc is not None]
+        for row in rows:
+            pid = row.proc.pid if row.proc is not None else "-"
+            restarts = f", {row.restarts} restart(s)" if row.restarts else ""
             self.say(
-                f"  {mp.name:<{self._width}} {mp.state:<9} pid {pid} {_exit_text(mp.exit_code)}{restarts}"
+                f"  {row.name:<{self._width}} {row.state:<9} pid {pid} {_exit_text(row.exit_code)}{restarts}"
             )
         if self.failure:
             self.say(f"application failed: {self.failure}")

@@ -8,13 +8,17 @@ exact original frame for replay.
 
 The recorder writes chunks and flushes them every ``flush_s`` seconds, so a recorder killed with
 ``kill -9`` leaves a file readable up to its last chunk (:func:`read_messages` reads such a file); a clean
-stop writes the summary and index.
+stop writes the summary and index. :func:`recover` rewrites a cut file as a complete, indexed one, for
+readers that need the summary (``mcap.reader.make_reader``, the ``mcap`` tools, Foxglove).
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import os
+import struct
+import tempfile
 import threading
 import time
 from collections import Counter, deque
@@ -28,7 +32,9 @@ import zenoh
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel as McapChannel
+from mcap.records import Header as McapHeader
 from mcap.records import Message as McapMessage
+from mcap.records import Metadata as McapMetadata
 from mcap.records import Schema as McapSchema
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
@@ -42,6 +48,9 @@ log = logging.getLogger("tactile_mw.recording")
 
 PROFILE = "tactile-mw"
 MESSAGE_ENCODING = "json"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: What the mcap readers raise on a cut or damaged file.
+READ_ERRORS = (McapError, EOFError, ValueError, KeyError, AssertionError, OSError, struct.error)
 
 
 def frame_to_json(frame: Frame) -> bytes:
@@ -220,7 +229,7 @@ def read_messages(path: str | Path) -> Iterator[Recorded]:
         try:
             reader = make_reader(stream)
             items = [(c.topic, m.log_time, m.data) for _, c, m in reader.iter_messages(log_time_order=True)]
-        except (McapError, EOFError, ValueError, KeyError, AssertionError, OSError):
+        except READ_ERRORS:
             items = None
     if items is None:
         items = list(_stream_messages(path))
@@ -242,8 +251,104 @@ def _stream_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
                     yield channels[record.channel_id], record.log_time, record.data
                 elif isinstance(record, McapSchema):
                     continue
-        except (McapError, EOFError, ValueError, KeyError, AssertionError, OSError) as exc:
+        except READ_ERRORS as exc:
             log.info("recording %s ends early (%s); read what it holds", path, type(exc).__name__)
+
+
+def is_complete(path: str | Path) -> bool:
+    """Whether a recording has its summary and index, as a clean stop writes them."""
+    with Path(path).open("rb") as stream:
+        try:
+            return make_reader(stream).get_summary() is not None
+        except READ_ERRORS:
+            return False
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """What :func:`recover` found in a cut recording and wrote out."""
+
+    out: Path
+    messages: int
+    channels: int
+    #: Messages whose channel was lost with the cut part of the file.
+    orphans: int
+
+
+def recover(path: str | Path, out: str | Path) -> Recovery:
+    """Rewrite a recording cut short (``kill -9``: no summary) as a complete, indexed MCAP file.
+
+    Reads record by record as far as the file goes and writes every schema, channel, metadata record and
+    message found into ``out`` (through a temporary file and a rename, so ``out`` is never half-written).
+    """
+    path, out = Path(path), Path(out)
+    if not path.is_file():
+        raise DataError(f"no recording at {path}")
+    with path.open("rb") as stream:
+        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise DataError(f"{path} is not an MCAP recording (it does not start with the MCAP magic)")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    descriptor, temporary = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(descriptor, "wb") as sink:
+            recovery = _copy_records(path, sink, out)
+        os.replace(temporary, out)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+    return recovery
+
+
+def _copy_records(path: Path, sink: IO[bytes], out: Path) -> Recovery:
+    writer = Writer(sink)
+    started = False
+    schemas: dict[int, int] = {0: 0}  # the source's ids to the copy's; 0 is "no schema" in both
+    channels: dict[int, int] = {}
+    messages = orphans = 0
+
+    def start(profile: str = PROFILE, library: str = "tactile-mw") -> None:
+        nonlocal started
+        if not started:
+            writer.start(profile=profile, library=library)
+            started = True
+
+    with path.open("rb") as stream:
+        reader = StreamReader(stream, skip_magic=False)
+        try:
+            for record in reader.records:
+                if isinstance(record, McapHeader):
+                    start(record.profile, record.library)
+                    continue
+                start()
+                if isinstance(record, McapSchema) and record.id not in schemas:
+                    schemas[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+                elif isinstance(record, McapChannel) and record.id not in channels:
+                    channels[record.id] = writer.register_channel(
+                        topic=record.topic,
+                        message_encoding=record.message_encoding,
+                        schema_id=schemas.get(record.schema_id, 0),
+                        metadata=dict(record.metadata),
+                    )
+                elif isinstance(record, McapMetadata):
+                    writer.add_metadata(record.name, dict(record.metadata))
+                elif isinstance(record, McapMessage):
+                    channel = channels.get(record.channel_id)
+                    if channel is None:
+                        orphans += 1
+                        continue
+                    writer.add_message(
+                        channel,
+                        log_time=record.log_time,
+                        data=record.data,
+                        publish_time=record.publish_time,
+                        sequence=record.sequence,
+                    )
+                    messages += 1
+        except READ_ERRORS as exc:
+            log.info("recording %s ends early (%s); recovered what it holds", path, type(exc).__name__)
+    start()
+    writer.finish()
+    return Recovery(out, messages, len(channels), orphans)
 
 
 def play(

@@ -15,7 +15,7 @@ from tactile_mw.cli import tools
 from tactile_mw.cli.certs import certs_app
 from tactile_mw.cli.common import OneLineValueErrors
 from tactile_mw.cli.launch import launch_command, sweep_command
-from tactile_mw.cli.record import play_command, record_command
+from tactile_mw.cli.record import play_command, record_command, recording_app
 from tactile_mw.cli.run import router_command, run_command
 
 app = typer.Typer(
@@ -40,6 +40,7 @@ app.command("describe")(tools.describe_command)
 app.command("record")(record_command)
 app.command("play")(play_command)
 app.add_typer(certs_app, name="certs")
+app.add_typer(recording_app, name="recording")
 
 
 def _mount_plugins(argv: list[str]) -> None:

@@ -1,4 +1,4 @@
-"""``tmw record`` and ``tmw play``: MCAP recordings of ports, with progress and a summary."""
+"""``tmw record``, ``tmw play``, ``tmw recording ...``: MCAP recordings of ports, progress, a summary."""
 
 from __future__ import annotations
 
@@ -17,7 +17,12 @@ from tactile_mw.cli.run import exit_with_parent
 from tactile_mw.errors import ConfigError
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
-from tactile_mw.recording import Recorded, Recorder, play
+from tactile_mw.recording import Recorded, Recorder, is_complete, play, recover
+
+recording_app = typer.Typer(
+    help="MCAP recordings (tmw record, tmw launch --record): make one cut short readable (recover).",
+    no_args_is_help=True,
+)
 
 console = Console(stderr=True)
 
@@ -137,3 +142,31 @@ def play_command(
             console.print(f"played {sent} messages from {recording}")
     finally:
         _restore(previous)
+
+
+@recording_app.command("recover")
+def recover_command(
+    recording: Annotated[
+        Path, typer.Argument(help="a recording cut short (kill -9, power loss)", exists=True, dir_okay=False)
+    ],
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", "-o", help="the complete file to write (default: NAME.recovered.mcap)"),
+    ] = None,
+) -> None:
+    """Rewrite a recording that has no summary (its recorder was killed) as a complete, indexed file."""
+    with user_errors():
+        target = out if out is not None else recording.with_name(f"{recording.stem}.recovered.mcap")
+        if target.resolve() == recording.resolve():
+            raise ConfigError(f"--out {target} is the recording itself; name another file")
+        if is_complete(recording):
+            typer.echo(f"{recording} is complete (it has its summary and index): nothing to recover")
+            return
+        recovery = recover(recording, target)
+    lost = (
+        f"; {recovery.orphans} messages of channels lost in the cut were left out" if recovery.orphans else ""
+    )
+    typer.echo(
+        f"recovered {recovery.messages} messages on {recovery.channels} channels from {recording} "
+        f"into {recovery.out} (what was not yet flushed when it was cut is lost){lost}"
+    )
