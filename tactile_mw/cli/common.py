@@ -140,7 +140,7 @@ class OneLineValueErrors(TyperGroup):
     included. An unknown option keeps typer's usage message (with its suggestions) and exit code 2.
     """
 
-    def invoke(self, ctx: typer.Context) -> Any:
+    def invoke(self, ctx: Any) -> Any:  # typer's own click Context, which it does not export
         try:
             return super().invoke(ctx)
         except typer.BadParameter as exc:

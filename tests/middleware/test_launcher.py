@@ -1,19 +1,30 @@
-"""The launcher as a real process: start order, logs, ends, restarts, failures, Ctrl-C, hosts."""
+"""The launcher as a real process: start order, logs, ends, restarts, failures, Ctrl-C, hosts; its router,
+recorder and temporary folders."""
 
 from __future__ import annotations
 
 import os
+import re
 import signal
+import subprocess
+import sys
 import time
 import uuid
 from pathlib import Path
 
 import pytest
 import yaml
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
 
 from tactile_mw.errors import ConfigError
-from tactile_mw.launcher import load_application
-from tests.conftest import LaunchedApp, alive, all_gone, free_port
+from tactile_mw.examples import Tick
+from tactile_mw.launcher import load_application, record_part, remove_stale_workdirs
+from tactile_mw.network import NetworkConfig
+from tactile_mw.node import Node
+from tactile_mw.ports import Fifo
+from tactile_mw.recording import read_messages
+from tests.conftest import LaunchedApp, alive, all_gone, free_port, wait_until
 
 
 def write_app(tmp_path: Path, **changes: object) -> tuple[Path, str]:
@@ -154,3 +165,232 @@ def test_application_files_are_validated_with_field_names(tmp_path: Path) -> Non
         load_application(path, ["modules.relay.host=mars"])
     app = load_application(path, ["params.ticks=7"])
     assert app.modules["ticker"].config["limit"] == 7
+
+
+# -- the router and the recorder, supervised ----------------------------------------------------------------
+def recorder_pid(app: LaunchedApp, path: Path) -> int:
+    match = app.wait_line(rf"recording every port into {re.escape(str(path))} \(pid (\d+)\)")
+    return int(match.group(1))
+
+
+def wait_for_relayed_tick(endpoint: str, namespace: str, timeout: float = 60.0) -> Tick:
+    """A tick the relay publishes, read by a fresh client of the router (bounded)."""
+    network = NetworkConfig(connect=[endpoint], namespace=namespace)
+    with Node("observer", network, announce=False) as node:
+        sub = node.subscriber("/relay/ticks", Tick, Fifo(8))
+        tick = sub.read(timeout=timeout)
+        assert isinstance(tick, Tick)
+        return tick
+
+
+def test_a_killed_router_is_reported_and_restarted_and_the_modules_reconnect(  # type: ignore[no-untyped-def]
+    tmp_path: Path, launched
+) -> None:
+    path, endpoint = write_app(tmp_path)
+    namespace = yaml.safe_load(path.read_text())["network"]["namespace"]
+    app = launched(str(path), "--set", "params.ticks=0")
+    app.wait_line("all modules alive")
+    first = app.pids()["router"]
+    os.kill(first, signal.SIGKILL)
+    app.wait_line(r"tmw \| router failed \(killed by SIGKILL\)")
+    app.wait_line(r"restarting the router \(1/3\)")
+    app.wait_line(rf"router started on {re.escape(endpoint)} \(pid (?!{first}\))\d+\)")
+    second = app.pids()["router"]
+    assert second != first and alive(second)
+    # Ticker and relay reconnect by themselves: relayed ticks flow through the new router.
+    assert wait_for_relayed_tick(endpoint, namespace).count > 0
+    assert app.proc.poll() is None
+    app.proc.send_signal(signal.SIGINT)
+    assert app.proc.wait(timeout=30) == 0
+    app.wait_line(r"router +stopped +pid \d+ .*1 restart\(s\)")
+    assert not any(alive(pid) for pid in (first, second))
+
+
+def test_a_router_under_restart_never_fails_the_application(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
+    path, _ = write_app(tmp_path)
+    app = launched(str(path), "--set", "params.ticks=0", "--set", "router.restart=never")
+    app.wait_line("all modules alive")
+    pids = app.pids()
+    os.kill(pids["router"], signal.SIGKILL)
+    assert app.proc.wait(timeout=45) == 1
+    app.wait_line(r"application failed: router failed: killed by SIGKILL \(its restart policy is never\)")
+    assert not any("restarting the router" in line for line in app.lines)
+    assert all_gone(pids.values())
+
+
+def test_a_router_out_of_restarts_fails_the_application(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
+    path, _ = write_app(tmp_path)
+    app = launched(str(path), "--set", "params.ticks=0", "--set", "router.max_restarts=1")
+    app.wait_line("all modules alive")
+    first = app.pids()["router"]
+    os.kill(first, signal.SIGKILL)
+    match = app.wait_line(rf"router started on .* \(pid (?!{first}\))(\d+)\)")
+    second = int(match.group(1))
+    os.kill(second, signal.SIGKILL)
+    assert app.proc.wait(timeout=45) == 1
+    app.wait_line(
+        r"application failed: router failed: killed by SIGKILL, after 1 restart\(s\) \(max_restarts: 1\)"
+    )
+    assert all_gone(app.pids().values())
+
+
+def test_a_router_already_listening_is_used_and_not_supervised(  # type: ignore[no-untyped-def]
+    tmp_path: Path, launched, router: str
+) -> None:
+    path, _ = write_app(tmp_path, router={"listen": [router]})
+    app = launched(str(path), "--set", "params.ticks=5")
+    assert app.proc.wait(timeout=60) == 0
+    app.wait_line(
+        rf"using the router already listening on {re.escape(router)} "
+        r"\(not started by this launcher, so not supervised\)"
+    )
+    assert "router" not in app.pids()
+    assert not any(re.search(r"\brouter +(stopped|failed)", line) for line in app.lines)
+
+
+def test_a_killed_recorder_records_on_into_a_new_part_and_every_part_reads(  # type: ignore[no-untyped-def]
+    tmp_path: Path, launched
+) -> None:
+    path, _ = write_app(tmp_path)
+    record = tmp_path / "run.mcap"
+    stale = tmp_path / "run.part7.mcap"
+    stale.write_bytes(b"an earlier run's part")
+    app = launched(str(path), "--set", "params.ticks=0", "--record", str(record))
+    first = recorder_pid(app, record)
+    app.wait_line("all modules alive")
+    assert not stale.exists(), "a part of an earlier recording of the same name would be read with this one"
+    assert wait_until(lambda: record.stat().st_size > 2_000, 30.0), "the recorder never flushed a chunk"
+    os.kill(first, signal.SIGKILL)
+    app.wait_line(r"tmw \| recorder failed \(killed by SIGKILL\)")
+    app.wait_line(r"restarting the recorder \(1/3\)")
+    part2 = tmp_path / "run.part2.mcap"
+    recorder_pid(app, part2)
+    assert wait_until(lambda: part2.is_file() and len(list(read_messages(part2))) > 5, 30.0)
+    app.proc.send_signal(signal.SIGTERM)
+    assert app.proc.wait(timeout=30) == 0
+    app.wait_line(r"SIGTERM: stopping the application")
+    app.wait_line(r"recorder +stopped +pid \d+ .*1 restart\(s\)")
+    # The part after the restart is complete: the official indexed reader reads it.
+    assert official_count(part2) == len(list(read_messages(part2))) > 5
+    # The part cut by kill -9 has no summary; what it holds is read as a stream and can be recovered.
+    with pytest.raises(McapError), record.open("rb") as stream:
+        make_reader(stream).get_summary()
+    assert len(list(read_messages(record))) > 0
+
+
+def test_a_recorder_stopped_gracefully_writes_its_summary_and_records_on(  # type: ignore[no-untyped-def]
+    tmp_path: Path, launched
+) -> None:
+    path, _ = write_app(tmp_path)
+    record = tmp_path / "run.mcap"
+    app = launched(str(path), "--set", "params.ticks=0", "--record", str(record))
+    first = recorder_pid(app, record)
+    app.wait_line("all modules alive")
+    assert wait_until(lambda: record.stat().st_size > 2_000, 30.0), "the recorder never flushed a chunk"
+    os.kill(first, signal.SIGTERM)
+    app.wait_line(r"tmw \| recorder stopped \(exit code 0\)")
+    part2 = tmp_path / "run.part2.mcap"
+    recorder_pid(app, part2)
+    assert wait_until(lambda: part2.is_file() and len(list(read_messages(part2))) > 0, 30.0)
+    app.proc.send_signal(signal.SIGINT)
+    assert app.proc.wait(timeout=30) == 0
+    for part in (record, part2):
+        assert official_count(part) == len(list(read_messages(part))) > 0
+
+
+def test_a_recording_of_an_application_that_ends_reads_with_the_official_reader(  # type: ignore[no-untyped-def]
+    tmp_path: Path, launched
+) -> None:
+    path, _ = write_app(tmp_path)
+    record = tmp_path / "run.mcap"
+    app = launched(str(path), "--set", "params.ticks=5", "--record", str(record))
+    assert app.proc.wait(timeout=60) == 0
+    app.wait_line(r"ticker ends the application")
+    counts = {}
+    with record.open("rb") as stream:
+        for _, channel, _message in make_reader(stream).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    assert counts == {"/ticker/ticks": 5, "/relay/ticks": 5}
+    assert not (tmp_path / "run.part2.mcap").exists()
+
+
+def official_count(path: Path) -> int:
+    """Messages of a recording as the official indexed reader sees them (it fails without a summary)."""
+    with path.open("rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        count = sum(1 for _ in reader.iter_messages())
+    assert count == summary.statistics.message_count
+    return count
+
+
+def test_record_parts_are_named_after_the_file() -> None:
+    assert record_part(Path("runs/cf.mcap"), 1) == Path("runs/cf.mcap")
+    assert record_part(Path("runs/cf.mcap"), 2) == Path("runs/cf.part2.mcap")
+    assert record_part(Path("cf"), 3) == Path("cf.part3")
+
+
+# -- temporary folders ---------------------------------------------------------------------------------------
+def launcher_folders(root: Path) -> dict[int, Path]:
+    found = {}
+    for entry in root.iterdir():
+        if m := re.fullmatch(r"tmw-launch-(\d+)-.+", entry.name):
+            found[int(m.group(1))] = entry
+    return found
+
+
+def test_a_killed_launchers_folder_is_removed_by_the_next_and_a_live_ones_kept(  # type: ignore[no-untyped-def]
+    tmp_path: Path, launched, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    root = tmp_path / "tmp"
+    root.mkdir()
+    monkeypatch.setenv("TMPDIR", str(root))  # the launchers started below make their folders here
+    apps = {}
+    for name in ("live", "killed", "next"):  # three applications: own routers, own namespaces
+        (tmp_path / name).mkdir()
+        apps[name], _ = write_app(tmp_path / name)
+    live_app, killed_app, next_app = apps["live"], apps["killed"], apps["next"]
+    live = launched(str(live_app), "--set", "params.ticks=0")
+    live.wait_line("all modules alive")
+    killed = launched(str(killed_app), "--set", "params.ticks=0")
+    killed.wait_line("all modules alive")
+    killed.proc.send_signal(signal.SIGKILL)
+    killed.proc.wait(timeout=10)
+    assert all_gone(killed.pids().values())
+    folders = launcher_folders(root)
+    assert set(folders) == {live.proc.pid, killed.proc.pid}, "kill -9 leaves its folder"
+    following = launched(str(next_app), "--set", "params.ticks=3")
+    assert following.proc.wait(timeout=60) == 0
+    following.wait_line(rf"removed {re.escape(str(folders[killed.proc.pid]))}, the temporary folder")
+    assert set(launcher_folders(root)) == {live.proc.pid}, "the stale folder goes, the live one stays"
+    assert folders[live.proc.pid].is_dir()
+    live.proc.send_signal(signal.SIGINT)
+    assert live.proc.wait(timeout=30) == 0
+    assert launcher_folders(root) == {}, "a launcher removes its own folder when it ends"
+
+
+def test_a_failed_launch_removes_its_folder(
+    tmp_path: Path, launched, monkeypatch: pytest.MonkeyPatch
+) -> None:  # type: ignore[no-untyped-def]
+    root = tmp_path / "tmp"
+    root.mkdir()
+    monkeypatch.setenv("TMPDIR", str(root))
+    path, _ = write_app(tmp_path)
+    app = launched(str(path), "--set", "modules.relay.config.gain=loud")
+    assert app.proc.wait(timeout=30) == 1
+    assert list(root.iterdir()) == []
+
+
+def test_only_folders_of_gone_launchers_are_stale(tmp_path: Path) -> None:
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait(timeout=30)
+    stale = tmp_path / f"tmw-launch-{gone.pid}-abc"
+    mine = tmp_path / f"tmw-launch-{os.getpid()}-def"
+    unnamed = tmp_path / "tmw-launch-qwerty"
+    other = tmp_path / f"something-{gone.pid}-else"
+    for folder in (stale, mine, unnamed, other):
+        folder.mkdir()
+        (folder / "relay.yaml").write_text("name: relay\n")
+    assert remove_stale_workdirs(tmp_path) == [stale]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in (mine, unnamed, other))

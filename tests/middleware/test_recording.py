@@ -1,4 +1,5 @@
-"""Recording to MCAP and replay: plain mcap readers decode it, kill -9 leaves it readable, replay is exact."""
+"""Recording to MCAP and replay: plain mcap readers decode it, kill -9 leaves it readable and recoverable,
+replay is exact."""
 
 from __future__ import annotations
 
@@ -9,16 +10,30 @@ import threading
 from pathlib import Path
 
 import numpy as np
+import pytest
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from typer.testing import CliRunner
 
+from tactile_mw.cli.main import app
 from tactile_mw.discovery import NodeWatcher
 from tactile_mw.examples import Tick
 from tactile_mw.messages import decode_frame, encode
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 from tactile_mw.ports import Fifo
-from tactile_mw.recording import Recorder, frame_from_json, frame_to_json, play, read_messages
+from tactile_mw.recording import (
+    Recorder,
+    frame_from_json,
+    frame_to_json,
+    is_complete,
+    play,
+    read_messages,
+    recover,
+)
 from tests.conftest import Processes, wait_until
+
+runner = CliRunner()
 
 
 def test_json_form_rebuilds_the_exact_frame() -> None:
@@ -108,3 +123,93 @@ def test_replay_republishes_frames_in_order_with_remapping(network: NetworkConfi
         assert done.wait(10.0) and sent[0] == 5
     assert [m.count for m in got] == [0, 1, 2, 3, 4] and [m.seq for m in got] == [1, 2, 3, 4, 5]
     assert got[3].values.tolist() == [1.5]
+
+
+def cut_recording(network: NetworkConfig, tmp_path: Path) -> tuple[Path, Path, list[int]]:
+    """A recording as ``kill -9`` leaves it (three flushed chunks of 10 messages, no summary), the
+    complete one, and the file's size after each chunk."""
+    whole = tmp_path / "whole.mcap"
+    cut = tmp_path / "cut.mcap"
+    sizes = []
+    with Node("source", network) as node:
+        recorder = Recorder(node, whole, ["/src/ticks"], flush_s=0.05)
+        pub = node.publisher("/src/ticks", Tick)
+        assert wait_until(lambda: pub.has_subscribers, 10.0)
+        for chunk in range(3):
+            for i in range(10 * chunk, 10 * chunk + 10):
+                pub.publish(Tick(count=i, values=[float(i), 2.0 * i]))
+            flushed = 10 * chunk + 10
+            assert wait_until(lambda n=flushed: len(list(read_messages(whole))) == n, 10.0), (
+                "no chunk flushed"
+            )
+            sizes.append(whole.stat().st_size)
+        cut.write_bytes(whole.read_bytes())  # what is on disk before the summary
+        recorder.close()
+    return cut, whole, sizes
+
+
+def test_recover_rewrites_a_cut_recording_as_a_complete_indexed_file(
+    network: NetworkConfig, tmp_path: Path
+) -> None:
+    cut, whole, _ = cut_recording(network, tmp_path)
+    assert not is_complete(cut) and is_complete(whole)
+    with pytest.raises(McapError), cut.open("rb") as stream:
+        make_reader(stream).get_summary()
+    recovery = recover(cut, tmp_path / "recovered.mcap")
+    assert (recovery.messages, recovery.channels, recovery.orphans) == (30, 1, 0)
+    with recovery.out.open("rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count == 30
+        (channel,) = summary.channels.values()
+        assert channel.topic == "/src/ticks" and channel.metadata["tmw_schema"] == "tmw.Tick/1"
+        assert summary.schemas[channel.schema_id].name == "tmw.Tick/1"
+        recovered = [(m.log_time, m.publish_time, m.sequence, m.data) for _, _, m in reader.iter_messages()]
+    with whole.open("rb") as stream:
+        original = [
+            (m.log_time, m.publish_time, m.sequence, m.data)
+            for _, _, m in make_reader(stream).iter_messages()
+        ]
+    assert recovered == original
+    assert [r.frame.fields["count"] for r in read_messages(recovery.out)] == list(range(30))
+
+
+def test_recover_keeps_what_precedes_a_cut_inside_a_chunk(network: NetworkConfig, tmp_path: Path) -> None:
+    cut, _, sizes = cut_recording(network, tmp_path)
+    # Into the third chunk's record: its messages are lost, the first two chunks' are kept.
+    cut.write_bytes(cut.read_bytes()[: sizes[1] + 20])
+    recovery = recover(cut, tmp_path / "recovered.mcap")
+    assert recovery.messages == 20
+    with recovery.out.open("rb") as stream:
+        counts = [json.loads(m.data)["count"] for _, _, m in make_reader(stream).iter_messages()]
+    assert counts == list(range(20))
+
+
+def test_tmw_recording_recover_command(network: NetworkConfig, tmp_path: Path) -> None:
+    cut, whole, _ = cut_recording(network, tmp_path)
+    result = runner.invoke(app, ["recording", "recover", str(cut)])
+    assert result.exit_code == 0, result.output
+    out = tmp_path / "cut.recovered.mcap"
+    assert f"recovered 30 messages on 1 channels from {cut} into {out}" in result.output
+    assert is_complete(out)
+    named = tmp_path / "named" / "r.mcap"
+    assert runner.invoke(app, ["recording", "recover", str(cut), "-o", str(named)]).exit_code == 0
+    assert is_complete(named)
+    result = runner.invoke(app, ["recording", "recover", str(whole)])
+    assert result.exit_code == 0 and "is complete" in result.output and "nothing to recover" in result.output
+    assert not (tmp_path / "whole.recovered.mcap").exists()
+    for args, expected in (
+        ([str(cut), "-o", str(cut)], "is the recording itself"),
+        ([str(tmp_path / "none.mcap")], "does not exist"),
+    ):
+        result = runner.invoke(app, ["recording", "recover", *args])
+        assert result.exit_code == 1 and result.output.count("\n") == 1 and expected in result.output
+    text = tmp_path / "notes.mcap"
+    text.write_text("not a recording")
+    result = runner.invoke(app, ["recording", "recover", str(text)])
+    assert result.exit_code == 1
+    assert (
+        result.output.strip()
+        == f"error: {text} is not an MCAP recording (it does not start with the MCAP magic)"
+    )
