@@ -91,12 +91,16 @@ def test_ctrl_c_stops_everything_within_five_seconds(tmp_path: Path, launched) -
 
 def test_killing_the_launcher_with_kill_9_leaves_no_orphans(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
     path, _ = write_app(tmp_path)
-    app = launched(str(path), "--set", "params.ticks=0")
+    record = tmp_path / "run.mcap"
+    app = launched(str(path), "--set", "params.ticks=0", "--record", str(record))
+    pids = {**app.pids(), "recorder": recorder_pid(app, record)}
     app.wait_line("all modules alive")
-    pids = app.pids()
+    assert wait_until(lambda: len(list(read_messages(record))) > 5, 30.0), "the recorder never flushed a chunk"
     app.proc.send_signal(signal.SIGKILL)
     app.proc.wait(timeout=10)
     assert all_gone(pids.values()), "modules outlived their launcher"
+    # The recorder is stopped by a signal it handles, so it writes the summary before it goes.
+    assert official_count(record) > 5
 
 
 def test_on_failure_restarts_a_killed_module(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
