@@ -43,7 +43,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Literal
 
@@ -194,30 +194,31 @@ def load_application(
 
 
 @dataclass
-class ModuleProcess:
+class SupervisedProcess:
+    """One process the launcher starts and watches, as its summary shows it."""
+
     name: str
-    entry: ModuleEntry
-    proc: subprocess.Popen[str] | None = None
-    restarts: int = 0
-    exit_code: int | None = None
-    state: str = "pending"
+    proc: subprocess.Popen[str] | None = field(default=None, kw_only=True)
+    restarts: int = field(default=0, kw_only=True)
+    exit_code: int | None = field(default=None, kw_only=True)
+    state: str = field(default="pending", kw_only=True)
 
 
 @dataclass
-class HelperProcess:
+class ModuleProcess(SupervisedProcess):
+    entry: ModuleEntry
+
+
+@dataclass
+class HelperProcess(SupervisedProcess):
     """A process the launcher starts for the application beside its modules: the router, the recorder.
 
     The application cannot go on as asked without it, so any exit of one while the application runs is
     a failure, reported and restarted under ``restart``/``max_restarts`` like a module's.
     """
 
-    name: str
     restart: Policy
     max_restarts: int
-    proc: subprocess.Popen[str] | None = None
-    restarts: int = 0
-    exit_code: int | None = None
-    state: str = "pending"
 
 
 def _port_open(endpoint: str, timeout: float = 0.3) -> bool:
@@ -724,7 +725,7 @@ class Launcher:
 
     def report(self) -> None:
         self.say("summary:")
-        rows: list[ModuleProcess | HelperProcess] = [*self.processes.values()]
+        rows: list[SupervisedProcess] = [*self.processes.values()]
         rows += [h for h in (self._router, self._recorder) if h is not None and h.proc is not None]
         for row in rows:
             pid = row.proc.pid if row.proc is not None else "-"

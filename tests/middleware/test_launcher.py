@@ -95,7 +95,9 @@ def test_killing_the_launcher_with_kill_9_leaves_no_orphans(tmp_path: Path, laun
     app = launched(str(path), "--set", "params.ticks=0", "--record", str(record))
     pids = {**app.pids(), "recorder": recorder_pid(app, record)}
     app.wait_line("all modules alive")
-    assert wait_until(lambda: len(list(read_messages(record))) > 5, 30.0), "the recorder never flushed a chunk"
+    assert wait_until(lambda: len(list(read_messages(record))) > 5, 30.0), (
+        "the recorder never flushed a chunk"
+    )
     app.proc.send_signal(signal.SIGKILL)
     app.proc.wait(timeout=10)
     assert all_gone(pids.values()), "modules outlived their launcher"
@@ -103,17 +105,24 @@ def test_killing_the_launcher_with_kill_9_leaves_no_orphans(tmp_path: Path, laun
     assert official_count(record) > 5
 
 
+def kill_and_wait_for_restart(app: LaunchedApp, name: str, restarting: str, started: str) -> tuple[int, int]:
+    """``kill -9`` the process ``name`` of a launched application; wait until it is reported, restarted
+    (the line ``restarting``) and running again (``started (pid N)`` with a new N); both PIDs."""
+    first = app.pids()[name]
+    os.kill(first, signal.SIGKILL)
+    app.wait_line(rf"tmw \| {name} failed \(killed by SIGKILL\)")
+    app.wait_line(restarting)
+    app.wait_line(rf"{started} \(pid (?!{first}\))\d+\)")
+    second = app.pids()[name]
+    assert second != first and alive(second)
+    return first, second
+
+
 def test_on_failure_restarts_a_killed_module(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
     path, _ = write_app(tmp_path)
     app = launched(str(path), "--set", "params.ticks=0")
     app.wait_line("all modules alive")
-    first = app.pids()["relay"]
-    os.kill(first, signal.SIGKILL)
-    app.wait_line(r"relay failed \(killed by SIGKILL\)")
-    app.wait_line(r"restarting relay \(1/2\)")
-    app.wait_line(rf"relay alive \(pid (?!{first}\))\d+\)")
-    second = app.pids()["relay"]
-    assert second != first and alive(second)
+    kill_and_wait_for_restart(app, "relay", r"restarting relay \(1/2\)", "relay alive")
     app.proc.send_signal(signal.SIGINT)
     assert app.proc.wait(timeout=10) == 0
     app.wait_line(r"relay +stopped .*1 restart")
@@ -179,7 +188,8 @@ def recorder_pid(app: LaunchedApp, path: Path) -> int:
 
 def wait_for_relayed_tick(endpoint: str, namespace: str, timeout: float = 60.0) -> Tick:
     """A tick the relay publishes, read by a fresh client of the router (bounded)."""
-    network = NetworkConfig(connect=[endpoint], namespace=namespace)
+    # A new router under load may take a while to accept a session: a generous connect timeout.
+    network = NetworkConfig(connect=[endpoint], namespace=namespace, connect_timeout_s=30.0)
     with Node("observer", network, announce=False) as node:
         sub = node.subscriber("/relay/ticks", Tick, Fifo(8))
         tick = sub.read(timeout=timeout)
@@ -194,13 +204,9 @@ def test_a_killed_router_is_reported_and_restarted_and_the_modules_reconnect(  #
     namespace = yaml.safe_load(path.read_text())["network"]["namespace"]
     app = launched(str(path), "--set", "params.ticks=0")
     app.wait_line("all modules alive")
-    first = app.pids()["router"]
-    os.kill(first, signal.SIGKILL)
-    app.wait_line(r"tmw \| router failed \(killed by SIGKILL\)")
-    app.wait_line(r"restarting the router \(1/3\)")
-    app.wait_line(rf"router started on {re.escape(endpoint)} \(pid (?!{first}\))\d+\)")
-    second = app.pids()["router"]
-    assert second != first and alive(second)
+    first, second = kill_and_wait_for_restart(
+        app, "router", r"restarting the router \(1/3\)", f"router started on {re.escape(endpoint)}"
+    )
     # Ticker and relay reconnect by themselves: relayed ticks flow through the new router.
     assert wait_for_relayed_tick(endpoint, namespace).count > 0
     assert app.proc.poll() is None
