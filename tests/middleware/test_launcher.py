@@ -128,15 +128,29 @@ def test_on_failure_restarts_a_killed_module(tmp_path: Path, launched) -> None: 
     app.wait_line(r"relay +stopped .*1 restart")
 
 
-def test_never_policy_stops_the_application_with_a_report(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize(
+    ("name", "setting", "failure"),
+    [
+        ("relay", "modules.relay.restart=never", r"module relay \(relay\) failed: killed by SIGKILL"),
+        (
+            "router",
+            "router.restart=never",
+            r"router failed: killed by SIGKILL \(its restart policy is never\)",
+        ),
+    ],
+)
+def test_never_policy_stops_the_application_with_a_report(  # type: ignore[no-untyped-def]
+    tmp_path: Path, launched, name: str, setting: str, failure: str
+) -> None:
     path, _ = write_app(tmp_path)
-    app = launched(str(path), "--set", "params.ticks=0", "--set", "modules.relay.restart=never")
+    app = launched(str(path), "--set", "params.ticks=0", "--set", setting)
     app.wait_line("all modules alive")
     pids = app.pids()
-    os.kill(pids["relay"], signal.SIGKILL)
+    os.kill(pids[name], signal.SIGKILL)
     assert app.proc.wait(timeout=45) == 1  # generous: a loaded machine stops processes slowly
-    app.wait_line(r"application failed: module relay \(relay\) failed: killed by SIGKILL")
-    assert not any(alive(pid) for pid in pids.values())
+    app.wait_line(rf"application failed: {failure}")
+    assert not any("restarting" in line for line in app.lines)
+    assert all_gone(pids.values())
 
 
 def test_a_module_that_cannot_start_is_reported(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
@@ -216,18 +230,6 @@ def test_a_killed_router_is_reported_and_restarted_and_the_modules_reconnect(  #
     assert not any(alive(pid) for pid in (first, second))
 
 
-def test_a_router_under_restart_never_fails_the_application(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
-    path, _ = write_app(tmp_path)
-    app = launched(str(path), "--set", "params.ticks=0", "--set", "router.restart=never")
-    app.wait_line("all modules alive")
-    pids = app.pids()
-    os.kill(pids["router"], signal.SIGKILL)
-    assert app.proc.wait(timeout=45) == 1
-    app.wait_line(r"application failed: router failed: killed by SIGKILL \(its restart policy is never\)")
-    assert not any("restarting the router" in line for line in app.lines)
-    assert all_gone(pids.values())
-
-
 def test_a_router_out_of_restarts_fails_the_application(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
     path, _ = write_app(tmp_path)
     app = launched(str(path), "--set", "params.ticks=0", "--set", "router.max_restarts=1")
@@ -258,8 +260,15 @@ def test_a_router_already_listening_is_used_and_not_supervised(  # type: ignore[
     assert not any(re.search(r"\brouter +(stopped|failed)", line) for line in app.lines)
 
 
-def test_a_killed_recorder_records_on_into_a_new_part_and_every_part_reads(  # type: ignore[no-untyped-def]
-    tmp_path: Path, launched
+@pytest.mark.parametrize(
+    ("signum", "reported", "stop"),
+    [
+        (signal.SIGKILL, r"recorder failed \(killed by SIGKILL\)", signal.SIGTERM),
+        (signal.SIGTERM, r"recorder stopped \(exit code 0\)", signal.SIGINT),
+    ],
+)
+def test_a_recorder_that_dies_records_on_into_a_new_part_and_every_part_reads(  # type: ignore[no-untyped-def]
+    tmp_path: Path, launched, signum: signal.Signals, reported: str, stop: signal.Signals
 ) -> None:
     path, _ = write_app(tmp_path)
     record = tmp_path / "run.mcap"
@@ -270,42 +279,25 @@ def test_a_killed_recorder_records_on_into_a_new_part_and_every_part_reads(  # t
     app.wait_line("all modules alive")
     assert not stale.exists(), "a part of an earlier recording of the same name would be read with this one"
     assert wait_until(lambda: record.stat().st_size > 2_000, 30.0), "the recorder never flushed a chunk"
-    os.kill(first, signal.SIGKILL)
-    app.wait_line(r"tmw \| recorder failed \(killed by SIGKILL\)")
+    os.kill(first, signum)
+    app.wait_line(rf"tmw \| {reported}")
     app.wait_line(r"restarting the recorder \(1/3\)")
     part2 = tmp_path / "run.part2.mcap"
     recorder_pid(app, part2)
     assert wait_until(lambda: part2.is_file() and len(list(read_messages(part2))) > 5, 30.0)
-    app.proc.send_signal(signal.SIGTERM)
+    app.proc.send_signal(stop)
     assert app.proc.wait(timeout=30) == 0
-    app.wait_line(r"SIGTERM: stopping the application")
+    app.wait_line(rf"{stop.name}: stopping the application")
     app.wait_line(r"recorder +stopped +pid \d+ .*1 restart\(s\)")
     # The part after the restart is complete: the official indexed reader reads it.
     assert official_count(part2) == len(list(read_messages(part2))) > 5
-    # The part cut by kill -9 has no summary; what it holds is read as a stream and can be recovered.
-    with pytest.raises(McapError), record.open("rb") as stream:
-        make_reader(stream).get_summary()
-    assert len(list(read_messages(record))) > 0
-
-
-def test_a_recorder_stopped_gracefully_writes_its_summary_and_records_on(  # type: ignore[no-untyped-def]
-    tmp_path: Path, launched
-) -> None:
-    path, _ = write_app(tmp_path)
-    record = tmp_path / "run.mcap"
-    app = launched(str(path), "--set", "params.ticks=0", "--record", str(record))
-    first = recorder_pid(app, record)
-    app.wait_line("all modules alive")
-    assert wait_until(lambda: record.stat().st_size > 2_000, 30.0), "the recorder never flushed a chunk"
-    os.kill(first, signal.SIGTERM)
-    app.wait_line(r"tmw \| recorder stopped \(exit code 0\)")
-    part2 = tmp_path / "run.part2.mcap"
-    recorder_pid(app, part2)
-    assert wait_until(lambda: part2.is_file() and len(list(read_messages(part2))) > 0, 30.0)
-    app.proc.send_signal(signal.SIGINT)
-    assert app.proc.wait(timeout=30) == 0
-    for part in (record, part2):
-        assert official_count(part) == len(list(read_messages(part))) > 0
+    if signum == signal.SIGKILL:
+        # The part cut by kill -9 has no summary; what it holds is read as a stream (and can be recovered).
+        with pytest.raises(McapError), record.open("rb") as stream:
+            make_reader(stream).get_summary()
+        assert len(list(read_messages(record))) > 0
+    else:
+        assert official_count(record) == len(list(read_messages(record))) > 0
 
 
 def test_a_recording_of_an_application_that_ends_reads_with_the_official_reader(  # type: ignore[no-untyped-def]
