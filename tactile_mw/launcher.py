@@ -437,6 +437,17 @@ class Launcher:
                 return
             time.sleep(0.1)
 
+    def _router_replaced(self) -> bool:
+        """Whether another router listens on the endpoints now (one started by hand): it is used as it is."""
+        router = self.app.router
+        if router is None or not any(_port_open(e) for e in router.listen):
+            return False
+        self.say(
+            f"a router is listening on {', '.join(router.listen)} again, not started by this launcher: "
+            "using it, no longer supervised"
+        )
+        return True
+
     def _spawn_recorder(self, part: int) -> tuple[str, subprocess.Popen[str], Path]:
         if self.record is None or self._recorder is None:
             raise LaunchError("this launcher does not record")
@@ -518,6 +529,9 @@ class Launcher:
                 f"{helper.name} failed: {what}, after {helper.restarts} restart(s) "
                 f"(max_restarts: {helper.max_restarts}){parts}"
             )
+        if helper is self._router and self._router_replaced():
+            helper.state = "replaced"
+            return
         helper.restarts += 1
         self.say(f"restarting the {helper.name} ({helper.restarts}/{helper.max_restarts})")
         if helper is self._router:

@@ -3,6 +3,7 @@ recorder and temporary folders."""
 
 from __future__ import annotations
 
+import io
 import os
 import re
 import signal
@@ -19,7 +20,7 @@ from mcap.reader import make_reader
 
 from tactile_mw.errors import ConfigError
 from tactile_mw.examples import Tick
-from tactile_mw.launcher import load_application, record_part, remove_stale_workdirs
+from tactile_mw.launcher import Launcher, load_application, record_part, remove_stale_workdirs
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 from tactile_mw.ports import Fifo
@@ -396,3 +397,17 @@ def test_only_folders_of_gone_launchers_are_stale(tmp_path: Path) -> None:
         (folder / "relay.yaml").write_text("name: relay\n")
     assert remove_stale_workdirs(tmp_path) == [stale]
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in (mine, unnamed, other))
+
+
+def test_a_router_started_by_hand_in_place_of_the_dead_one_is_used_not_restarted(
+    tmp_path: Path, router: str
+) -> None:
+    path, _ = write_app(tmp_path, router={"listen": [f"tcp/127.0.0.1:{free_port()}"]})
+    output = io.StringIO()
+    launcher = Launcher(load_application(path), output=output)
+    assert not launcher._router_replaced(), "nothing listens on the application's endpoint"
+    path, _ = write_app(tmp_path, router={"listen": [router]})
+    output = io.StringIO()
+    launcher = Launcher(load_application(path), output=output)
+    assert launcher._router_replaced()
+    assert f"a router is listening on {router} again, not started by this launcher" in output.getvalue()

@@ -1,9 +1,10 @@
-"""Faults during a live experiment: a module killed (restarted or not), and the router lost and back."""
+"""Faults during a live experiment: a module killed (restarted or not), and the router killed and restarted."""
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import uuid
 from collections import Counter
@@ -13,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from tactile_mw.recording import read_messages
-from tests.conftest import REPO, LaunchedApp, Processes, all_gone, free_port
+from tests.conftest import REPO, LaunchedApp, all_gone, free_port
 
 APP = str(REPO / "configs" / "contour_following.yaml")
 
@@ -73,16 +74,16 @@ def test_a_module_killed_under_never_stops_the_application_with_a_report(tmp_pat
     assert all_gone(list(pids.values()))
 
 
-def test_modules_reconnect_to_a_restarted_router_and_no_command_runs_twice(
-    tmp_path: Path, launched, processes: Processes
-) -> None:  # type: ignore[no-untyped-def]
+def test_modules_reconnect_to_a_restarted_router_and_no_command_runs_twice(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     recording = tmp_path / "run.mcap"
     app = start(launched, tmp_path, endpoint, record=recording)
     router = app.pids()["router"]
     os.kill(router, signal.SIGKILL)
     assert all_gone([router])
-    replacement = processes.tmw("router", "--listen", endpoint)
+    # The launcher restarts its router on the same endpoint; the modules reconnect by themselves.
+    app.wait_line(r"router failed \(killed by SIGKILL\)", timeout=20)
+    app.wait_line(rf"router started on {re.escape(endpoint)} \(pid (?!{router}\))\d+\)", timeout=30)
     assert app.proc.wait(timeout=90) == 0, "\n".join(app.lines[-40:])
     results = json.loads((tmp_path / "results.json").read_text())
     assert results["reason"] == "step budget of 6 spent"
@@ -95,5 +96,4 @@ def test_modules_reconnect_to_a_restarted_router_and_no_command_runs_twice(
         r.frame.fields["command_id"] for r in read_messages(recording) if r.port == "/sim_world/skin"
     )
     assert tapped and max(tapped.values()) == 1 and max(skins.values()) == 1, "a command was executed twice"
-    replacement.send_signal(signal.SIGINT)
-    assert replacement.wait(timeout=10) == 0
+    assert all_gone(list(app.pids().values()))
