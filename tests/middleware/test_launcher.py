@@ -18,7 +18,7 @@ import yaml
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
-from tactile_mw.errors import ConfigError
+from tactile_mw.errors import ConfigError, LaunchError
 from tactile_mw.examples import Tick
 from tactile_mw.launcher import Launcher, load_application, record_part, remove_stale_workdirs
 from tactile_mw.network import NetworkConfig
@@ -411,3 +411,20 @@ def test_a_router_started_by_hand_in_place_of_the_dead_one_is_used_not_restarted
     launcher = Launcher(load_application(path), output=output)
     assert launcher._router_replaced()
     assert f"a router is listening on {router} again, not started by this launcher" in output.getvalue()
+
+
+def test_a_recorder_out_of_restarts_fails_the_application_naming_its_parts(tmp_path: Path) -> None:
+    path, _ = write_app(tmp_path)
+    output = io.StringIO()
+    record = tmp_path / "run.mcap"
+    launcher = Launcher(load_application(path), output=output, record=record)
+    recorder = launcher._recorder
+    assert recorder is not None and recorder.max_restarts == 3
+    recorder.restarts = 3
+    with pytest.raises(LaunchError) as failure:
+        launcher._helper_failed(recorder, -signal.SIGKILL)
+    assert str(failure.value) == (
+        f"recorder failed: killed by SIGKILL, after 3 restart(s) (max_restarts: 3); "
+        f"what it recorded is in {record} .. run.part4.mcap"
+    )
+    assert "recorder failed (killed by SIGKILL)" in output.getvalue()
