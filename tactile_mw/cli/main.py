@@ -13,12 +13,14 @@ import typer
 
 from tactile_mw.cli import tools
 from tactile_mw.cli.certs import certs_app
+from tactile_mw.cli.common import OneLineValueErrors
 from tactile_mw.cli.launch import launch_command, sweep_command
-from tactile_mw.cli.record import play_command, record_command
+from tactile_mw.cli.record import play_command, record_command, recording_app
 from tactile_mw.cli.run import router_command, run_command
 
 app = typer.Typer(
     name="tmw",
+    cls=OneLineValueErrors,
     help="tactile-mw: ports, modules and applications over Zenoh. Start with `tmw router` and `tmw run`.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
@@ -38,6 +40,7 @@ app.command("describe")(tools.describe_command)
 app.command("record")(record_command)
 app.command("play")(play_command)
 app.add_typer(certs_app, name="certs")
+app.add_typer(recording_app, name="recording")
 
 
 def _mount_plugins(argv: list[str]) -> None:
@@ -57,7 +60,7 @@ def _mount_plugins(argv: list[str]) -> None:
 
 def main() -> None:
     _mount_plugins(sys.argv[1:])
-    app()
+    app(prog_name="tmw")  # also as `python -m tactile_mw.cli.main`, as the launcher starts its processes
 
 
 if __name__ == "__main__":
