@@ -6,14 +6,18 @@ Keys, under the namespace ``ns``:
 - a port: ``ns/_alive/<node>/<direction>/<schema>/<port name without its leading slash>``, where
   ``direction`` is ``out``, ``in`` or ``rpc`` and ``schema`` is ``name~version`` (``req+rep`` for RPC).
 
+:func:`list_alive` reads one namespace; :func:`list_all_alive` reads every namespace at once (a
+liveliness query on ``**/_alive/**``), which is how ``tmw list`` finds an application that set its own.
+
 A token disappears when its process ends, even after ``kill -9`` (at once on one host; after the lease,
 10 s by default, across a network).
 """
 
 from __future__ import annotations
 
+import difflib
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import zenoh
@@ -62,14 +66,17 @@ def parse_token(namespace: str, key: str) -> tuple[str, PortInfo | None] | None:
     return node, PortInfo(node, direction, schema, "/" + "/".join(parts[3:]))
 
 
-def list_alive(session: zenoh.Session, namespace: str, timeout: float = 2.0) -> dict[str, NodeInfo]:
-    """Every node alive in ``namespace`` with its ports, by node name."""
+def port_token_pattern(namespace: str, direction: str, port: str) -> str:
+    """The key expression of every token that declares ``port`` in ``direction``, whatever node or type."""
+    return f"{namespace}/{ALIVE}/*/{direction}/*{port}"
+
+
+def _gather(tokens: Iterable[tuple[str, str]]) -> dict[str, NodeInfo]:
+    """Nodes with their ports from (namespace, token key) pairs of one namespace."""
     nodes: dict[str, NodeInfo] = {}
     ports: set[PortInfo] = set()
-    for reply in session.liveliness().get(f"{namespace}/{ALIVE}/**", timeout=timeout):
-        if reply.ok is None:
-            continue
-        parsed = parse_token(namespace, str(reply.ok.key_expr))
+    for namespace, key in tokens:
+        parsed = parse_token(namespace, key)
         if parsed is None:
             continue
         name, port = parsed
@@ -83,6 +90,78 @@ def list_alive(session: zenoh.Session, namespace: str, timeout: float = 2.0) -> 
     for info in nodes.values():
         info.ports.sort(key=lambda p: (p.direction, p.port))
     return nodes
+
+
+def _token_keys(session: zenoh.Session, selector: str, timeout: float) -> list[str]:
+    return [
+        str(reply.ok.key_expr)
+        for reply in session.liveliness().get(selector, timeout=timeout)
+        if reply.ok is not None
+    ]
+
+
+def list_alive(session: zenoh.Session, namespace: str, timeout: float = 2.0) -> dict[str, NodeInfo]:
+    """Every node alive in ``namespace`` with its ports, by node name."""
+    return _gather((namespace, key) for key in _token_keys(session, f"{namespace}/{ALIVE}/**", timeout))
+
+
+def token_namespace(key: str) -> str | None:
+    """The namespace of a discovery token's key: the chunks before its first ``_alive`` chunk."""
+    chunks = key.split("/")
+    if ALIVE not in chunks[1:]:
+        return None
+    return "/".join(chunks[: chunks.index(ALIVE, 1)])
+
+
+def list_all_alive(session: zenoh.Session, timeout: float = 2.0) -> dict[str, dict[str, NodeInfo]]:
+    """Every node alive in every namespace: ``{namespace: {node name: NodeInfo}}``."""
+    by_namespace: dict[str, list[str]] = {}
+    for key in _token_keys(session, f"**/{ALIVE}/**", timeout):
+        namespace = token_namespace(key)
+        if namespace is not None:
+            by_namespace.setdefault(namespace, []).append(key)
+    return {
+        namespace: _gather((namespace, key) for key in keys)
+        for namespace, keys in sorted(by_namespace.items())
+    }
+
+
+@dataclass
+class PortUsers:
+    """Who declares one port: its message types and the nodes that publish, subscribe or serve it."""
+
+    port: str
+    schemas: list[str] = field(default_factory=list)
+    publishers: list[str] = field(default_factory=list)
+    subscribers: list[str] = field(default_factory=list)
+    servers: list[str] = field(default_factory=list)
+
+    @property
+    def declared(self) -> bool:
+        return bool(self.publishers or self.subscribers or self.servers)
+
+
+def port_users(alive: dict[str, NodeInfo], port: str) -> PortUsers:
+    users = PortUsers(port)
+    by_direction = {"out": users.publishers, "in": users.subscribers, "rpc": users.servers}
+    for name, info in sorted(alive.items()):
+        for p in info.ports:
+            if p.port == port and p.direction in by_direction:
+                by_direction[p.direction].append(name)
+                if p.schema not in users.schemas:
+                    users.schemas.append(p.schema)
+    users.schemas.sort()
+    return users
+
+
+def port_names(alive: dict[str, NodeInfo], directions: tuple[str, ...] = ("out", "in")) -> list[str]:
+    """Every port declared by the nodes of ``alive`` in one of ``directions``, sorted."""
+    return sorted({p.port for info in alive.values() for p in info.ports if p.direction in directions})
+
+
+def close_names(name: str, candidates: Iterable[str]) -> list[str]:
+    """The candidates that look like a misspelling of ``name``, closest first."""
+    return difflib.get_close_matches(name, sorted(set(candidates)), n=3, cutoff=0.6)
 
 
 class NodeWatcher:

@@ -72,11 +72,14 @@ def network_options(command: Callable[..., Any]) -> Callable[..., Any]:
 
     Typer has no groups of options, so the flags are added to the signature typer reads, and the wrapper
     turns them into one :class:`NetworkConfig` before the command runs: a bad profile fails there, in one
-    line. The command declares ``*, network: NetworkConfig`` and nothing else of the network.
+    line. The command declares ``*, network: NetworkConfig`` and nothing else of the network; one that
+    also declares ``namespace_given: bool`` learns whether a namespace was chosen (flag, TMW_NAMESPACE or
+    profile) rather than defaulted.
     """
     own = inspect.signature(command, eval_str=True)
     if "network" not in own.parameters:
         raise TypeError(f"{command.__name__} needs a keyword-only parameter `network: NetworkConfig`")
+    wants_choice = "namespace_given" in own.parameters
     flags = [
         inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=None, annotation=annotation)
         for name, annotation in (
@@ -87,7 +90,7 @@ def network_options(command: Callable[..., Any]) -> Callable[..., Any]:
             ("namespace", Namespace),
         )
     ]
-    params = [p for p in own.parameters.values() if p.name != "network"] + flags
+    params = [p for p in own.parameters.values() if p.name not in ("network", "namespace_given")] + flags
 
     @functools.wraps(command)
     def with_network(
@@ -101,6 +104,10 @@ def network_options(command: Callable[..., Any]) -> Callable[..., Any]:
     ) -> Any:
         with user_errors():
             network = network_from(network_file, mode, connect, listen, namespace)
+            if wants_choice:
+                kwargs["namespace_given"] = namespace is not None or (
+                    network_file is not None and "namespace" in read_network_file(network_file)
+                )
         return command(*args, network=network, **kwargs)
 
     with_network.__signature__ = own.replace(parameters=params)  # type: ignore[attr-defined]

@@ -6,12 +6,15 @@ entry-point group ``tactile_mw.commands``; each is mounted as a sub-command.
 
 from __future__ import annotations
 
+import subprocess
 import sys
-from importlib.metadata import entry_points
+from importlib.metadata import PackageNotFoundError, entry_points, version
+from pathlib import Path
+from typing import Annotated
 
 import typer
 
-from tactile_mw.cli import tools
+from tactile_mw.cli import measure, tools
 from tactile_mw.cli.certs import certs_app
 from tactile_mw.cli.launch import launch_command, sweep_command
 from tactile_mw.cli.record import play_command, record_command
@@ -25,16 +28,59 @@ app = typer.Typer(
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
+
+def version_text() -> str:
+    """The installed version, and the git revision when running from a checkout (``+dirty`` if edited)."""
+    try:
+        text = f"tmw {version('tactile-mw')}"
+    except PackageNotFoundError:
+        text = "tmw (not installed)"
+    checkout = Path(__file__).resolve().parents[2]
+    if not (checkout / ".git").exists():
+        return text
+    try:
+        revision = subprocess.run(
+            ["git", "-C", str(checkout), "describe", "--always", "--dirty=+dirty", "--abbrev=10"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        return text
+    return f"{text} (git {revision.stdout.strip()})" if revision.returncode == 0 else text
+
+
+def _print_version(asked: bool) -> None:
+    if asked:
+        typer.echo(version_text())
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    show_version: Annotated[
+        bool,
+        typer.Option("--version", help="print the version and exit", callback=_print_version, is_eager=True),
+    ] = False,
+) -> None:
+    """tactile-mw: ports, modules and applications over Zenoh. Start with `tmw router` and `tmw run`."""
+
+
 app.command("run")(run_command)
 app.command("router")(router_command)
 app.command("launch")(launch_command)
 app.command("sweep")(sweep_command)
 app.command("list")(tools.list_command)
 app.command("echo")(tools.echo_command)
-app.command("hz")(tools.hz_command)
+app.command("hz")(measure.hz_command)
+app.command("bw")(measure.bw_command)
+app.command("delay")(measure.delay_command)
+app.command("info")(measure.info_command)
 app.command("pub")(tools.pub_command)
 app.command("rpc")(tools.rpc_command)
 app.command("describe")(tools.describe_command)
+app.command("modules")(tools.modules_command)
 app.command("record")(record_command)
 app.command("play")(play_command)
 app.add_typer(certs_app, name="certs")

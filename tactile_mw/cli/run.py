@@ -23,6 +23,7 @@ from tactile_mw.cli.common import (
     setup_logging,
     user_errors,
 )
+from tactile_mw.cli.introspection import complete_module_type
 from tactile_mw.config import apply_overrides, read_yaml
 from tactile_mw.module import build_module
 from tactile_mw.network import DEFAULT_ROUTER, NetworkConfig, load_network, open_session
@@ -37,7 +38,13 @@ Sets = Annotated[
 
 @network_options
 def run_command(
-    module: Annotated[str, typer.Argument(help="module type (see `tmw run --list`) or package.module:Class")],
+    module: Annotated[
+        str,
+        typer.Argument(
+            help="module type (`tmw modules` lists them) or package.module:Class",
+            autocompletion=complete_module_type,
+        ),
+    ],
     config: Annotated[
         Path | None,
         typer.Option("--config", "-c", help="YAML config of the module", exists=True, dir_okay=False),

@@ -1,22 +1,34 @@
-"""Inspection tools, like ``yarp name list``, ``yarp read``/``write``/``rpc`` and ``ros2 topic``."""
+"""Inspection tools, like ``yarp name list``, ``yarp read``/``write``/``rpc`` and ``ros2 topic``.
+
+Rates, bandwidth, delays and ``tmw info`` are in :mod:`tactile_mw.cli.measure`; what they share with these
+(a port's raw traffic, the did-you-mean of a missing port or module, completion) in
+:mod:`tactile_mw.cli.introspection`.
+"""
 
 from __future__ import annotations
 
-import contextlib
-import itertools
 import json
-import queue
-import statistics
 import time
-from collections import deque
 from typing import Annotated, Any
 
 import numpy as np
 import typer
-import zenoh
 
 from tactile_mw.cli.common import import_message_packages, network_options, user_errors
-from tactile_mw.discovery import list_alive
+from tactile_mw.cli.introspection import (
+    JsonFlag,
+    PortArgument,
+    PortTimeout,
+    PortTraffic,
+    complete_command,
+    complete_module,
+    complete_module_or_type,
+    missing_module_message,
+    missing_port_message,
+    port_wait,
+    tool_node,
+)
+from tactile_mw.discovery import NodeInfo, list_all_alive
 from tactile_mw.errors import (
     DecodeError,
     MessageError,
@@ -32,12 +44,21 @@ from tactile_mw.names import check_port_name
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 
-JsonFlag = Annotated[bool, typer.Option("--json", help="machine-readable JSON output")]
 ToolTimeout = Annotated[float, typer.Option("--timeout", help="seconds to wait for an answer")]
+ModuleArgument = Annotated[
+    str, typer.Argument(help="module name, e.g. ticker", autocompletion=complete_module)
+]
 
 
-def _tool_node(network: NetworkConfig) -> Node:
-    return Node("_tmw_tool", network, announce=False)
+def _ports_json(info: NodeInfo) -> list[dict[str, str]]:
+    return [{"direction": p.direction, "port": p.port, "schema": p.schema} for p in info.ports]
+
+
+def _print_modules(alive: dict[str, NodeInfo], namespace: str | None = None) -> None:
+    for name, info in sorted(alive.items()):
+        typer.echo(name if namespace is None else f"{name}  (namespace {namespace})")
+        for port in info.ports:
+            typer.echo(f"  {port.direction:<4} {port.port:<40} {port.schema}")
 
 
 @network_options
@@ -46,34 +67,56 @@ def list_command(
     timeout: ToolTimeout = 2.0,
     *,
     network: NetworkConfig,
+    namespace_given: bool,
 ) -> None:
-    """List the modules alive and their ports, with message types."""
-    with user_errors(), _tool_node(network) as node:
-        alive = list_alive(node.session, node.namespace, timeout=timeout)
+    """List the modules alive and their ports, with message types: in every namespace, or in --namespace.
+
+    With --json: {module: [ports]} for one namespace, {namespace: {module: [ports]}} for every namespace.
+    """
+    with user_errors(), tool_node(network) as node:
+        everywhere = list_all_alive(node.session, timeout=timeout)
+    if namespace_given:
+        alive = everywhere.get(network.namespace, {})
+        if as_json:
+            typer.echo(json.dumps({name: _ports_json(info) for name, info in alive.items()}, indent=2))
+            return
+        if not alive:
+            typer.echo("no modules alive (is the application running, and on this namespace/router?)")
+            others = ", ".join(ns for ns in everywhere if ns != network.namespace)
+            if others:
+                typer.echo(
+                    f"modules are alive in namespace {others}: `tmw list` without --namespace shows them"
+                )
+            return
+        _print_modules(alive)
+        return
     if as_json:
         typer.echo(
             json.dumps(
                 {
-                    name: [{"direction": p.direction, "port": p.port, "schema": p.schema} for p in info.ports]
-                    for name, info in sorted(alive.items())
+                    ns: {name: _ports_json(info) for name, info in alive.items()}
+                    for ns, alive in everywhere.items()
                 },
                 indent=2,
             )
         )
         return
-    if not alive:
-        typer.echo("no modules alive (is the application running, and on this namespace/router?)")
+    if not everywhere:
+        typer.echo("no modules alive in any namespace (is the application running, and on this router?)")
         return
-    for name, info in sorted(alive.items()):
-        typer.echo(name)
-        for port in info.ports:
-            typer.echo(f"  {port.direction:<4} {port.port:<40} {port.schema}")
+    for ns, alive in everywhere.items():
+        _print_modules(alive, ns)
+    if any(ns != network.namespace for ns in everywhere):
+        typer.echo(
+            f"(other commands look in namespace {network.namespace} unless given --namespace NAME "
+            "or TMW_NAMESPACE=NAME)"
+        )
 
 
-def _port_schema(node: Node, port: str, timeout: float = 2.0) -> str | None:
+def _port_schema(alive: dict[str, NodeInfo], port: str) -> str | None:
     schemas = {
         p.schema
-        for info in list_alive(node.session, node.namespace, timeout=timeout).values()
+        for info in alive.values()
         for p in info.ports
         if p.port == port and p.direction in ("out", "in")
     }
@@ -85,9 +128,13 @@ def _port_schema(node: Node, port: str, timeout: float = 2.0) -> str | None:
 def _resolve_type(node: Node, port: str, type_name: str | None) -> type[Message]:
     import_message_packages()
     if type_name is None:
-        schema = _port_schema(node, port)
+        everywhere = list_all_alive(node.session, timeout=2.0)
+        schema = _port_schema(everywhere.get(node.namespace, {}), port)
         if schema is None:
-            raise PortError(f"no module declares {port}; pass --type SCHEMA (e.g. tmw.Tick)")
+            raise PortError(
+                f"{missing_port_message(everywhere, node.namespace, port)} To publish on it anyway, "
+                "pass --type SCHEMA (e.g. tmw.Tick)"
+            )
         type_name = schema.rsplit("/", 1)[0]
     return message_type(type_name.rsplit("/", 1)[0] if "/" in type_name else type_name)
 
@@ -119,56 +166,42 @@ def _frame_json(frame: Frame) -> str:
     )
 
 
-def _raw_subscription(node: Node, port: str) -> tuple[zenoh.Subscriber[None], queue.Queue[bytes]]:
-    inbox: queue.Queue[bytes] = queue.Queue(maxsize=1000)
-
-    def on_sample(sample: zenoh.Sample) -> None:
-        # A terminal that cannot keep up loses samples here, never in the session.
-        with contextlib.suppress(queue.Full):
-            inbox.put_nowait(sample.payload.to_bytes())
-
-    return node.session.declare_subscriber(node.key(check_port_name(port)), on_sample), inbox
-
-
 @network_options
 def echo_command(
-    port: Annotated[str, typer.Argument(help="port name, e.g. /ticker/ticks")],
+    port: PortArgument,
     count: Annotated[int, typer.Option("--count", "-n", help="stop after N samples (0: never)")] = 0,
-    timeout: Annotated[
-        float, typer.Option("--timeout", help="give up after S seconds without data (0: never)")
-    ] = 0,
+    timeout: PortTimeout = None,
     as_json: JsonFlag = False,
     full: Annotated[bool, typer.Option("--full", help="print whole arrays")] = False,
     *,
     network: NetworkConfig,
 ) -> None:
-    """Print the samples arriving on a port, decoded (any type: the wire format describes itself)."""
+    """Print the samples arriving on a port, decoded (any type: the wire format describes itself).
+
+    A port nobody publishes is reported after --timeout (with the port it probably meant); an explicit
+    --timeout also ends the echo after that many seconds without a sample.
+    """
     import_message_packages()
-    with user_errors(), _tool_node(network) as node:
-        subscriber, inbox = _raw_subscription(node, port)
-        shown = rejected = 0
+    with user_errors(), tool_node(network) as node, PortTraffic(node, port, payloads=True) as traffic:
+        shown = 0
         try:
+            traffic.wait_published(port_wait(timeout))
             while count == 0 or shown < count:
-                try:
-                    payload = inbox.get(timeout=timeout if timeout > 0 else 1.0)
-                except queue.Empty:
-                    if timeout > 0:
-                        typer.echo(f"error: no sample on {port} within {timeout:g} s", err=True)
-                        raise typer.Exit(code=1) from None
+                arrival = traffic.next(timeout if timeout else 1.0)
+                if arrival is None:
+                    if timeout:
+                        raise PortError(f"no sample on {port} within {timeout:g} s")
                     continue
                 try:
-                    frame = decode_frame(payload)
+                    frame = decode_frame(arrival.payload or b"")
                     _validate_if_known(frame)
                 except DecodeError as exc:
-                    rejected += 1
                     typer.echo(f"rejected sample on {port}: {exc}", err=True)
                     continue
                 typer.echo(_frame_json(frame) if as_json else _frame_summary(frame, full))
                 shown += 1
         except KeyboardInterrupt:
             pass
-        finally:
-            subscriber.undeclare()
 
 
 def _validate_if_known(frame: Frame) -> None:
@@ -180,48 +213,8 @@ def _validate_if_known(frame: Frame) -> None:
 
 
 @network_options
-def hz_command(
-    port: Annotated[str, typer.Argument(help="port name")],
-    window: Annotated[int, typer.Option("--window", "-w", help="samples in the rate window")] = 100,
-    duration: Annotated[float, typer.Option("--duration", help="stop after S seconds (0: never)")] = 0,
-    *,
-    network: NetworkConfig,
-) -> None:
-    """Print the rate at which samples arrive on a port, once a second."""
-    with user_errors(), _tool_node(network) as node:
-        arrivals: deque[float] = deque(maxlen=max(window, 2))
-        started = time.monotonic()
-        next_report = started + 1.0
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            arrivals.append(time.monotonic())
-
-        subscriber = node.session.declare_subscriber(node.key(check_port_name(port)), on_sample)
-        try:
-            end = started + duration if duration > 0 else float("inf")
-            while time.monotonic() < end:
-                time.sleep(max(0.0, min(next_report, end) - time.monotonic()))
-                next_report += 1.0
-                stamps = list(arrivals)
-                if len(stamps) < 2:
-                    typer.echo(f"{port}: no messages yet")
-                    continue
-                gaps = [b - a for a, b in itertools.pairwise(stamps)]
-                mean = statistics.fmean(gaps)
-                typer.echo(
-                    f"{port}: {1.0 / mean:8.2f} Hz  min {min(gaps) * 1e3:.2f} ms"
-                    f"  max {max(gaps) * 1e3:.2f} ms"
-                    f"  std {statistics.pstdev(gaps) * 1e3:.2f} ms  window {len(stamps)}"
-                )
-        except KeyboardInterrupt:
-            pass
-        finally:
-            subscriber.undeclare()
-
-
-@network_options
 def pub_command(
-    port: Annotated[str, typer.Argument(help="port name")],
+    port: PortArgument,
     data: Annotated[str, typer.Option("--json", help="the message's fields as JSON")] = "{}",
     type_name: Annotated[
         str | None, typer.Option("--type", help="message schema, if no module declares the port")
@@ -233,7 +226,7 @@ def pub_command(
     network: NetworkConfig,
 ) -> None:
     """Publish a message given as JSON on a port; the type comes from discovery or --type."""
-    with user_errors(), _tool_node(network) as node:
+    with user_errors(), tool_node(network) as node:
         cls = _resolve_type(node, check_port_name(port), type_name)
         try:
             fields = json.loads(data)
@@ -257,9 +250,13 @@ def pub_command(
 
 @network_options
 def rpc_command(
-    module: Annotated[str, typer.Argument(help="module name, e.g. ticker")],
+    module: ModuleArgument,
     command: Annotated[
-        str, typer.Argument(help="help, status, describe, get, set, quit, or the module's own")
+        str,
+        typer.Argument(
+            help="help, status, describe, get, set, quit, or the module's own",
+            autocompletion=complete_command,
+        ),
     ],
     args: Annotated[list[str] | None, typer.Argument(help="the command's arguments")] = None,
     as_json: JsonFlag = False,
@@ -267,18 +264,18 @@ def rpc_command(
     *,
     network: NetworkConfig,
 ) -> None:
-    """Send a command to a module's RPC port and print the answer."""
-    with user_errors(), _tool_node(network) as node:
+    """Send a command to a module's RPC port and print the answer (a refusal once, on stderr)."""
+    with user_errors(), tool_node(network) as node:
         reply = _call(node, module, command, args or [], timeout)
     if as_json:
         typer.echo(json.dumps(reply.model_dump(mode="json", exclude={"seq", "stamp"}), indent=2))
+    elif not reply.ok:
+        typer.echo(f"error: {reply.text}", err=True)
     elif reply.text:
         typer.echo(reply.text)
     elif reply.data is not None:
         typer.echo(json.dumps(reply.data, indent=2))
     if not reply.ok:
-        if not as_json:
-            typer.echo(f"error: {reply.text}", err=True)
         raise typer.Exit(code=1)
 
 
@@ -287,8 +284,15 @@ def _call(node: Node, module: str, command: str, args: list[str], timeout: float
     try:
         return client.call(Command(command=command, args=args))
     except RpcNoServer:
-        if module not in list_alive(node.session, node.namespace, timeout=min(timeout, 1.0)):
-            raise
+        everywhere = list_all_alive(node.session, timeout=min(timeout, 1.0))
+        alive = everywhere.get(node.namespace, {})
+        if module not in alive:
+            raise RpcNoServer(missing_module_message(everywhere, node.namespace, module)) from None
+        if not any(p.direction == "rpc" for p in alive[module].ports):
+            raise RpcNoServer(
+                f"{module} is alive but serves no commands (it is a plain node, not a module); "
+                "`tmw list` shows the modules and their rpc ports"
+            ) from None
         # Alive but silent at once: the router dropped the request, which is what access control does.
         raise RpcNoServer(
             f"{module} is alive but nothing answered `{command}` on /{module}/rpc/{command}: the router's "
@@ -300,7 +304,11 @@ def _call(node: Node, module: str, command: str, args: list[str], timeout: float
 @network_options
 def describe_command(
     module: Annotated[
-        str, typer.Argument(help="a running module's name, or a module type (tmw run's names)")
+        str,
+        typer.Argument(
+            help="a running module's name, or a module type (`tmw modules` lists them)",
+            autocompletion=complete_module_or_type,
+        ),
     ],
     as_json: JsonFlag = False,
     timeout: ToolTimeout = 2.0,
@@ -311,7 +319,7 @@ def describe_command(
     with user_errors():
         info: dict[str, Any] | None = None
         try:
-            with _tool_node(network) as node:
+            with tool_node(network) as node:
                 info = _call(node, module, "describe", [], timeout).data
         except (RpcError, NetworkError):
             info = None  # not running (or no router): describe the type instead
@@ -341,3 +349,23 @@ def describe_command(
         typer.echo("commands:")
         for name, text in info["commands"].items():
             typer.echo(f"  {name:<18} {text}")
+
+
+def modules_command(as_json: JsonFlag = False) -> None:
+    """List the module types `tmw run` and application files can start (built in and from packages)."""
+    rows = []
+    for name in modules.names():
+        try:
+            info = modules.load(name).describe()
+        except RegistryError as exc:
+            rows.append({"name": name, "available": False, "description": str(exc)})
+            continue
+        summary = info["description"].strip().splitlines()[0] if info["description"].strip() else ""
+        rows.append({"name": name, "available": True, "class": info["module"], "description": summary})
+    if as_json:
+        typer.echo(json.dumps(rows, indent=2))
+        return
+    for row in rows:
+        state = "" if row["available"] else "unavailable: "
+        typer.echo(f"{row['name']:<20} {state}{row['description']}")
+    typer.echo("(`tmw describe NAME` shows a type's ports and parameters; `tmw run NAME` starts one)")

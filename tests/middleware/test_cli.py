@@ -15,7 +15,21 @@ runner = CliRunner()
 def test_every_command_explains_itself() -> None:
     result = runner.invoke(app, ["--help"])
     assert result.exit_code == 0
-    for command in ("run", "router", "list", "echo", "hz", "pub", "rpc", "describe"):
+    commands = (
+        "run",
+        "router",
+        "list",
+        "echo",
+        "hz",
+        "bw",
+        "delay",
+        "info",
+        "pub",
+        "rpc",
+        "describe",
+        "modules",
+    )
+    for command in commands:
         assert command in result.output
         sub = runner.invoke(app, [command, "--help"])
         assert sub.exit_code == 0 and "Usage" in sub.output
@@ -60,7 +74,8 @@ def test_rpc_to_nobody_says_so(network: NetworkConfig) -> None:
     result = runner.invoke(
         app, ["rpc", "ghost", "status", "--connect", network.connect[0], "--namespace", network.namespace]
     )
-    assert result.exit_code == 1 and "nobody serves /ghost/rpc" in result.output
+    assert result.exit_code == 1
+    assert f"no module ghost is alive in namespace {network.namespace}" in result.output
 
 
 def test_list_with_nothing_alive(network: NetworkConfig) -> None:
@@ -71,4 +86,4 @@ def test_list_with_nothing_alive(network: NetworkConfig) -> None:
 def test_echo_gives_up_after_its_timeout(network: NetworkConfig) -> None:
     args = ["echo", "/none/here", "--timeout", "0.3", "--connect", network.connect[0]]
     result = runner.invoke(app, [*args, "--namespace", network.namespace])
-    assert result.exit_code == 1 and "no sample on /none/here" in result.output
+    assert result.exit_code == 1 and "no such port /none/here" in result.output
