@@ -6,6 +6,7 @@ entry-point group ``tactile_mw.commands``; each is mounted as a sub-command.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from importlib.metadata import PackageNotFoundError, entry_points, version
@@ -101,8 +102,16 @@ def _mount_plugins(argv: list[str]) -> None:
         app.add_typer(sub, name=ep.name)
 
 
+def _command_line() -> list[str]:
+    """The words after ``tmw``: the process's own, or those the shell asks to complete (which it passes in
+    the environment, so that completing a built-in command's arguments skips loading the plug-ins)."""
+    if os.environ.get("_TMW_COMPLETE"):
+        return (os.environ.get("COMP_WORDS") or os.environ.get("_TYPER_COMPLETE_ARGS") or "").split()[1:]
+    return sys.argv[1:]
+
+
 def main() -> None:
-    _mount_plugins(sys.argv[1:])
+    _mount_plugins(_command_line())
     app()
 
 

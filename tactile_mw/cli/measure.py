@@ -180,9 +180,13 @@ def _measure(
 ) -> None:
     """Feed ``meter`` from the port and report once a second, and at the end, until duration or count."""
 
-    def report() -> None:
-        summary = meter.summary()
-        typer.echo(json.dumps({"port": port, **summary}) if as_json else meter.text(port, summary))
+    def report(dropped: int) -> None:
+        summary = {**meter.summary(), **({"dropped": dropped} if dropped else {})}
+        if as_json:
+            typer.echo(json.dumps({"port": port, **summary}))
+            return
+        lost = f"  ({dropped} dropped: this terminal could not keep up)" if dropped else ""
+        typer.echo(meter.text(port, summary) + lost)
 
     with (
         user_errors(),
@@ -201,14 +205,14 @@ def _measure(
                     received += 1
                     fresh += 1
                 if time.monotonic() >= next_report:
-                    report()
+                    report(traffic.dropped)
                     reports += 1
                     fresh = 0
                     next_report += 1.0
         except KeyboardInterrupt:
             pass
         if fresh or not reports:
-            report()
+            report(traffic.dropped)
 
 
 @network_options

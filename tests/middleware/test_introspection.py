@@ -473,6 +473,15 @@ def test_completion_without_a_router_offers_nothing_quickly() -> None:
     assert time.monotonic() - started < 30.0
 
 
-def test_completion_scripts_come_from_typer() -> None:
+def test_the_completion_script_typer_installs_completes_in_bash(tmp_path: Path) -> None:
     shown = runner.invoke(app, ["--show-completion", "bash"])
-    assert shown.exit_code == 0 and "_TMW_COMPLETE" in shown.output.upper()
+    assert shown.exit_code == 0 and "_TMW_COMPLETE" in shown.stdout, shown.output
+    script = tmp_path / "tmw.sh"
+    script.write_text(shown.stdout)
+    # What bash does on `tmw run tick<TAB>`: call the function the script registered for tmw.
+    asked = f'source {script}; COMP_WORDS=(tmw run tick); COMP_CWORD=2; _tmw_completion tmw; echo "${{COMPREPLY[@]}}"'
+    env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    done = subprocess.run(
+        ["bash", "--norc", "-c", asked], env=env, capture_output=True, text=True, timeout=60, check=False
+    )
+    assert done.returncode == 0 and done.stdout.split() == ["ticker"], done.stdout + done.stderr
