@@ -12,6 +12,7 @@ import math
 import statistics
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import Annotated, Any, ClassVar
 
 import typer
@@ -215,64 +216,36 @@ def _measure(
             report(traffic.dropped)
 
 
-@network_options
-def hz_command(
-    port: PortArgument,
-    window: Window = 100,
-    duration: Duration = 0,
-    count: Count = 0,
-    timeout: PortTimeout = None,
-    as_json: JsonFlag = False,
-    *,
-    network: NetworkConfig,
-) -> None:
-    """Print the rate at which samples arrive on a port, once a second."""
-    _measure(
-        RateMeter(window), port, network, duration=duration, count=count, timeout=timeout, as_json=as_json
-    )
+def _meter_command(meter: type[Meter], help_text: str) -> Callable[..., None]:
+    """A command that runs ``meter`` on a port: hz, bw and delay differ in their meter alone."""
+
+    def command(
+        port: PortArgument,
+        window: Window = 100,
+        duration: Duration = 0,
+        count: Count = 0,
+        timeout: PortTimeout = None,
+        as_json: JsonFlag = False,
+        *,
+        network: NetworkConfig,
+    ) -> None:
+        _measure(
+            meter(window), port, network, duration=duration, count=count, timeout=timeout, as_json=as_json
+        )
+
+    command.__doc__ = help_text
+    return network_options(command)
 
 
-@network_options
-def bw_command(
-    port: PortArgument,
-    window: Window = 100,
-    duration: Duration = 0,
-    count: Count = 0,
-    timeout: PortTimeout = None,
-    as_json: JsonFlag = False,
-    *,
-    network: NetworkConfig,
-) -> None:
-    """Print the bandwidth a port uses (bytes per second, message sizes), once a second."""
-    _measure(
-        BandwidthMeter(window),
-        port,
-        network,
-        duration=duration,
-        count=count,
-        timeout=timeout,
-        as_json=as_json,
-    )
-
-
-@network_options
-def delay_command(
-    port: PortArgument,
-    window: Window = 100,
-    duration: Duration = 0,
-    count: Count = 0,
-    timeout: PortTimeout = None,
-    as_json: JsonFlag = False,
-    *,
-    network: NetworkConfig,
-) -> None:
-    """Print how old samples are when they arrive (now minus their stamp), once a second.
-
-    Stamps are the publisher's wall clock: across machines the figure includes their clocks' offset.
-    """
-    _measure(
-        DelayMeter(window), port, network, duration=duration, count=count, timeout=timeout, as_json=as_json
-    )
+hz_command = _meter_command(RateMeter, "Print the rate at which samples arrive on a port, once a second.")
+bw_command = _meter_command(
+    BandwidthMeter, "Print the bandwidth a port uses (bytes per second, message sizes), once a second."
+)
+delay_command = _meter_command(
+    DelayMeter,
+    "Print how old samples are when they arrive (now minus their stamp), once a second.\n\n"
+    "Stamps are the publisher's wall clock: across machines the figure includes their clocks' offset.",
+)
 
 
 @network_options

@@ -3,6 +3,7 @@ modules (with bounded waits), rpc errors printed once, --version, `tmw modules`,
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -11,7 +12,7 @@ import sys
 import threading
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from importlib.metadata import version
 from pathlib import Path
 
@@ -50,6 +51,19 @@ def the_tick(stamp: float | None = None) -> Tick:
     # A fixed count keeps every frame the same size, so sizes can be checked exactly.
     values = np.array([1.0, 2.0, 3.0])
     return Tick(count=7, values=values) if stamp is None else Tick(count=7, values=values, stamp=stamp)
+
+
+@contextlib.contextmanager
+def in_background(work: Callable[[threading.Event], None]) -> Iterator[None]:
+    """Run ``work(stop)`` on a thread for the length of the block; ``stop`` is set when it ends."""
+    stop = threading.Event()
+    thread = threading.Thread(target=work, args=(stop,), daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join(timeout=10)
 
 
 def wait_discoverable(network: NetworkConfig, ports_of: dict[str, int]) -> None:
@@ -129,21 +143,15 @@ def test_info_on_an_rpc_port_names_its_server(network: NetworkConfig, ticking: T
 
 
 def test_info_sees_samples_from_a_publisher_that_announces_nothing(network: NetworkConfig) -> None:
-    stop = threading.Event()
     with Node("_quiet", network, announce=False) as quiet:
         publisher = quiet.publisher("/quiet/ticks", Tick)
 
-        def publish() -> None:
+        def publish(stop: threading.Event) -> None:
             while not stop.wait(PERIOD_S):
                 publisher.publish(the_tick())
 
-        thread = threading.Thread(target=publish, daemon=True)
-        thread.start()
-        try:
+        with in_background(publish):
             result = tmw(network, "info", "/quiet/ticks", "--duration", "1", "--timeout", "10", "--json")
-        finally:
-            stop.set()
-            thread.join(timeout=5)
     assert result.exit_code == 0, result.output
     info = json.loads(result.stdout)
     assert info["publishers"] == [] and info["types"] == ["tmw.Tick/1"] and info["samples"] >= 5
@@ -243,19 +251,13 @@ def test_an_input_nobody_publishes_says_who_waits_for_it(network: NetworkConfig)
 
 
 def test_a_port_that_appears_while_waiting_is_echoed(network: NetworkConfig) -> None:
-    def start_late() -> None:
+    def start_late(stop: threading.Event) -> None:
         time.sleep(0.5)  # the echo is already waiting: a late publisher, on purpose
         with Ticking(network):
-            done.wait(20)
+            stop.wait(20)
 
-    done = threading.Event()
-    late = threading.Thread(target=start_late, daemon=True)
-    late.start()
-    try:
+    with in_background(start_late):
         result = tmw(network, "echo", "/ticker/ticks", "--count", "2", "--json", "--timeout", "20")
-    finally:
-        done.set()
-        late.join(timeout=10)
     assert result.exit_code == 0, result.output
     assert [line["count"] for line in json_lines(result.stdout)] == [7, 7]
 
