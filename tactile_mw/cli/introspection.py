@@ -42,6 +42,16 @@ def tool_node(network: NetworkConfig) -> Node:
 
 
 # -- what is missing, and what was probably meant -------------------------------------------------------
+def alive_everywhere(node: Node, timeout: float = 1.0) -> dict[str, dict[str, NodeInfo]]:
+    """Every namespace's live nodes, the node's own namespace read by a query of its own: an
+    access-control list may allow a login to look into its namespace and not into every one."""
+    everywhere = list_all_alive(node.session, timeout=timeout)
+    own = list_alive(node.session, node.namespace, timeout=timeout)
+    if own:
+        everywhere[node.namespace] = own
+    return everywhere
+
+
 def missing_port_message(everywhere: dict[str, dict[str, NodeInfo]], namespace: str, port: str) -> str:
     """Why nothing arrives on ``port`` in ``namespace``, from what discovery saw in every namespace."""
     here = everywhere.get(namespace, {})
@@ -155,7 +165,7 @@ class PortTraffic:
         # Short waits, so that Ctrl-C is taken at once.
         while not self._published.wait(0.2 if deadline is None else min(0.2, deadline - time.monotonic())):
             if deadline is not None and time.monotonic() >= deadline:
-                everywhere = list_all_alive(self.node.session, timeout=1.0)
+                everywhere = alive_everywhere(self.node)
                 raise PortError(missing_port_message(everywhere, self.node.namespace, self.port))
 
     def next(self, timeout: float) -> Arrival | None:

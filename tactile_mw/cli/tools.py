@@ -20,6 +20,7 @@ from tactile_mw.cli.introspection import (
     PortArgument,
     PortTimeout,
     PortTraffic,
+    alive_everywhere,
     complete_command,
     complete_module,
     complete_module_or_type,
@@ -28,7 +29,7 @@ from tactile_mw.cli.introspection import (
     port_wait,
     tool_node,
 )
-from tactile_mw.discovery import NodeInfo, list_all_alive
+from tactile_mw.discovery import NodeInfo, list_alive, list_all_alive
 from tactile_mw.errors import (
     DecodeError,
     MessageError,
@@ -73,23 +74,26 @@ def list_command(
 
     With --json: {module: [ports]} for one namespace, {namespace: {module: [ports]}} for every namespace.
     """
-    with user_errors(), tool_node(network) as node:
-        everywhere = list_all_alive(node.session, timeout=timeout)
     if namespace_given:
-        alive = everywhere.get(network.namespace, {})
+        with user_errors(), tool_node(network) as node:
+            alive = list_alive(node.session, node.namespace, timeout=timeout)
+            # Only when there is nothing to show: a login may see its namespace and not all of them.
+            elsewhere = [] if alive or as_json else list(list_all_alive(node.session, timeout=timeout))
         if as_json:
             typer.echo(json.dumps({name: _ports_json(info) for name, info in alive.items()}, indent=2))
             return
         if not alive:
             typer.echo("no modules alive (is the application running, and on this namespace/router?)")
-            others = ", ".join(ns for ns in everywhere if ns != network.namespace)
-            if others:
+            if elsewhere:
                 typer.echo(
-                    f"modules are alive in namespace {others}: `tmw list` without --namespace shows them"
+                    f"modules are alive in namespace {', '.join(elsewhere)}: `tmw list` without "
+                    "--namespace shows them"
                 )
             return
         _print_modules(alive)
         return
+    with user_errors(), tool_node(network) as node:
+        everywhere = list_all_alive(node.session, timeout=timeout)
     if as_json:
         typer.echo(
             json.dumps(
@@ -128,7 +132,7 @@ def _port_schema(alive: dict[str, NodeInfo], port: str) -> str | None:
 def _resolve_type(node: Node, port: str, type_name: str | None) -> type[Message]:
     import_message_packages()
     if type_name is None:
-        everywhere = list_all_alive(node.session, timeout=2.0)
+        everywhere = alive_everywhere(node, timeout=2.0)
         schema = _port_schema(everywhere.get(node.namespace, {}), port)
         if schema is None:
             raise PortError(
@@ -284,7 +288,7 @@ def _call(node: Node, module: str, command: str, args: list[str], timeout: float
     try:
         return client.call(Command(command=command, args=args))
     except RpcNoServer:
-        everywhere = list_all_alive(node.session, timeout=min(timeout, 1.0))
+        everywhere = alive_everywhere(node, timeout=min(timeout, 1.0))
         alive = everywhere.get(node.namespace, {})
         if module not in alive:
             raise RpcNoServer(missing_module_message(everywhere, node.namespace, module)) from None
