@@ -90,7 +90,7 @@ app.add_typer(certs_app, name="certs")
 def _mount_plugins(argv: list[str]) -> None:
     """Mount plug-in groups; only the one asked for when a command is named, to keep start-up quick."""
     wanted = next((a for a in argv if not a.startswith("-")), None)
-    if wanted in {command.name for command in app.registered_commands}:
+    if wanted in {command.name for command in app.registered_commands} or argv == ["--version"]:
         return
     for ep in entry_points(group="tactile_mw.commands"):
         try:
