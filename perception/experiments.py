@@ -35,7 +35,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -64,8 +64,12 @@ from perception.montecarlo import (
 )
 from perception.policies import MODES, Mode
 from perception.strategies import ADAPTIVE, RunStrategies, StrategyConfig, StrategyName, circle_delta_classes
-from perception.world import Circle, DatasetTapSource, Line, World
+from perception.world import LANDINGS, Circle, ClassContour, DatasetTapSource, Landing, Line, World
 from tactile_mw.errors import ConfigError
+
+StrategyObject = Literal["class-circle", "circle"]
+#: The objects the chapter 5-6 experiments run on (:attr:`ExperimentOptions.strategy_object`).
+STRATEGY_OBJECTS: tuple[StrategyObject, ...] = ("class-circle", "circle")
 
 #: The thesis's belief thresholds: 0, 0.05, ..., 0.95 and 0.99.
 THRESHOLDS: tuple[float, ...] = (*(round(0.05 * i, 2) for i in range(20)), 0.99)
@@ -175,6 +179,14 @@ class ExperimentOptions:
     """Exploration step along the edge; None: the arc of one angle class on the circle (1.75 mm)."""
     examples: int = 30
     """Trials drawn in the trajectory figures."""
+    strategy_object: StrategyObject = "class-circle"
+    """The object of the chapter 5-6 experiments: ``class-circle``, the thesis's circle "constructed with real
+    tactile data" (:class:`perception.world.ClassContour`: one angle class per step), or ``circle``, the
+    geometric circle of ``contour-following`` (its runs, so alpha 0 is that experiment's active curve)."""
+    class_landing: Landing = "random"
+    """Where each exploration step on the class-built circle lands: ``random``, a random offset (Algorithm
+    2's "initial random location" of every perception), or ``carried``, the previous step's offset moved
+    by the exploration move (see :class:`perception.world.ClassContour`)."""
     strategy: StrategyConfig = field(default_factory=StrategyConfig)
     """The chapter 5-6 strategy of ``contour-following`` (both modes, both objects); a known forward model
     without a ``delta`` shifts 0 classes per step on the line and :func:`known_delta_classes` on the circle.
@@ -189,6 +201,12 @@ class ExperimentOptions:
             raise ConfigError("max_taps and contour_steps: must be positive")
         if not self.circle_radius_mm > 0.0:
             raise ConfigError(f"circle_radius_mm: must be positive, got {self.circle_radius_mm}")
+        if self.class_landing not in LANDINGS:
+            raise ConfigError(f"landing: must be one of {', '.join(LANDINGS)}, got {self.class_landing!r}")
+        if self.strategy_object not in STRATEGY_OBJECTS:
+            raise ConfigError(
+                f"object: must be one of {', '.join(STRATEGY_OBJECTS)}, got {self.strategy_object!r}"
+            )
 
     @property
     def stop_threshold(self) -> float:
@@ -510,13 +528,22 @@ class ContourRuns:
         )
 
 
+#: The objects of :func:`contour_runs`, in the order their streams are spawned.
+CONTOUR_OBJECTS = ("line", "circle", "class-circle")
+
+
 def contour_runs(ctx: Context, options: ExperimentOptions, name: str) -> ContourRuns:
-    """The contour-following runs on ``name`` ("line" or "circle"), ``ceil(trials / (2 contour_steps))`` of
-    them. Draws, from the contour-following stream split in two (line, circle): for each run a child seed
-    (its tap variates, one ``random()`` per tap, as a stepwise run with ``default_rng(child)`` would draw
-    them), then, for the line, each run's angle class (integers), then each run's start (a boundary point
-    and an offset, :meth:`World.start_pose`). The chapter 5-6 experiments reuse the circle's runs."""
-    stream = _streams(options.seed, "contour-following").spawn(2)[("line", "circle").index(name)]
+    """The contour-following runs on ``name`` (one of :data:`CONTOUR_OBJECTS`), ``ceil(trials / (2
+    contour_steps))`` of them. Draws, from the contour-following stream split in three (line, circle,
+    class-built circle): for each run a child seed (its tap variates, one ``random()`` per tap, as a
+    stepwise run with ``default_rng(child)`` would draw them), then, for the line, each run's angle class
+    (integers), then each run's start (a boundary point or angle class, and an offset,
+    :meth:`World.start_pose`). ``contour-following`` runs the line and the circle; the chapter 5-6
+    experiments reuse the runs of :attr:`ExperimentOptions.strategy_object`."""
+    if name not in CONTOUR_OBJECTS:
+        raise ConfigError(f"object: must be one of {', '.join(CONTOUR_OBJECTS)}, got {name!r}")
+    # spawn(3)'s first two children are spawn(2)'s: adding the class-built circle left the others' draws.
+    stream = _streams(options.seed, "contour-following").spawn(3)[CONTOUR_OBJECTS.index(name)]
     n_runs = math.ceil(options.trials / (2 * options.contour_steps))
     children = stream.spawn(n_runs + 1)
     rng = np.random.default_rng(children[-1])
@@ -525,10 +552,16 @@ def contour_runs(ctx: Context, options: ExperimentOptions, name: str) -> Contour
     if name == "line":
         line_angles = ctx.test.angles_deg[rng.integers(0, ctx.test.n_angles, n_runs)]
         worlds = [World.for_dataset(Line(float(a)), ctx.test) for a in line_angles]
+    elif name == "class-circle":
+        world = ClassContour.of_dataset(
+            ctx.test, options.circle_radius_mm, CLASS_CIRCLE_TURN, options.class_landing
+        )
+        worlds = [world] * n_runs
     else:
         worlds = [World.for_dataset(Circle(options.circle_radius_mm), ctx.test)] * n_runs
     starts = np.stack([world.start_pose(rng) for world in worlds])
-    length = options.contour_steps * options.max_taps
+    # One variate per tap, and one per step where the object draws where each step lands.
+    length = options.contour_steps * (options.max_taps + 1)
     uniforms = np.stack([np.random.default_rng(seed).random(length) for seed in run_seeds])
     return ContourRuns(name, worlds, starts, run_seeds, uniforms, line_angles)
 
@@ -701,10 +734,21 @@ def _example_paths(
 ALPHAS: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(11))
 
 
-def known_delta_classes(ctx: Context, options: ExperimentOptions) -> int:
-    """The known forward model on the circle: the angle classes one exploration step moves around it
-    (one, 5 degrees, with the default step of one class's arc)."""
+#: Angle classes the class-built circle turns per exploration step (one: the thesis's 5 degrees).
+CLASS_CIRCLE_TURN = 1
+
+
+def known_delta_classes(ctx: Context, options: ExperimentOptions, name: str = "circle") -> int:
+    """The known forward model on the object ``name``: the angle classes one exploration step turns (on the
+    geometric circle one, 5 degrees, with the default step of one class's arc)."""
+    if name == "class-circle":
+        return CLASS_CIRCLE_TURN
     return circle_delta_classes(options.circle_radius_mm, contour_step_mm(ctx, options), ctx.model.n_angles)
+
+
+def strategy_delta_classes(ctx: Context, options: ExperimentOptions) -> int:
+    """The known forward model on the chapter 5-6 object."""
+    return known_delta_classes(ctx, options, options.strategy_object)
 
 
 def _circle_strategies(
@@ -714,9 +758,9 @@ def _circle_strategies(
     description: str,
     progress: Progress,
 ) -> tuple[ContourBatch, int]:
-    """Active contour following on the circle's runs (those of ``contour-following``: common random
-    numbers) once per (strategy, threshold) in ``configs``; returns the batch and the runs per config."""
-    runs = contour_runs(ctx, options, "circle")
+    """Active contour following on the runs of the chapter 5-6 object (common random numbers) once per
+    (strategy, threshold) in ``configs``; returns the batch and the runs per config."""
+    runs = contour_runs(ctx, options, options.strategy_object)
     n_runs = runs.n_runs
     run_of = np.tile(np.arange(n_runs), len(configs))
     progress.start(description, run_of.size)
@@ -748,7 +792,7 @@ def strategy_sweep(
     key = (strategy, options)
     if key not in ctx.sweeps:
         progress = progress or _Silent()
-        delta = known_delta_classes(ctx, options)
+        delta = strategy_delta_classes(ctx, options)
         # Alpha 0 is chapter 4 bit for bit (tested) and the same for both strategies: run it once, as "none".
         if ("none", options) not in ctx.sweeps:
             ctx.sweeps["none", options] = _strategy_records(
@@ -807,10 +851,10 @@ def _sweep_experiment(
     }
     return {
         "strategy": strategy,
-        "object": "circle",
+        "object": options.strategy_object,
         "circle_radius_mm": options.circle_radius_mm,
         "step_mm": contour_step_mm(ctx, options),
-        "delta_classes": known_delta_classes(ctx, options),
+        "delta_classes": strategy_delta_classes(ctx, options),
         "runs": math.ceil(options.trials / (2 * options.contour_steps)),
         "alphas": list(ALPHAS),
         "modes": {"active": records},
@@ -868,7 +912,7 @@ def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None
         raise RuntimeError("simulate_contours: strategies given but no strategy diagnostics returned")
     scores = ContourScores.of(ctx, batch)
     angle_step = 360.0 / ctx.model.n_angles
-    known = known_delta_classes(ctx, options)
+    known = strategy_delta_classes(ctx, options)
     modes: dict[str, list[dict[str, Any]]] = {}
     along: dict[str, dict[str, Any]] = {}
     ours: dict[str, Any] = {}
@@ -913,7 +957,7 @@ def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None
             "alpha_at_end": float(np.mean([trace[-1] for trace in alphas])),
         }
     return {
-        "object": "circle",
+        "object": options.strategy_object,
         "circle_radius_mm": options.circle_radius_mm,
         "step_mm": contour_step_mm(ctx, options),
         "delta_classes": known,

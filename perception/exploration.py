@@ -287,7 +287,10 @@ class ContourFollower:
             strategy=self.strategy,
             policy=self.policy,
         )
-        next_pose = self.world.move(perception.pose, self.step_mm, perception.decision.angle_deg + 90.0)[0]
+        # A world whose moves land at random offsets draws after the step's taps, as the engine does.
+        landing = np.array([rng.random()]) if self.world.draws_landing else None
+        direction = perception.decision.angle_deg + 90.0
+        next_pose = self.world.advance(perception.pose, self.step_mm, direction, landing)[0]
         return score(self.model, perception), next_pose
 
     def run(self, start_pose: npt.ArrayLike, n_steps: int, rng: np.random.Generator) -> list[ContourStep]:

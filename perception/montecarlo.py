@@ -228,6 +228,19 @@ class LineBundle:
         normals = np.stack([np.cos(angle), np.sin(angle)], axis=1)
         return np.where((clipped != distance)[:, None], nearest + clipped[:, None] * normals, moved)
 
+    draws_landing = False
+
+    def advance(
+        self,
+        poses: FloatArray,
+        runs: IntArray,
+        distance_mm: FloatArray,
+        direction_deg: FloatArray,
+        landing: FloatArray | None = None,
+    ) -> FloatArray:
+        """The exploration move: on a line, a move like any other."""
+        return self.move(poses, runs, distance_mm, direction_deg)
+
 
 class SharedWorld:
     """One world for every run, behind the same interface as :class:`LineBundle`."""
@@ -242,6 +255,20 @@ class SharedWorld:
         self, poses: FloatArray, runs: IntArray, distance_mm: FloatArray, direction_deg: FloatArray
     ) -> FloatArray:
         return self.world.move(poses, distance_mm, direction_deg)
+
+    @property
+    def draws_landing(self) -> bool:
+        return self.world.draws_landing
+
+    def advance(
+        self,
+        poses: FloatArray,
+        runs: IntArray,
+        distance_mm: FloatArray,
+        direction_deg: FloatArray,
+        landing: FloatArray | None = None,
+    ) -> FloatArray:
+        return self.world.advance(poses, distance_mm, direction_deg, landing)
 
 
 @dataclass(frozen=True)
@@ -305,8 +332,11 @@ def simulate_contours(
     rows_of = np.arange(n_runs) if uniform_rows is None else np.asarray(uniform_rows, dtype=np.int64)
     if rows_of.shape != (n_runs,) or rows_of.min() < 0 or rows_of.max() >= uniforms.shape[0]:
         raise ConfigError("uniform_rows: need one valid row of uniforms per run")
-    if uniforms.shape[1] < n_steps * max_taps:
-        raise ConfigError(f"uniforms: need at least n_steps * max_taps = {n_steps * max_taps} columns")
+    needed = n_steps * (max_taps + 1) if worlds.draws_landing else n_steps * max_taps
+    if uniforms.shape[1] < needed:
+        raise ConfigError(
+            f"uniforms: need at least {needed} columns (n_steps * max_taps, and one per step for landings)"
+        )
     n_angles, n_positions = model.class_shape
     tpp = test.taps_per_position
     centres = model.position_centres_mm
@@ -383,7 +413,14 @@ def simulate_contours(
             out_capped[done, k] = ~crossed[finished]
             out_pose[done, k] = pose[finished]
             direction = model.angles_deg[decided_angle] + 90.0
-            pose[finished] = worlds.move(pose[finished], done, np.full(done.size, step_mm), direction)
+            landing = None
+            if worlds.draws_landing:
+                # The landing offset takes the run's next variate, as the stepwise follower's rng.random().
+                landing = uniforms[rows_of[done], taps_in_run[finished]]
+                taps_in_run[finished] += 1
+            pose[finished] = worlds.advance(
+                pose[finished], done, np.full(done.size, step_mm), direction, landing
+            )
             log_belief[finished] = flat
             if state is not None:
                 weighted, priors = state.weighted_priors(slots)

@@ -22,7 +22,7 @@ A tap source turns a true (angle, offset) into a tap, drawing from an explicitly
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -32,6 +32,9 @@ from perception.sensor import FingertipSensor, SessionCondition
 from tactile_mw.errors import ConfigError
 
 FloatArray = npt.NDArray[np.float64]
+Landing = Literal["random", "carried"]
+#: Where an exploration step of a :class:`ClassContour` lands: at a random offset, or carried over.
+LANDINGS: tuple[Landing, ...] = ("random", "carried")
 
 
 def _points(poses: npt.ArrayLike) -> FloatArray:
@@ -243,6 +246,124 @@ class World:
         angle, _, _ = self.shape.locate(point)
         theta = np.deg2rad(angle[0])
         return np.asarray(point + (offset - self.edge_offset_mm) * np.array([np.cos(theta), np.sin(theta)]))
+
+    @property
+    def draws_landing(self) -> bool:
+        """Whether an exploration move lands at a random offset (one uniform variate per move, passed to
+        :meth:`advance`); a geometric world's moves are deterministic."""
+        return False
+
+    def advance(
+        self,
+        poses: npt.ArrayLike,
+        distance_mm: npt.ArrayLike,
+        direction_deg: npt.ArrayLike,
+        landing: npt.ArrayLike | None = None,
+    ) -> FloatArray:
+        """The exploration move of Algorithm 2, along the perceived edge: in a geometric world, a move like
+        any other (``landing`` is not used)."""
+        return self.move(poses, distance_mm, direction_deg)
+
+
+@dataclass(frozen=True)
+class ClassContour(World):
+    """The thesis's object "constructed with real tactile data" (sections 4.1.3, 5.4, 6.3): a closed
+    contour made of the dataset's classes, that turns by whole angle classes.
+
+    Exploration step t of a run that began at angle class k sits at angle class ``k + t * turn_classes``
+    (mod N), whatever the steps before decided: the thesis built its circle from "the 72 angle perceptual
+    classes", each "composed of 18 position classes which are the boundaries for repositioning". So:
+
+    * a repositioning move (:meth:`move`) changes the offset by the commanded displacement and never the
+      angle class, as in chapter 3's active perception (the move stays within the angle class);
+    * the exploration move (:meth:`advance`) goes to the next angle class and changes the offset by the
+      move's component along the true edge normal: a wrong angle decision still moves the fingertip off
+      the edge (by ``step * sin(error)``), as on the geometric circle.
+
+    A pose is ``(angle position k, offset mm)``: k counts angle classes (integer-valued), the offset is in
+    the dataset's convention. ``shape`` is a circle of the same number of classes, for plots only.
+    """
+
+    angles_deg: tuple[float, ...] = ()
+    turn_classes: int = 1
+    landing: Landing = "random"
+
+    @classmethod
+    def of_dataset(
+        cls, dataset: TactileDataset, radius_mm: float, turn_classes: int = 1, landing: Landing = "random"
+    ) -> ClassContour:
+        """The class-built circle of ``dataset``'s angle classes, drawn as a circle of ``radius_mm``."""
+        if isinstance(turn_classes, bool) or not isinstance(turn_classes, int):
+            raise ConfigError(f"turn_classes: must be an integer, got {turn_classes!r}")
+        return cls(
+            Circle(radius_mm),
+            dataset.edge_offset_mm,
+            (float(dataset.offsets_mm[0]), float(dataset.offsets_mm[-1])),
+            tuple(float(a) for a in dataset.angles_deg),
+            turn_classes,
+            landing,
+        )
+
+    def __post_init__(self) -> None:
+        if not self.angles_deg:
+            raise ConfigError("angles_deg: a class-built contour needs the dataset's angle classes")
+        if self.landing not in LANDINGS:
+            raise ConfigError(f"landing: must be one of {', '.join(LANDINGS)}, got {self.landing!r}")
+
+    @property
+    def draws_landing(self) -> bool:
+        return self.landing == "random"
+
+    def _angle_index(self, positions: FloatArray) -> npt.NDArray[np.int64]:
+        return np.asarray(np.rint(positions).astype(np.int64) % len(self.angles_deg), dtype=np.int64)
+
+    def true_edges(self, poses: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+        points = _points(poses)
+        angles = np.asarray(self.angles_deg, dtype=np.float64)[self._angle_index(points[:, 0])]
+        return angles, points[:, 1].copy()
+
+    def clamp(self, poses: npt.ArrayLike) -> FloatArray:
+        points = _points(poses).copy()
+        points[:, 1] = np.clip(points[:, 1], *self.offset_limits_mm)
+        return points
+
+    def move(
+        self, poses: npt.ArrayLike, distance_mm: npt.ArrayLike, direction_deg: npt.ArrayLike
+    ) -> FloatArray:
+        """Repositioning: the offset changes by the commanded ``distance_mm``; the angle class stays."""
+        points = _points(poses).copy()
+        points[:, 1] = points[:, 1] + np.asarray(distance_mm, dtype=np.float64)
+        return self.clamp(points)
+
+    def advance(
+        self,
+        poses: npt.ArrayLike,
+        distance_mm: npt.ArrayLike,
+        direction_deg: npt.ArrayLike,
+        landing: npt.ArrayLike | None = None,
+    ) -> FloatArray:
+        """The exploration move: to the next angle class. With ``random`` landing the offset is drawn
+        uniformly over the range from ``landing`` (uniform variates in [0, 1), one per pose); with
+        ``carried`` it changes by the move's component along the true edge normal."""
+        points = _points(poses).copy()
+        if self.landing == "random":
+            if landing is None:
+                raise ConfigError("landing: a random-landing contour needs one uniform variate per move")
+            low, high = self.offset_limits_mm
+            points[:, 1] = low + np.asarray(landing, dtype=np.float64) * (high - low)
+        else:
+            true_angle, _ = self.true_edges(points)
+            normal = np.cos(np.deg2rad(np.asarray(direction_deg, dtype=np.float64) - true_angle))
+            points[:, 1] = points[:, 1] + np.asarray(distance_mm, dtype=np.float64) * normal
+        points[:, 0] = points[:, 0] + self.turn_classes
+        return self.clamp(points)
+
+    def start_pose(self, rng: np.random.Generator) -> FloatArray:
+        """A random start: an angle class (one ``rng.random()``), then an offset uniform over the range
+        (one ``rng.uniform``), the draws :meth:`World.start_pose` makes."""
+        position = float(np.floor(rng.random() * len(self.angles_deg)))
+        offset = float(rng.uniform(*self.offset_limits_mm))
+        return np.array([position, offset])
 
 
 # --- tap sources -------------------------------------------------------------------------------------------
