@@ -130,6 +130,21 @@ StrategyOption = Annotated[
 AlphaOption = Annotated[
     str, typer.Option("--alpha", help="the strategy's confidence factor in [0, 1], or adaptive")
 ]
+ObjectOption = Annotated[
+    str,
+    typer.Option(
+        "--object",
+        help="the chapter 5-6 experiments' object: class-circle (the thesis's circle built from the "
+        "dataset's classes) or circle (contour-following's geometric circle)",
+    ),
+]
+LandingOption = Annotated[
+    str,
+    typer.Option(
+        "--landing",
+        help="where each step on the class-built circle lands: random (Algorithm 2) or carried",
+    ),
+]
 DeltaOption = Annotated[
     str | None,
     typer.Option(
@@ -209,9 +224,17 @@ def run_experiments(
     seed: int,
     out: Path,
     strategy: StrategyConfig | None = None,
+    strategy_object: str = "class-circle",
+    landing: str = "random",
 ) -> list[dict[str, Any]]:
     """Run experiments by name and write their results; a plain function the commands share."""
-    options = experiments.ExperimentOptions(trials=trials, seed=seed, strategy=strategy or StrategyConfig())
+    options = experiments.ExperimentOptions(
+        trials=trials,
+        seed=seed,
+        strategy=strategy or StrategyConfig(),
+        strategy_object=strategy_object,  # type: ignore[arg-type]  # validated by ExperimentOptions
+        class_landing=landing,  # type: ignore[arg-type]
+    )
     context = _context(train, test)
     results = []
     columns = (
@@ -250,6 +273,8 @@ def _experiment_command(name: str) -> Callable[..., None]:
         strategy: StrategyOption = "none",
         alpha: AlphaOption = "0",
         delta: DeltaOption = None,
+        strategy_object: ObjectOption = "class-circle",
+        landing: LandingOption = "random",
     ) -> None:
         names = [name, *(more or [])]
         unknown = [other for other in names if other not in experiments.EXPERIMENTS]
@@ -258,7 +283,17 @@ def _experiment_command(name: str) -> Callable[..., None]:
             raise _fail(TmwError(f"experiment: unknown {', '.join(unknown)}; choose from {choices}"))
         try:
             config = strategy_config(strategy, alpha, delta)
-            run_experiments(names, train, test, trials=trials, seed=seed, out=out, strategy=config)
+            run_experiments(
+                names,
+                train,
+                test,
+                trials=trials,
+                seed=seed,
+                out=out,
+                strategy=config,
+                strategy_object=strategy_object,
+                landing=landing,
+            )
         except (TmwError, OSError) as error:
             raise _fail(error) from None
 
@@ -279,13 +314,22 @@ def run_all(
     trials: TrialsOption = 10_000,
     seed: SeedOption = 0,
     out: OutOption = DEFAULT_OUT,
+    strategy_object: ObjectOption = "class-circle",
+    landing: LandingOption = "random",
 ) -> None:
     """Run every experiment and write a summary page beside their results."""
     from perception.reporting import summary_report
 
     try:
         results = run_experiments(
-            list(experiments.EXPERIMENTS), train, test, trials=trials, seed=seed, out=out
+            list(experiments.EXPERIMENTS),
+            train,
+            test,
+            trials=trials,
+            seed=seed,
+            out=out,
+            strategy_object=strategy_object,
+            landing=landing,
         )
         summary = out / "summary.md"
         summary.write_text(summary_report(results))

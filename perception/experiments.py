@@ -849,12 +849,14 @@ def _sweep_experiment(
         f"{alpha:g}": float(np.mean([r["reaction_time_taps"] for r in _of_alpha(records, alpha)]))
         for alpha in (0.0, 0.5, 1.0)
     }
+    best_by_alpha = {f"{alpha:g}": _best(_of_alpha(records, alpha))["angle_error_deg"] for alpha in (0.5, 1.0)}
     return {
         "strategy": strategy,
         "object": options.strategy_object,
         "circle_radius_mm": options.circle_radius_mm,
         "step_mm": contour_step_mm(ctx, options),
         "delta_classes": strategy_delta_classes(ctx, options),
+        "landing": options.class_landing if options.strategy_object == "class-circle" else None,
         "runs": math.ceil(options.trials / (2 * options.contour_steps)),
         "alphas": list(ALPHAS),
         "modes": {"active": records},
@@ -867,6 +869,7 @@ def _sweep_experiment(
             "chapter4_angle_error_deg": _best(chapter4)["angle_error_deg"],
             "chapter4_position_error_mm": _best(chapter4, "position_error_mm")["position_error_mm"],
             "mean_reaction_time_taps_by_alpha": mean_taps,
+            "best_angle_error_deg_by_alpha": best_by_alpha,
         },
     }
 
@@ -881,6 +884,10 @@ def smc1(ctx: Context, options: ExperimentOptions, progress: Progress | None = N
 def smc2(ctx: Context, options: ExperimentOptions, progress: Progress | None = None) -> dict[str, Any]:
     """Chapter 5, SMC2 (weighted posterior) on the circle, as :func:`smc1`."""
     return _sweep_experiment(ctx, options, "smc2", progress)
+
+
+#: The late steps of an adaptive exploration, where the learnt Delta is scored: the last half of each run.
+LATE_FRACTION = 0.5
 
 
 def ideal_alpha(records: list[dict[str, Any]]) -> float:
@@ -921,7 +928,8 @@ def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None
         records: list[dict[str, Any]] = []
         records += [{**r, "variant": "non-adaptive"} for r in _of_alpha(sweeps[strategy], 0.0)]
         records += [{**r, "variant": "ideal"} for r in _of_alpha(sweeps[strategy], ideal)]
-        errors, alphas, correct = [], [], []
+        errors, alphas, correct, late = [], [], [], []
+        late_from = options.contour_steps - max(1, round(LATE_FRACTION * options.contour_steps))
         for k, threshold in enumerate(options.thresholds):
             config_index = index * len(options.thresholds) + k
             rows = _rows(config_index, n_runs)
@@ -931,12 +939,19 @@ def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None
             errors.append(delta_error.mean(axis=0).tolist())
             alphas.append(batch.alpha[rows].mean(axis=0).tolist())
             correct.append(float(np.mean(batch.delta_classes[rows, -1] == known)))
+            late.append(float(np.mean(batch.delta_classes[rows, late_from:] == known)))
         modes[strategy] = records
+        # Where chapter 4's active perception works (its error below one angle class) Delta must converge;
+        # at lower thresholds a step's one or two taps carry too little evidence to learn anything from.
+        chapter4 = _of_alpha(sweeps[strategy], 0.0)
+        working = [k for k, r in enumerate(chapter4) if r["angle_error_deg"] < angle_step]
         along[strategy] = {
             "thresholds": list(options.thresholds),
             "forward_model_error_deg": errors,
             "alpha": alphas,
             "delta_correct_at_end": correct,
+            "delta_correct_late": late,
+            "working_thresholds": [options.thresholds[k] for k in working],
         }
         adaptive_records = [r for r in records if r["variant"] == "adaptive"]
         best = _best(adaptive_records)
@@ -953,11 +968,14 @@ def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None
                 "angle_error_deg"
             ],
             "delta_correct_at_end": float(np.mean(correct)),
+            "delta_correct_late": float(np.mean([late[k] for k in working])) if working else float("nan"),
             "alpha_at_step_10": float(np.mean([trace[min(9, len(trace) - 1)] for trace in alphas])),
             "alpha_at_end": float(np.mean([trace[-1] for trace in alphas])),
         }
     return {
         "object": options.strategy_object,
+        "landing": options.class_landing if options.strategy_object == "class-circle" else None,
+        "late_fraction": LATE_FRACTION,
         "circle_radius_mm": options.circle_radius_mm,
         "step_mm": contour_step_mm(ctx, options),
         "delta_classes": known,

@@ -366,6 +366,13 @@ def _alpha_colour(alpha: float) -> Any:
     return plt.get_cmap("Greens")(0.25 + 0.75 * alpha)
 
 
+def _object_name(result: dict) -> str:
+    """The chapter 5-6 object of ``result``, for titles."""
+    if result.get("object") == "class-circle":
+        return f"class-built circle ({result.get('landing')} landing)"
+    return "geometric circle"
+
+
 def plot_strategy_sweep(result: dict, out: Path) -> list[Path]:
     """Fig. 5.5 / 5.6: errors and reaction time against threshold, errors against reaction time, one curve
     per alpha; and the best angle error each alpha reaches."""
@@ -387,7 +394,7 @@ def plot_strategy_sweep(result: dict, out: Path) -> list[Path]:
     axes[1, 0].set_yscale("log")
     axes[0, 0].legend(fontsize=6, ncol=2)
     figure.suptitle(
-        f"contour following of the circle with the {title} strategy, known forward model "
+        f"contour following of the {_object_name(result)} with the {title} strategy, known forward model "
         f"(thesis Fig. {number}); light to dark: alpha 0 to 1",
         fontsize=10,
     )
@@ -414,7 +421,9 @@ def plot_adaptive(result: dict, out: Path) -> list[Path]:
             ax.grid(alpha=0.3)
             ax.set_yscale("log")
         axes[0, 0].legend(fontsize=7)
-        figure.suptitle(f"adaptive {strategy.upper()} on the circle (thesis Fig. {comparison})", fontsize=10)
+        figure.suptitle(
+            f"adaptive {strategy.upper()} on the {_object_name(result)} (thesis Fig. {comparison})", fontsize=10
+        )
         figure.tight_layout()
         written.append(save(figure, out / f"fig-{comparison}-adaptive-{strategy}.png"))
 

@@ -100,9 +100,8 @@ def experiment_report(result: dict[str, Any], figures: list[Path]) -> str:
     ]
     if name in ("smc1", "smc2"):
         lines += [
-            f"Circle of {result['circle_radius_mm']:g} mm, {result['runs']} runs of "
-            f"{config['contour_steps']} steps per (alpha, threshold): contour-following's circle runs, so "
-            "alpha 0 is its active curve. "
+            f"{_object_description(result)}, {result['runs']} runs of "
+            f"{config['contour_steps']} steps per (alpha, threshold). "
             f"Known forward model: Delta = {result['delta_classes']} angle class per step.",
             "",
             "## Against threshold",
@@ -111,15 +110,22 @@ def experiment_report(result: dict[str, Any], figures: list[Path]) -> str:
             "",
         ]
     elif name == "adaptive":
+        lines += [f"{_object_description(result)}.", ""]
         for strategy, records in result["modes"].items():
-            correct = result["along_exploration"][strategy]["delta_correct_at_end"]
+            along = result["along_exploration"][strategy]
+            correct = along["delta_correct_at_end"]
+            working = along["working_thresholds"]
+            late = result["ours"][strategy]["delta_correct_late"]
             lines += [
                 f"## {strategy} ({result['runs']} runs per threshold)",
                 "",
                 *_strategy_table(records, "variant", ("non-adaptive", "ideal", "adaptive")),
                 "",
                 f"Delta right after the last step in {100 * sum(correct) / len(correct):.0f}% "
-                "of runs (mean over thresholds).",
+                "of runs (mean over thresholds); right in "
+                f"{100 * late:.0f}% of the last {100 * result['late_fraction']:.0f}% of steps at the "
+                f"thresholds where chapter 4's perception errs by less than one angle class "
+                f"({', '.join(f'{t:g}' for t in working) or 'none'}).",
                 "",
             ]
     elif name == "contour-following":
@@ -132,6 +138,23 @@ def experiment_report(result: dict[str, Any], figures: list[Path]) -> str:
         lines += ["## Against threshold", "", *_threshold_table(result["modes"], extra), ""]
     lines += ["## Figures", "", *(f"![{path.stem}]({path.name})" for path in figures), ""]
     return "\n".join(lines)
+
+
+def _object_description(result: dict[str, Any]) -> str:
+    """The chapter 5-6 object in words."""
+    if result["object"] == "class-circle":
+        landing = {
+            "random": "each step lands at a random offset",
+            "carried": "each step carries its offset over",
+        }[result["landing"]]
+        return (
+            "Class-built circle (the dataset's angle classes in turn, one class per step; "
+            f"{landing})"
+        )
+    return (
+        f"Geometric circle of {result['circle_radius_mm']:g} mm (contour-following's circle runs, so alpha 0 "
+        "is its active curve)"
+    )
 
 
 def summary_report(results: list[dict[str, Any]]) -> str:

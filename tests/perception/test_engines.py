@@ -20,7 +20,7 @@ from perception.montecarlo import (
     simulate_contours,
     simulate_trajectories,
 )
-from perception.world import Circle, DatasetTapSource, Line, World
+from perception.world import Circle, ClassContour, DatasetTapSource, Line, World
 
 from .conftest import ReplayRng
 
@@ -69,7 +69,7 @@ def test_discrimination_engine_equals_stepwise(setup, mode, decide_on) -> None: 
             assert trial.position_error_mm == pytest.approx(decisions.position_error_mm[i])
 
 
-@pytest.mark.parametrize("object_name", ["circle", "line"])
+@pytest.mark.parametrize("object_name", ["circle", "line", "class-circle", "class-circle-carried"])
 def test_contour_engine_equals_stepwise(setup, object_name) -> None:  # type: ignore[no-untyped-def]
     model, test, table = setup
     thresholds = np.array([0.0, 0.6, 0.95, 0.0, 0.6, 0.95])
@@ -79,13 +79,16 @@ def test_contour_engine_equals_stepwise(setup, object_name) -> None:  # type: ig
     target = fixation_target_mm(model, test.edge_offset_mm)
 
     def world_of(run: int) -> World:
+        if object_name.startswith("class-circle"):
+            landing = "carried" if object_name.endswith("carried") else "random"
+            return ClassContour.of_dataset(test, 25.0, landing=landing)
         shape = Circle(25.0) if object_name == "circle" else Line(float(line_angles[run]))
         return World.for_dataset(shape, test)
 
     starts = np.stack([world_of(r).start_pose(np.random.default_rng(100 + r)) for r in range(n_runs)])
     seeds = np.random.SeedSequence(11).spawn(n_runs)
-    uniforms = np.stack([np.random.default_rng(s).random(n_steps * max_taps) for s in seeds])
-    if object_name == "circle":
+    uniforms = np.stack([np.random.default_rng(s).random(n_steps * (max_taps + 1)) for s in seeds])
+    if object_name != "line":
         worlds: LineBundle | SharedWorld = SharedWorld(world_of(0))
     else:
         worlds = LineBundle(line_angles, test.edge_offset_mm, world_of(0).offset_limits_mm)

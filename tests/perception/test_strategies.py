@@ -24,7 +24,7 @@ from perception.strategies import (
     pig_event,
     signed_shift,
 )
-from perception.world import Circle, DatasetTapSource, World
+from perception.world import Circle, ClassContour, DatasetTapSource, World
 from tactile_mw.errors import ConfigError
 
 RADIUS_MM = 12.0
@@ -96,12 +96,20 @@ def test_engine_with_alpha_zero_equals_engine_without_strategies(setup) -> None:
 
 
 # --- the engine makes the stepwise strategy's decisions -------------------------------------------------------
-def _engine_inputs(setup, n_runs: int, n_steps: int = 12, max_taps: int = 8) -> dict:  # type: ignore[no-untyped-def]
+def _world(test, class_built: bool) -> World:  # type: ignore[no-untyped-def]
+    if class_built:
+        return ClassContour.of_dataset(test, RADIUS_MM)
+    return World.for_dataset(Circle(RADIUS_MM), test)
+
+
+def _engine_inputs(  # type: ignore[no-untyped-def]
+    setup, n_runs: int, n_steps: int = 12, max_taps: int = 8, class_built: bool = False
+) -> dict:
     model, test, _ = setup
-    world = World.for_dataset(Circle(RADIUS_MM), test)
+    world = _world(test, class_built)
     starts = np.stack([world.start_pose(np.random.default_rng(200 + r)) for r in range(n_runs)])
     seeds = np.random.SeedSequence(17).spawn(n_runs)
-    uniforms = np.stack([np.random.default_rng(s).random(n_steps * max_taps) for s in seeds])
+    uniforms = np.stack([np.random.default_rng(s).random(n_steps * (max_taps + 1)) for s in seeds])
     thresholds = np.array([0.0, 0.5, 0.9, 0.99, 0.7, 0.3])[np.arange(n_runs) % 6]
     return {
         "worlds": SharedWorld(world),
@@ -130,15 +138,16 @@ def _engine_inputs(setup, n_runs: int, n_steps: int = 12, max_taps: int = 8) -> 
     ],
     ids=lambda c: c.describe(),
 )
-def test_engine_equals_stepwise_strategy(setup, config: StrategyConfig) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize("class_built", [False, True], ids=["circle", "class-circle"])
+def test_engine_equals_stepwise_strategy(setup, config: StrategyConfig, class_built: bool) -> None:  # type: ignore[no-untyped-def]
     model, test, table = setup
     n_runs = 6
-    kwargs = _engine_inputs(setup, n_runs)
+    kwargs = _engine_inputs(setup, n_runs, class_built=class_built)
     batch = simulate_contours(
         model, table, test, **kwargs, strategies=RunStrategies.from_configs([config] * n_runs)
     )
     assert batch.alpha is not None and batch.delta_classes is not None
-    world = World.for_dataset(Circle(RADIUS_MM), test)
+    world = _world(test, class_built)
     seeds = np.random.SeedSequence(17).spawn(n_runs)
     for r in range(n_runs):
         settings = PerceptionSettings(

@@ -7,7 +7,15 @@ import pytest
 
 from perception.dataset import TactileDataset
 from perception.sensor import FingertipSensor
-from perception.world import Circle, DatasetTapSource, Line, Polygon, SensorTapSource, World
+from perception.world import (
+    Circle,
+    ClassContour,
+    DatasetTapSource,
+    Line,
+    Polygon,
+    SensorTapSource,
+    World,
+)
 from tactile_mw.errors import ConfigError
 
 from .conftest import random_dataset
@@ -53,6 +61,39 @@ def test_world_offsets_band_and_moves(small_dataset: TactileDataset) -> None:
     built = World.for_dataset(Line(0.0), small_dataset)
     assert built.offset_limits_mm == (0.0, 2.5)
     assert built.edge_offset_mm == small_dataset.edge_offset_mm
+
+
+def test_class_built_circle_turns_by_whole_classes(small_dataset: TactileDataset) -> None:
+    # small_dataset: angles 0, 90, 180, 270; offsets 0 to 2.5 mm.
+    contour = ClassContour.of_dataset(small_dataset, 20.0, landing="carried")
+    assert contour.true_edge([3.0, 1.0]) == pytest.approx((270.0, 1.0))
+    assert contour.true_edge([5.0, 1.0]) == pytest.approx((90.0, 1.0))  # the classes go round
+    # Repositioning changes the offset by the commanded move, whatever its direction; never the class.
+    moved = contour.move([1.0, 1.0], -0.5, 123.0)[0]
+    assert contour.true_edge(moved) == pytest.approx((90.0, 0.5))
+    assert contour.true_edge(contour.move(moved, 9.0, 0.0)[0]) == pytest.approx((90.0, 2.5))  # the band
+    # The exploration move turns one class; along the true tangent (90 + 90) the offset stays ...
+    ahead = contour.advance([1.0, 1.0], 2.0, 180.0)[0]
+    assert contour.true_edge(ahead) == pytest.approx((180.0, 1.0))
+    # ... and a wrong decision (30 degrees off) moves the fingertip off the edge by step * sin(error).
+    off = contour.advance([1.0, 1.0], 2.0, 150.0)[0]
+    assert contour.true_edge(off) == pytest.approx((180.0, 1.0 + 2.0 * np.cos(np.deg2rad(60.0))))
+    assert not contour.draws_landing and not World.for_dataset(Line(0.0), small_dataset).draws_landing
+
+
+def test_class_built_circle_lands_at_random_offsets(small_dataset: TactileDataset) -> None:
+    contour = ClassContour.of_dataset(small_dataset, 20.0)
+    assert contour.draws_landing
+    landed = contour.advance([[0.0, 1.0], [2.0, 2.0]], 2.0, 90.0, np.array([0.0, 0.5]))
+    np.testing.assert_allclose(landed, [[1.0, 0.0], [3.0, 1.25]])
+    with pytest.raises(ConfigError, match="landing"):
+        contour.advance([0.0, 1.0], 2.0, 90.0)
+    with pytest.raises(ConfigError, match="landing"):
+        ClassContour.of_dataset(small_dataset, 20.0, landing="somewhere")  # type: ignore[arg-type]
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        start = contour.start_pose(rng)
+        assert start[0] in (0.0, 1.0, 2.0, 3.0) and 0.0 <= start[1] <= 2.5
 
 
 def test_dataset_source_picks_the_nearest_class() -> None:
