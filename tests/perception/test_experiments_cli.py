@@ -99,15 +99,25 @@ def test_one_sided_dataset_options_are_a_user_error(tmp_path: Path) -> None:
     assert "give both --train and --test" in result.output
 
 
-def test_alpha_zero_is_chapter_4_exactly_and_smc1_is_faster(results: Path) -> None:
-    contour = json.loads((results / "contour-following.json").read_text())["objects"]["circle"]["modes"]
-    for name in ("smc1", "smc2"):
-        records = json.loads((results / f"{name}.json").read_text())["modes"]["active"]
-        chapter4 = [{k: v for k, v in r.items() if k != "alpha"} for r in records if r["alpha"] == 0.0]
-        assert chapter4 == contour["active"]
-    smc1 = json.loads((results / "smc1.json").read_text())
+def _chapter4(result: dict) -> list[dict]:
+    return [{k: v for k, v in r.items() if k != "alpha"} for r in result["modes"]["active"] if r["alpha"] == 0.0]
+
+
+def test_alpha_zero_is_chapter_4_exactly_and_smc1_is_faster(data: Path, results: Path, tmp_path: Path) -> None:
+    smc1, smc2 = (json.loads((results / f"{name}.json").read_text()) for name in ("smc1", "smc2"))
+    assert smc1["object"] == smc2["object"] == "class-circle"
+    assert _chapter4(smc1) == _chapter4(smc2)  # the same runs of the class-built circle
     taps = smc1["ours"]["mean_reaction_time_taps_by_alpha"]
     assert taps["1"] < taps["0.5"] < taps["0"]
+    # On the geometric circle the runs are contour-following's: alpha 0 is its active curve exactly.
+    datasets = ["--train", str(data / "train.npz"), "--test", str(data / "test.npz")]
+    common = [*datasets, "--trials", "300", "--seed", "1", "--out", str(tmp_path), "--object", "circle"]
+    result = CliRunner().invoke(experiment_app, ["smc2", *common])
+    assert result.exit_code == 0, result.output
+    geometric = json.loads((tmp_path / "smc2.json").read_text())
+    assert geometric["object"] == "circle"
+    contour = json.loads((results / "contour-following.json").read_text())["objects"]["circle"]["modes"]
+    assert _chapter4(geometric) == contour["active"]
 
 
 def test_adaptive_reports_the_forward_model_and_alpha_along_the_exploration(results: Path) -> None:
@@ -145,3 +155,6 @@ def test_bad_strategy_options_are_a_user_error(data: Path, tmp_path: Path) -> No
     )
     assert result.exit_code == 1
     assert "alpha" in result.output
+    result = CliRunner().invoke(experiment_app, ["smc1", *datasets, "--object", "square"])
+    assert result.exit_code == 1
+    assert "object" in result.output
