@@ -7,16 +7,20 @@ passive-discrimination     passive perception over every class, error by positio
 active-discrimination      passive vs active against threshold and reaction time           Fig. 3.14-15
 edge-detection             Algorithm 1, passive vs active, low and high threshold           Fig. 4.2-4.3
 contour-following          Algorithm 2 on a line and a circle                               Fig. 4.7-4.9
-smc1, smc2                 the weighted prior / posterior on the circle, alpha 0 to 1       Fig. 5.5, 5.6
+smc1, smc2                 the weighted prior / posterior on a circle, alpha 0 to 1         Fig. 5.5, 5.6
 adaptive                   learned Delta and alpha_t against alpha 0 and the ideal          Fig. 6.2-6.5
 infogain                   repositioning by information gain against eq. 3.12              (beyond)
 =========================  ==============================================================  =============
 
 Each result holds ``modes``: for ``passive`` and ``active``, one record per threshold with at least the
 means of ``angle_error_deg``, ``position_error_mm`` and ``reaction_time_taps``, so other tools can read them.
-The chapter 5-6 results add the strategy's ``alpha`` to each record (one curve per alpha or variant); the
-chapter 5-6 and information-gain experiments reuse the trials of contour-following's circle and of
-active-discrimination (their streams and draws), so their baselines are those experiments' curves exactly.
+The chapter 5-6 results add the strategy's ``alpha`` to each record (one curve per alpha or variant). They
+run on :attr:`ExperimentOptions.strategy_object`: by default the thesis's circle "constructed with real
+tactile data", which turns by whole angle classes (:class:`perception.world.ClassContour`, each step landing
+at a random offset as Algorithm 2's perception begins), or contour-following's geometric circle, whose runs
+they then reuse, so that alpha 0 is its active curve exactly. The information-gain experiment reuses
+active-discrimination's trials (its stream and draws), so its fixation curve is that experiment's exactly.
+(docs/perception-library.md, "Chapters 5 and 6", gives the figures of both objects and both landings.)
 
 Monte Carlo design. A *trial* is one perception ending in a decision. Chapter 3 trials start at a random
 test class (``passive-discrimination`` visits every class equally often instead, to map the error per
@@ -875,9 +879,9 @@ def _sweep_experiment(
 
 
 def smc1(ctx: Context, options: ExperimentOptions, progress: Progress | None = None) -> dict[str, Any]:
-    """Chapter 5, SMC1 (weighted prior) on the circle: every alpha in :data:`ALPHAS` and threshold, with
-    the known forward model. The runs are contour-following's circle runs (same starts and draws), so
-    alpha 0 reproduces its active circle records exactly."""
+    """Chapter 5, SMC1 (weighted prior) on the chapter 5-6 object: every alpha in :data:`ALPHAS` and
+    threshold, with the known forward model. On the geometric circle the runs are contour-following's
+    circle runs (same starts and draws), so alpha 0 reproduces its active circle records exactly."""
     return _sweep_experiment(ctx, options, "smc1", progress)
 
 
