@@ -853,7 +853,9 @@ def _sweep_experiment(
         f"{alpha:g}": float(np.mean([r["reaction_time_taps"] for r in _of_alpha(records, alpha)]))
         for alpha in (0.0, 0.5, 1.0)
     }
-    best_by_alpha = {f"{alpha:g}": _best(_of_alpha(records, alpha))["angle_error_deg"] for alpha in (0.5, 1.0)}
+    best_by_alpha = {
+        f"{alpha:g}": _best(_of_alpha(records, alpha))["angle_error_deg"] for alpha in (0.5, 1.0)
+    }
     return {
         "strategy": strategy,
         "object": options.strategy_object,

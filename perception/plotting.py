@@ -422,7 +422,8 @@ def plot_adaptive(result: dict, out: Path) -> list[Path]:
             ax.set_yscale("log")
         axes[0, 0].legend(fontsize=7)
         figure.suptitle(
-            f"adaptive {strategy.upper()} on the {_object_name(result)} (thesis Fig. {comparison})", fontsize=10
+            f"adaptive {strategy.upper()} on the {_object_name(result)} (thesis Fig. {comparison})",
+            fontsize=10,
         )
         figure.tight_layout()
         written.append(save(figure, out / f"fig-{comparison}-adaptive-{strategy}.png"))

@@ -147,10 +147,7 @@ def _object_description(result: dict[str, Any]) -> str:
             "random": "each step lands at a random offset",
             "carried": "each step carries its offset over",
         }[result["landing"]]
-        return (
-            "Class-built circle (the dataset's angle classes in turn, one class per step; "
-            f"{landing})"
-        )
+        return f"Class-built circle (the dataset's angle classes in turn, one class per step; {landing})"
     return (
         f"Geometric circle of {result['circle_radius_mm']:g} mm (contour-following's circle runs, so alpha 0 "
         "is its active curve)"

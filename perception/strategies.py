@@ -36,9 +36,9 @@ Readings of the thesis where it is loose (ours, and why)
   therefore keeps a flat-started shadow of its perception (:meth:`StrategyBatch.update_evidence`; the
   stepwise :class:`Strategy` replays ``Perceiver.history``). With the prior-biased posterior instead (on
   the geometric circle's runs, 70 per threshold): alpha_t climbs to 0.43-0.94 at every threshold, as the
-  thesis reports, but the biased perception confirms the initial "no change" forward model: Delta ends right in
-  only 41/60/71/86 % of runs at thresholds 0.1/0.3/0.5/0.7 (99-100 % with the evidence), and the angle
-  error is 6.0/5.0/4.1/2.4 degrees against 1.9/1.6/1.5/1.3.
+  thesis reports, but the biased perception confirms the initial "no change" forward model: Delta ends
+  right in only 41/60/71/86 % of runs at thresholds 0.1/0.3/0.5/0.7 (99-100 % with the evidence), and the
+  angle error is 6.0/5.0/4.1/2.4 degrees against 1.9/1.6/1.5/1.3.
 * **Delta by PIG (6.1-6.3).** The "actions" a are the N candidate shifts d (N angle classes); at step t the
   previous step's final angle belief p (what the forward model was applied to) and this step's perceived
   angle belief q are compared. Eq. 6.2 is the information lost by predicting with shift d instead of what

@@ -100,10 +100,14 @@ def test_one_sided_dataset_options_are_a_user_error(tmp_path: Path) -> None:
 
 
 def _chapter4(result: dict) -> list[dict]:
-    return [{k: v for k, v in r.items() if k != "alpha"} for r in result["modes"]["active"] if r["alpha"] == 0.0]
+    return [
+        {k: v for k, v in r.items() if k != "alpha"} for r in result["modes"]["active"] if r["alpha"] == 0.0
+    ]
 
 
-def test_alpha_zero_is_chapter_4_exactly_and_smc1_is_faster(data: Path, results: Path, tmp_path: Path) -> None:
+def test_alpha_zero_is_chapter_4_exactly_and_smc1_is_faster(
+    data: Path, results: Path, tmp_path: Path
+) -> None:
     smc1, smc2 = (json.loads((results / f"{name}.json").read_text()) for name in ("smc1", "smc2"))
     assert smc1["object"] == smc2["object"] == "class-circle"
     assert _chapter4(smc1) == _chapter4(smc2)  # the same runs of the class-built circle
