@@ -82,11 +82,11 @@ STRATEGY_CONFIGS = {
 
 
 def strategy_costs(context: experiments.Context) -> dict[str, dict[str, float]]:
-    """Contour engine on the circle, one strategy at a time on the same runs at every threshold (as the
-    experiments run them: full batches): microseconds per run-tap and the ratio to no strategy; and the
-    stepwise :class:`Strategy`'s own work per exploration step."""
+    """Contour engine on the chapter 5-6 object (the class-built circle), one strategy at a time on the
+    same runs at every threshold (as the experiments run them: full batches): microseconds per run-tap and
+    the ratio to no strategy; and the stepwise :class:`Strategy`'s own work per exploration step."""
     options = experiments.ExperimentOptions(trials=3_000)
-    runs = experiments.contour_runs(context, options, "circle")
+    runs = experiments.contour_runs(context, options, options.strategy_object)
     step_mm = experiments.contour_step_mm(context, options)
     thresholds = np.asarray(experiments.THRESHOLDS)
     run_of = np.tile(np.arange(runs.n_runs), thresholds.size)
