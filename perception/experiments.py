@@ -7,16 +7,20 @@ passive-discrimination     passive perception over every class, error by positio
 active-discrimination      passive vs active against threshold and reaction time           Fig. 3.14-15
 edge-detection             Algorithm 1, passive vs active, low and high threshold           Fig. 4.2-4.3
 contour-following          Algorithm 2 on a line and a circle                               Fig. 4.7-4.9
-smc1, smc2                 the weighted prior / posterior on the circle, alpha 0 to 1       Fig. 5.5, 5.6
+smc1, smc2                 the weighted prior / posterior on a circle, alpha 0 to 1         Fig. 5.5, 5.6
 adaptive                   learned Delta and alpha_t against alpha 0 and the ideal          Fig. 6.2-6.5
 infogain                   repositioning by information gain against eq. 3.12              (beyond)
 =========================  ==============================================================  =============
 
 Each result holds ``modes``: for ``passive`` and ``active``, one record per threshold with at least the
 means of ``angle_error_deg``, ``position_error_mm`` and ``reaction_time_taps``, so other tools can read them.
-The chapter 5-6 results add the strategy's ``alpha`` to each record (one curve per alpha or variant); the
-chapter 5-6 and information-gain experiments reuse the trials of contour-following's circle and of
-active-discrimination (their streams and draws), so their baselines are those experiments' curves exactly.
+The chapter 5-6 results add the strategy's ``alpha`` to each record (one curve per alpha or variant). They
+run on :attr:`ExperimentOptions.strategy_object`: by default the thesis's circle "constructed with real
+tactile data", which turns by whole angle classes (:class:`perception.world.ClassContour`, each step landing
+at a random offset as Algorithm 2's perception begins), or contour-following's geometric circle, whose runs
+they then reuse, so that alpha 0 is its active curve exactly. The information-gain experiment reuses
+active-discrimination's trials (its stream and draws), so its fixation curve is that experiment's exactly.
+(docs/perception-library.md, "Chapters 5 and 6", gives the figures of both objects and both landings.)
 
 Monte Carlo design. A *trial* is one perception ending in a decision. Chapter 3 trials start at a random
 test class (``passive-discrimination`` visits every class equally often instead, to map the error per
@@ -35,7 +39,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -64,8 +68,12 @@ from perception.montecarlo import (
 )
 from perception.policies import MODES, Mode
 from perception.strategies import ADAPTIVE, RunStrategies, StrategyConfig, StrategyName, circle_delta_classes
-from perception.world import Circle, DatasetTapSource, Line, World
+from perception.world import LANDINGS, Circle, ClassContour, DatasetTapSource, Landing, Line, World
 from tactile_mw.errors import ConfigError
+
+StrategyObject = Literal["class-circle", "circle"]
+#: The objects the chapter 5-6 experiments run on (:attr:`ExperimentOptions.strategy_object`).
+STRATEGY_OBJECTS: tuple[StrategyObject, ...] = ("class-circle", "circle")
 
 #: The thesis's belief thresholds: 0, 0.05, ..., 0.95 and 0.99.
 THRESHOLDS: tuple[float, ...] = (*(round(0.05 * i, 2) for i in range(20)), 0.99)
@@ -175,6 +183,14 @@ class ExperimentOptions:
     """Exploration step along the edge; None: the arc of one angle class on the circle (1.75 mm)."""
     examples: int = 30
     """Trials drawn in the trajectory figures."""
+    strategy_object: StrategyObject = "class-circle"
+    """The object of the chapter 5-6 experiments: ``class-circle``, the thesis's circle "constructed with real
+    tactile data" (:class:`perception.world.ClassContour`: one angle class per step), or ``circle``, the
+    geometric circle of ``contour-following`` (its runs, so alpha 0 is that experiment's active curve)."""
+    class_landing: Landing = "random"
+    """Where each exploration step on the class-built circle lands: ``random``, a random offset (Algorithm
+    2's "initial random location" of every perception), or ``carried``, the previous step's offset moved
+    by the exploration move (see :class:`perception.world.ClassContour`)."""
     strategy: StrategyConfig = field(default_factory=StrategyConfig)
     """The chapter 5-6 strategy of ``contour-following`` (both modes, both objects); a known forward model
     without a ``delta`` shifts 0 classes per step on the line and :func:`known_delta_classes` on the circle.
@@ -189,6 +205,12 @@ class ExperimentOptions:
             raise ConfigError("max_taps and contour_steps: must be positive")
         if not self.circle_radius_mm > 0.0:
             raise ConfigError(f"circle_radius_mm: must be positive, got {self.circle_radius_mm}")
+        if self.class_landing not in LANDINGS:
+            raise ConfigError(f"landing: must be one of {', '.join(LANDINGS)}, got {self.class_landing!r}")
+        if self.strategy_object not in STRATEGY_OBJECTS:
+            raise ConfigError(
+                f"object: must be one of {', '.join(STRATEGY_OBJECTS)}, got {self.strategy_object!r}"
+            )
 
     @property
     def stop_threshold(self) -> float:
@@ -510,13 +532,22 @@ class ContourRuns:
         )
 
 
+#: The objects of :func:`contour_runs`, in the order their streams are spawned.
+CONTOUR_OBJECTS = ("line", "circle", "class-circle")
+
+
 def contour_runs(ctx: Context, options: ExperimentOptions, name: str) -> ContourRuns:
-    """The contour-following runs on ``name`` ("line" or "circle"), ``ceil(trials / (2 contour_steps))`` of
-    them. Draws, from the contour-following stream split in two (line, circle): for each run a child seed
-    (its tap variates, one ``random()`` per tap, as a stepwise run with ``default_rng(child)`` would draw
-    them), then, for the line, each run's angle class (integers), then each run's start (a boundary point
-    and an offset, :meth:`World.start_pose`). The chapter 5-6 experiments reuse the circle's runs."""
-    stream = _streams(options.seed, "contour-following").spawn(2)[("line", "circle").index(name)]
+    """The contour-following runs on ``name`` (one of :data:`CONTOUR_OBJECTS`), ``ceil(trials / (2
+    contour_steps))`` of them. Draws, from the contour-following stream split in three (line, circle,
+    class-built circle): for each run a child seed (its tap variates, one ``random()`` per tap, as a
+    stepwise run with ``default_rng(child)`` would draw them), then, for the line, each run's angle class
+    (integers), then each run's start (a boundary point or angle class, and an offset,
+    :meth:`World.start_pose`). ``contour-following`` runs the line and the circle; the chapter 5-6
+    experiments reuse the runs of :attr:`ExperimentOptions.strategy_object`."""
+    if name not in CONTOUR_OBJECTS:
+        raise ConfigError(f"object: must be one of {', '.join(CONTOUR_OBJECTS)}, got {name!r}")
+    # spawn(3)'s first two children are spawn(2)'s: adding the class-built circle left the others' draws.
+    stream = _streams(options.seed, "contour-following").spawn(3)[CONTOUR_OBJECTS.index(name)]
     n_runs = math.ceil(options.trials / (2 * options.contour_steps))
     children = stream.spawn(n_runs + 1)
     rng = np.random.default_rng(children[-1])
@@ -525,10 +556,16 @@ def contour_runs(ctx: Context, options: ExperimentOptions, name: str) -> Contour
     if name == "line":
         line_angles = ctx.test.angles_deg[rng.integers(0, ctx.test.n_angles, n_runs)]
         worlds = [World.for_dataset(Line(float(a)), ctx.test) for a in line_angles]
+    elif name == "class-circle":
+        world = ClassContour.of_dataset(
+            ctx.test, options.circle_radius_mm, CLASS_CIRCLE_TURN, options.class_landing
+        )
+        worlds = [world] * n_runs
     else:
         worlds = [World.for_dataset(Circle(options.circle_radius_mm), ctx.test)] * n_runs
     starts = np.stack([world.start_pose(rng) for world in worlds])
-    length = options.contour_steps * options.max_taps
+    # One variate per tap, and one per step where the object draws where each step lands.
+    length = options.contour_steps * (options.max_taps + 1)
     uniforms = np.stack([np.random.default_rng(seed).random(length) for seed in run_seeds])
     return ContourRuns(name, worlds, starts, run_seeds, uniforms, line_angles)
 
@@ -701,10 +738,21 @@ def _example_paths(
 ALPHAS: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(11))
 
 
-def known_delta_classes(ctx: Context, options: ExperimentOptions) -> int:
-    """The known forward model on the circle: the angle classes one exploration step moves around it
-    (one, 5 degrees, with the default step of one class's arc)."""
+#: Angle classes the class-built circle turns per exploration step (one: the thesis's 5 degrees).
+CLASS_CIRCLE_TURN = 1
+
+
+def known_delta_classes(ctx: Context, options: ExperimentOptions, name: str = "circle") -> int:
+    """The known forward model on the object ``name``: the angle classes one exploration step turns (on the
+    geometric circle one, 5 degrees, with the default step of one class's arc)."""
+    if name == "class-circle":
+        return CLASS_CIRCLE_TURN
     return circle_delta_classes(options.circle_radius_mm, contour_step_mm(ctx, options), ctx.model.n_angles)
+
+
+def strategy_delta_classes(ctx: Context, options: ExperimentOptions) -> int:
+    """The known forward model on the chapter 5-6 object."""
+    return known_delta_classes(ctx, options, options.strategy_object)
 
 
 def _circle_strategies(
@@ -714,9 +762,9 @@ def _circle_strategies(
     description: str,
     progress: Progress,
 ) -> tuple[ContourBatch, int]:
-    """Active contour following on the circle's runs (those of ``contour-following``: common random
-    numbers) once per (strategy, threshold) in ``configs``; returns the batch and the runs per config."""
-    runs = contour_runs(ctx, options, "circle")
+    """Active contour following on the runs of the chapter 5-6 object (common random numbers) once per
+    (strategy, threshold) in ``configs``; returns the batch and the runs per config."""
+    runs = contour_runs(ctx, options, options.strategy_object)
     n_runs = runs.n_runs
     run_of = np.tile(np.arange(n_runs), len(configs))
     progress.start(description, run_of.size)
@@ -748,7 +796,7 @@ def strategy_sweep(
     key = (strategy, options)
     if key not in ctx.sweeps:
         progress = progress or _Silent()
-        delta = known_delta_classes(ctx, options)
+        delta = strategy_delta_classes(ctx, options)
         # Alpha 0 is chapter 4 bit for bit (tested) and the same for both strategies: run it once, as "none".
         if ("none", options) not in ctx.sweeps:
             ctx.sweeps["none", options] = _strategy_records(
@@ -805,12 +853,16 @@ def _sweep_experiment(
         f"{alpha:g}": float(np.mean([r["reaction_time_taps"] for r in _of_alpha(records, alpha)]))
         for alpha in (0.0, 0.5, 1.0)
     }
+    best_by_alpha = {
+        f"{alpha:g}": _best(_of_alpha(records, alpha))["angle_error_deg"] for alpha in (0.5, 1.0)
+    }
     return {
         "strategy": strategy,
-        "object": "circle",
+        "object": options.strategy_object,
         "circle_radius_mm": options.circle_radius_mm,
         "step_mm": contour_step_mm(ctx, options),
-        "delta_classes": known_delta_classes(ctx, options),
+        "delta_classes": strategy_delta_classes(ctx, options),
+        "landing": options.class_landing if options.strategy_object == "class-circle" else None,
         "runs": math.ceil(options.trials / (2 * options.contour_steps)),
         "alphas": list(ALPHAS),
         "modes": {"active": records},
@@ -823,20 +875,25 @@ def _sweep_experiment(
             "chapter4_angle_error_deg": _best(chapter4)["angle_error_deg"],
             "chapter4_position_error_mm": _best(chapter4, "position_error_mm")["position_error_mm"],
             "mean_reaction_time_taps_by_alpha": mean_taps,
+            "best_angle_error_deg_by_alpha": best_by_alpha,
         },
     }
 
 
 def smc1(ctx: Context, options: ExperimentOptions, progress: Progress | None = None) -> dict[str, Any]:
-    """Chapter 5, SMC1 (weighted prior) on the circle: every alpha in :data:`ALPHAS` and threshold, with
-    the known forward model. The runs are contour-following's circle runs (same starts and draws), so
-    alpha 0 reproduces its active circle records exactly."""
+    """Chapter 5, SMC1 (weighted prior) on the chapter 5-6 object: every alpha in :data:`ALPHAS` and
+    threshold, with the known forward model. On the geometric circle the runs are contour-following's
+    circle runs (same starts and draws), so alpha 0 reproduces its active circle records exactly."""
     return _sweep_experiment(ctx, options, "smc1", progress)
 
 
 def smc2(ctx: Context, options: ExperimentOptions, progress: Progress | None = None) -> dict[str, Any]:
     """Chapter 5, SMC2 (weighted posterior) on the circle, as :func:`smc1`."""
     return _sweep_experiment(ctx, options, "smc2", progress)
+
+
+#: The late steps of an adaptive exploration, where the learnt Delta is scored: the last half of each run.
+LATE_FRACTION = 0.5
 
 
 def ideal_alpha(records: list[dict[str, Any]]) -> float:
@@ -868,7 +925,7 @@ def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None
         raise RuntimeError("simulate_contours: strategies given but no strategy diagnostics returned")
     scores = ContourScores.of(ctx, batch)
     angle_step = 360.0 / ctx.model.n_angles
-    known = known_delta_classes(ctx, options)
+    known = strategy_delta_classes(ctx, options)
     modes: dict[str, list[dict[str, Any]]] = {}
     along: dict[str, dict[str, Any]] = {}
     ours: dict[str, Any] = {}
@@ -877,7 +934,8 @@ def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None
         records: list[dict[str, Any]] = []
         records += [{**r, "variant": "non-adaptive"} for r in _of_alpha(sweeps[strategy], 0.0)]
         records += [{**r, "variant": "ideal"} for r in _of_alpha(sweeps[strategy], ideal)]
-        errors, alphas, correct = [], [], []
+        errors, alphas, correct, late = [], [], [], []
+        late_from = options.contour_steps - max(1, round(LATE_FRACTION * options.contour_steps))
         for k, threshold in enumerate(options.thresholds):
             config_index = index * len(options.thresholds) + k
             rows = _rows(config_index, n_runs)
@@ -887,12 +945,19 @@ def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None
             errors.append(delta_error.mean(axis=0).tolist())
             alphas.append(batch.alpha[rows].mean(axis=0).tolist())
             correct.append(float(np.mean(batch.delta_classes[rows, -1] == known)))
+            late.append(float(np.mean(batch.delta_classes[rows, late_from:] == known)))
         modes[strategy] = records
+        # Where chapter 4's active perception works (its error below one angle class) Delta must converge;
+        # at lower thresholds a step's one or two taps carry too little evidence to learn anything from.
+        chapter4 = _of_alpha(sweeps[strategy], 0.0)
+        working = [k for k, r in enumerate(chapter4) if r["angle_error_deg"] < angle_step]
         along[strategy] = {
             "thresholds": list(options.thresholds),
             "forward_model_error_deg": errors,
             "alpha": alphas,
             "delta_correct_at_end": correct,
+            "delta_correct_late": late,
+            "working_thresholds": [options.thresholds[k] for k in working],
         }
         adaptive_records = [r for r in records if r["variant"] == "adaptive"]
         best = _best(adaptive_records)
@@ -909,11 +974,14 @@ def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None
                 "angle_error_deg"
             ],
             "delta_correct_at_end": float(np.mean(correct)),
+            "delta_correct_late": float(np.mean([late[k] for k in working])) if working else float("nan"),
             "alpha_at_step_10": float(np.mean([trace[min(9, len(trace) - 1)] for trace in alphas])),
             "alpha_at_end": float(np.mean([trace[-1] for trace in alphas])),
         }
     return {
-        "object": "circle",
+        "object": options.strategy_object,
+        "landing": options.class_landing if options.strategy_object == "class-circle" else None,
+        "late_fraction": LATE_FRACTION,
         "circle_radius_mm": options.circle_radius_mm,
         "step_mm": contour_step_mm(ctx, options),
         "delta_classes": known,
