@@ -15,9 +15,15 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from tactile_mw.messages import Array, Message
+from tactile_mw.views import View, heat_map
 
 Taxels = Annotated[np.ndarray, Array("uint8", (None, None))]
 Vector = Annotated[np.ndarray, Array("float64", (None,))]
+
+
+def _fingertip_views() -> list[View]:
+    """The tap as an image for Foxglove's Image panel: a row band per taxel, time left to right."""
+    return [heat_map("taxels", description="taxels (rows, taxel 0 on top) x samples (left to right), 0-255")]
 
 
 class SkinTap(Message):
@@ -27,6 +33,10 @@ class SkinTap(Message):
     taxels: Taxels
     command_id: int = Field(default=0, ge=0, description="the motor command whose tap this is, 0 if unknown")
     sample_rate_hz: float = Field(default=50.0, gt=0)
+
+    @classmethod
+    def foxglove_views(cls) -> list[View]:
+        return _fingertip_views()
 
 
 class Tap(Message):
@@ -39,6 +49,10 @@ class Tap(Message):
     command_id: int = Field(default=0, ge=0)
     contact: bool
     max_pressure: float = Field(ge=0)
+
+    @classmethod
+    def foxglove_views(cls) -> list[View]:
+        return _fingertip_views()
 
 
 class Reflex(Message):

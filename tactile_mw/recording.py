@@ -33,55 +33,41 @@ from mcap.records import Schema as McapSchema
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
-from tactile_mw.errors import DataError, DecodeError, RegistryError
-from tactile_mw.messages import Frame, decode_frame, encode_frame, message_type
+from tactile_mw.errors import DataError, DecodeError
+from tactile_mw.messages import Frame, decode_frame, encode_frame
 from tactile_mw.names import key_port
 from tactile_mw.node import Node
+from tactile_mw.schemas import decoder_factory as decoder_factory  # re-exported for mcap readers
+from tactile_mw.schemas import frame_from_message, message_bytes, plan_for_frame
+from tactile_mw.views import ChannelSpec, port_channels
 
 log = logging.getLogger("tactile_mw.recording")
 
 PROFILE = "tactile-mw"
 MESSAGE_ENCODING = "json"
+#: Channel metadata key of derived channels (heat maps): they are for viewers, replay leaves them out.
+_VIEW = "tmw_view_of"
 
 
 def frame_to_json(frame: Frame) -> bytes:
-    body: dict[str, Any] = {"seq": frame.seq, "stamp": frame.stamp, **frame.fields}
-    arrays: dict[str, Any] = {}
-    for name, arr in frame.arrays.items():
-        body[name] = arr.tolist()
-        arrays[name] = {"dtype": arr.dtype.str, "shape": list(arr.shape)}
-    body["_tmw"] = {"schema": frame.schema, "version": frame.version, "arrays": arrays}
-    return json.dumps(body, separators=(",", ":")).encode()
+    """The sample as the JSON message its channel's schema describes (see :mod:`tactile_mw.schemas`)."""
+    return message_bytes(frame, plan_for_frame(frame))
 
 
 def frame_from_json(data: bytes) -> Frame:
     """Rebuild the frame recorded by :func:`frame_to_json`; raises :class:`DataError` if it cannot."""
     try:
         body = json.loads(data)
-        meta = body.pop("_tmw")
-        arrays = {
-            name: np.asarray(body.pop(name), dtype=spec["dtype"]).reshape(spec["shape"])
-            for name, spec in meta["arrays"].items()
-        }
-        seq = int(body.pop("seq"))
-        stamp = float(body.pop("stamp"))
-        return Frame(str(meta["schema"]), int(meta["version"]), seq, stamp, body, arrays)
-    except (ValueError, KeyError, TypeError, AttributeError) as exc:
+    except ValueError as exc:
         raise DataError(f"a recorded message is not a tactile-mw sample: {exc}") from None
+    if not isinstance(body, dict):
+        raise DataError("a recorded message is not a tactile-mw sample: not a JSON object")
+    return frame_from_message(body)
 
 
 def _json_schema(schema_name: str, frame: Frame) -> bytes:
-    try:
-        schema = message_type(schema_name).model_json_schema()
-    except RegistryError:
-        # Unknown type here: describe what the sample shows.
-        names = [*frame.fields, *frame.arrays]
-        schema = {"type": "object", "title": schema_name, "properties": {k: {} for k in names}}
-    schema.setdefault("properties", {})["_tmw"] = {
-        "type": "object",
-        "description": "tactile-mw frame metadata",
-    }
-    return json.dumps(schema).encode()
+    """The channel's JSON Schema, in the part of JSON Schema that Foxglove's parser reads."""
+    return plan_for_frame(frame).schema_bytes
 
 
 @dataclass
@@ -89,6 +75,8 @@ class RecorderStats:
     messages: int = 0
     bytes_written: int = 0
     rejected: int = 0
+    #: Samples a view (a derived channel such as a heat map) could not render; the port's own went in.
+    view_errors: int = 0
     per_port: Counter[str] = field(default_factory=Counter)
 
 
@@ -105,6 +93,7 @@ class Recorder:
         ports: list[str] | None = None,
         flush_s: float = 1.0,
         limit: int = 0,
+        metadata: dict[str, dict[str, str]] | None = None,
     ) -> None:
         self.node = node
         self.path = Path(path)
@@ -116,12 +105,14 @@ class Recorder:
         self._queue: deque[tuple[str, bytes, int]] = deque()
         self._cond = threading.Condition()
         self._stopping = False
-        self._channels: dict[str, int] = {}
-        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, list[tuple[int, ChannelSpec]]] = {}
+        self._schemas: dict[tuple[str, str, bytes], int] = {}
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: IO[bytes] = self.path.open("wb")
         self._writer = Writer(self._file)
         self._writer.start(profile=PROFILE, library="tactile-mw")
+        for record_name, values in (metadata or {}).items():
+            self._writer.add_metadata(record_name, values)
         keys = [node.key(p) for p in ports] if ports else [f"{node.namespace}/**"]
         self._subscribers = [node.session.declare_subscriber(k, self._on_sample) for k in keys]
         self._thread = threading.Thread(target=self._write_loop, name="tmw-recorder", daemon=True)
@@ -164,33 +155,47 @@ class Recorder:
             self.stats.rejected += 1
             return
         port = key_port(self.node.namespace, key)
-        channel = self._channels.get(port)
-        if channel is None:
-            schema_id = self._schemas.get(frame.schema)
-            if schema_id is None:
-                schema_id = self._writer.register_schema(
-                    name=f"{frame.schema}/{frame.version}",
-                    encoding="jsonschema",
-                    data=_json_schema(frame.schema, frame),
-                )
-                self._schemas[frame.schema] = schema_id
-            channel = self._writer.register_channel(
-                topic=port,
-                message_encoding=MESSAGE_ENCODING,
-                schema_id=schema_id,
-                metadata={"tmw_schema": f"{frame.schema}/{frame.version}", "tmw_key": key},
-            )
-            self._channels[port] = channel
-        data = frame_to_json(frame)
+        channels = self._channels.get(port)
+        if channels is None:
+            channels = self._channels[port] = self._register_port(port, key, frame)
         publish_ns = int(frame.stamp * 1e9) if frame.stamp > 0 else received_ns
-        self._writer.add_message(
-            channel, log_time=received_ns, data=data, publish_time=publish_ns, sequence=frame.seq
-        )
+        for channel, spec in channels:
+            try:
+                data = spec.encode(frame)
+            except (DataError, ValueError, TypeError) as exc:
+                if not spec.view:
+                    raise
+                self.stats.view_errors += 1
+                log.warning("recorder: %s got no message for a sample (%s)", spec.topic, exc)
+                continue
+            self._writer.add_message(
+                channel, log_time=received_ns, data=data, publish_time=publish_ns, sequence=frame.seq
+            )
+            self.stats.bytes_written += len(data)
         self.stats.messages += 1
-        self.stats.bytes_written += len(data)
         self.stats.per_port[port] += 1
         if self.limit and self.stats.messages >= self.limit:
             self.full.set()
+
+    def _register_port(self, port: str, key: str, frame: Frame) -> list[tuple[int, ChannelSpec]]:
+        """The port's channel and those of its views (see :mod:`tactile_mw.views`), schemas shared."""
+        channels = []
+        for spec in port_channels(port, frame, key):
+            schema_key = (spec.schema_name, spec.schema_encoding, spec.schema_data)
+            schema_id = self._schemas.get(schema_key)
+            if schema_id is None:
+                schema_id = self._writer.register_schema(
+                    name=spec.schema_name, encoding=spec.schema_encoding, data=spec.schema_data
+                )
+                self._schemas[schema_key] = schema_id
+            channel = self._writer.register_channel(
+                topic=spec.topic,
+                message_encoding=spec.message_encoding,
+                schema_id=schema_id,
+                metadata=spec.metadata,
+            )
+            channels.append((channel, spec))
+        return channels
 
     def close(self) -> None:
         """Stop, write what is queued, then the summary and index."""
@@ -219,7 +224,11 @@ def read_messages(path: str | Path) -> Iterator[Recorded]:
     with path.open("rb") as stream:
         try:
             reader = make_reader(stream)
-            items = [(c.topic, m.log_time, m.data) for _, c, m in reader.iter_messages(log_time_order=True)]
+            items = [
+                (c.topic, m.log_time, m.data)
+                for _, c, m in reader.iter_messages(log_time_order=True)
+                if _VIEW not in c.metadata
+            ]
         except (McapError, EOFError, ValueError, KeyError, AssertionError, OSError):
             items = None
     if items is None:
@@ -236,7 +245,7 @@ def _stream_messages(path: Path) -> Iterator[tuple[str, int, bytes]]:
         reader = StreamReader(stream, skip_magic=False)
         try:
             for record in reader.records:
-                if isinstance(record, McapChannel):
+                if isinstance(record, McapChannel) and _VIEW not in record.metadata:
                     channels[record.id] = record.topic
                 elif isinstance(record, McapMessage) and record.channel_id in channels:
                     yield channels[record.channel_id], record.log_time, record.data
