@@ -22,6 +22,7 @@ An application file::
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import os
 import queue
@@ -218,6 +219,8 @@ class Launcher:
         output: IO[str] | None = None,
         python: str = sys.executable,
         record: Path | None = None,
+        app_file: Path | None = None,
+        overrides: Iterable[str] = (),
     ) -> None:
         if host not in app.hosts:
             raise ConfigError(f"--host {host!r} is not in the application's hosts ({', '.join(app.hosts)})")
@@ -231,6 +234,8 @@ class Launcher:
         self._workdir = Path(tempfile.mkdtemp(prefix="tmw-launch-"))
         self._router: subprocess.Popen[str] | None = None
         self.record = record
+        self.app_file = app_file
+        self.overrides = list(overrides)
         self._recorder: subprocess.Popen[str] | None = None
         self._out_lock = threading.Lock()
         self._width = max((len(n) for n in self.processes), default=6)
@@ -285,8 +290,11 @@ class Launcher:
         name = f"recorder_{self.host}"
         network_path = self._workdir / "recorder.network.yaml"
         network_path.write_text(yaml.safe_dump(self.network.model_dump(mode="json")))
+        metadata_path = self._workdir / "recorder.metadata.json"
+        metadata_path.write_text(json.dumps(self._recording_metadata(), default=str))
         self._recorder = self._spawn(
             ["record", str(record_path), "--quiet", "--name", name, "--network", str(network_path)]
+            + ["--metadata", str(metadata_path)]
         )
         recorder = self._recorder
         threading.Thread(target=self._pump, args=(name, recorder.stdout), daemon=True).start()
@@ -295,6 +303,14 @@ class Launcher:
         if recorder.poll() is not None:
             raise LaunchError(f"the recorder exited ({_exit_text(recorder.returncode)}); its lines are above")
         self.say(f"recording every port into {record_path} (pid {recorder.pid})")
+
+    def _recording_metadata(self) -> dict[str, dict[str, Any]]:
+        """What the recording keeps of the run: the application file and the parameters after --set."""
+        application: dict[str, Any] = {"name": self.app.name, "host": self.host, "overrides": self.overrides}
+        if self.app_file is not None:
+            application["file"] = str(self.app_file.resolve())
+            application["text"] = self.app_file.read_text()
+        return {"application": application, "parameters": dict(self.app.params)}
 
     def _open_node(self, timeout: float = 20.0) -> Node:
         deadline = time.monotonic() + timeout
@@ -482,5 +498,8 @@ def launch(
     output: IO[str] | None = None,
     record: Path | None = None,
 ) -> int:
+    overrides = list(overrides)
     app = load_application(path, overrides, params)
-    return Launcher(app, host, output=output, record=record).run()
+    return Launcher(
+        app, host, output=output, record=record, app_file=Path(path), overrides=overrides
+    ).run()

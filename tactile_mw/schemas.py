@@ -354,7 +354,7 @@ def frame_from_message(body: dict[str, Any]) -> Frame:
         for name, spec in meta["arrays"].items():
             dtype = np.dtype(spec["dtype"])
             values = _unrows(body.pop(name))
-            store = dtype.real.dtype if dtype.kind == "c" else dtype
+            store = np.zeros(0, dtype).real.dtype  # complex numbers: pairs of floats
             nonfinite = json.loads(spec["nonfinite"]) if spec.get("nonfinite") else {}
             if nonfinite:
                 flat = np.asarray(values, dtype=object).ravel()

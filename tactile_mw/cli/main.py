@@ -13,6 +13,7 @@ import typer
 
 from tactile_mw.cli import tools
 from tactile_mw.cli.certs import certs_app
+from tactile_mw.cli.foxglove import foxglove_command
 from tactile_mw.cli.launch import launch_command, sweep_command
 from tactile_mw.cli.record import play_command, record_command
 from tactile_mw.cli.run import router_command, run_command
@@ -37,6 +38,7 @@ app.command("rpc")(tools.rpc_command)
 app.command("describe")(tools.describe_command)
 app.command("record")(record_command)
 app.command("play")(play_command)
+app.command("foxglove")(foxglove_command)
 app.add_typer(certs_app, name="certs")
 
 

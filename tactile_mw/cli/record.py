@@ -17,6 +17,7 @@ from tactile_mw.cli.run import exit_with_parent
 from tactile_mw.errors import ConfigError
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
+from tactile_mw.provenance import BUILD_RECORD, build_info, read_metadata_file
 from tactile_mw.recording import Recorded, Recorder, play
 
 console = Console(stderr=True)
@@ -40,17 +41,25 @@ def record_command(
     flush_s: Annotated[float, typer.Option("--flush", help="seconds between chunk flushes")] = 1.0,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="no progress line")] = False,
     name: Annotated[str | None, typer.Option("--name", help="announce the recorder under this name")] = None,
+    metadata: Annotated[
+        Path | None,
+        typer.Option("--metadata", help='JSON file of MCAP metadata records: {"name": {"key": "value"}}'),
+    ] = None,
     parent_pid: Annotated[int | None, typer.Option("--parent-pid", hidden=True)] = None,
     *,
     network: NetworkConfig,
 ) -> None:
     """Record ports into MCAP (for the mcap tools and Foxglove) until Ctrl-C, --duration or --count."""
     import_message_packages()  # so each channel gets its type's full JSON Schema
+    records = {BUILD_RECORD: build_info()}
     if parent_pid is not None:
         exit_with_parent(parent_pid)
     stop = threading.Event()
     previous = _stop_on_signals(stop)
     try:
+        with user_errors():
+            if metadata is not None:
+                records.update(read_metadata_file(metadata))
         with (
             user_errors(),
             Node(
@@ -60,7 +69,7 @@ def record_command(
                 ready=False,
             ) as node,
         ):
-            recorder = Recorder(node, out, ports or None, flush_s=flush_s, limit=count)
+            recorder = Recorder(node, out, ports or None, flush_s=flush_s, limit=count, metadata=records)
             node.declare_ready()  # subscribed: whoever waits for the recorder may start publishing
             started = time.monotonic()
             try:
@@ -85,6 +94,8 @@ def record_command(
                 console.print(f"  {port:<40} {n}")
             if stats.rejected:
                 console.print(f"  {stats.rejected} samples were not tactile-mw frames and were skipped")
+            if stats.view_errors:
+                console.print(f"  {stats.view_errors} samples got no heat map (or other view); see the log")
     finally:
         _restore(previous)
 
