@@ -292,10 +292,8 @@ class Launcher:
         network_path.write_text(yaml.safe_dump(self.network.model_dump(mode="json")))
         metadata_path = self._workdir / "recorder.metadata.json"
         metadata_path.write_text(json.dumps(self._recording_metadata(), default=str))
-        self._recorder = self._spawn(
-            ["record", str(record_path), "--quiet", "--name", name, "--network", str(network_path)]
-            + ["--metadata", str(metadata_path)]
-        )
+        args = ["record", str(record_path), "--quiet", "--name", name, "--network", str(network_path)]
+        self._recorder = self._spawn([*args, "--metadata", str(metadata_path)])
         recorder = self._recorder
         threading.Thread(target=self._pump, args=(name, recorder.stdout), daemon=True).start()
         if not watcher.wait_for(lambda names: name in names or recorder.poll() is not None, timeout=30.0):
@@ -500,6 +498,4 @@ def launch(
 ) -> int:
     overrides = list(overrides)
     app = load_application(path, overrides, params)
-    return Launcher(
-        app, host, output=output, record=record, app_file=Path(path), overrides=overrides
-    ).run()
+    return Launcher(app, host, output=output, record=record, app_file=Path(path), overrides=overrides).run()

@@ -28,7 +28,11 @@ def git_revision(where: Path | None = None) -> str:
     folder = where or Path(tactile_mw.__file__).resolve().parent
     try:
         head = subprocess.run(
-            ["git", "-C", str(folder), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5
+            ["git", "-C", str(folder), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
         )
         if head.returncode != 0:
             return "unknown"
@@ -37,6 +41,7 @@ def git_revision(where: Path | None = None) -> str:
             capture_output=True,
             text=True,
             timeout=5,
+            check=False,
         )
     except (OSError, subprocess.TimeoutExpired):
         return "unknown"
@@ -66,5 +71,7 @@ def read_metadata_file(path: Path) -> dict[str, dict[str, str]]:
     except (OSError, ValueError) as exc:
         raise ConfigError(f"--metadata {path}: cannot read a JSON object from it ({exc})") from None
     if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
-        raise ConfigError(f'--metadata {path}: needs a JSON object of records, e.g. {{"run": {{"key": "v"}}}}')
+        raise ConfigError(
+            f'--metadata {path}: needs a JSON object of records, e.g. {{"run": {{"key": "v"}}}}'
+        )
     return {str(name): as_strings(record) for name, record in data.items()}

@@ -21,10 +21,10 @@ from collections import Counter, deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
-import numpy as np
 import zenoh
+from mcap.decoder import DecoderFactory
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel as McapChannel
@@ -33,11 +33,11 @@ from mcap.records import Schema as McapSchema
 from mcap.stream_reader import StreamReader
 from mcap.writer import Writer
 
+from tactile_mw import schemas
 from tactile_mw.errors import DataError, DecodeError
 from tactile_mw.messages import Frame, decode_frame, encode_frame
 from tactile_mw.names import key_port
 from tactile_mw.node import Node
-from tactile_mw.schemas import decoder_factory as decoder_factory  # re-exported for mcap readers
 from tactile_mw.schemas import frame_from_message, message_bytes, plan_for_frame
 from tactile_mw.views import ChannelSpec, port_channels
 
@@ -63,6 +63,12 @@ def frame_from_json(data: bytes) -> Frame:
     if not isinstance(body, dict):
         raise DataError("a recorded message is not a tactile-mw sample: not a JSON object")
     return frame_from_message(body)
+
+
+def decoder_factory() -> DecoderFactory:
+    """For ``mcap.reader.make_reader(f, decoder_factories=[decoder_factory()])``: ``iter_decoded_messages``
+    then decodes every channel of a recording (ports as dicts, heat maps as ``foxglove.RawImage``)."""
+    return schemas.decoder_factory()
 
 
 def _json_schema(schema_name: str, frame: Frame) -> bytes:

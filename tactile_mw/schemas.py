@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from mcap.decoder import DecoderFactory
 
 from tactile_mw.errors import DataError, RegistryError
 from tactile_mw.messages import Frame, Message, message_type
@@ -185,9 +186,7 @@ def _resolve(schema: Mapping[str, Any], defs: Mapping[str, Any], depth: int = 0)
         out["items"] = items
     elif kind not in _SCALAR_TYPES:
         raise _Unrepresentable(f"type {kind!r}")
-    if out.get("contentEncoding") not in (None, "base64") or (
-        kind != "string" and "contentEncoding" in out
-    ):
+    if out.get("contentEncoding") not in (None, "base64") or (kind != "string" and "contentEncoding" in out):
         raise _Unrepresentable("content encoding")
     return out
 
@@ -441,9 +440,8 @@ class JsonDecoderFactory:
         return json.loads
 
 
-def decoder_factory() -> Any:
+def decoder_factory() -> DecoderFactory:
     """A decoder factory for every channel a tactile-mw recording holds (``json`` and ``protobuf``)."""
-    from mcap.decoder import DecoderFactory
     from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
     json_factory = JsonDecoderFactory()

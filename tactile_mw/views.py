@@ -83,6 +83,7 @@ def heat_map(
     from foxglove.messages import RawImage
 
     schema = RawImage.get_schema()
+    _colormap(colormap)  # a wrong name fails here, and the first sample need not wait for matplotlib
 
     def render(frame: Frame) -> bytes:
         arr = frame.arrays.get(field)
@@ -90,7 +91,9 @@ def heat_map(
             raise DataError(f"heat map of {field!r}: needs a 2-D array field, the sample has none")
         top = vmax
         if top is None:
-            top = float(np.iinfo(arr.dtype).max) if arr.dtype.kind in "iu" else float(np.nanmax(arr, initial=0))
+            top = (
+                float(np.iinfo(arr.dtype).max) if arr.dtype.kind in "iu" else float(np.nanmax(arr, initial=0))
+            )
         span = top - vmin if top > vmin else 1.0
         scaled = np.nan_to_num((arr.astype(np.float64) - vmin) / span, nan=0.0, posinf=1.0, neginf=0.0)
         index = np.clip(np.round(scaled * 255), 0, 255).astype(np.intp)

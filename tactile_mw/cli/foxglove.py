@@ -14,7 +14,7 @@ from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 from tactile_mw.views import ChannelSpec
 
-console = Console(stderr=True)
+console = Console(stderr=True, soft_wrap=True)  # whole lines: scripts grep them
 
 
 @network_options

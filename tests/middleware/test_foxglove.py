@@ -390,5 +390,7 @@ def test_a_launched_recording_holds_the_app_its_parameters_and_the_build(recorde
     assert records["parameters"]["mode"] == "active"
     build = records["tactile-mw"]
     assert build["version"] == tactile_mw.__version__
-    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True)
+    head = subprocess.run(
+        ["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
+    )
     assert build["git_revision"].removesuffix("-dirty") == head.stdout.strip()
