@@ -144,6 +144,9 @@ def _resolve(schema: Mapping[str, Any], defs: Mapping[str, Any], depth: int = 0)
         if alternatives is None:
             continue
         kept = [a for a in alternatives if a != _NULL]
+        if len(kept) < len(alternatives):
+            text = out.get("description")
+            out["description"] = f"{text} (null when not set)" if text else "null when not set"
         if keyword == "oneOf" and all(isinstance(a.get("const"), (int, float)) for a in kept):
             out[keyword] = kept  # the parser's enum form: number constants with titles
             return out

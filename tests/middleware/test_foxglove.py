@@ -18,11 +18,14 @@ from mcap.reader import make_reader
 from pydantic import BaseModel
 
 from tactile_mw.cli.common import import_message_packages
+from tactile_mw.examples import Tick
 from tactile_mw.messages import _REGISTRY, Array, Message, decode_frame, encode, encode_frame
+from tactile_mw.network import NetworkConfig
+from tactile_mw.node import Node
 from tactile_mw.recording import decoder_factory, frame_from_json, frame_to_json
 from tactile_mw.schemas import foxglove_problems, message_json, plan_for_frame, plan_for_type
 from tactile_mw.views import _colormap, port_channels
-from tests.conftest import REPO
+from tests.conftest import REPO, Processes, wait_until
 from tests.foxglove import parser
 
 import_message_packages()
@@ -333,7 +336,12 @@ def test_a_recorded_run_opens_in_foxglove(recorded_run: Path, foxglove_parser: P
             first.setdefault(channel.id, message.data)
     channels = summary.channels
     topics = {c.topic for c in channels.values()}
-    assert {"/tactile_sensor/taps", "/tactile_sensor/taps/heatmap", "/motor_command/state"} <= topics
+    assert {
+        "/tactile_sensor/taps",
+        "/tactile_sensor/taps/heatmap",
+        "/sim_world/skin/heatmap",
+        "/motor_command/state",
+    } <= topics
     requests = []
     for channel in channels.values():
         schema = summary.schemas[channel.schema_id]
@@ -394,3 +402,34 @@ def test_a_launched_recording_holds_the_app_its_parameters_and_the_build(recorde
         ["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True, check=True
     )
     assert build["git_revision"].removesuffix("-dirty") == head.stdout.strip()
+
+
+def test_tmw_record_writes_its_build_and_the_records_it_is_given(
+    processes: Processes, network: NetworkConfig, tmp_path: Path
+) -> None:
+    extra = tmp_path / "meta.json"
+    extra.write_text(json.dumps({"run": {"operator": "ann", "trial": 3}}))
+    out = tmp_path / "ticks.mcap"
+    recorder = processes.tmw("record", str(out), "/ticker/ticks", "-n", "3", "-q", "--metadata", str(extra))
+    with Node("ticker", network) as node:
+        pub = node.publisher("/ticker/ticks", Tick)
+        assert wait_until(lambda: pub.has_subscribers, 20.0)
+        for i in range(3):
+            pub.publish(Tick(count=i, values=[float(i)]))
+        assert recorder.wait(timeout=30) == 0
+    with out.open("rb") as stream:
+        records = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}
+    assert records["run"] == {"operator": "ann", "trial": "3"}
+    assert records["tactile-mw"]["version"] == tactile_mw.__version__
+    assert "record" in records["tactile-mw"]["command"]
+
+
+def test_a_metadata_file_that_is_not_records_is_one_clear_error(processes: Processes, tmp_path: Path) -> None:
+    bad = tmp_path / "meta.json"
+    bad.write_text(json.dumps({"operator": "ann"}))
+    done = processes.run_tool("record", str(tmp_path / "x.mcap"), "--metadata", str(bad))
+    assert done.returncode == 1
+    assert done.stderr.strip().splitlines() == [
+        f'error: --metadata {bad}: needs a JSON object of records, e.g. {{"run": {{"key": "v"}}}}'
+    ]
+    assert not (tmp_path / "x.mcap").exists()
