@@ -21,7 +21,7 @@ from typing import Any
 import zenoh
 
 from tactile_mw.discovery import parse_token
-from tactile_mw.errors import DataError, DecodeError, NetworkError, RegistryError
+from tactile_mw.errors import DecodeError, NetworkError, RegistryError
 from tactile_mw.messages import Frame, decode_frame, message_type
 from tactile_mw.names import ALIVE, key_port
 from tactile_mw.node import Node
@@ -207,13 +207,9 @@ class FoxgloveBridge:
         for channel, spec in entry.channels:
             if not channel.has_sinks():
                 continue  # nobody looks: no conversion
-            try:
-                data = spec.encode(frame)
-            except (DataError, ValueError, TypeError) as exc:
-                if not spec.view:
-                    raise
+            data = spec.message(frame, "foxglove bridge")
+            if data is None:
                 self.stats.view_errors += 1
-                log.warning("foxglove bridge: %s got no message for a sample (%s)", spec.topic, exc)
                 continue
             channel.log(data, log_time=log_time)
         self.stats.forwarded += 1

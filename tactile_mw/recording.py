@@ -166,13 +166,9 @@ class Recorder:
             channels = self._channels[port] = self._register_port(port, key, frame)
         publish_ns = int(frame.stamp * 1e9) if frame.stamp > 0 else received_ns
         for channel, spec in channels:
-            try:
-                data = spec.encode(frame)
-            except (DataError, ValueError, TypeError) as exc:
-                if not spec.view:
-                    raise
+            data = spec.message(frame, "recorder")
+            if data is None:
                 self.stats.view_errors += 1
-                log.warning("recorder: %s got no message for a sample (%s)", spec.topic, exc)
                 continue
             self._writer.add_message(
                 channel, log_time=received_ns, data=data, publish_time=publish_ns, sequence=frame.seq

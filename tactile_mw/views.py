@@ -12,6 +12,7 @@ A view that fails on a sample is counted and logged by its caller; the port's ow
 from __future__ import annotations
 
 import functools
+import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -20,6 +21,8 @@ import numpy as np
 
 from tactile_mw.errors import DataError, RegistryError
 from tactile_mw.messages import Frame, message_type
+
+log = logging.getLogger("tactile_mw.views")
 
 
 @dataclass(frozen=True)
@@ -141,6 +144,17 @@ class ChannelSpec:
     encode: Callable[[Frame], bytes]
     metadata: dict[str, str]
     view: bool = False
+
+    def message(self, frame: Frame, who: str) -> bytes | None:
+        """This channel's message for ``frame``. A view that cannot render it gives None, logged as
+        ``who``'s; the port's own channel raises instead (its caller counts the sample as rejected)."""
+        try:
+            return self.encode(frame)
+        except (DataError, ValueError, TypeError) as exc:
+            if not self.view:
+                raise
+            log.warning("%s: %s got no message for a sample (%s)", who, self.topic, exc)
+            return None
 
 
 def port_channels(port: str, frame: Frame, key: str = "") -> list[ChannelSpec]:

@@ -8,6 +8,7 @@ import json
 import math
 import subprocess
 import typing
+from collections import Counter
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -22,9 +23,9 @@ from tactile_mw.examples import Tick
 from tactile_mw.messages import _REGISTRY, Array, Message, decode_frame, encode, encode_frame
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
-from tactile_mw.recording import decoder_factory, frame_from_json, frame_to_json
+from tactile_mw.recording import Recorder, decoder_factory, frame_from_json, frame_to_json, read_messages
 from tactile_mw.schemas import foxglove_problems, message_json, plan_for_frame, plan_for_type
-from tactile_mw.views import _colormap, port_channels
+from tactile_mw.views import View, _colormap, heat_map, port_channels
 from tests.conftest import REPO, Processes, wait_until
 from tests.foxglove import parser
 
@@ -433,3 +434,33 @@ def test_a_metadata_file_that_is_not_records_is_one_clear_error(processes: Proce
         f'error: --metadata {bad}: needs a JSON object of records, e.g. {{"run": {{"key": "v"}}}}'
     ]
     assert not (tmp_path / "x.mcap").exists()
+
+
+class Patch(Message):
+    """A type whose heat-map view cannot render the 1-D samples its free-rank array allows."""
+
+    schema_name = "test.Patch"
+    grid: Annotated[np.ndarray, Array("uint8")]
+
+    @classmethod
+    def foxglove_views(cls) -> list[View]:
+        return [heat_map("grid")]
+
+
+def test_a_view_that_cannot_render_a_sample_leaves_the_port_recorded(
+    network: NetworkConfig, tmp_path: Path
+) -> None:
+    out = tmp_path / "patch.mcap"
+    with Node("patcher", network) as node:
+        recorder = Recorder(node, out, ["/patcher/grid"])
+        pub = node.publisher("/patcher/grid", Patch)
+        assert wait_until(lambda: pub.has_subscribers, 10.0)
+        pub.publish(Patch(grid=np.ones((2, 3), dtype=np.uint8)))
+        pub.publish(Patch(grid=np.ones(4, dtype=np.uint8)))  # 1-D: no heat map
+        assert wait_until(lambda: recorder.stats.messages == 2, 10.0)
+        recorder.close()
+    assert recorder.stats.view_errors == 1 and recorder.stats.rejected == 0
+    with out.open("rb") as stream:
+        per_topic = Counter(c.topic for _, c, _ in make_reader(stream).iter_messages())
+    assert per_topic == {"/patcher/grid": 2, "/patcher/grid/heatmap": 1}
+    assert [r.frame.arrays["grid"].shape for r in read_messages(out)] == [(2, 3), (4,)]
