@@ -432,10 +432,7 @@ def _property_problems(prop: Any, path: str) -> list[str]:
 
 class JsonDecoderFactory:
     """A ``mcap`` decoder factory for the ``json`` channels of a recording: each message as a dict.
-
-    ``mcap.reader.make_reader(f, decoder_factories=[decoder_factory()])`` then decodes every channel of a
-    tactile-mw recording with ``iter_decoded_messages`` (the heat maps, protobuf, too).
-    """
+    :func:`decoder_factory` joins it with the protobuf one, for the heat maps."""
 
     def decoder_for(self, message_encoding: str, schema: Any) -> Callable[[bytes], Any] | None:
         if message_encoding != "json":
