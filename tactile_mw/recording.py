@@ -1,10 +1,13 @@
 """Recording and replay of ports in MCAP, like yarpdatadumper/yarpdataplayer and ros2 bag.
 
-Each port becomes an MCAP channel (topic = port name) with ``json`` message encoding and a JSON Schema, so
-the official MCAP tools and Foxglove open the file and any MCAP reader decodes the messages. Every message
-is the sample as JSON (``seq``, ``stamp``, the fields, arrays as nested lists) plus ``_tmw``: its schema,
-version and the dtype and shape of each array, which is all :func:`frame_from_json` needs to rebuild the
-exact original frame for replay.
+Each port becomes an MCAP channel (topic = port name) with ``json`` message encoding and a JSON Schema in
+the part of JSON Schema Foxglove's parser reads (:mod:`tactile_mw.schemas`), so the official MCAP tools,
+Foxglove and Lichtblick open the file and any MCAP reader decodes the messages (:func:`decoder_factory`).
+Every message is the sample as JSON in the shape its schema states (``seq``, ``stamp``, the fields, arrays
+as rows of ``values``) plus ``_tmw``: its schema, version and the dtype and shape of each array, which is
+all :func:`frame_from_json` needs to rebuild the exact original frame for replay. A type's views
+(:mod:`tactile_mw.views`, e.g. a tap's heat map) add channels of their own, which replay leaves out; the
+metadata records the recorder is given (:mod:`tactile_mw.provenance`) open the file.
 
 The recorder writes chunks and flushes them every ``flush_s`` seconds, so a recorder killed with
 ``kill -9`` leaves a file readable up to its last chunk (:func:`read_messages` reads such a file); a clean
@@ -69,11 +72,6 @@ def decoder_factory() -> DecoderFactory:
     """For ``mcap.reader.make_reader(f, decoder_factories=[decoder_factory()])``: ``iter_decoded_messages``
     then decodes every channel of a recording (ports as dicts, heat maps as ``foxglove.RawImage``)."""
     return schemas.decoder_factory()
-
-
-def _json_schema(schema_name: str, frame: Frame) -> bytes:
-    """The channel's JSON Schema, in the part of JSON Schema that Foxglove's parser reads."""
-    return plan_for_frame(frame).schema_bytes
 
 
 @dataclass
