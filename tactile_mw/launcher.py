@@ -29,6 +29,7 @@ An application file::
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import os
 import queue
@@ -318,6 +319,8 @@ class Launcher:
         output: IO[str] | None = None,
         python: str = sys.executable,
         record: Path | None = None,
+        app_file: Path | None = None,
+        overrides: Iterable[str] = (),
     ) -> None:
         if host not in app.hosts:
             raise ConfigError(f"--host {host!r} is not in the application's hosts ({', '.join(app.hosts)})")
@@ -343,6 +346,8 @@ class Launcher:
         self._watcher: NodeWatcher | None = None
         self._tending = False
         self._stopping = False
+        self.app_file = app_file
+        self.overrides = list(overrides)
         self._out_lock = threading.Lock()
         helpers = [h.name for h in (self._router, self._recorder) if h is not None]
         self._width = max((len(n) for n in [*self.processes, *helpers]), default=6)
@@ -455,7 +460,10 @@ class Launcher:
         path = record_part(self.record, part)
         network_path = self.workdir / "recorder.network.yaml"
         network_path.write_text(yaml.safe_dump(self.network.model_dump(mode="json")))
-        proc = self._spawn(["record", str(path), "--quiet", "--name", name, "--network", str(network_path)])
+        metadata_path = self.workdir / "recorder.metadata.json"
+        metadata_path.write_text(json.dumps(self._recording_metadata(), default=str))
+        args = ["record", str(path), "--quiet", "--name", name, "--network", str(network_path)]
+        proc = self._spawn([*args, "--metadata", str(metadata_path)])
         self._adopt(self._recorder, proc)
         return name, proc, path
 
@@ -554,6 +562,14 @@ class Launcher:
             started = time.monotonic()
             self._tend_helpers()
             deadline += time.monotonic() - started
+
+    def _recording_metadata(self) -> dict[str, dict[str, Any]]:
+        """What the recording keeps of the run: the application file and the parameters after --set."""
+        application: dict[str, Any] = {"name": self.app.name, "host": self.host, "overrides": self.overrides}
+        if self.app_file is not None:
+            application["file"] = str(self.app_file.resolve())
+            application["text"] = self.app_file.read_text()
+        return {"application": application, "parameters": dict(self.app.params)}
 
     def _open_node(self, timeout: float = 20.0) -> Node:
         deadline = time.monotonic() + timeout
@@ -759,5 +775,6 @@ def launch(
     output: IO[str] | None = None,
     record: Path | None = None,
 ) -> int:
+    overrides = list(overrides)
     app = load_application(path, overrides, params)
-    return Launcher(app, host, output=output, record=record).run()
+    return Launcher(app, host, output=output, record=record, app_file=Path(path), overrides=overrides).run()
