@@ -185,6 +185,20 @@ class ModuleProcess:
     state: str = "pending"
 
 
+class ModuleStates:
+    """Each module's checkpoint folder (``tmw run --state-dir``) and restart count, for one launch.
+
+    The folders live in the launcher's temporary folder: a restarted module finds what its previous
+    process saved, and a new launch starts every module fresh.
+    """
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+
+    def run_args(self, mp: ModuleProcess) -> list[str]:
+        return ["--state-dir", str(self.root / mp.name), "--restarts", str(mp.restarts)]
+
+
 def _port_open(endpoint: str, timeout: float = 0.3) -> bool:
     proto, _, address = endpoint.partition("/")
     if proto not in ("tcp", "tls"):
@@ -229,6 +243,7 @@ class Launcher:
         self.processes = {n: ModuleProcess(n, e) for n, e in app.modules.items() if e.host == host}
         self._events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self._workdir = Path(tempfile.mkdtemp(prefix="tmw-launch-"))
+        self.module_states = ModuleStates(self._workdir / "state")
         self._router: subprocess.Popen[str] | None = None
         self.record = record
         self._recorder: subprocess.Popen[str] | None = None
@@ -319,7 +334,15 @@ class Launcher:
         config_path.write_text(yaml.safe_dump(config))
         network_path.write_text(yaml.safe_dump(self.network.model_dump(mode="json")))
         mp.proc = self._spawn(
-            ["run", mp.entry.module, "--config", str(config_path), "--network", str(network_path)]
+            [
+                "run",
+                mp.entry.module,
+                "--config",
+                str(config_path),
+                "--network",
+                str(network_path),
+                *self.module_states.run_args(mp),
+            ]
         )
         mp.state = "starting"
         mp.exit_code = None

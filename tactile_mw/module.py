@@ -15,6 +15,22 @@ The runtime owns the loop. Message handlers, the periodic ``update``, RPC comman
 run on one thread, so module code never needs locks. It also gives every module an RPC port
 ``/<name>/rpc`` with ``help``, ``status``, ``describe``, ``get``, ``set`` and ``quit``, announces the
 module and its ports for discovery, and on SIGINT/SIGTERM closes everything and returns within 2 s.
+
+State across restarts: a module that must survive its own crash saves a small JSON-able checkpoint with
+``self.save_state(obj)`` (atomic and durable, see :mod:`tactile_mw.state`) whenever it changes something
+that must not be lost, and reads it back in ``on_start`` with ``self.restored_state()``: ``None`` on a
+fresh start, else what the previous process of the same module saved last. ``self.restarts`` says how
+many times the launcher restarted the module (0 for its first process). The launcher gives each module its
+own state folder, kept for the length of a launch; ``tmw run --state-dir DIR --restarts N`` does the same
+by hand. Without a folder the state lives in memory (a new process starts fresh)::
+
+    def on_start(self) -> None:
+        saved = self.restored_state() or {}
+        self.next_id = saved.get("next_id", 1)
+
+    def send(self) -> None:
+        self.save_state({"next_id": self.next_id + 1})   # before the effect: an id is never reused
+        ...
 """
 
 from __future__ import annotations
@@ -41,6 +57,7 @@ from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node, message_schema
 from tactile_mw.ports import DEFAULT, Buffering, Latest, Publisher, QoS, Subscriber
 from tactile_mw.registry import Registry
+from tactile_mw.state import StateStore
 
 log = logging.getLogger("tactile_mw.module")
 
@@ -200,6 +217,8 @@ class Module(Generic[ConfigT]):
         self._stop_requested = threading.Event()
         self._ports: dict[str, Subscriber[Any] | Publisher[Any]] = {}
         self._logged_errors: set[str] = set()
+        self._state = StateStore()
+        self._restored: Any = None
 
     # -- what modules override ----------------------------------------------------------------------
     def on_start(self) -> None:
@@ -229,6 +248,29 @@ class Module(Generic[ConfigT]):
     def call_soon(self, func: Callable[[], None]) -> None:
         """Run ``func`` on the module's thread (thread-safe), e.g. from a backend's own thread."""
         self._events.put(func)
+
+    @property
+    def restarts(self) -> int:
+        """How many times the launcher restarted this module before this process (0: the first)."""
+        return self._state.restarts
+
+    @property
+    def stop_reason(self) -> str:
+        """Why the module is stopping (``signal SIGINT``, ``quit requested over rpc``, ...); "" if unknown."""
+        return self._stop_reason
+
+    def restored_state(self) -> Any:
+        """What the previous process of this module saved last with :meth:`save_state`; ``None`` if none."""
+        return self._restored
+
+    def save_state(self, state: Any) -> None:
+        """Checkpoint ``state`` (plain JSON) so that a restarted process finds it; atomic and durable."""
+        self._state.save(state)
+
+    def attach_state(self, store: StateStore) -> None:
+        """Give the module its state store and read what it holds; the runtime calls it before on_start."""
+        self._state = store
+        self._restored = store.load()
 
     # -- declarations ---------------------------------------------------------------------------------
     @classmethod
@@ -286,8 +328,18 @@ class Module(Generic[ConfigT]):
         }
 
     # -- the runtime ----------------------------------------------------------------------------------
-    def run(self, network: NetworkConfig | None = None, *, install_signals: bool = True) -> int:
-        """Open the node, run until stopped, close everything. Returns the exit code."""
+    def run(
+        self,
+        network: NetworkConfig | None = None,
+        *,
+        install_signals: bool = True,
+        state: StateStore | None = None,
+    ) -> int:
+        """Open the node, run until stopped, close everything. Returns the exit code.
+
+        ``state`` is where the module's checkpoint lives (default: in memory, nothing restored)."""
+        if state is not None:
+            self.attach_state(state)
         previous = self._install_signals() if install_signals else {}
         self.lifecycle = "starting"
         try:
@@ -304,6 +356,9 @@ class Module(Generic[ConfigT]):
                     return 1
                 self.lifecycle = "running"
                 node.declare_ready()
+                if self.restarts:
+                    restored = "its saved state" if self._restored is not None else "no saved state"
+                    log.info("%s running again after restart %d, with %s", self.name, self.restarts, restored)
                 log.info("%s running (%d ports)", self.name, len(self._ports))
                 try:
                     self._loop()
@@ -458,6 +513,8 @@ class Module(Generic[ConfigT]):
             "handler_errors": self._counters.handler_errors,
             "updates": self._counters.updates,
             "overruns": self._counters.overruns,
+            "restarts": self.restarts,
+            "state_saves": self._state.saves,
             **self.status(),
         }
 

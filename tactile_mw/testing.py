@@ -4,6 +4,9 @@
 the real codec and buffer, so bad samples are rejected exactly as on the network), ``outputs`` lists what
 the module published, ``tick`` runs ``update``, ``command`` talks to its RPC port. Several runtimes can
 share one :class:`MockBus`, so modules wired by port name talk to each other in-process.
+
+``state`` gives the module a :class:`tactile_mw.state.StateStore`, as ``tmw run --state-dir`` does: a
+crash and restart is a second module instance run with ``StateStore(same_folder, restarts=1)``.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from tactile_mw.messages import M, Message, decode, encode
 from tactile_mw.module import Command, CommandReply, Module
 from tactile_mw.ports import DEFAULT, Buffering, Publisher, QoS, Subscriber
 from tactile_mw.rpc import Rep, Req
+from tactile_mw.state import StateStore
 
 MAX_EVENTS_PER_PUMP = 100_000
 
@@ -122,8 +126,12 @@ class MockNode:
 class MockRuntime:
     """Runs one module's callbacks synchronously on the caller's thread."""
 
-    def __init__(self, module: Module[Any], bus: MockBus | None = None) -> None:
+    def __init__(
+        self, module: Module[Any], bus: MockBus | None = None, *, state: StateStore | None = None
+    ) -> None:
         self.module = module
+        if state is not None:
+            module.attach_state(state)
         self.bus = bus or MockBus()
         self.node = MockNode(module.name, self.bus)
         module.node = self.node  # type: ignore[assignment]

@@ -7,10 +7,17 @@
   along the edge, at the perceived angle + 90 degrees (Algorithm 2), and tap there.
 
 It is the only publisher of motor commands, so command ids increase without coordination.
+
+Its exploration survives a crash: before each command goes out it checkpoints the next command id, the
+step, whether it is exploring, the decision waiting for the controller and the controller's words not yet
+used (:meth:`tactile_mw.module.Module.save_state`). A restarted process goes on from there: active, at its
+step, with ids above every one sent before (a command lost with the process is asked again by the
+controller's ``resume``).
 """
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 from pydantic import Field
@@ -19,6 +26,8 @@ from modules.messages import Decision, MoveCommand, Purpose, StepControl
 from tactile_mw.errors import ModuleError
 from tactile_mw.module import Input, Module, ModuleConfig, Output, rpc_command
 from tactile_mw.ports import COMMAND, Fifo
+
+log = logging.getLogger("modules.action_generation")
 
 
 class ActionGenerationConfig(ModuleConfig):
@@ -39,18 +48,45 @@ class ActionGeneration(Module[ActionGenerationConfig]):
     moves = Output(MoveCommand, "/motor_command/commands", qos=COMMAND)
 
     def on_start(self) -> None:
-        self.next_id = 1
-        self.active = False
-        self.pending: Decision | None = None
-        self.controls: dict[int, StepControl] = {}
-        self.step = 0
+        saved: dict[str, Any] = self.restored_state() or {}
+        self.next_id = int(saved.get("next_id", 1))
+        self.active = bool(saved.get("active", False))
+        self.step = int(saved.get("step", 0))
+        pending = saved.get("pending")
+        self.pending: Decision | None = Decision.model_validate(pending) if pending else None
+        controls: dict[str, Any] = saved.get("controls", {})
+        self.controls: dict[int, StepControl] = {
+            int(step): StepControl.model_validate(control) for step, control in controls.items()
+        }
+        if saved:
+            log.info(
+                "resuming the exploration (%s) at step %d; next command id %d",
+                "active" if self.active else "inactive",
+                self.step,
+                self.next_id,
+            )
+
+    def _checkpoint(self) -> None:
+        self.save_state(
+            {
+                "next_id": self.next_id,
+                "active": self.active,
+                "step": self.step,
+                "pending": self.pending.model_dump(mode="json") if self.pending is not None else None,
+                "controls": {str(step): c.model_dump(mode="json") for step, c in self.controls.items()},
+            }
+        )
 
     def _send(
         self, purpose: Purpose, distance_mm: float = 0.0, direction_deg: float = 0.0, **target: float
     ) -> None:
+        command_id = self.next_id
+        self.next_id += 1
+        # Saved before it goes out: after a crash at any instant, this id is never used again.
+        self._checkpoint()
         self.moves.publish(
             MoveCommand(
-                command_id=self.next_id,
+                command_id=command_id,
                 distance_mm=distance_mm,
                 direction_deg=direction_deg,
                 purpose=purpose,
@@ -58,7 +94,6 @@ class ActionGeneration(Module[ActionGenerationConfig]):
                 **target,
             )
         )
-        self.next_id += 1
 
     @rpc_command("start", "start X_MM Y_MM: move there and tap, beginning the exploration")
     def start(self, x_mm: str, y_mm: str) -> dict[str, Any]:
@@ -84,7 +119,12 @@ class ActionGeneration(Module[ActionGenerationConfig]):
     @rpc_command("halt", "send no more movements")
     def halt(self) -> bool:
         self.active = False
+        self._checkpoint()
         return True
+
+    @rpc_command("pending", "the decided step waiting for the controller's word, or null")
+    def pending_decision(self) -> dict[str, Any] | None:
+        return self.pending.model_dump(mode="json") if self.active and self.pending is not None else None
 
     def on_decision(self, decision: Decision) -> None:
         if not self.active:
@@ -96,11 +136,15 @@ class ActionGeneration(Module[ActionGenerationConfig]):
         else:
             self.pending = decision
             self._proceed()
+            self._checkpoint()
 
     def on_control(self, control: StepControl) -> None:
         # The controller's word travels another path than the decision it answers: either may come first.
+        if control.step < self.step:
+            return  # a word re-sent after a stall, for a step already taken
         self.controls[control.step] = control
         self._proceed()
+        self._checkpoint()
 
     def _proceed(self) -> None:
         decision = self.pending
@@ -110,6 +154,7 @@ class ActionGeneration(Module[ActionGenerationConfig]):
         self.pending = None
         if not control.proceed or not self.config.explore:
             self.active = False
+            self._checkpoint()
             return
         self.step = decision.step + 1
         self._send("explore", self.config.step_mm, decision.angle_deg + self.config.turn_deg)

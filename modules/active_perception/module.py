@@ -6,6 +6,10 @@ when the chosen marginal crosses the belief threshold (eq. 3.10) or the tap budg
 ``tap_again`` (passive). When it asks for a move it shifts its own belief by that move, the prediction step
 that keeps the prior consistent with where the fingertip will be. The model is trained at start from the
 configured training set (default: the synthetic one, generated on first use).
+
+A restarted process goes on at the step it was at (checkpointed after each decision), so steps are numbered
+without repeats across a crash. The evidence of the step under way and a strategy's experience (SMC1/SMC2)
+are not kept: that step starts again from the prior.
 """
 
 from __future__ import annotations
@@ -83,8 +87,9 @@ class ActivePerception(Module[ActivePerceptionConfig]):
         )
         self.strategy.start_step(self.perceiver)
         self.policy = InformationGainPolicy(self.model) if self.config.repositioning == "infogain" else None
-        self.step = 0
-        self.decisions = 0
+        saved: dict[str, Any] = self.restored_state() or {}
+        self.step = int(saved.get("step", 0))
+        self.decisions = int(saved.get("decisions", 0))
 
     @rpc_command("reset", "forget the evidence of the current step")
     def reset(self) -> int:
@@ -130,9 +135,11 @@ class ActivePerception(Module[ActivePerceptionConfig]):
             # The strategy may decide otherwise (SMC2's weighted posterior), and learns for the next step.
             final = self.strategy.finish_step(self.perceiver, outcome)
             common.update(angle_deg=final.angle_deg, position_mm=final.position_mm)
-            self.decision.publish(Decision(kind="decided", **common))
             self.decisions += 1
             self.step += 1
+            # Saved before it goes out: a restarted process never numbers a step twice.
+            self.save_state({"step": self.step, "decisions": self.decisions})
+            self.decision.publish(Decision(kind="decided", **common))
             self.strategy.start_step(self.perceiver)
             return
         kind = "reposition" if self.config.mode == "active" else "tap_again"

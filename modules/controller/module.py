@@ -11,7 +11,16 @@ Experiments:
   a dataset in the project's format.
 
 Results go to ``out`` (written atomically): ``results.json`` and a PNG of the traced contour over the
-object when the world can describe it.
+object when the world can describe it. Stopped before the end (Ctrl-C, the launcher stopping), it writes
+the results it has with ``completed: false`` and why.
+
+Crashes: the controller checkpoints the experiment after every step (:meth:`Module.save_state`); a
+restarted controller goes on from the last recorded step instead of starting over. A decision it missed
+while it was gone is still waiting in action generation (``pending``); it takes it from there, with the
+pose from motor command and the truth from the world. It watches its peers: a peer that comes back after a
+crash with the robot idle and nothing moving for ``RESTART_QUIET_S`` gets the stall recovery at once rather
+than after ``stall_s``. ``results.json`` records every restart (``restarts``, ``outages``) and any step
+missing from the trace (``gaps``).
 """
 
 from __future__ import annotations
@@ -33,6 +42,7 @@ from pydantic import Field
 
 from modules.messages import Decision, MotorState, MoveCommand, StepControl, Tap, WorldState
 from perception.policies import circular_error_deg
+from tactile_mw.discovery import NodeWatcher
 from tactile_mw.errors import RpcError
 from tactile_mw.module import Command, CommandReply, Input, Module, ModuleConfig, Output
 from tactile_mw.ports import COMMAND, Fifo
@@ -41,6 +51,9 @@ log = logging.getLogger("modules.controller")
 
 WORLD = "sim_world"
 TRUTH_WAIT_S = 2.0
+#: A peer back after a crash, and nothing moving for this long: a message was lost with it; recover now.
+RESTART_QUIET_S = 0.5
+PEER_STATUS_TIMEOUT_S = 1.0
 
 
 def write_atomically(path: Path, data: bytes) -> None:
@@ -141,12 +154,182 @@ class Controller(Module[ControllerConfig]):
             "/action_generation/rpc", Command, CommandReply, timeout=5.0
         )
         self.world_client = self.node.rpc_client(f"/{WORLD}/rpc", Command, CommandReply, timeout=5.0)  # type: ignore[union-attr]
+        self.motor_client = self.node.rpc_client("/motor_command/rpc", Command, CommandReply, timeout=2.0)  # type: ignore[union-attr]
         self.collected: list[np.ndarray] = []
         self.collect_plan: list[tuple[int, int]] = []
         self.next_command = 1
+        self.began_wall = time.time()
+        self.robot_moving = False
+        self.outages: list[dict[str, Any]] = []
+        self.peer_restarts: dict[str, int] = {}
+        self._peers_gone: dict[str, tuple[float, int]] = {}
+        self._peers_seen: set[str] = set()
+        self.quick_check_at: float | None = None
+        self.back_at = 0.0
+        saved = self.restored_state()
+        if saved and self.config.experiment != "collect_dataset":
+            self._restore(saved)
+        elif self.restarts:
+            log.warning("restarted with no saved experiment: it starts from the beginning")
+            self.outages.append({"module": self.name, "restart": self.restarts, "resumed_after_steps": 0})
+        node = self.node
+        self.watcher = (
+            NodeWatcher(node.session, node.namespace, self._peer_changed) if node is not None else None
+        )
+
+    def on_stop(self) -> None:
+        if self.watcher is not None:
+            self.watcher.close()
+        if not self.finished:
+            # Stopped from outside (Ctrl-C, the launcher): what is known so far, marked incomplete.
+            reason = f"stopped before the end ({self.stop_reason or 'stop requested'})"
+            self.finished = True
+            self.results = self._results(False, reason)
+            write_atomically(self.config.out / "results.json", json.dumps(self.results, indent=2).encode())
+            log.warning("results of the %d steps so far written, incomplete: %s", len(self.records), reason)
+
+    # -- surviving crashes ----------------------------------------------------------------------------
+    def _checkpoint(self) -> None:
+        self.save_state(
+            {
+                "experiment": self.config.experiment,
+                "started": self.started,
+                "began_wall": self.began_wall,
+                "records": [asdict(r) for r in self.records],
+                "path": [list(p) for p in self.path],
+                "stalls": self.stalls,
+                "off_object_run": self.off_object_run,
+                "last_control": self.last_control.model_dump(mode="json") if self.last_control else None,
+                "outages": self.outages,
+                "peer_restarts": self.peer_restarts,
+            }
+        )
+
+    def _restore(self, saved: dict[str, Any]) -> None:
+        self.started = bool(saved["started"])
+        self.began_wall = float(saved["began_wall"])
+        self.began_at = time.monotonic() - (time.time() - self.began_wall)
+        self.records = [StepRecord(**r) for r in saved["records"]]
+        self.path = [(float(x), float(y)) for x, y in saved["path"]]
+        self.stalls = int(saved["stalls"])
+        self.off_object_run = int(saved["off_object_run"])
+        control = saved.get("last_control")
+        self.last_control = StepControl.model_validate(control) if control else None
+        self.outages = list(saved.get("outages", []))
+        self.peer_restarts = dict(saved.get("peer_restarts", {}))
+        self.outages.append(
+            {"module": self.name, "restart": self.restarts, "resumed_after_steps": len(self.records)}
+        )
+        log.info("resuming the experiment after step %d (restart %d)", len(self.records), self.restarts)
+        # What was missed while gone is looked for at once, and once more when things have settled.
+        self.back_at = time.monotonic()
+        self.quick_check_at = self.back_at + RESTART_QUIET_S
+        self.call_soon(self._catch_up)
+        self.call_soon(self._repeat_last_control)
+
+    def _repeat_last_control(self) -> None:
+        if self.last_control is not None:
+            self.control.publish(self.last_control.model_copy())
+
+    def _peer_changed(self, node: str, alive: bool) -> None:
+        # On Zenoh's thread: hand it to the module's.
+        self.call_soon(lambda: self._on_peer(node, alive))
+
+    def _on_peer(self, node: str, alive: bool) -> None:
+        if node not in self.config.peers and node != WORLD:
+            return
+        now = time.monotonic()
+        if not alive:
+            self._peers_gone[node] = (now, len(self.records))
+            log.warning("%s is gone (after step %d)", node, len(self.records))
+            return
+        gone = self._peers_gone.pop(node, None)
+        first_time = node not in self._peers_seen
+        self._peers_seen.add(node)
+        if gone is None:
+            if not first_time:
+                log.info("%s announced again", node)
+            return
+        self.peer_restarts[node] = self.peer_restarts.get(node, 0) + 1
+        self.outages.append({"module": node, "gone_after_steps": gone[1], "down_s": round(now - gone[0], 3)})
+        log.info("%s is back after %.2f s", node, now - gone[0])
+        if node == "motor_command":
+            self.robot_moving = False  # its motion in flight went with it
+        if self.started and not self.finished:
+            self.back_at = now
+            self.quick_check_at = now + RESTART_QUIET_S
+
+    def _quick_check(self) -> None:
+        self.quick_check_at = None
+        if not self.started or self.finished or self.config.experiment == "collect_dataset":
+            return
+        if self.last_progress < self.back_at and not self.robot_moving and not self.waiting:
+            log.warning(
+                "nothing moved since a module came back: recovering without waiting %g s", self.config.stall_s
+            )
+            self._recover("a module came back")
+        else:
+            self._catch_up()
+
+    def _catch_up(self) -> None:
+        """Take a decision missed while this controller was gone from action generation, which waits on it."""
+        if not self.started or self.finished or self.config.experiment == "collect_dataset":
+            return
+        try:
+            reply = self.client.call(Command(command="pending"), timeout=2.0)
+        except RpcError as exc:
+            log.warning("cannot ask action generation for a missed decision: %s", exc)
+            return
+        if not reply.ok or not isinstance(reply.data, dict):
+            return
+        decision = Decision.model_validate(reply.data)
+        if self._known_step(decision.step):
+            if self.last_control is not None and self.last_control.step == decision.step:
+                self._repeat_last_control()
+            return
+        log.info("taking the decision of step %d missed while restarting", decision.step)
+        self._fetch_missed(decision.command_id)
+        self.on_decision(decision)
+
+    def _known_step(self, step: int) -> bool:
+        return any(r.step == step for r in self.records) or any(d.step == step for d in self.waiting)
+
+    def _fetch_missed(self, command_id: int) -> None:
+        """The pose and the truth of a tap whose messages went past while this controller was gone."""
+        if command_id not in self.tap_poses:
+            with contextlib.suppress(RpcError):
+                reply = self.motor_client.call(Command(command="status"), timeout=2.0)
+                status = reply.data if reply.ok and isinstance(reply.data, dict) else {}
+                # The robot has not moved since: action generation waits for this step's word.
+                if status.get("last_id") == command_id and not status.get("busy"):
+                    self.tap_poses[command_id] = (float(status["x_mm"]), float(status["y_mm"]))
+                    self.path.append(self.tap_poses[command_id])
+        if self.config.ground_truth and command_id not in self.truth:
+            with contextlib.suppress(RpcError):
+                reply = self.world_client.call(Command(command="truth", args=[str(command_id)]), timeout=2.0)
+                if reply.ok and isinstance(reply.data, dict):
+                    self.truth[command_id] = WorldState.model_validate(reply.data)
+
+    def _peer_restart_counts(self) -> dict[str, int]:
+        """Restarts per module: the controller's own, what it saw, and what each peer says of itself."""
+        counts = dict(self.peer_restarts)
+        counts[self.name] = self.restarts
+        for peer in self.config.peers:
+            client = self.node.rpc_client(f"/{peer}/rpc", Command, CommandReply)  # type: ignore[union-attr]
+            try:
+                reply = client.call(Command(command="status"), timeout=PEER_STATUS_TIMEOUT_S)
+            except RpcError:
+                continue
+            finally:
+                client.close()
+            if reply.ok and isinstance(reply.data, dict) and isinstance(reply.data.get("restarts"), int):
+                counts[peer] = max(counts.get(peer, 0), reply.data["restarts"])
+        return counts
 
     # -- starting -----------------------------------------------------------------------------------
     def update(self) -> None:
+        if self.quick_check_at is not None and time.monotonic() >= self.quick_check_at:
+            self._quick_check()
         if self.started and not self.finished and self.config.stall_s:
             self._recover_from_stall()
         if self.waiting and time.monotonic() - self.waiting_since > TRUTH_WAIT_S:
@@ -164,6 +347,7 @@ class Controller(Module[ControllerConfig]):
         if self.config.experiment == "collect_dataset":
             self._start_collection()
             return
+        self._checkpoint()
         reply = self.client.call(
             Command(command="start", args=[repr(self.config.start_x_mm), repr(self.config.start_y_mm)])
         )
@@ -174,20 +358,37 @@ class Controller(Module[ControllerConfig]):
         """A message lost to a crash or a network outage must not stop the experiment for ever."""
         if time.monotonic() - self.last_progress < self.config.stall_s:
             return
-        self.last_progress = time.monotonic()
-        self.stalls += 1
         if self.config.experiment == "collect_dataset":
+            self.last_progress = time.monotonic()
+            self.stalls += 1
             log.warning("no tap for %.1f s: asking for this position's tap again", self.config.stall_s)
             self._collect_next()
             return
-        log.warning(
-            "no progress for %.1f s: re-sending the last step control and asking for a tap",
-            self.config.stall_s,
-        )
-        if self.last_control is not None:
-            self.control.publish(self.last_control.model_copy())
-        with contextlib.suppress(RpcError):  # action generation may be restarting; the next stall tries again
-            self.client.call(Command(command="resume"))
+        self._recover(f"no progress for {self.config.stall_s:g} s")
+
+    def _recover(self, why: str) -> None:
+        self.last_progress = time.monotonic()
+        self.stalls += 1
+        log.warning("%s: re-sending the last step control and asking for a tap", why)
+        self._catch_up()
+        if self.finished:
+            return
+        self._repeat_last_control()
+        try:
+            reply = self.client.call(Command(command="resume"))
+        except RpcError:
+            return  # action generation may be restarting; the next stall tries again
+        if reply.ok and reply.data == "inactive" and not self.finished:
+            if self.records:
+                self.finish(False, "action generation stopped exploring before the end", exit_code=1)
+                return
+            log.warning("action generation has not started the exploration: starting it again")
+            with contextlib.suppress(RpcError):  # the next stall tries again
+                self.client.call(
+                    Command(
+                        command="start", args=[repr(self.config.start_x_mm), repr(self.config.start_y_mm)]
+                    )
+                )
 
     def _peers_alive(self) -> bool:
         from tactile_mw.discovery import list_alive
@@ -206,6 +407,7 @@ class Controller(Module[ControllerConfig]):
 
     def on_motor(self, state: MotorState) -> None:
         self.last_progress = time.monotonic()
+        self.robot_moving = state.status == "moving"
         if state.status == "tapped":
             self.path.append((state.x_mm, state.y_mm))
             self.tap_poses[state.command_id] = (state.x_mm, state.y_mm)
@@ -218,6 +420,8 @@ class Controller(Module[ControllerConfig]):
         self.last_progress = time.monotonic()
         if self.finished or decision.kind != "decided":
             return
+        if self._known_step(decision.step):
+            return  # taken already from action generation after a restart
         # The robot's pose for this tap, and the world's truth, travel other ways and may come later.
         self.waiting.append(decision)
         if len(self.waiting) == 1:
@@ -256,6 +460,8 @@ class Controller(Module[ControllerConfig]):
         self.records.append(record)
         reason = self._end_reason(record)
         self.last_control = StepControl(step=decision.step, proceed=reason is None, reason=reason or "")
+        # Saved before the word goes out: a restarted controller repeats it, never decides the step again.
+        self._checkpoint()
         self.control.publish(self.last_control)
         if reason is not None:
             self.finish(reason.startswith(("contour closed", "edge detected")), reason)
@@ -347,14 +553,18 @@ class Controller(Module[ControllerConfig]):
         self.finished = True
         with contextlib.suppress(RpcError):  # action generation may be gone already; the run is over anyway
             self.client.call(Command(command="halt"))
-        self.results = self._results(completed, reason)
+        self.results = self._results(completed, reason, self._peer_restart_counts())
         out = self.config.out
         write_atomically(out / "results.json", json.dumps(self.results, indent=2).encode())
         if self.config.plot and self.config.experiment != "collect_dataset":
             self._plot(out / "contour.png")
         self.request_stop(reason, exit_code=exit_code)
 
-    def _results(self, completed: bool, reason: str) -> dict[str, Any]:
+    def _results(
+        self, completed: bool, reason: str, restarts: dict[str, int] | None = None
+    ) -> dict[str, Any]:
+        steps = sorted(r.step for r in self.records)
+        gaps = sorted(set(range(steps[0], steps[-1] + 1)) - set(steps)) if steps else []
         scored = [r for r in self.records if r.angle_error_deg is not None]
 
         def mean(values: list[float]) -> float | None:
@@ -372,8 +582,13 @@ class Controller(Module[ControllerConfig]):
             "reaction_time_taps": mean([float(r.taps) for r in self.records]),
             "total_taps": sum(r.taps for r in self.records),
             "path": [list(p) for p in self.path],
-            "duration_s": round(time.monotonic() - self.began_at, 3),
+            "duration_s": round(time.time() - self.began_wall, 3),
             "stalls_recovered": self.stalls,
+            "restarts": restarts
+            if restarts is not None
+            else {**self.peer_restarts, self.name: self.restarts},
+            "outages": self.outages,
+            "gaps": gaps,
         }
 
     def _plot(self, path: Path) -> None:

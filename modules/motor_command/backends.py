@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import logging
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -10,7 +12,11 @@ from pydantic import Field
 
 from modules.backends import BackendParams, MoveDone, RobotBackend
 from modules.messages import MoveCommand, RobotReply, RobotRequest
-from tactile_mw.errors import ModuleError, RpcError
+from tactile_mw.errors import ModuleError, RpcError, RpcNoServer, RpcTimeout
+
+log = logging.getLogger("modules.motor_command")
+
+WORLD_RETRY_INTERVAL_S = 0.1
 
 
 class SimRobotParams(BackendParams):
@@ -18,13 +24,20 @@ class SimRobotParams(BackendParams):
     speed_mm_s: float | None = Field(default=None, gt=0, description="travel speed; None: instantaneous")
     tap_duration_s: float = Field(default=0.0, ge=0, description="time a tap takes (2.0 at real speed)")
     timeout_s: float = Field(default=5.0, gt=0)
+    world_retry_s: float = Field(
+        default=5.0,
+        ge=0,
+        description="how long a move waits for a world that is gone (restarting) before it fails",
+    )
 
 
 class SimRobot(RobotBackend):
     """The thesis's XY table and z axis, simulated: motions go to the ``sim_world`` module over RPC.
 
     Travel and tap times are waited out on the backend's thread with an abortable wait, so a reflex or the
-    watchdog can stop a motion in flight, as on the real robot.
+    watchdog can stop a motion in flight, as on the real robot. A world that is briefly gone (restarted
+    after a crash) is waited for, up to ``world_retry_s``: the move is asked again until it answers. The
+    world executes a repeated command id once, so asking again never taps twice.
     """
 
     Params = SimRobotParams
@@ -75,12 +88,31 @@ class SimRobot(RobotBackend):
                 tap=command.tap,
                 command_id=command.command_id,
             )
-            reply = self._client.call(request)
+            reply = self._call_world(request)
         except RpcError as exc:
             done(self._x, self._y, False, f"the simulated world did not execute the move: {exc}")
             return
         self._x, self._y = reply.x_mm, reply.y_mm
         done(reply.x_mm, reply.y_mm, reply.tapped, "")
+
+    def _call_world(self, request: RobotRequest) -> RobotReply:
+        deadline = time.monotonic() + self.params.world_retry_s
+        attempts = 0
+        while True:
+            attempts += 1
+            try:
+                reply: RobotReply = self._client.call(request)
+            except (RpcNoServer, RpcTimeout) as exc:
+                if time.monotonic() >= deadline or self._abort.is_set():
+                    raise
+                if attempts == 1:
+                    log.warning("%s; asking again for up to %g s", exc, self.params.world_retry_s)
+                if isinstance(exc, RpcNoServer) and self._abort.wait(WORLD_RETRY_INTERVAL_S):
+                    raise
+                continue
+            if attempts > 1:
+                log.info("the world answered command %d after %d attempts", request.command_id, attempts)
+            return reply
 
     def withdraw(self) -> None:
         self._abort.set()

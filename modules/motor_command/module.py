@@ -6,6 +6,9 @@
 - Commands carry increasing ids; a repeated or older id is ignored, so no command runs twice (e.g. when a
   publisher re-sends after a router restart).
 - Watchdog: while a motion is in flight, if no command has arrived for ``watchdog_s``, the robot stops.
+- A restarted process keeps the last command id it accepted and the fingertip's pose (checkpointed when a
+  command is accepted and when its motion ends), so a command re-sent across the restart is still ignored. The
+  motion in flight at the crash is not resumed: the controller's stall recovery asks for a new one.
 """
 
 from __future__ import annotations
@@ -70,9 +73,10 @@ class MotorCommand(Module[MotorCommandConfig]):
     def on_start(self) -> None:
         self.robot: RobotBackend = self.config.backend.build()
         self.robot.open(self.node, self.call_soon)
-        self.x = self.config.start_x_mm
-        self.y = self.config.start_y_mm
-        self.last_id = 0
+        saved: dict[str, Any] = self.restored_state() or {}
+        self.x = float(saved.get("x_mm", self.config.start_x_mm))
+        self.y = float(saved.get("y_mm", self.config.start_y_mm))
+        self.last_id = int(saved.get("last_id", 0))
         self.queue: deque[MoveCommand] = deque()
         self.in_flight: MoveCommand | None = None
         self.last_command_at = time.monotonic()
@@ -88,8 +92,12 @@ class MotorCommand(Module[MotorCommandConfig]):
             self.counts["duplicates"] += 1
             return
         self.last_id = cmd.command_id
+        self._checkpoint()
         self.queue.append(cmd)
         self._next()
+
+    def _checkpoint(self) -> None:
+        self.save_state({"last_id": self.last_id, "x_mm": self.x, "y_mm": self.y})
 
     def _next(self) -> None:
         # A motion aborted a moment ago may still be winding down; its done() calls _next again.
@@ -127,6 +135,7 @@ class MotorCommand(Module[MotorCommandConfig]):
             return
         self.in_flight = None
         self.x, self.y = x, y
+        self._checkpoint()
         if problem:
             self._publish(cmd.command_id, "stopped", problem)
         else:
@@ -158,4 +167,10 @@ class MotorCommand(Module[MotorCommandConfig]):
         )
 
     def status(self) -> dict[str, Any]:
-        return {"x_mm": self.x, "y_mm": self.y, "busy": self.in_flight is not None, **self.counts}
+        return {
+            "x_mm": self.x,
+            "y_mm": self.y,
+            "busy": self.in_flight is not None,
+            "last_id": self.last_id,
+            **self.counts,
+        }

@@ -7,6 +7,12 @@ data") or from the synthetic sensor model at the exact pose. The fingertip's off
 dataset's range, as in the thesis. Random draws come from one Generator seeded by ``seed``, one tap at a
 time in the order the robot asks, so a run is reproducible and equals the in-process simulation.
 
+A restart does not change the run: after every motion the world checkpoints the fingertip's pose, the
+random generator's state, its tap count and clock, the edge set by ``set_edge`` and its last reply
+(:meth:`tactile_mw.module.Module.save_state`), so a restarted world draws the same taps the uninterrupted
+one would have. A request repeating the last command id (motor command asking again after the world came
+back) is answered from that reply, never executed twice.
+
 Ports: the robot RPC (``/sim_world/robot``, used by motor command's ``sim`` backend), the skin
 (``/sim_world/skin``, read by tactile sensor's ``sim`` backend), the ground truth per tap (``state``) and
 the simulated clock (``clock``; 2 s per tap).
@@ -14,6 +20,8 @@ the simulated clock (``clock``; 2 s per tap).
 
 from __future__ import annotations
 
+import logging
+from collections import OrderedDict
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -28,6 +36,10 @@ from perception.world import Circle, DatasetTapSource, Line, Polygon, SensorTapS
 from tactile_mw.errors import ModuleError
 from tactile_mw.module import Module, ModuleConfig, Output, rpc_command
 from tactile_mw.ports import COMMAND
+
+log = logging.getLogger("modules.sim_world")
+
+TRUTHS_KEPT = 32
 
 
 class _Object(BaseModel):
@@ -96,6 +108,13 @@ class SimWorld(Module[SimWorldConfig]):
         self.taps_done = 0
         self.sim_time_s = 0.0
         self.tap_duration_s = dataset.n_samples / dataset.sample_rate_hz
+        self.edge_deg: float | None = None
+        self.last_command_id = 0
+        self.last_reply: RobotReply | None = None
+        self.truths: OrderedDict[int, WorldState] = OrderedDict()
+        saved = self.restored_state()
+        if saved:
+            self._restore(saved)
         if self.node is None:
             raise ModuleError("sim_world started without a node")
         self.node.rpc_server("/sim_world/robot", RobotRequest, RobotReply, self.on_robot, self.call_soon)
@@ -106,16 +125,54 @@ class SimWorld(Module[SimWorldConfig]):
         sensor = FingertipSensor(SensorParams(), rng=np.random.default_rng(self.config.seed))
         return SensorTapSource(sensor)
 
+    def _restore(self, saved: dict[str, Any]) -> None:
+        self.pose = np.array(saved["pose_mm"], dtype=np.float64)
+        self.rng.bit_generator.state = saved["rng"]
+        self.taps_done = int(saved["taps"])
+        self.sim_time_s = float(saved["sim_time_s"])
+        if saved.get("edge_deg") is not None:
+            self.set_edge(repr(saved["edge_deg"]))
+        self.last_command_id = int(saved.get("last_command_id", 0))
+        if saved.get("last_reply") is not None:
+            self.last_reply = RobotReply.model_validate(saved["last_reply"])
+        for item in saved.get("truths", []):
+            state = WorldState.model_validate(item)
+            self.truths[state.command_id] = state
+        log.info("restored the world after %d taps at (%.2f, %.2f) mm", self.taps_done, *self.pose)
+
+    def _checkpoint(self) -> None:
+        last_reply = self.last_reply.model_dump(mode="json") if self.last_reply is not None else None
+        self.save_state(
+            {
+                "pose_mm": [float(self.pose[0]), float(self.pose[1])],
+                "rng": self.rng.bit_generator.state,
+                "taps": self.taps_done,
+                "sim_time_s": self.sim_time_s,
+                "edge_deg": self.edge_deg,
+                "last_command_id": self.last_command_id,
+                "last_reply": last_reply,
+                "truths": [t.model_dump(mode="json") for t in self.truths.values()],
+            }
+        )
+
     def on_robot(self, request: RobotRequest) -> RobotReply:
         """Execute a motion exactly as :func:`perception.exploration.perceive_in_world` does."""
+        if request.command_id and request.command_id == self.last_command_id and self.last_reply is not None:
+            # Asked again (the reply was lost to a crash or a timeout): already executed, answer the same.
+            return self.last_reply
         if request.to_x_mm is not None and request.to_y_mm is not None:
             self.pose = np.array([request.to_x_mm, request.to_y_mm], dtype=np.float64)
         elif request.distance_mm != 0.0:
             self.pose = self.world.move(self.pose, request.distance_mm, request.direction_deg)[0]
         x, y = float(self.pose[0]), float(self.pose[1])
+        reply = RobotReply(x_mm=x, y_mm=y, tapped=request.tap)
+        self.last_command_id = request.command_id
+        self.last_reply = reply
         if request.tap:
             self._tap(request.command_id)
-        return RobotReply(x_mm=x, y_mm=y, tapped=request.tap)
+        else:
+            self._checkpoint()
+        return reply
 
     def _tap(self, command_id: int) -> None:
         angle, offset = self.world.true_edge(self.pose)
@@ -125,19 +182,23 @@ class SimWorld(Module[SimWorldConfig]):
         # Pinned at the air-side limit of the dataset's range means the fingertip has left the object.
         on_object = bool(offset < self.world.offset_limits_mm[1])
         x, y = float(self.pose[0]), float(self.pose[1])
-        # Truth first: a controller matching it to the decision this tap causes never waits for it.
-        self.state.publish(
-            WorldState(
-                command_id=command_id,
-                x_mm=x,
-                y_mm=y,
-                true_angle_deg=angle,
-                true_offset_mm=offset,
-                on_object=on_object,
-                taps=self.taps_done,
-                sim_time_s=self.sim_time_s,
-            )
+        truth = WorldState(
+            command_id=command_id,
+            x_mm=x,
+            y_mm=y,
+            true_angle_deg=angle,
+            true_offset_mm=offset,
+            on_object=on_object,
+            taps=self.taps_done,
+            sim_time_s=self.sim_time_s,
         )
+        self.truths[command_id] = truth
+        while len(self.truths) > TRUTHS_KEPT:
+            self.truths.popitem(last=False)
+        # Saved before the tap goes out: a world restarted after it never draws it again.
+        self._checkpoint()
+        # Truth first: a controller matching it to the decision this tap causes never waits for it.
+        self.state.publish(truth.model_copy())
         self.clock.publish(Clock(sim_time_s=self.sim_time_s))
         self.skin.publish(
             SkinTap(
@@ -158,7 +219,20 @@ class SimWorld(Module[SimWorldConfig]):
         except ValueError:
             raise ModuleError(f"set_edge needs an angle in degrees, got {angle_deg!r}") from None
         self.world = World(Line(angle), self.world.edge_offset_mm, self.world.offset_limits_mm)
+        self.edge_deg = angle
         return angle
+
+    @rpc_command("truth", "truth COMMAND_ID: the true edge of a recent tap (for a controller that missed it)")
+    def truth(self, command_id: str) -> dict[str, Any]:
+        try:
+            state = self.truths.get(int(command_id))
+        except ValueError:
+            raise ModuleError(f"truth needs a command id (an integer), got {command_id!r}") from None
+        if state is None:
+            raise ModuleError(
+                f"no truth kept for command {command_id} (the last {TRUTHS_KEPT} taps are kept)"
+            )
+        return state.model_dump(mode="json")
 
     @rpc_command("pose", "the fingertip's pose and the true edge there")
     def where(self) -> dict[str, float]:

@@ -26,6 +26,7 @@ from tactile_mw.cli.common import (
 from tactile_mw.config import apply_overrides, read_yaml
 from tactile_mw.module import build_module
 from tactile_mw.network import DEFAULT_ROUTER, NetworkConfig, load_network, open_session
+from tactile_mw.state import StateStore
 
 PR_SET_PDEATHSIG = 1
 PARENT_EXIT_GRACE_S = 3.0
@@ -45,6 +46,17 @@ def run_command(
     sets: Sets = None,
     name: Annotated[str | None, typer.Option("--name", help="instance name (default: the module's)")] = None,
     parent_pid: Annotated[int | None, typer.Option("--parent-pid", hidden=True)] = None,
+    state_dir: Annotated[
+        Path | None,
+        typer.Option(
+            "--state-dir",
+            help="folder of the module's checkpoint: saved there, restored from there when it holds one",
+            file_okay=False,
+        ),
+    ] = None,
+    restarts: Annotated[
+        int, typer.Option("--restarts", min=0, help="how many times this module was restarted before")
+    ] = 0,
     log_level: LogLevel = "info",
     *,
     network: NetworkConfig,
@@ -59,7 +71,8 @@ def run_command(
         if name is not None:
             data["name"] = name
         instance = build_module(module, data)
-        code = instance.run(network)
+        state = StateStore(state_dir, restarts) if state_dir is not None or restarts else None
+        code = instance.run(network, state=state)
     raise typer.Exit(code=code)
 
 
