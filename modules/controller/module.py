@@ -319,9 +319,7 @@ class Controller(Module[ControllerConfig]):
             try:
                 reply = client.call(Command(command="status"), timeout=PEER_STATUS_TIMEOUT_S)
             except RpcError:
-                continue
-            finally:
-                client.close()
+                continue  # the node closes its clients at the end
             if reply.ok and isinstance(reply.data, dict) and isinstance(reply.data.get("restarts"), int):
                 counts[peer] = max(counts.get(peer, 0), reply.data["restarts"])
         return counts

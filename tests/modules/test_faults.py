@@ -2,18 +2,25 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
+import re
 import signal
 import uuid
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
+from modules.messages import StepControl
+from tactile_mw.network import NetworkConfig
+from tactile_mw.node import Node
+from tactile_mw.ports import Fifo
 from tactile_mw.recording import read_messages
-from tests.conftest import REPO, LaunchedApp, Processes, all_gone, free_port
+from tests.conftest import REPO, LaunchedApp, Processes, all_gone, free_port, wait_until
 
 APP = str(REPO / "configs" / "contour_following.yaml")
 
@@ -45,20 +52,76 @@ def start(
     return app
 
 
-def test_a_module_killed_under_on_failure_comes_back_and_the_experiment_completes(
-    tmp_path: Path, launched
-) -> None:  # type: ignore[no-untyped-def]
-    app = start(
-        launched, tmp_path, f"tcp/127.0.0.1:{free_port()}", "modules.tactile_sensor.restart=on-failure"
-    )
-    first = app.pids()["tactile_sensor"]
-    os.kill(first, signal.SIGKILL)
-    app.wait_line(r"restarting tactile_sensor \(1/3\)", timeout=20)
-    app.wait_line(rf"tactile_sensor alive \(pid (?!{first}\))\d+\)", timeout=30)
-    assert app.proc.wait(timeout=90) == 0, "\n".join(app.lines[-40:])
-    results = json.loads((tmp_path / "results.json").read_text())
-    assert results["reason"] == "step budget of 6 spent" and len(results["steps"]) == 6
+MODULES = [
+    "sim_world",
+    "motor_command",
+    "tactile_sensor",
+    "active_perception",
+    "action_generation",
+    "controller",
+]
+
+
+def app_network(app: LaunchedApp) -> NetworkConfig:
+    endpoint = re.search(r"router\.listen=\[(.*)\]", " ".join(app.proc.args)).group(1)  # type: ignore[union-attr, arg-type]
+    namespace = re.search(r"network\.namespace=(\w+)", " ".join(app.proc.args)).group(1)  # type: ignore[union-attr, arg-type]
+    return NetworkConfig(connect=[endpoint], namespace=namespace, connect_timeout_s=20)
+
+
+def executed_commands(recording: Path) -> tuple[list[int], Counter[int]]:
+    """The ids motor command reported tapped, in order, and how often the world tapped for each id."""
+    records = list(read_messages(recording))
+    tapped = [
+        r.frame.fields["command_id"]
+        for r in records
+        if r.port == "/motor_command/state" and r.frame.fields["status"] == "tapped"
+    ]
+    skins = Counter(r.frame.fields["command_id"] for r in records if r.port == "/sim_world/skin")
+    return tapped, skins
+
+
+def assert_one_clean_trace(results: dict[str, Any], recording: Path, steps: int) -> None:
+    numbers = [step["step"] for step in results["steps"]]
+    assert numbers == list(range(steps)), f"the trace repeats or skips steps: {numbers}"
+    assert results["gaps"] == []
     assert all(step["angle_error_deg"] is not None for step in results["steps"])
+    tapped, skins = executed_commands(recording)
+    assert tapped and all(a < b for a, b in itertools.pairwise(tapped)), f"ids not increasing: {tapped}"
+    assert max(skins.values()) == 1, f"the world tapped twice for one command: {skins.most_common(3)}"
+
+
+@pytest.mark.parametrize("module", MODULES)
+def test_each_module_killed_mid_run_under_on_failure_resumes_and_the_experiment_completes(
+    tmp_path: Path, launched, module: str
+) -> None:  # type: ignore[no-untyped-def]
+    recording = tmp_path / "run.mcap"
+    app = start(
+        launched,
+        tmp_path,
+        f"tcp/127.0.0.1:{free_port()}",
+        f"modules.{module}.restart=on-failure",
+        record=recording,
+    )
+    with Node("fault_watch", app_network(app), announce=False) as node:
+        controls = node.subscriber("/controller/control", StepControl, Fifo(64))
+        decided: list[int] = []
+
+        def second_step_decided() -> bool:
+            while (control := controls.try_read()) is not None:
+                decided.append(control.step)
+            return bool(decided) and max(decided) >= 1
+
+        assert wait_until(second_step_decided, timeout=60), "\n".join(app.lines[-40:])
+    first = app.pids()[module]
+    os.kill(first, signal.SIGKILL)
+    app.wait_line(rf"restarting {module} \(1/3\)", timeout=20)
+    app.wait_line(rf"{module} alive \(pid (?!{first}\))\d+\)", timeout=30)
+    assert app.proc.wait(timeout=90) == 0, "\n".join(app.lines[-60:])
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["reason"] == "step budget of 6 spent", results["reason"]
+    assert_one_clean_trace(results, recording, steps=6)
+    assert results["restarts"][module] == 1, results["restarts"]
+    assert any(outage["module"] == module for outage in results["outages"]), results["outages"]
     assert all_gone(list(app.pids().values()))
 
 
