@@ -187,3 +187,17 @@ class MockRuntime:
     def stop(self) -> None:
         self.module.on_stop()
         self.module.lifecycle = "stopped"
+
+    def crash(self) -> None:
+        """End the module as ``kill -9`` would: off the bus at once, without ``on_stop``.
+
+        What it saved with ``save_state`` stays in its store, for a new runtime of the module to restore."""
+        for subscribers in self.bus.subscribers.values():
+            subscribers[:] = [s for s in subscribers if all(s is not p for p in self.module._ports.values())]
+        for port in [
+            p for p, handler in self.bus.rpc.items() if getattr(handler, "__self__", None) is self.module
+        ]:
+            del self.bus.rpc[port]
+        if self in self.bus.runtimes:
+            self.bus.runtimes.remove(self)
+        self.module.lifecycle = "stopped"

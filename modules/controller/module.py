@@ -172,9 +172,12 @@ class Controller(Module[ControllerConfig]):
         elif self.restarts:
             log.warning("restarted with no saved experiment: it starts from the beginning")
             self.outages.append({"module": self.name, "restart": self.restarts, "resumed_after_steps": 0})
-        node = self.node
+        # An in-memory node (tests) has no session: no peers to watch there.
+        session = getattr(self.node, "session", None)
         self.watcher = (
-            NodeWatcher(node.session, node.namespace, self._peer_changed) if node is not None else None
+            NodeWatcher(session, self.node.namespace, self._peer_changed)  # type: ignore[union-attr]
+            if session is not None
+            else None
         )
 
     def on_stop(self) -> None:
@@ -221,6 +224,7 @@ class Controller(Module[ControllerConfig]):
             {"module": self.name, "restart": self.restarts, "resumed_after_steps": len(self.records)}
         )
         log.info("resuming the experiment after step %d (restart %d)", len(self.records), self.restarts)
+        self._checkpoint()  # this restart is on record even if the next one comes before any step
         # What was missed while gone is looked for at once, and once more when things have settled.
         self.back_at = time.monotonic()
         self.quick_check_at = self.back_at + RESTART_QUIET_S
@@ -253,6 +257,7 @@ class Controller(Module[ControllerConfig]):
         self.peer_restarts[node] = self.peer_restarts.get(node, 0) + 1
         self.outages.append({"module": node, "gone_after_steps": gone[1], "down_s": round(now - gone[0], 3)})
         log.info("%s is back after %.2f s", node, now - gone[0])
+        self._checkpoint()
         if node == "motor_command":
             self.robot_moving = False  # its motion in flight went with it
         if self.started and not self.finished:
@@ -394,6 +399,8 @@ class Controller(Module[ControllerConfig]):
         node = self.node
         if node is None:
             return False
+        if not self.config.peers:
+            return True
         alive = list_alive(node.session, node.namespace, timeout=1.0)
         return all(peer in alive for peer in self.config.peers)
 
