@@ -54,6 +54,8 @@ TRUTH_WAIT_S = 2.0
 #: A peer back after a crash, and nothing moving for this long: a message was lost with it; recover now.
 RESTART_QUIET_S = 0.5
 PEER_STATUS_TIMEOUT_S = 1.0
+#: Short: a peer that hangs must not hold the controller (a Ctrl-C must still find it free to write results).
+RESUME_TIMEOUT_S = 1.0
 
 
 def write_atomically(path: Path, data: bytes) -> None:
@@ -281,7 +283,7 @@ class Controller(Module[ControllerConfig]):
         if not self.started or self.finished or self.config.experiment == "collect_dataset":
             return
         try:
-            reply = self.client.call(Command(command="pending"), timeout=2.0)
+            reply = self.client.call(Command(command="pending"), timeout=RESUME_TIMEOUT_S)
         except RpcError as exc:
             log.warning("cannot ask action generation for a missed decision: %s", exc)
             return
@@ -378,7 +380,7 @@ class Controller(Module[ControllerConfig]):
             return
         self._repeat_last_control()
         try:
-            reply = self.client.call(Command(command="resume"))
+            reply = self.client.call(Command(command="resume"), timeout=RESUME_TIMEOUT_S)
         except RpcError:
             return  # action generation may be restarting; the next stall tries again
         if reply.ok and reply.data == "inactive" and not self.finished:

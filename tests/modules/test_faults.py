@@ -134,6 +134,25 @@ def test_a_module_killed_under_never_stops_the_application_with_a_report(tmp_pat
         r"application failed: module active_perception \(active_perception\) failed: killed by SIGKILL"
     )
     assert all_gone(list(pids.values()))
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["completed"] is False and results["reason"] == "stopped before the end (signal SIGINT)"
+
+
+def test_ctrl_c_of_a_stalled_run_writes_the_results_so_far_marked_incomplete(
+    tmp_path: Path, launched
+) -> None:  # type: ignore[no-untyped-def]
+    app = start(launched, tmp_path, f"tcp/127.0.0.1:{free_port()}")
+    with Node("fault_watch", app_network(app), announce=False) as node:
+        controls = node.subscriber("/controller/control", StepControl, Fifo(64))
+        assert wait_until(lambda: controls.try_read() is not None, timeout=60), "\n".join(app.lines[-40:])
+    os.kill(app.pids()["tactile_sensor"], signal.SIGSTOP)  # frozen: no more taps, the run stalls
+    app.wait_line(r"controller \| .*no progress for 1.5 s", timeout=30)
+    app.proc.send_signal(signal.SIGINT)
+    app.proc.wait(timeout=30)
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["completed"] is False and results["reason"] == "stopped before the end (signal SIGINT)"
+    assert len(results["steps"]) >= 1 and results["stalls_recovered"] >= 1
+    assert all_gone(list(app.pids().values()))
 
 
 def test_modules_reconnect_to_a_restarted_router_and_no_command_runs_twice(

@@ -1,0 +1,81 @@
+"""A module's checkpoint (tactile_mw.state): atomic, durable saves that a restarted process reads back."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from tactile_mw.errors import ModuleError
+from tactile_mw.examples import Ticker, TickerConfig
+from tactile_mw.state import STATE_FILE, StateStore
+from tactile_mw.testing import MockRuntime
+
+
+def test_a_saved_state_is_read_back_by_a_new_store_on_the_same_folder(tmp_path: Path) -> None:
+    store = StateStore(tmp_path / "echo")
+    assert store.load() is None
+    store.save({"next_id": 7, "pose": [1.5, -2.0], "rng": {"state": 2**100}})
+    store.save({"next_id": 8, "pose": [1.5, -2.0], "rng": {"state": 2**100 + 1}})
+    restarted = StateStore(tmp_path / "echo", restarts=1)
+    assert restarted.load() == {"next_id": 8, "pose": [1.5, -2.0], "rng": {"state": 2**100 + 1}}
+    assert restarted.restarts == 1 and store.saves == 2
+    assert sorted(p.name for p in (tmp_path / "echo").iterdir()) == [STATE_FILE], "a temporary file was left"
+
+
+def test_a_save_that_fails_leaves_the_previous_state_whole(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    store = StateStore(tmp_path)
+    store.save({"step": 1})
+
+    def refuse(src: str, dst: str) -> None:
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", refuse)
+    with pytest.raises(OSError):
+        store.save({"step": 2})
+    monkeypatch.undo()
+    assert StateStore(tmp_path).load() == {"step": 1}
+    assert sorted(p.name for p in tmp_path.iterdir()) == [STATE_FILE]
+
+
+def test_a_state_that_is_not_plain_json_is_refused_with_what_to_do(tmp_path: Path) -> None:
+    store = StateStore(tmp_path)
+    with pytest.raises(ModuleError, match="plain JSON"):
+        store.save({"pose": object()})
+    with pytest.raises(ModuleError, match="plain JSON"):
+        store.save({"x": float("nan")})
+    assert store.load() is None
+
+
+def test_an_unreadable_state_file_is_logged_and_the_module_starts_fresh(tmp_path: Path, caplog) -> None:  # type: ignore[no-untyped-def]
+    (tmp_path / STATE_FILE).write_text('{"next_id": 3')  # cut short by hand
+    assert StateStore(tmp_path).load() is None
+    assert "starts fresh" in caplog.text
+
+
+def test_without_a_folder_the_state_lives_in_memory() -> None:
+    store = StateStore()
+    store.save([1, 2, 3])
+    assert store.load() == [1, 2, 3] and store.path is None
+    store.clear()
+    assert store.load() is None
+
+
+def test_the_runtime_hands_the_module_its_restored_state_and_restart_count(tmp_path: Path) -> None:
+    StateStore(tmp_path).save({"count": 41})
+    runtime = MockRuntime(Ticker(TickerConfig()), state=StateStore(tmp_path, restarts=2))
+    module = runtime.module
+    assert module.restored_state() == {"count": 41} and module.restarts == 2
+    module.save_state({"count": 42})
+    assert json.loads((tmp_path / STATE_FILE).read_text()) == {"count": 42}
+    status = runtime.command("status").data
+    assert status["restarts"] == 2 and status["state_saves"] == 1
+
+
+def test_a_state_folder_that_cannot_be_made_fails_with_the_option_to_change(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(ModuleError, match="--state-dir"):
+        StateStore(blocker / "state")
