@@ -103,6 +103,8 @@ class ActionGeneration(Module[ActionGenerationConfig]):
             raise ModuleError(f"start needs two numbers (mm), got {x_mm!r} {y_mm!r}") from None
         self.active = True
         self.step = 0
+        self.pending = None
+        self.controls.clear()
         self._send("start", to_x_mm=x, to_y_mm=y)
         return {"command_id": self.next_id - 1}
 

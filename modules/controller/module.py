@@ -53,6 +53,12 @@ WORLD = "sim_world"
 TRUTH_WAIT_S = 2.0
 #: A peer back after a crash, and nothing moving for this long: a message was lost with it; recover now.
 RESTART_QUIET_S = 0.5
+#: A tap with no decision yet may still be on its way this long: tactile sensor holds a tap whose pose was
+#: lost (with motor command) for its ``pose_wait_s``, 1 s by default, before it passes it on.
+TAP_IN_FLIGHT_S = 1.5
+#: Modules a tap passes through: one made while one of these was gone went with it.
+TAP_PIPELINE = ("tactile_sensor", "active_perception")
+UNDECIDED_TAPS_KEPT = 64
 PEER_STATUS_TIMEOUT_S = 1.0
 #: Short: a peer that hangs must not hold the controller (a Ctrl-C must still find it free to write results).
 RESUME_TIMEOUT_S = 1.0
@@ -168,6 +174,8 @@ class Controller(Module[ControllerConfig]):
         self._peers_seen: set[str] = set()
         self.quick_check_at: float | None = None
         self.back_at = 0.0
+        self.returned: tuple[str, float] | None = None  # the peer back after a crash, and when it left
+        self.undecided_taps: dict[int, float] = {}  # command id -> when its tap was seen
         saved = self.restored_state()
         if saved and self.config.experiment != "collect_dataset":
             self._restore(saved)
@@ -264,19 +272,32 @@ class Controller(Module[ControllerConfig]):
             self.robot_moving = False  # its motion in flight went with it
         if self.started and not self.finished:
             self.back_at = now
+            self.returned = (node, gone[0])
             self.quick_check_at = now + RESTART_QUIET_S
 
     def _quick_check(self) -> None:
         self.quick_check_at = None
+        returned, self.returned = self.returned, None
         if not self.started or self.finished or self.config.experiment == "collect_dataset":
             return
-        if self.last_progress < self.back_at and not self.robot_moving and not self.waiting:
-            log.warning(
-                "nothing moved since a module came back: recovering without waiting %g s", self.config.stall_s
-            )
-            self._recover("a module came back")
-        else:
+        if returned is None:  # this controller's own restart: only a missed decision can hold the run
             self._catch_up()
+            return
+        if self.last_progress >= self.back_at or self.robot_moving or self.waiting:
+            return  # things move: nothing was lost, or the stall recovery sees to it
+        peer, gone_at = returned
+        now = time.monotonic()
+        in_flight = [
+            seen
+            for seen in self.undecided_taps.values()
+            if now - seen < TAP_IN_FLIGHT_S and not (peer in TAP_PIPELINE and seen >= gone_at)
+        ]
+        if in_flight:
+            # Recovering now would start a second chain of taps beside the one still on its way.
+            self.returned = returned
+            self.quick_check_at = max(in_flight) + TAP_IN_FLIGHT_S
+            return
+        self._recover(f"{peer} came back and nothing moved for {RESTART_QUIET_S:g} s")
 
     def _catch_up(self) -> None:
         """Take a decision missed while this controller was gone from action generation, which waits on it."""
@@ -410,12 +431,19 @@ class Controller(Module[ControllerConfig]):
     def on_world(self, state: WorldState) -> None:
         self.last_progress = time.monotonic()
         self.truth[state.command_id] = state
+        self._tap_seen(state.command_id)
         self._release_ready()
+
+    def _tap_seen(self, command_id: int) -> None:
+        self.undecided_taps.setdefault(command_id, self.last_progress)
+        while len(self.undecided_taps) > UNDECIDED_TAPS_KEPT:
+            del self.undecided_taps[next(iter(self.undecided_taps))]
 
     def on_motor(self, state: MotorState) -> None:
         self.last_progress = time.monotonic()
         self.robot_moving = state.status == "moving"
         if state.status == "tapped":
+            self._tap_seen(state.command_id)
             self.path.append((state.x_mm, state.y_mm))
             self.tap_poses[state.command_id] = (state.x_mm, state.y_mm)
             self._release_ready()
@@ -425,6 +453,8 @@ class Controller(Module[ControllerConfig]):
     # -- contour following and edge detection ---------------------------------------------------------
     def on_decision(self, decision: Decision) -> None:
         self.last_progress = time.monotonic()
+        for command_id in [c for c in self.undecided_taps if c <= decision.command_id]:
+            del self.undecided_taps[command_id]
         if self.finished or decision.kind != "decided":
             return
         if self._known_step(decision.step):
