@@ -5,7 +5,10 @@ lasts as long as the kills take. For each kill:
 
 - announce: from the kill to the module announced alive again (its liveliness token back);
 - recovery: from the kill to the next step completing through the restarted module: active perception's
-  next decision on a tap commanded after the module came back (for the controller: its next step control).
+  next decision on a tap commanded after the module came back (for the controller: its next step control);
+  ``after announce`` is the part of it after the announcement, the part the restored state and the
+  controller's recovery decide (the announcement itself is mostly the process's start-up: Python, imports,
+  the Zenoh session; it grows with the machine's load, printed with the table).
 
 Over the whole run, from the recording and the results: commands executed twice (a command id the robot
 reported tapped twice, or the world tapped twice for one id, or ids out of order), and steps lost (a step
@@ -233,7 +236,12 @@ def measure(work: Path, kills_per_module: int = KILLS_PER_MODULE) -> dict[str, A
     finally:
         app.stop()  # SIGINT: the controller writes what it has, marked incomplete
     results = json.loads((work / "results.json").read_text())
-    return {"kills": kills, "audit": _audit(recording, results), "results_restarts": results.get("restarts")}
+    return {
+        "kills": kills,
+        "audit": _audit(recording, results),
+        "results_restarts": results.get("restarts"),
+        "load_average": os.getloadavg(),
+    }
 
 
 def _median(values: list[float]) -> float | None:
@@ -245,26 +253,41 @@ def main() -> None:
         run = measure(Path(tmp))
     rows: dict[str, dict[str, Any]] = {}
     for kill in run["kills"]:
-        row = rows.setdefault(kill["target"], {"kills": 0, "announce_s": [], "recovery_s": [], "failed": 0})
+        row = rows.setdefault(
+            kill["target"],
+            {"kills": 0, "announce_s": [], "recovery_s": [], "after_announce_s": [], "failed": 0},
+        )
         row["kills"] += 1
         if kill.get("recovery_s") is None:
             row["failed"] += 1
             continue
         row["announce_s"].append(kill["announce_s"])
         row["recovery_s"].append(kill["recovery_s"])
+        row["after_announce_s"].append(round(kill["recovery_s"] - kill["announce_s"], 3))
     audit = run["audit"]
     duplicated = sum(audit["duplicated"].values())
     lost = sum(audit["lost"].values())
+    load = run["load_average"]
     print("crash recovery: kill -9 of each module in turn, one contour-following run, restart: on-failure")
-    print(f"  {'killed':<18} {'kills':>5} {'announce med':>13} {'recovery med':>13} {'max':>7}  target")
+    print(f"  machine load average over the run: {load[0]:.1f} (1 min), {os.cpu_count()} cores")
+    header = (
+        f"{'killed':<18} {'kills':>5} {'announce':>10} {'after announce':>15} {'recovery':>10} {'max':>7}"
+    )
+    print(f"  {header}  target (medians)")
     for target, row in rows.items():
         median = _median(row["recovery_s"])
         met = median is not None and median < RECOVERY_TARGET_S and not row["failed"]
-        row.update(announce_median_s=_median(row["announce_s"]), recovery_median_s=median, target_met=met)
+        row.update(
+            announce_median_s=_median(row["announce_s"]),
+            after_announce_median_s=_median(row["after_announce_s"]),
+            recovery_median_s=median,
+            target_met=met,
+        )
         worst = max(row["recovery_s"], default=None)
         print(
-            f"  {target:<18} {row['kills']:>5} {row['announce_median_s']!s:>11} s {median!s:>11} s "
-            f"{worst!s:>5} s  < {RECOVERY_TARGET_S:g} s {'met' if met else 'MISSED'}"
+            f"  {target:<18} {row['kills']:>5} {row['announce_median_s']!s:>8} s "
+            f"{row['after_announce_median_s']!s:>13} s {median!s:>8} s {worst!s:>5} s"
+            f"  < {RECOVERY_TARGET_S:g} s {'met' if met else 'MISSED'}"
             + (f" ({row['failed']} not recovered)" if row["failed"] else "")
         )
     print(
@@ -278,6 +301,7 @@ def main() -> None:
         json.dumps(
             {
                 "recovery_target_s": RECOVERY_TARGET_S,
+                "load_average_1min": round(run["load_average"][0], 2),
                 "rows": rows,
                 "audit": audit,
                 "duplicated": duplicated,
