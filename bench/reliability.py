@@ -42,18 +42,13 @@ from typing import Any
 from bench.architecture import REPO, Launched, _client_node, _free_port
 from modules.messages import Decision, MoveCommand, StepControl
 from tactile_mw.discovery import NodeWatcher
+from tactile_mw.launcher import load_application
 from tactile_mw.ports import Fifo
 from tactile_mw.recording import read_messages
 
 RESULTS = REPO / "bench" / "results" / "reliability.json"
-MODULES = [
-    "sim_world",
-    "motor_command",
-    "tactile_sensor",
-    "active_perception",
-    "action_generation",
-    "controller",
-]
+APP = REPO / "configs" / "contour_following.yaml"
+MODULES = list(load_application(APP).modules)  # killed in the application's order
 KILLS_PER_MODULE = 2  # 12 kills in one run
 RECOVERY_TARGET_S = 2.0
 WAIT_S = 30.0
@@ -67,7 +62,7 @@ class RecordedLaunch(Launched):
     """The demo application with every port recorded (``--record``); stopped by PID like :class:`Launched`."""
 
     def __init__(self, work: Path, endpoint: str, namespace: str, recording: Path, sets: list[str]) -> None:
-        app = REPO / "configs" / "contour_following.yaml"
+        app = APP
         args = [f"router.listen=[{endpoint}]", f"network.namespace={namespace}", *sets]
         command = [sys.executable, "-m", "tactile_mw.cli.main", "launch", str(app), "--out", str(work)]
         command += [*(a for item in args for a in ("--set", item)), "--record", str(recording)]

@@ -60,17 +60,7 @@ class StateStore:
         if self.directory is None:
             self._memory = text
             return
-        fd, tmp = tempfile.mkstemp(dir=self.directory, prefix=f".{STATE_FILE}.")
-        try:
-            with os.fdopen(fd, "w") as handle:
-                handle.write(text)
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.replace(tmp, self.directory / STATE_FILE)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        _sync_folder(self.directory)
+        write_atomically(self.directory / STATE_FILE, text.encode())
 
     def load(self) -> Any | None:
         """The last saved state, or ``None`` when nothing was saved (or the file is unreadable, logged)."""
@@ -91,6 +81,23 @@ class StateStore:
         self._memory = None
         if self.directory is not None:
             (self.directory / STATE_FILE).unlink(missing_ok=True)
+
+
+def write_atomically(path: Path, data: bytes) -> None:
+    """Write ``data`` so that ``path`` is either the old file or the whole new one, never half of it, and
+    the new one once this returns (fsync of the file, rename, fsync of the folder)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    _sync_folder(path.parent)
 
 
 def _sync_folder(directory: Path) -> None:

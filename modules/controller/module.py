@@ -30,8 +30,6 @@ import itertools
 import json
 import logging
 import math
-import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -46,6 +44,7 @@ from tactile_mw.discovery import NodeWatcher
 from tactile_mw.errors import RpcError
 from tactile_mw.module import Command, CommandReply, Input, Module, ModuleConfig, Output
 from tactile_mw.ports import COMMAND, Fifo
+from tactile_mw.state import write_atomically
 
 log = logging.getLogger("modules.controller")
 
@@ -62,21 +61,6 @@ UNDECIDED_TAPS_KEPT = 64
 PEER_STATUS_TIMEOUT_S = 1.0
 #: Short: a peer that hangs must not hold the controller (a Ctrl-C must still find it free to write results).
 RESUME_TIMEOUT_S = 1.0
-
-
-def write_atomically(path: Path, data: bytes) -> None:
-    """Write ``data`` so that ``path`` is either the old file or the whole new one, never half of it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 @dataclass

@@ -21,6 +21,7 @@ from tactile_mw.node import Node
 from tactile_mw.ports import Fifo
 from tactile_mw.recording import read_messages
 from tests.conftest import REPO, LaunchedApp, Processes, all_gone, free_port, wait_until
+from tests.modules.test_fuzz import MODULES
 
 APP = str(REPO / "configs" / "contour_following.yaml")
 
@@ -52,16 +53,6 @@ def start(
     return app
 
 
-MODULES = [
-    "sim_world",
-    "motor_command",
-    "tactile_sensor",
-    "active_perception",
-    "action_generation",
-    "controller",
-]
-
-
 def app_network(app: LaunchedApp) -> NetworkConfig:
     endpoint = re.search(r"router\.listen=\[(.*)\]", " ".join(app.proc.args)).group(1)  # type: ignore[union-attr, arg-type]
     namespace = re.search(r"network\.namespace=(\w+)", " ".join(app.proc.args)).group(1)  # type: ignore[union-attr, arg-type]
@@ -90,7 +81,7 @@ def assert_one_clean_trace(results: dict[str, Any], recording: Path, steps: int)
     assert max(skins.values()) == 1, f"the world tapped twice for one command: {skins.most_common(3)}"
 
 
-@pytest.mark.parametrize("module", MODULES)
+@pytest.mark.parametrize("module", sorted(MODULES))
 def test_each_module_killed_mid_run_under_on_failure_resumes_and_the_experiment_completes(
     tmp_path: Path, launched, module: str
 ) -> None:  # type: ignore[no-untyped-def]
