@@ -159,6 +159,7 @@ class Controller(Module[ControllerConfig]):
         self.quick_check_at: float | None = None
         self.back_at = 0.0
         self.returned: tuple[str, float] | None = None  # the peer back after a crash, and when it left
+        self.outcome: tuple[bool, str, int] | None = None  # how the experiment ended: completed, reason, code
         self.undecided_taps: dict[int, float] = {}  # command id -> when its tap was seen
         saved = self.restored_state()
         if saved and self.config.experiment != "collect_dataset":
@@ -199,6 +200,7 @@ class Controller(Module[ControllerConfig]):
                 "last_control": self.last_control.model_dump(mode="json") if self.last_control else None,
                 "outages": self.outages,
                 "peer_restarts": self.peer_restarts,
+                "outcome": self.outcome,
             }
         )
 
@@ -222,6 +224,10 @@ class Controller(Module[ControllerConfig]):
         # What was missed while gone is looked for at once, and once more when things have settled.
         self.back_at = time.monotonic()
         self.quick_check_at = self.back_at + RESTART_QUIET_S
+        outcome = saved.get("outcome")
+        if outcome is not None:  # it had ended, and crashed on its way out: end it again, the same way
+            self.call_soon(lambda: self.finish(bool(outcome[0]), str(outcome[1]), int(outcome[2])))
+            return
         self.call_soon(self._catch_up)
         self.call_soon(self._repeat_last_control)
 
@@ -572,6 +578,9 @@ class Controller(Module[ControllerConfig]):
         if self.finished:
             return
         self.finished = True
+        self.outcome = (completed, reason, exit_code)
+        if self.config.experiment != "collect_dataset":
+            self._checkpoint()
         with contextlib.suppress(RpcError):  # action generation may be gone already; the run is over anyway
             self.client.call(Command(command="halt"))
         self.results = self._results(completed, reason, self._peer_restart_counts())

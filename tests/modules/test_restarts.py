@@ -195,3 +195,33 @@ def test_controller_restarted_resumes_at_its_last_step_and_takes_the_decision_it
     assert [s["step"] for s in results["steps"]] == [0, 1] and results["gaps"] == []
     assert results["restarts"]["controller"] == 1
     assert results["outages"] == [{"module": "controller", "restart": 1, "resumed_after_steps": 1}]
+
+
+def test_controller_restarted_after_it_ended_ends_again_the_same_way(tmp_path: Path) -> None:
+    bus = MockBus()
+    MockRuntime(build_module(ActionGeneration, {}), bus)
+    MockRuntime(build_module(MotorCommand, {"backend": {"id": "kinematic"}}), bus)
+    out = tmp_path / "out"
+    config = {
+        "peers": [],
+        "ground_truth": False,
+        "plot": False,
+        "stall_s": 0,
+        "max_steps": 1,
+        "out": str(out),
+    }
+    first = MockRuntime(build_module(Controller, config), bus, state=StateStore(tmp_path / "state", 0))
+    first.tick()
+    bus.deliver("/active_perception/decision", encode(decision(0, 1), seq=1))
+    bus.pump()
+    assert first.stop_requested and json.loads((out / "results.json").read_text())["reason"] == (
+        "step budget of 1 spent"
+    )
+    first.crash()  # on its way out, before the process ended
+    (out / "results.json").unlink()
+
+    second = MockRuntime(build_module(Controller, config), bus, state=StateStore(tmp_path / "state", 1))
+    bus.pump()
+    results = json.loads((out / "results.json").read_text())
+    assert second.stop_requested and results["reason"] == "step budget of 1 spent"
+    assert [s["step"] for s in results["steps"]] == [0] and results["restarts"]["controller"] == 1
