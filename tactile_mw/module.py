@@ -365,6 +365,7 @@ class Module(Generic[ConfigT]):
                 finally:
                     self.lifecycle = "stopping"
                     self._safely("on_stop", self.on_stop)
+                    self._state.close()
             self.lifecycle = "stopped"
             if self._stop_reason:
                 log.info("%s stopped: %s", self.name, self._stop_reason)

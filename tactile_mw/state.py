@@ -3,9 +3,13 @@
 The launcher gives every module it starts a folder of its own (``tmw run ... --state-dir DIR``) and the
 number of times it restarted it (``--restarts N``). A module saves its state there with
 :meth:`StateStore.save` and a restarted process of the same module finds it with :meth:`StateStore.load`.
-A save is atomic and durable: the document goes to a temporary file in the same folder, is flushed to the
-disk (fsync), renamed over ``state.json`` and the folder is synced, so after a crash at any instant the
-file is either the previous state or the new one, whole.
+A save is atomic: the document goes to a temporary file in the same folder and is renamed over
+``state.json``, so a process killed at any instant (``kill -9``) leaves the previous state or the new one,
+whole, and the next process reads the new one as soon as ``save`` has returned. It is made durable on the
+disk (fsync of the file and of its folder) on a thread of the store's own, a few milliseconds later, so
+that a module saving before every command does not wait for the disk (a save with fsync takes 5-25 ms on
+a loaded machine, against 0.1-1 ms without): a power cut may lose the last milliseconds of saves, a crash
+of the module nothing. ``StateStore(..., sync_each_save=True)`` fsyncs before ``save`` returns instead.
 
 Without a folder (``tmw run`` by hand, tests) the store keeps the state in memory: saving works, and a new
 process starts fresh.
@@ -17,6 +21,7 @@ import json
 import logging
 import os
 import tempfile
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -30,13 +35,17 @@ STATE_FILE = "state.json"
 class StateStore:
     """The state of one module instance, in ``directory/state.json`` (or in memory when ``None``)."""
 
-    def __init__(self, directory: Path | None = None, restarts: int = 0) -> None:
+    def __init__(
+        self, directory: Path | None = None, restarts: int = 0, *, sync_each_save: bool = False
+    ) -> None:
         if restarts < 0:
             raise ModuleError(f"restarts must be 0 or more, got {restarts}")
         self.directory = directory
         self.restarts = restarts
         self.saves = 0
+        self.sync_each_save = sync_each_save
         self._memory: str | None = None
+        self._syncer: _BackgroundSync | None = None
         if directory is not None:
             try:
                 directory.mkdir(parents=True, exist_ok=True)
@@ -60,7 +69,18 @@ class StateStore:
         if self.directory is None:
             self._memory = text
             return
-        write_atomically(self.directory / STATE_FILE, text.encode())
+        path = self.directory / STATE_FILE
+        write_atomically(path, text.encode(), sync=self.sync_each_save)
+        if not self.sync_each_save:
+            if self._syncer is None:
+                self._syncer = _BackgroundSync(path)
+            self._syncer.request()
+
+    def close(self) -> None:
+        """Wait until the last save is on the disk; the runtime calls it when the module stops."""
+        if self._syncer is not None:
+            self._syncer.close()
+            self._syncer = None
 
     def load(self) -> Any | None:
         """The last saved state, or ``None`` when nothing was saved (or the file is unreadable, logged)."""
@@ -83,21 +103,69 @@ class StateStore:
             (self.directory / STATE_FILE).unlink(missing_ok=True)
 
 
-def write_atomically(path: Path, data: bytes) -> None:
-    """Write ``data`` so that ``path`` is either the old file or the whole new one, never half of it, and
-    the new one once this returns (fsync of the file, rename, fsync of the folder)."""
+def write_atomically(path: Path, data: bytes, *, sync: bool = True) -> None:
+    """Write ``data`` so that ``path`` is either the old file or the whole new one, never half of it; with
+    ``sync``, on the disk once this returns (fsync of the file, rename, fsync of the folder)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     try:
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
+            if sync:
+                handle.flush()
+                os.fsync(handle.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    _sync_folder(path.parent)
+    if sync:
+        _sync_folder(path.parent)
+
+
+class _BackgroundSync:
+    """Puts the latest ``path`` on the disk soon after each save, one fsync for any number of saves."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._wanted = threading.Condition()
+        self._pending = False
+        self._closing = False
+        self._thread = threading.Thread(target=self._run, name="tmw-state-sync", daemon=True)
+        self._thread.start()
+
+    def request(self) -> None:
+        with self._wanted:
+            self._pending = True
+            self._wanted.notify()
+
+    def close(self) -> None:
+        with self._wanted:
+            self._closing = True
+            self._wanted.notify()
+        self._thread.join(timeout=5.0)
+
+    def _run(self) -> None:
+        while True:
+            with self._wanted:
+                self._wanted.wait_for(lambda: self._pending or self._closing)
+                if not self._pending:
+                    return
+                self._pending = False
+            self._sync()
+
+    def _sync(self) -> None:
+        try:
+            fd = os.open(self.path, os.O_RDONLY)
+        except OSError as exc:
+            log.warning("cannot put the state %s on the disk: %s", self.path, exc.strerror)
+            return
+        try:
+            os.fsync(fd)
+        except OSError as exc:
+            log.warning("cannot put the state %s on the disk: %s", self.path, exc.strerror)
+        finally:
+            os.close(fd)
+        _sync_folder(self.path.parent)
 
 
 def _sync_folder(directory: Path) -> None:

@@ -79,3 +79,27 @@ def test_a_state_folder_that_cannot_be_made_fails_with_the_option_to_change(tmp_
     blocker.write_text("")
     with pytest.raises(ModuleError, match="--state-dir"):
         StateStore(blocker / "state")
+
+
+@pytest.mark.parametrize("sync_each_save", [False, True])
+def test_every_save_reaches_the_disk_at_once_or_by_close(
+    tmp_path: Path, monkeypatch, sync_each_save: bool
+) -> None:  # type: ignore[no-untyped-def]
+    synced: list[str] = []
+    real_fsync = os.fsync
+
+    def counting_fsync(fd: int) -> None:
+        synced.append(os.readlink(f"/proc/self/fd/{fd}") if Path("/proc/self/fd").exists() else str(fd))
+        real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", counting_fsync)
+    store = StateStore(tmp_path, sync_each_save=sync_each_save)
+    store.save({"step": 1})
+    if sync_each_save:
+        assert len(synced) >= 2, "the file and its folder are synced before save returns"
+    store.save({"step": 2})
+    store.close()
+    if not sync_each_save:
+        assert str(tmp_path / STATE_FILE) in synced, "the saved file itself was synced, in the background"
+    assert str(tmp_path) in synced, "the folder holding the renamed file was synced"
+    assert StateStore(tmp_path).load() == {"step": 2}
