@@ -8,11 +8,13 @@
 
 It is the only publisher of motor commands, so command ids increase without coordination.
 
-Its exploration survives a crash: before each command goes out it checkpoints the next command id, the
-step, whether it is exploring, the decision waiting for the controller and the controller's words not yet
-used (:meth:`tactile_mw.module.Module.save_state`). A restarted process goes on from there: active, at its
-step, with ids above every one sent before (a command lost with the process is asked again by the
-controller's ``resume``).
+Its exploration survives a crash (:meth:`tactile_mw.module.Module.save_state`): it checkpoints the step,
+whether it is exploring and the decision waiting for the controller each time one of them changes, before
+the command that follows goes out, and reserves command ids ``ID_BLOCK`` at a time (the checkpoint holds
+the first id not reserved), so the taps of a step cost no disk write. A restarted process goes on from
+there: active, at its step, with ids above every one sent before (ids skipped by a restart leave a hole,
+which motor command does not mind; a command lost with the process is asked again by the controller's
+``resume``).
 """
 
 from __future__ import annotations
@@ -28,6 +30,9 @@ from tactile_mw.module import Input, Module, ModuleConfig, Output, rpc_command
 from tactile_mw.ports import COMMAND, Fifo
 
 log = logging.getLogger("modules.action_generation")
+
+#: Command ids reserved per checkpoint: the ids a restart skips at most, and one save per so many commands.
+ID_BLOCK = 100
 
 
 class ActionGenerationConfig(ModuleConfig):
@@ -49,7 +54,9 @@ class ActionGeneration(Module[ActionGenerationConfig]):
 
     def on_start(self) -> None:
         saved: dict[str, Any] = self.restored_state() or {}
-        self.next_id = int(saved.get("next_id", 1))
+        # Ids up to the ceiling may have been used by the previous process: start above them.
+        self.next_id = int(saved.get("id_ceiling", 1))
+        self.id_ceiling = self.next_id
         self.active = bool(saved.get("active", False))
         self.step = int(saved.get("step", 0))
         pending = saved.get("pending")
@@ -69,7 +76,7 @@ class ActionGeneration(Module[ActionGenerationConfig]):
     def _checkpoint(self) -> None:
         self.save_state(
             {
-                "next_id": self.next_id,
+                "id_ceiling": self.id_ceiling,
                 "active": self.active,
                 "step": self.step,
                 "pending": self.pending.model_dump(mode="json") if self.pending is not None else None,
@@ -82,8 +89,10 @@ class ActionGeneration(Module[ActionGenerationConfig]):
     ) -> None:
         command_id = self.next_id
         self.next_id += 1
-        # Saved before it goes out: after a crash at any instant, this id is never used again.
-        self._checkpoint()
+        if command_id >= self.id_ceiling:
+            # Reserved before it goes out: after a crash at any instant, this id is never used again.
+            self.id_ceiling = command_id + ID_BLOCK
+            self._checkpoint()
         self.moves.publish(
             MoveCommand(
                 command_id=command_id,
@@ -105,6 +114,7 @@ class ActionGeneration(Module[ActionGenerationConfig]):
         self.step = 0
         self.pending = None
         self.controls.clear()
+        self._checkpoint()
         self._send("start", to_x_mm=x, to_y_mm=y)
         return {"command_id": self.next_id - 1}
 
@@ -137,16 +147,15 @@ class ActionGeneration(Module[ActionGenerationConfig]):
             self._send("tap")
         else:
             self.pending = decision
-            self._proceed()
             self._checkpoint()
+            self._proceed()
 
     def on_control(self, control: StepControl) -> None:
         # The controller's word travels another path than the decision it answers: either may come first.
         if control.step < self.step:
             return  # a word re-sent after a stall, for a step already taken
         self.controls[control.step] = control
-        self._proceed()
-        self._checkpoint()
+        self._proceed()  # a word lost with this process is re-sent by the controller: not checkpointed
 
     def _proceed(self) -> None:
         decision = self.pending
@@ -159,6 +168,7 @@ class ActionGeneration(Module[ActionGenerationConfig]):
             self._checkpoint()
             return
         self.step = decision.step + 1
+        self._checkpoint()
         self._send("explore", self.config.step_mm, decision.angle_deg + self.config.turn_deg)
 
     def status(self) -> dict[str, Any]:

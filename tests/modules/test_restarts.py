@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from modules.action_generation.module import ActionGeneration
+from modules.action_generation.module import ID_BLOCK, ActionGeneration
 from modules.controller.module import Controller
 from modules.messages import Decision, MotorState, MoveCommand, RobotReply, RobotRequest, SkinTap, StepControl
 from modules.motor_command.module import MotorCommand
@@ -48,6 +48,10 @@ def test_action_generation_restarted_goes_on_at_its_step_and_never_reuses_a_comm
     first.feed("control", StepControl(step=0, proceed=True))
     sent = [m.command_id for m in first.outputs("moves")]
     assert sent == [1, 2, 3] and first.module.step == 1
+    saves = first.command("status").data["state_saves"]
+    for command_id in range(3, 8):  # the taps of a step write nothing to the disk
+        first.feed("decisions", decision(1, command_id, kind="reposition", move_mm=0.1))
+    assert first.command("status").data["state_saves"] == saves
     first.crash()
 
     second = action_generation(tmp_path, 1)
@@ -56,17 +60,20 @@ def test_action_generation_restarted_goes_on_at_its_step_and_never_reuses_a_comm
     assert status["active"] is True and status["step"] == 1 and status["restarts"] == 1
     assert second.command("resume").data == "tapped again"
     again = second.outputs("moves")
-    assert [(m.command_id, m.step, m.purpose) for m in again] == [(4, 1, "tap")]
+    # Above every id the first process may have used (it had reserved 1 .. ID_BLOCK).
+    assert [(m.command_id, m.step, m.purpose) for m in again] == [(1 + ID_BLOCK, 1, "tap")]
 
     # A decided step waiting for the controller's word survives a crash too.
-    second.feed("decisions", decision(1, 4))
+    second.feed("decisions", decision(1, 1 + ID_BLOCK))
     second.crash()
     third = action_generation(tmp_path, 2)
     waiting = third.command("pending").data
-    assert waiting is not None and waiting["step"] == 1 and waiting["command_id"] == 4
+    assert waiting is not None and waiting["step"] == 1 and waiting["command_id"] == 1 + ID_BLOCK
     third.feed("control", StepControl(step=1, proceed=True))
     third.feed("control", StepControl(step=0, proceed=True))  # a stale word re-sent after a stall: ignored
-    assert [(m.command_id, m.step, m.purpose) for m in third.outputs("moves")] == [(5, 2, "explore")]
+    assert [(m.command_id, m.step, m.purpose) for m in third.outputs("moves")] == [
+        (1 + 2 * ID_BLOCK, 2, "explore")
+    ]
 
 
 def test_action_generation_without_a_state_folder_starts_fresh() -> None:
