@@ -6,9 +6,10 @@
 - Commands carry increasing ids; a repeated or older id is ignored, so no command runs twice (e.g. when a
   publisher re-sends after a router restart).
 - Watchdog: while a motion is in flight, if no command has arrived for ``watchdog_s``, the robot stops.
-- A restarted process keeps the last command id it accepted and the fingertip's pose (checkpointed when a
-  command is accepted and when its motion ends), so a command re-sent across the restart is still ignored. The
-  motion in flight at the crash is not resumed: the controller's stall recovery asks for a new one.
+- A restarted process keeps the last command id it accepted and the fingertip's pose: one checkpoint as
+  each motion starts, with its target, so every id it executed is behind it and a command re-sent across
+  the restart is still ignored. The motion in flight at the crash is not resumed: the controller's
+  recovery asks for a new one.
 """
 
 from __future__ import annotations
@@ -92,12 +93,8 @@ class MotorCommand(Module[MotorCommandConfig]):
             self.counts["duplicates"] += 1
             return
         self.last_id = cmd.command_id
-        self._checkpoint()
         self.queue.append(cmd)
         self._next()
-
-    def _checkpoint(self) -> None:
-        self.save_state({"last_id": self.last_id, "x_mm": self.x, "y_mm": self.y})
 
     def _next(self) -> None:
         # A motion aborted a moment ago may still be winding down; its done() calls _next again.
@@ -114,6 +111,8 @@ class MotorCommand(Module[MotorCommandConfig]):
                 )
                 continue
             self.in_flight = cmd
+            # Before it starts: a restarted process never executes this id or an older one again.
+            self.save_state({"last_id": self.last_id, "x_mm": x, "y_mm": y})
             self._publish(cmd.command_id, "moving")
             self.robot.start_move(cmd, x, y, self._done_from_backend(cmd))
 
@@ -135,7 +134,6 @@ class MotorCommand(Module[MotorCommandConfig]):
             return
         self.in_flight = None
         self.x, self.y = x, y
-        self._checkpoint()
         if problem:
             self._publish(cmd.command_id, "stopped", problem)
         else:

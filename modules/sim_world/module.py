@@ -40,6 +40,7 @@ from tactile_mw.ports import COMMAND
 log = logging.getLogger("modules.sim_world")
 
 TRUTHS_KEPT = 32
+TRUTHS_SAVED = 4  # a restarted world still answers ``truth`` for the taps a controller may be missing
 
 
 class _Object(BaseModel):
@@ -151,7 +152,7 @@ class SimWorld(Module[SimWorldConfig]):
                 "edge_deg": self.edge_deg,
                 "last_command_id": self.last_command_id,
                 "last_reply": last_reply,
-                "truths": [t.model_dump(mode="json") for t in self.truths.values()],
+                "truths": [t.model_dump(mode="json") for t in list(self.truths.values())[-TRUTHS_SAVED:]],
             }
         )
 
