@@ -30,6 +30,9 @@ from tactile_mw.errors import ModuleError
 log = logging.getLogger("tactile_mw.state")
 
 STATE_FILE = "state.json"
+#: The background fsync runs this long after a save: off the moment the module acts on what it saved (the
+#: publish that follows), and one fsync for the saves of a burst.
+SYNC_BEHIND_S = 0.05
 
 
 class StateStore:
@@ -135,8 +138,9 @@ class _BackgroundSync:
 
     def request(self) -> None:
         with self._wanted:
-            self._pending = True
-            self._wanted.notify()
+            if not self._pending:
+                self._pending = True
+                self._wanted.notify()
 
     def close(self) -> None:
         with self._wanted:
@@ -150,6 +154,7 @@ class _BackgroundSync:
                 self._wanted.wait_for(lambda: self._pending or self._closing)
                 if not self._pending:
                     return
+                self._wanted.wait_for(lambda: self._closing, timeout=SYNC_BEHIND_S)
                 self._pending = False
             self._sync()
 
