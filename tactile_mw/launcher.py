@@ -188,15 +188,26 @@ class ModuleProcess:
 class ModuleStates:
     """Each module's checkpoint folder (``tmw run --state-dir``) and restart count, for one launch.
 
-    The folders live in the launcher's temporary folder: a restarted module finds what its previous
-    process saved, and a new launch starts every module fresh.
+    The folders live for the launch only: a restarted module finds what its previous process saved, and a
+    new launch starts every module fresh. They are made in memory (``/dev/shm``) where the machine has it,
+    since a checkpoint must outlive the module's process, not the machine, and a save there costs no disk
+    write (on a busy disk a rename can take tens of milliseconds); else in the launcher's folder.
     """
 
-    def __init__(self, root: Path) -> None:
-        self.root = root
+    SHARED_MEMORY = Path("/dev/shm")
+
+    def __init__(self, fallback: Path) -> None:
+        self._own = self.SHARED_MEMORY.is_dir() and os.access(self.SHARED_MEMORY, os.W_OK)
+        self.root = (
+            Path(tempfile.mkdtemp(prefix="tmw-state-", dir=self.SHARED_MEMORY)) if self._own else fallback
+        )
 
     def run_args(self, mp: ModuleProcess) -> list[str]:
         return ["--state-dir", str(self.root / mp.name), "--restarts", str(mp.restarts)]
+
+    def remove(self) -> None:
+        if self._own:
+            shutil.rmtree(self.root, ignore_errors=True)
 
 
 def _port_open(endpoint: str, timeout: float = 0.3) -> bool:
@@ -243,7 +254,7 @@ class Launcher:
         self.processes = {n: ModuleProcess(n, e) for n, e in app.modules.items() if e.host == host}
         self._events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self._workdir = Path(tempfile.mkdtemp(prefix="tmw-launch-"))
-        self.module_states = ModuleStates(self._workdir / "state")
+        self.module_states = ModuleStates(fallback=self._workdir / "state")
         self._router: subprocess.Popen[str] | None = None
         self.record = record
         self._recorder: subprocess.Popen[str] | None = None
@@ -413,6 +424,7 @@ class Launcher:
             for number, handler in previous.items():
                 signal.signal(number, handler)
             shutil.rmtree(self._workdir, ignore_errors=True)
+            self.module_states.remove()
             self.report()
 
     def _run(self) -> int:
