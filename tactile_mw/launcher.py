@@ -222,6 +222,30 @@ class HelperProcess(SupervisedProcess):
     max_restarts: int
 
 
+class ModuleStates:
+    """Each module's checkpoint folder (``tmw run --state-dir``) and restart count, for one launch.
+
+    The folders live for the launch only: a restarted module finds what its previous process saved, and a
+    new launch starts every module fresh. They are made in memory (``/dev/shm``) where the machine has it,
+    since a checkpoint must outlive the module's process, not the machine, and a save there costs no disk
+    write (on a busy disk a rename can take tens of milliseconds); else in the launcher's folder.
+    """
+
+    SHARED_MEMORY = Path("/dev/shm")
+
+    def __init__(self, fallback: Path) -> None:
+        self._own = self.SHARED_MEMORY.is_dir() and os.access(self.SHARED_MEMORY, os.W_OK)
+        # Named like the launcher's own folder, with its PID: kill -9 leaves it, the next start removes it.
+        self.root = make_workdir(self.SHARED_MEMORY) if self._own else fallback
+
+    def run_args(self, mp: ModuleProcess) -> list[str]:
+        return ["--state-dir", str(self.root / mp.name), "--restarts", str(mp.restarts)]
+
+    def remove(self) -> None:
+        if self._own:
+            shutil.rmtree(self.root, ignore_errors=True)
+
+
 def _port_open(endpoint: str, timeout: float = 0.3) -> bool:
     proto, _, address = endpoint.partition("/")
     if proto not in ("tcp", "tls"):
@@ -338,6 +362,7 @@ class Launcher:
             if router is not None and router.host == host
             else None
         )
+        self.module_states: ModuleStates | None = None
         self.record = record
         self._recorder = HelperProcess("recorder", "on-failure", RECORDER_MAX_RESTARTS) if record else None
         self._helper_exits: queue.SimpleQueue[tuple[HelperProcess, subprocess.Popen[str], int]] = (
@@ -367,6 +392,11 @@ class Launcher:
                 self.output.flush()
 
     # -- processes ----------------------------------------------------------------------------------
+    def _module_states(self) -> ModuleStates:
+        if self.module_states is None:
+            raise LaunchError("the launcher's state folders exist only while it runs")
+        return self.module_states
+
     @property
     def workdir(self) -> Path:
         if self._workdir is None:
@@ -594,7 +624,15 @@ class Launcher:
         config_path.write_text(yaml.safe_dump(config))
         network_path.write_text(yaml.safe_dump(self.network.model_dump(mode="json")))
         mp.proc = self._spawn(
-            ["run", mp.entry.module, "--config", str(config_path), "--network", str(network_path)]
+            [
+                "run",
+                mp.entry.module,
+                "--config",
+                str(config_path),
+                "--network",
+                str(network_path),
+                *self._module_states().run_args(mp),
+            ]
         )
         mp.state = "starting"
         mp.exit_code = None
@@ -667,9 +705,11 @@ class Launcher:
             for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
                 previous[signum] = signal.signal(signum, lambda s, f: self._events.put(("signal", s)))
         try:
-            for stale in remove_stale_workdirs():
-                self.say(f"removed {stale}, the temporary folder of a launcher that is gone")
+            for root in (None, ModuleStates.SHARED_MEMORY):
+                for stale in remove_stale_workdirs(root):
+                    self.say(f"removed {stale}, the temporary folder of a launcher that is gone")
             self._workdir = make_workdir()
+            self.module_states = ModuleStates(fallback=self._workdir / "state")
             return self._run()
         finally:
             self.stop_all()
@@ -677,6 +717,8 @@ class Launcher:
                 signal.signal(number, handler)
             if self._workdir is not None:
                 shutil.rmtree(self._workdir, ignore_errors=True)
+            if self.module_states is not None:
+                self.module_states.remove()
             self.report()
 
     def _run(self) -> int:

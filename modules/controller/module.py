@@ -11,7 +11,16 @@ Experiments:
   a dataset in the project's format.
 
 Results go to ``out`` (written atomically): ``results.json`` and a PNG of the traced contour over the
-object when the world can describe it.
+object when the world can describe it. Stopped before the end (Ctrl-C, the launcher stopping), it writes
+the results it has with ``completed: false`` and why.
+
+Crashes: the controller checkpoints the experiment after every step (:meth:`Module.save_state`); a
+restarted controller goes on from the last recorded step instead of starting over. A decision it missed
+while it was gone is still waiting in action generation (``pending``); it takes it from there, with the
+pose from motor command and the truth from the world. It watches its peers: a peer that comes back after a
+crash with the robot idle and nothing moving for ``RESTART_QUIET_S`` gets the stall recovery at once rather
+than after ``stall_s``. ``results.json`` records every restart (``restarts``, ``outages``) and any step
+missing from the trace (``gaps``).
 """
 
 from __future__ import annotations
@@ -21,8 +30,6 @@ import itertools
 import json
 import logging
 import math
-import os
-import tempfile
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -33,29 +40,27 @@ from pydantic import Field
 
 from modules.messages import Decision, MotorState, MoveCommand, StepControl, Tap, WorldState
 from perception.policies import circular_error_deg
+from tactile_mw.discovery import NodeWatcher
 from tactile_mw.errors import RpcError
 from tactile_mw.module import Command, CommandReply, Input, Module, ModuleConfig, Output
 from tactile_mw.ports import COMMAND, Fifo
+from tactile_mw.state import write_atomically
 
 log = logging.getLogger("modules.controller")
 
 WORLD = "sim_world"
 TRUTH_WAIT_S = 2.0
-
-
-def write_atomically(path: Path, data: bytes) -> None:
-    """Write ``data`` so that ``path`` is either the old file or the whole new one, never half of it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+#: A peer back after a crash, and nothing moving for this long: a message was lost with it; recover now.
+RESTART_QUIET_S = 0.5
+#: A tap with no decision yet may still be on its way this long: tactile sensor holds a tap whose pose was
+#: lost (with motor command) for its ``pose_wait_s``, 1 s by default, before it passes it on.
+TAP_IN_FLIGHT_S = 1.5
+#: Modules a tap passes through: one made while one of these was gone went with it.
+TAP_PIPELINE = ("tactile_sensor", "active_perception")
+UNDECIDED_TAPS_KEPT = 64
+PEER_STATUS_TIMEOUT_S = 1.0
+#: Short: a peer that hangs must not hold the controller (a Ctrl-C must still find it free to write results).
+RESUME_TIMEOUT_S = 1.0
 
 
 @dataclass
@@ -141,12 +146,206 @@ class Controller(Module[ControllerConfig]):
             "/action_generation/rpc", Command, CommandReply, timeout=5.0
         )
         self.world_client = self.node.rpc_client(f"/{WORLD}/rpc", Command, CommandReply, timeout=5.0)  # type: ignore[union-attr]
+        self.motor_client = self.node.rpc_client("/motor_command/rpc", Command, CommandReply, timeout=2.0)  # type: ignore[union-attr]
         self.collected: list[np.ndarray] = []
         self.collect_plan: list[tuple[int, int]] = []
         self.next_command = 1
+        self.began_wall = time.time()
+        self.robot_moving = False
+        self.outages: list[dict[str, Any]] = []
+        self.peer_restarts: dict[str, int] = {}
+        self._peers_gone: dict[str, tuple[float, int]] = {}
+        self._peers_seen: set[str] = set()
+        self.quick_check_at: float | None = None
+        self.back_at = 0.0
+        self.returned: tuple[str, float] | None = None  # the peer back after a crash, and when it left
+        self.outcome: tuple[bool, str, int] | None = None  # how the experiment ended: completed, reason, code
+        self.undecided_taps: dict[int, float] = {}  # command id -> when its tap was seen
+        saved = self.restored_state()
+        if saved and self.config.experiment != "collect_dataset":
+            self._restore(saved)
+        elif self.restarts:
+            log.warning("restarted with no saved experiment: it starts from the beginning")
+            self.outages.append({"module": self.name, "restart": self.restarts, "resumed_after_steps": 0})
+        # An in-memory node (tests) has no session: no peers to watch there.
+        session = getattr(self.node, "session", None)
+        self.watcher = (
+            NodeWatcher(session, self.node.namespace, self._peer_changed)  # type: ignore[union-attr]
+            if session is not None
+            else None
+        )
+
+    def on_stop(self) -> None:
+        if self.watcher is not None:
+            self.watcher.close()
+        if not self.finished:
+            # Stopped from outside (Ctrl-C, the launcher): what is known so far, marked incomplete.
+            reason = f"stopped before the end ({self.stop_reason or 'stop requested'})"
+            self.finished = True
+            self.results = self._results(False, reason)
+            write_atomically(self.config.out / "results.json", json.dumps(self.results, indent=2).encode())
+            log.warning("results of the %d steps so far written, incomplete: %s", len(self.records), reason)
+
+    # -- surviving crashes ----------------------------------------------------------------------------
+    def _checkpoint(self) -> None:
+        self.save_state(
+            {
+                "experiment": self.config.experiment,
+                "started": self.started,
+                "began_wall": self.began_wall,
+                "records": [asdict(r) for r in self.records],
+                "path": [list(p) for p in self.path],
+                "stalls": self.stalls,
+                "off_object_run": self.off_object_run,
+                "last_control": self.last_control.model_dump(mode="json") if self.last_control else None,
+                "outages": self.outages,
+                "peer_restarts": self.peer_restarts,
+                "outcome": self.outcome,
+            }
+        )
+
+    def _restore(self, saved: dict[str, Any]) -> None:
+        self.started = bool(saved["started"])
+        self.began_wall = float(saved["began_wall"])
+        self.began_at = time.monotonic() - (time.time() - self.began_wall)
+        self.records = [StepRecord(**r) for r in saved["records"]]
+        self.path = [(float(x), float(y)) for x, y in saved["path"]]
+        self.stalls = int(saved["stalls"])
+        self.off_object_run = int(saved["off_object_run"])
+        control = saved.get("last_control")
+        self.last_control = StepControl.model_validate(control) if control else None
+        self.outages = list(saved.get("outages", []))
+        self.peer_restarts = dict(saved.get("peer_restarts", {}))
+        self.outages.append(
+            {"module": self.name, "restart": self.restarts, "resumed_after_steps": len(self.records)}
+        )
+        log.info("resuming the experiment after step %d (restart %d)", len(self.records), self.restarts)
+        self._checkpoint()  # this restart is on record even if the next one comes before any step
+        # What was missed while gone is looked for at once, and once more when things have settled.
+        self.back_at = time.monotonic()
+        self.quick_check_at = self.back_at + RESTART_QUIET_S
+        outcome = saved.get("outcome")
+        if outcome is not None:  # it had ended, and crashed on its way out: end it again, the same way
+            self.call_soon(lambda: self.finish(bool(outcome[0]), str(outcome[1]), int(outcome[2])))
+            return
+        self.call_soon(self._catch_up)
+        self.call_soon(self._repeat_last_control)
+
+    def _repeat_last_control(self) -> None:
+        if self.last_control is not None:
+            self.control.publish(self.last_control.model_copy())
+
+    def _peer_changed(self, node: str, alive: bool) -> None:
+        # On Zenoh's thread: hand it to the module's.
+        self.call_soon(lambda: self._on_peer(node, alive))
+
+    def _on_peer(self, node: str, alive: bool) -> None:
+        if node not in self.config.peers and node != WORLD:
+            return
+        now = time.monotonic()
+        if not alive:
+            self._peers_gone[node] = (now, len(self.records))
+            log.warning("%s is gone (after step %d)", node, len(self.records))
+            return
+        gone = self._peers_gone.pop(node, None)
+        first_time = node not in self._peers_seen
+        self._peers_seen.add(node)
+        if gone is None:
+            if not first_time:
+                log.info("%s announced again", node)
+            return
+        self.peer_restarts[node] = self.peer_restarts.get(node, 0) + 1
+        self.outages.append({"module": node, "gone_after_steps": gone[1], "down_s": round(now - gone[0], 3)})
+        log.info("%s is back after %.2f s", node, now - gone[0])
+        self._checkpoint()
+        if node == "motor_command":
+            self.robot_moving = False  # its motion in flight went with it
+        if self.started and not self.finished:
+            self.back_at = now
+            self.returned = (node, gone[0])
+            self.quick_check_at = now + RESTART_QUIET_S
+
+    def _quick_check(self) -> None:
+        self.quick_check_at = None
+        returned, self.returned = self.returned, None
+        if not self.started or self.finished or self.config.experiment == "collect_dataset":
+            return
+        if returned is None:  # this controller's own restart: only a missed decision can hold the run
+            self._catch_up()
+            return
+        if self.last_progress >= self.back_at or self.robot_moving or self.waiting:
+            return  # things move: nothing was lost, or the stall recovery sees to it
+        peer, gone_at = returned
+        now = time.monotonic()
+        in_flight = [
+            seen
+            for seen in self.undecided_taps.values()
+            if now - seen < TAP_IN_FLIGHT_S and not (peer in TAP_PIPELINE and seen >= gone_at)
+        ]
+        if in_flight:
+            # Recovering now would start a second chain of taps beside the one still on its way.
+            self.returned = returned
+            self.quick_check_at = max(in_flight) + TAP_IN_FLIGHT_S
+            return
+        self._recover(f"{peer} came back and nothing moved for {RESTART_QUIET_S:g} s")
+
+    def _catch_up(self) -> None:
+        """Take a decision missed while this controller was gone from action generation, which waits on it."""
+        if not self.started or self.finished or self.config.experiment == "collect_dataset":
+            return
+        try:
+            reply = self.client.call(Command(command="pending"), timeout=RESUME_TIMEOUT_S)
+        except RpcError as exc:
+            log.warning("cannot ask action generation for a missed decision: %s", exc)
+            return
+        if not reply.ok or not isinstance(reply.data, dict):
+            return
+        decision = Decision.model_validate(reply.data)
+        if self._known_step(decision.step):
+            if self.last_control is not None and self.last_control.step == decision.step:
+                self._repeat_last_control()
+            return
+        log.info("taking the decision of step %d missed while restarting", decision.step)
+        self._fetch_missed(decision.command_id)
+        self.on_decision(decision)
+
+    def _known_step(self, step: int) -> bool:
+        return any(r.step == step for r in self.records) or any(d.step == step for d in self.waiting)
+
+    def _fetch_missed(self, command_id: int) -> None:
+        """The pose and the truth of a tap whose messages went past while this controller was gone."""
+        if command_id not in self.tap_poses:
+            with contextlib.suppress(RpcError):
+                reply = self.motor_client.call(Command(command="status"), timeout=2.0)
+                status = reply.data if reply.ok and isinstance(reply.data, dict) else {}
+                # The robot has not moved since: action generation waits for this step's word.
+                if status.get("last_id") == command_id and not status.get("busy"):
+                    self.tap_poses[command_id] = (float(status["x_mm"]), float(status["y_mm"]))
+                    self.path.append(self.tap_poses[command_id])
+        if self.config.ground_truth and command_id not in self.truth:
+            with contextlib.suppress(RpcError):
+                reply = self.world_client.call(Command(command="truth", args=[str(command_id)]), timeout=2.0)
+                if reply.ok and isinstance(reply.data, dict):
+                    self.truth[command_id] = WorldState.model_validate(reply.data)
+
+    def _peer_restart_counts(self) -> dict[str, int]:
+        """Restarts per module: the controller's own, what it saw, and what each peer says of itself."""
+        counts = dict(self.peer_restarts)
+        counts[self.name] = self.restarts
+        for peer in self.config.peers:
+            client = self.node.rpc_client(f"/{peer}/rpc", Command, CommandReply)  # type: ignore[union-attr]
+            try:
+                reply = client.call(Command(command="status"), timeout=PEER_STATUS_TIMEOUT_S)
+            except RpcError:
+                continue  # the node closes its clients at the end
+            if reply.ok and isinstance(reply.data, dict) and isinstance(reply.data.get("restarts"), int):
+                counts[peer] = max(counts.get(peer, 0), reply.data["restarts"])
+        return counts
 
     # -- starting -----------------------------------------------------------------------------------
     def update(self) -> None:
+        if self.quick_check_at is not None and time.monotonic() >= self.quick_check_at:
+            self._quick_check()
         if self.started and not self.finished and self.config.stall_s:
             self._recover_from_stall()
         if self.waiting and time.monotonic() - self.waiting_since > TRUTH_WAIT_S:
@@ -164,6 +363,7 @@ class Controller(Module[ControllerConfig]):
         if self.config.experiment == "collect_dataset":
             self._start_collection()
             return
+        self._checkpoint()
         reply = self.client.call(
             Command(command="start", args=[repr(self.config.start_x_mm), repr(self.config.start_y_mm)])
         )
@@ -174,20 +374,37 @@ class Controller(Module[ControllerConfig]):
         """A message lost to a crash or a network outage must not stop the experiment for ever."""
         if time.monotonic() - self.last_progress < self.config.stall_s:
             return
-        self.last_progress = time.monotonic()
-        self.stalls += 1
         if self.config.experiment == "collect_dataset":
+            self.last_progress = time.monotonic()
+            self.stalls += 1
             log.warning("no tap for %.1f s: asking for this position's tap again", self.config.stall_s)
             self._collect_next()
             return
-        log.warning(
-            "no progress for %.1f s: re-sending the last step control and asking for a tap",
-            self.config.stall_s,
-        )
-        if self.last_control is not None:
-            self.control.publish(self.last_control.model_copy())
-        with contextlib.suppress(RpcError):  # action generation may be restarting; the next stall tries again
-            self.client.call(Command(command="resume"))
+        self._recover(f"no progress for {self.config.stall_s:g} s")
+
+    def _recover(self, why: str) -> None:
+        self.last_progress = time.monotonic()
+        self.stalls += 1
+        log.warning("%s: re-sending the last step control and asking for a tap", why)
+        self._catch_up()
+        if self.finished:
+            return
+        self._repeat_last_control()
+        try:
+            reply = self.client.call(Command(command="resume"), timeout=RESUME_TIMEOUT_S)
+        except RpcError:
+            return  # action generation may be restarting; the next stall tries again
+        if reply.ok and reply.data == "inactive" and not self.finished:
+            if self.records:
+                self.finish(False, "action generation stopped exploring before the end", exit_code=1)
+                return
+            log.warning("action generation has not started the exploration: starting it again")
+            with contextlib.suppress(RpcError):  # the next stall tries again
+                self.client.call(
+                    Command(
+                        command="start", args=[repr(self.config.start_x_mm), repr(self.config.start_y_mm)]
+                    )
+                )
 
     def _peers_alive(self) -> bool:
         from tactile_mw.discovery import list_alive
@@ -195,6 +412,8 @@ class Controller(Module[ControllerConfig]):
         node = self.node
         if node is None:
             return False
+        if not self.config.peers:
+            return True
         alive = list_alive(node.session, node.namespace, timeout=1.0)
         return all(peer in alive for peer in self.config.peers)
 
@@ -202,11 +421,19 @@ class Controller(Module[ControllerConfig]):
     def on_world(self, state: WorldState) -> None:
         self.last_progress = time.monotonic()
         self.truth[state.command_id] = state
+        self._tap_seen(state.command_id)
         self._release_ready()
+
+    def _tap_seen(self, command_id: int) -> None:
+        self.undecided_taps.setdefault(command_id, self.last_progress)
+        while len(self.undecided_taps) > UNDECIDED_TAPS_KEPT:
+            del self.undecided_taps[next(iter(self.undecided_taps))]
 
     def on_motor(self, state: MotorState) -> None:
         self.last_progress = time.monotonic()
+        self.robot_moving = state.status == "moving"
         if state.status == "tapped":
+            self._tap_seen(state.command_id)
             self.path.append((state.x_mm, state.y_mm))
             self.tap_poses[state.command_id] = (state.x_mm, state.y_mm)
             self._release_ready()
@@ -216,8 +443,12 @@ class Controller(Module[ControllerConfig]):
     # -- contour following and edge detection ---------------------------------------------------------
     def on_decision(self, decision: Decision) -> None:
         self.last_progress = time.monotonic()
+        for command_id in [c for c in self.undecided_taps if c <= decision.command_id]:
+            del self.undecided_taps[command_id]
         if self.finished or decision.kind != "decided":
             return
+        if self._known_step(decision.step):
+            return  # taken already from action generation after a restart
         # The robot's pose for this tap, and the world's truth, travel other ways and may come later.
         self.waiting.append(decision)
         if len(self.waiting) == 1:
@@ -256,6 +487,8 @@ class Controller(Module[ControllerConfig]):
         self.records.append(record)
         reason = self._end_reason(record)
         self.last_control = StepControl(step=decision.step, proceed=reason is None, reason=reason or "")
+        # Saved before the word goes out: a restarted controller repeats it, never decides the step again.
+        self._checkpoint()
         self.control.publish(self.last_control)
         if reason is not None:
             self.finish(reason.startswith(("contour closed", "edge detected")), reason)
@@ -345,16 +578,23 @@ class Controller(Module[ControllerConfig]):
         if self.finished:
             return
         self.finished = True
+        self.outcome = (completed, reason, exit_code)
+        if self.config.experiment != "collect_dataset":
+            self._checkpoint()
         with contextlib.suppress(RpcError):  # action generation may be gone already; the run is over anyway
             self.client.call(Command(command="halt"))
-        self.results = self._results(completed, reason)
+        self.results = self._results(completed, reason, self._peer_restart_counts())
         out = self.config.out
         write_atomically(out / "results.json", json.dumps(self.results, indent=2).encode())
         if self.config.plot and self.config.experiment != "collect_dataset":
             self._plot(out / "contour.png")
         self.request_stop(reason, exit_code=exit_code)
 
-    def _results(self, completed: bool, reason: str) -> dict[str, Any]:
+    def _results(
+        self, completed: bool, reason: str, restarts: dict[str, int] | None = None
+    ) -> dict[str, Any]:
+        steps = sorted(r.step for r in self.records)
+        gaps = sorted(set(range(steps[0], steps[-1] + 1)) - set(steps)) if steps else []
         scored = [r for r in self.records if r.angle_error_deg is not None]
 
         def mean(values: list[float]) -> float | None:
@@ -372,8 +612,13 @@ class Controller(Module[ControllerConfig]):
             "reaction_time_taps": mean([float(r.taps) for r in self.records]),
             "total_taps": sum(r.taps for r in self.records),
             "path": [list(p) for p in self.path],
-            "duration_s": round(time.monotonic() - self.began_at, 3),
+            "duration_s": round(time.time() - self.began_wall, 3),
             "stalls_recovered": self.stalls,
+            "restarts": restarts
+            if restarts is not None
+            else {**self.peer_restarts, self.name: self.restarts},
+            "outages": self.outages,
+            "gaps": gaps,
         }
 
     def _plot(self, path: Path) -> None:

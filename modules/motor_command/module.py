@@ -6,6 +6,10 @@
 - Commands carry increasing ids; a repeated or older id is ignored, so no command runs twice (e.g. when a
   publisher re-sends after a router restart).
 - Watchdog: while a motion is in flight, if no command has arrived for ``watchdog_s``, the robot stops.
+- A restarted process keeps the last command id it accepted and the fingertip's pose: one checkpoint as
+  each motion starts, with its target, so every id it executed is behind it and a command re-sent across
+  the restart is still ignored. The motion in flight at the crash is not resumed: the controller's
+  recovery asks for a new one.
 """
 
 from __future__ import annotations
@@ -70,9 +74,10 @@ class MotorCommand(Module[MotorCommandConfig]):
     def on_start(self) -> None:
         self.robot: RobotBackend = self.config.backend.build()
         self.robot.open(self.node, self.call_soon)
-        self.x = self.config.start_x_mm
-        self.y = self.config.start_y_mm
-        self.last_id = 0
+        saved: dict[str, Any] = self.restored_state() or {}
+        self.x = float(saved.get("x_mm", self.config.start_x_mm))
+        self.y = float(saved.get("y_mm", self.config.start_y_mm))
+        self.last_id = int(saved.get("last_id", 0))
         self.queue: deque[MoveCommand] = deque()
         self.in_flight: MoveCommand | None = None
         self.last_command_at = time.monotonic()
@@ -106,6 +111,8 @@ class MotorCommand(Module[MotorCommandConfig]):
                 )
                 continue
             self.in_flight = cmd
+            # Before it starts: a restarted process never executes this id or an older one again.
+            self.save_state({"last_id": self.last_id, "x_mm": x, "y_mm": y})
             self._publish(cmd.command_id, "moving")
             self.robot.start_move(cmd, x, y, self._done_from_backend(cmd))
 
@@ -158,4 +165,10 @@ class MotorCommand(Module[MotorCommandConfig]):
         )
 
     def status(self) -> dict[str, Any]:
-        return {"x_mm": self.x, "y_mm": self.y, "busy": self.in_flight is not None, **self.counts}
+        return {
+            "x_mm": self.x,
+            "y_mm": self.y,
+            "busy": self.in_flight is not None,
+            "last_id": self.last_id,
+            **self.counts,
+        }
