@@ -81,10 +81,18 @@ sensor_backends.register(
     "modules.tactile_sensor.yarp_skin:YarpSkin",
     install_hint="the YARP Python bindings (conda install -c robotology yarp)",
 )
+sensor_backends.register(
+    "serial",
+    "modules.tactile_sensor.serial_board:SerialBoard",
+    install_hint="pip install 'tactile-mw[serial]'",
+)
 
 robot_backends: Registry[RobotBackend] = Registry("robot backend")
 robot_backends.register("sim", "modules.motor_command.backends:SimRobot")
 robot_backends.register("kinematic", "modules.motor_command.backends:KinematicRobot")
+robot_backends.register(
+    "grbl", "modules.motor_command.grbl:GrblRobot", install_hint="pip install 'tactile-mw[serial]'"
+)
 
 
 class BackendConfig(BaseModel):
