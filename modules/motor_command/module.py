@@ -158,4 +158,6 @@ class MotorCommand(Module[MotorCommandConfig]):
         )
 
     def status(self) -> dict[str, Any]:
-        return {"x_mm": self.x, "y_mm": self.y, "busy": self.in_flight is not None, **self.counts}
+        backend = getattr(self.robot, "status", None)  # a hardware backend's link counters, if it has them
+        extra = {"backend": backend()} if callable(backend) else {}
+        return {"x_mm": self.x, "y_mm": self.y, "busy": self.in_flight is not None, **self.counts, **extra}

@@ -123,4 +123,5 @@ class TactileSensor(Module[TactileSensorConfig]):
         )
 
     def status(self) -> dict[str, Any]:
-        return dict(self.counts)
+        backend = getattr(self.sensor, "status", None)  # a hardware backend's link counters, if it has them
+        return {**self.counts, **({"backend": backend()} if callable(backend) else {})}
