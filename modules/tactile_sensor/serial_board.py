@@ -23,7 +23,9 @@ last frame, so a tap keeps its timing; a longer gap discards the tap being recor
 Taps come from the stream as the ``yarp`` backend cuts them (:class:`TapSegmenter`: onset over
 ``start_threshold``, ``samples`` frames from ``pre_samples`` before it). Each tap carries the id of the motor
 command that was moving when the tap began (from motor command's state), so the tactile sensor module
-stamps it with that command's pose, as with the simulated sensor.
+stamps it with that command's pose, as with the simulated sensor. With ``trigger: command`` (the default)
+a tap the robot made without touching anything (over the air) is a tap too, as in the simulation: when
+motor command reports ``tapped`` and no press began, the last ``samples`` frames are delivered for it.
 """
 
 from __future__ import annotations
@@ -34,9 +36,10 @@ import logging
 import struct
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -168,6 +171,13 @@ class SerialBoardParams(BackendParams):
     full_scale: float | None = Field(
         default=None, description="the raw value that maps to 255 (default: 255 for uint8, 65535 for uint16)"
     )
+    trigger: Literal["command", "contact"] = Field(
+        default="command",
+        description="a tap per robot tap, touching or not (command), or only per press (contact)",
+    )
+    quiet_after_frames: int = Field(
+        default=10, ge=0, description="frames after the robot's tap with no press: a tap over the air"
+    )
     samples: int = Field(default=100, ge=2, description="frames per tap (2 s at 50 Hz)")
     pre_samples: int = Field(default=5, ge=0)
     start_threshold: float = Field(default=5.0, ge=0, description="pressure that starts a tap")
@@ -205,13 +215,28 @@ class SerialBoard(SensorBackend):
         self._moving = 0  # the command in motion, 0 when none
         self._in_tap = False  # mirrors the segmenter: a tap began and is not complete yet
         self._tap_command = 0
+        self._tapped = 0  # the last command motor command reported tapped
+        self._delivered = 0  # the latest command a tap was delivered for
+        self._history: deque[npt.NDArray[np.float64]] = deque(maxlen=params.samples)
+        self._history_of = 0  # the command whose motion the history holds
+        self._await_release = False  # a tap's window ended while still pressed
+        self._quiet_for = 0  # the tapped command frames are being counted for, with no press yet
+        self._quiet_frames = 0
         self._last: npt.NDArray[np.float64] | None = None
         self._first = threading.Event()
         self._running = False
         self._serial: serial.Serial | None = None
         self._thread: threading.Thread | None = None
         self._call_soon: Callable[[Callable[[], None]], None] = lambda f: f()
-        self.counts = {"taps": 0, "filled_frames": 0, "discarded_taps": 0, "silences": 0, "reconnects": 0}
+        self.counts = {
+            "taps": 0,
+            "quiet_taps": 0,
+            "extra_presses": 0,
+            "filled_frames": 0,
+            "discarded_taps": 0,
+            "silences": 0,
+            "reconnects": 0,
+        }
         self.last_frame_at = 0.0
 
     def _new_segmenter(self) -> TapSegmenter:
@@ -240,7 +265,10 @@ class SerialBoard(SensorBackend):
                 # One int written from the port's thread; the reader thread only reads it.
                 if state.status == "moving":
                     self._moving = state.command_id
-                elif state.command_id == self._moving:
+                    return
+                if state.status == "tapped":
+                    self._tapped = state.command_id
+                if state.command_id == self._moving:
                     self._moving = 0
 
             self._sub = node.subscriber(p.motor_state_port, MotorState, Fifo(256), callback=on_state)
@@ -323,9 +351,12 @@ class SerialBoard(SensorBackend):
     def _discard_tap(self) -> None:
         if self._in_tap:
             self.counts["discarded_taps"] += 1
+            self._delivered = self._tap_command  # no stand-in tap over the air for a press that was lost
+            self._await_release = True  # the rest of that press must not start a tap of its own
         self._segmenter = self._new_segmenter()
         self._in_tap = False
         self._last = None
+        self._history.clear()
 
     def _scaled(self, values: npt.NDArray[Any]) -> npt.NDArray[np.float64]:
         p = self.params
@@ -345,14 +376,59 @@ class SerialBoard(SensorBackend):
         self._last = values
 
     def _push(self, values: npt.NDArray[np.float64]) -> None:
-        if not self._in_tap and float(values.max()) > self.params.start_threshold:
+        p = self.params
+        pressed = float(values.max()) > p.start_threshold
+        if self._moving and self._moving != self._history_of:
+            self._history.clear()  # a new motion: earlier frames belong to earlier commands
+            self._history_of = self._moving
+        self._history.append(values)
+        if self._await_release:
+            if pressed:
+                self._quiet_tap()
+                return  # still pressed after its tap's window: one press, one tap
+            self._await_release = False
+        if not self._in_tap and pressed:
             # The segmenter's onset rule: the command moving now is the one whose press this is.
             self._in_tap = True
-            self._tap_command = self._moving
+            # Frames may lag the robot's report: a press after "tapped" is that command's if it has none.
+            late = self._tapped if self._tapped > self._delivered else 0
+            self._tap_command = self._moving or late
         tap = self._segmenter.push(values)
-        if tap is None:
+        if tap is not None:
+            self._in_tap = False
+            self._await_release = True
+            command = self._tap_command
+            if p.trigger == "command" and command <= self._delivered:  # ids increase; 0: no command
+                self.counts["extra_presses"] += 1  # outside the robot's taps, or a second press in one
+            else:
+                self._emit(tap, command)
+        self._quiet_tap()
+
+    def _quiet_tap(self) -> None:
+        """``trigger: command``: the robot tapped and nothing pressed, so its window is a tap over the air."""
+        tapped = self._tapped
+        if (
+            self.params.trigger != "command"
+            or not tapped
+            or tapped <= self._delivered  # command ids increase: this one, or a later one, has its tap
+            or (self._in_tap and self._tap_command == tapped)
+        ):
             return
-        self._in_tap = False
+        if self._quiet_for != tapped:
+            self._quiet_for, self._quiet_frames = tapped, 0
+        self._quiet_frames += 1
+        if self._quiet_frames <= self.params.quiet_after_frames:
+            return  # the board's frames may lag the robot's report: give a late press its chance
+        self.counts["quiet_taps"] += 1
+        recent = np.asarray(self._history).reshape(-1, self.params.n_taxels)
+        if len(recent) == 0:
+            recent = np.zeros((1, self.params.n_taxels))
+        # A motion shorter than a tap window: the board's first reading of it stands for the time before.
+        window = np.pad(recent, ((self.params.samples - len(recent), 0), (0, 0)), mode="edge")
+        self._emit(np.rint(np.clip(window.T, 0, 255)).astype(np.uint8), tapped)
+
+    def _emit(self, taxels: npt.NDArray[np.uint8], command_id: int) -> None:
+        self._delivered = command_id
         self.counts["taps"] += 1
-        skin = SkinTap(taxels=tap, command_id=self._tap_command, sample_rate_hz=self.params.sample_rate_hz)
+        skin = SkinTap(taxels=taxels, command_id=command_id, sample_rate_hz=self.params.sample_rate_hz)
         self._call_soon(functools.partial(self.deliver, skin))

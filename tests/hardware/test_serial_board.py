@@ -133,6 +133,7 @@ def boards(tmp_path: Path) -> Iterator[Callable[..., Board]]:
     def make(emulator_kw: dict[str, Any] | None = None, **params: Any) -> Board:
         player = TapPlayer()
         emulator = BoardEmulator(player, time_scale=TIME_SCALE, **(emulator_kw or {})).start()
+        params.setdefault("trigger", "contact")  # no robot here: every press is a tap
         backend = SerialBoard(SerialBoardParams(port=emulator.port, **params))
         board = Board(emulator, player, backend)
         backend.bind(board.deliver)
@@ -211,6 +212,13 @@ def test_a_long_gap_discards_the_tap_being_recorded(boards) -> None:  # type: ig
     assert board.taps == []
 
 
+def test_a_press_longer_than_a_tap_window_is_one_tap(boards) -> None:  # type: ignore[no-untyped-def]
+    board = boards()
+    long_press = np.concatenate([a_tap()[:, :60], np.full((12, 150), 90, np.uint8), a_tap()[:, 60:]], axis=1)
+    board.play_and_wait_quiet(long_press)
+    assert len(board.taps) == 1
+
+
 def test_noise_on_the_line_is_skipped(boards) -> None:  # type: ignore[no-untyped-def]
     board = boards()
     board.emulator.faults.noise = b"\xa5\x00\xa5\xa5\x5a\x01garbage"
@@ -263,6 +271,11 @@ def test_the_module_stamps_board_taps_with_the_moving_commands_pose_and_shows_ba
             state = MotorState(command_id=command_id, status=status, x_mm=x, y_mm=y)  # type: ignore[arg-type]
             runtime.bus.deliver("/motor_command/state", encode(state, seq=command_id, stamp=1.0))
 
+        # A press while the robot is not tapping (a hand on the fingertip) is no tap of the experiment.
+        player.play(a_tap())
+        sensor = runtime.module.sensor
+        assert wait_until(lambda: sensor.counts["extra_presses"] == 1, timeout=20)
+        assert wait_until(lambda: not player.playing, timeout=20)
         motor(7, "moving", 0.0, 0.0)
         assert wait_until(lambda: runtime.module.sensor._moving == 7, timeout=5)
         emulator.faults.corrupt = 2  # between taps: counted, harmless
@@ -275,6 +288,15 @@ def test_the_module_stamps_board_taps_with_the_moving_commands_pose_and_shows_ba
         reply = runtime.command("status")
         assert reply.ok and reply.data["backend"]["bad_frames"]["crc"] == 2
         assert reply.data["taps"] == 1
+        # A tap over the air touches nothing, and is a tap all the same, as in the simulation.
+        motor(8, "moving", 3.0, 4.0)
+        assert wait_until(lambda: runtime.module.sensor._history_of == 8, timeout=5)
+        motor(8, "tapped", 9.0, 4.0)
+        assert wait_until(lambda: runtime.pump() >= 0 and len(runtime.outputs("taps")) == 2, 10)
+        quiet = runtime.outputs("taps")[1]
+        assert (quiet.command_id, quiet.x_mm, quiet.contact) == (8, 9.0, False)
+        assert quiet.taxels.shape == (12, 100) and quiet.taxels.max() == 0
+        assert runtime.command("status").data["backend"]["quiet_taps"] == 1
     finally:
         runtime.stop()
         emulator.close()
