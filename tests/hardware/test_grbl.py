@@ -7,7 +7,6 @@ and the faulted move's lines reached the controller once.
 from __future__ import annotations
 
 import math
-import os
 import time
 
 import pytest
@@ -296,13 +295,3 @@ def test_close_while_moving_stops_the_machine(emulators) -> None:  # type: ignor
     assert stopped_at[0] < 60.0 and emulator.state == "Idle"
     assert not robot.busy
     assert robot.link._reader is not None and not robot.link._reader.is_alive()
-
-
-def test_permission_denied_says_to_join_dialout(emulators) -> None:  # type: ignore[no-untyped-def]
-    if os.geteuid() == 0:
-        pytest.skip("root opens any device; the subprocess test in test_bad_input runs as nobody")
-    emulator = emulators()
-    os.chmod(emulator.slave_name, 0)
-    robot = GrblRobot(quick_params(emulator.port))
-    with pytest.raises(ModuleError, match="permission denied; add yourself to the dialout group"):
-        robot.open(None, lambda f: f())
