@@ -312,7 +312,8 @@ class SerialBoard(SensorBackend):
             try:
                 if link is None:
                     raise serial.SerialException("not open")
-                data = link.read(link.in_waiting or 1)
+                # At least a whole (uint8) frame per read: one wake-up per frame, not one per byte.
+                data = link.read(max(link.in_waiting, HEADER.size + p.n_taxels + CRC_SIZE))
             except (serial.SerialException, OSError, TypeError) as exc:
                 if not self._running:
                     return
@@ -361,6 +362,8 @@ class SerialBoard(SensorBackend):
     def _scaled(self, values: npt.NDArray[Any]) -> npt.NDArray[np.float64]:
         p = self.params
         full = p.full_scale if p.full_scale is not None else float(np.iinfo(values.dtype).max)
+        if full == 255.0 and p.zero_level == 0.0:
+            return values.astype(np.float64)  # already on the tap scale: the common case, 50 times a second
         return (values.astype(np.float64) - p.zero_level) * (255.0 / (full - p.zero_level))
 
     def _on_frame(self, frame: Frame, missing: int) -> None:

@@ -104,6 +104,8 @@ class GrblEmulator:
         self.overflows = 0
         self.executed: list[str] = []
         self.received_lines: list[str] = []
+        self.received_at: list[float] = []  # monotonic time each received line was read
+        self.holds_at: list[float] = []  # monotonic time of each feed hold
         self.max_rx_fill = 0
         self.resets = 0
         self.frozen_until = 0.0
@@ -248,6 +250,7 @@ class GrblEmulator:
         if byte == ord("?"):
             self._send(self._status().encode() + b"\r\n")
         elif byte == ord("!"):
+            self.holds_at.append(time.monotonic())
             if self.state in ("Run", "Jog") or (self.planner and self.state == "Idle"):
                 self.hold = True
                 self.state = "Hold"
@@ -335,6 +338,7 @@ class GrblEmulator:
             if not line:
                 continue
             self.received_lines.append(line)
+            self.received_at.append(time.monotonic())
             self._execute(line, now)
             if self.waiting_sync is not None or self.homing_until is not None:
                 return
