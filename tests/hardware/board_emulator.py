@@ -12,11 +12,6 @@ frame is cut after its header, the next one follows at once), ``reorder`` (two f
 
 from __future__ import annotations
 
-import contextlib
-import errno
-import fcntl
-import os
-import termios
 import threading
 import time
 from collections import deque
@@ -28,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from modules.tactile_sensor.serial_board import encode_frame
-from tests.hardware.grbl_emulator import BAUD_CODES
+from tests.hardware.pty_device import PtyDevice
 
 
 class Source(Protocol):
@@ -70,7 +65,7 @@ class BoardFaults:
     noise: bytes = b""
 
 
-class BoardEmulator:
+class BoardEmulator(PtyDevice):
     def __init__(
         self,
         source: Source,
@@ -81,27 +76,17 @@ class BoardEmulator:
         value_type: int = 0,
         link: Path | None = None,
     ) -> None:
+        super().__init__(baud, link)
         self.source = source
         self.rate_hz = rate_hz
         self.time_scale = time_scale
-        self.baud = baud
         self.value_type = value_type
-        self.link = link
         self.faults = BoardFaults()
-        self.lock = threading.Lock()
         self.sequence = 0
         self.sent = 0  # frames written, good or not
-        self.master: int | None = None
-        self.slave_name = ""
-        self.slave_open = False
-        self.gone_until = 0.0
         self._held: bytes | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="board-emulator", daemon=True)
-
-    @property
-    def port(self) -> str:
-        return str(self.link) if self.link is not None else self.slave_name
 
     def start(self) -> BoardEmulator:
         self._new_pty()
@@ -111,34 +96,7 @@ class BoardEmulator:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=5)
-        if self.master is not None:
-            os.close(self.master)
-            self.master = None
-
-    def _new_pty(self) -> None:
-        master, slave = os.openpty()
-        self.slave_name = os.ttyname(slave)
-        os.close(slave)
-        flags = fcntl.fcntl(master, fcntl.F_GETFL)
-        fcntl.fcntl(master, fcntl.F_SETFL, flags | os.O_NONBLOCK)
-        self.master = master
-        self.slave_open = False
-        if self.link is not None:
-            tmp = self.link.with_name(self.link.name + ".new")
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
-            tmp.symlink_to(self.slave_name)
-            tmp.replace(self.link)
-
-    def unplug(self, seconds: float) -> None:
-        with self.lock:
-            if self.master is not None:
-                os.close(self.master)
-            self.master = None
-            self.gone_until = time.monotonic() + seconds
-            if self.link is not None:
-                with contextlib.suppress(FileNotFoundError):
-                    self.link.unlink()
+        self._close_pty()
 
     def _run(self) -> None:
         period = 1.0 / (self.rate_hz * self.time_scale)
@@ -153,26 +111,12 @@ class BoardEmulator:
             if next_at < now - 10 * period:
                 next_at = now  # fell far behind (a loaded machine): do not burst to catch up
             with self.lock:
-                if self.master is None:
-                    if now >= self.gone_until:
-                        self._new_pty()
+                if not self._plugged(now):
                     continue
-                self._check_open()
+                self._poll()  # the board ignores what the host sends; this notes whether it listens
                 values = self.source.frame((now - began) * self.time_scale)
                 self._emit(encode_frame(self.sequence, values, self.value_type))
                 self.sequence = (self.sequence + 1) & 0xFFFF
-
-    def _check_open(self) -> None:
-        assert self.master is not None
-        try:
-            os.read(self.master, 4096)  # the board ignores what the host sends
-            self.slave_open = True
-        except BlockingIOError:
-            self.slave_open = True
-        except OSError as exc:
-            if exc.errno != errno.EIO:
-                raise
-            self.slave_open = False
 
     def _emit(self, frame: bytes) -> None:
         f = self.faults
@@ -197,14 +141,7 @@ class BoardEmulator:
         f.noise = b""
         if self._held is not None:
             data, self._held = data + self._held, None
-        self._write(data)
-
-    def _write(self, data: bytes) -> None:
-        if self.master is None or not self.slave_open:
-            return
-        speed = termios.tcgetattr(self.master)[5]
-        if BAUD_CODES.get(speed) != self.baud:
+        if not self._baud_matches():
             data = bytes((b * 7 + 3) & 0xFF for b in data)  # what a UART at the wrong rate makes of it
-        self.sent += 1
-        with contextlib.suppress(BlockingIOError, OSError):
-            os.write(self.master, data)
+        if self._write(data):
+            self.sent += 1

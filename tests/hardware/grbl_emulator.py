@@ -21,23 +21,19 @@ Every executed line is logged in ``executed`` with its execution count, so tests
 
 from __future__ import annotations
 
-import contextlib
-import errno
-import fcntl
 import math
-import os
 import re
-import termios
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from tests.hardware.pty_device import PtyDevice
+
 BANNER = b"\r\nGrbl 1.1h ['$' for help]\r\n"
 UNLOCK_MSG = b"[MSG:'$H'|'$X' to unlock]\r\n"
 PLANNER_BLOCKS = 16
-BAUD_CODES = {getattr(termios, f"B{b}"): b for b in (9600, 19200, 38400, 57600, 115200, 230400)}
 
 
 @dataclass
@@ -63,7 +59,7 @@ class Faults:
     fired: list[str] = field(default_factory=list)
 
 
-class GrblEmulator:
+class GrblEmulator(PtyDevice):
     def __init__(
         self,
         *,
@@ -77,16 +73,14 @@ class GrblEmulator:
         rapid_mm_min: float = 5000.0,
         boot_s: float = 0.05,
     ) -> None:
-        self.baud = baud
+        super().__init__(baud, link)
         self.time_scale = time_scale
         self.homing_required = homing_required
-        self.link = link
         self.home = home
         self.rx_size = rx_buffer
         self.rapid_mm_min = rapid_mm_min
         self.boot_s = boot_s
         self.faults = Faults()
-        self.lock = threading.Lock()
         self.pos = list(start)
         self.state = "Alarm" if homing_required else "Idle"
         self.alarm: int | None = None
@@ -109,21 +103,12 @@ class GrblEmulator:
         self.max_rx_fill = 0
         self.resets = 0
         self.frozen_until = 0.0
-        self.gone_until = 0.0
-        self.master: int | None = None
-        self.ptys = 0
-        self.slave_name = ""
-        self.slave_open = False
         self.boot_at: float | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="grbl-emulator", daemon=True)
         self._out = bytearray()
 
     # -- setup ----------------------------------------------------------------------------------------
-    @property
-    def port(self) -> str:
-        return str(self.link) if self.link is not None else self.slave_name
-
     def start(self) -> GrblEmulator:
         self._new_pty()
         self._thread.start()
@@ -132,31 +117,13 @@ class GrblEmulator:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=5)
-        if self.master is not None:
-            os.close(self.master)
-            self.master = None
+        self._close_pty()
 
     def __enter__(self) -> GrblEmulator:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-    def _new_pty(self) -> None:
-        master, slave = os.openpty()
-        self.slave_name = os.ttyname(slave)
-        os.close(slave)
-        flags = fcntl.fcntl(master, fcntl.F_GETFL)
-        fcntl.fcntl(master, fcntl.F_SETFL, flags | os.O_NONBLOCK)
-        self.master = master
-        self.slave_open = False
-        self.ptys += 1
-        if self.link is not None:
-            tmp = self.link.with_name(self.link.name + ".new")
-            with contextlib.suppress(FileNotFoundError):
-                tmp.unlink()
-            tmp.symlink_to(self.slave_name)
-            tmp.replace(self.link)
 
     # -- what tests look at ---------------------------------------------------------------------------
     def position(self) -> tuple[float, float, float]:
@@ -189,33 +156,16 @@ class GrblEmulator:
             time.sleep(0.001)  # the emulator's tick: 1 ms of machine time resolution is plenty
 
     def _link_events(self, now: float) -> None:
-        if self.master is None:
-            if now >= self.gone_until:
-                self._new_pty()
+        if not self._plugged(now):
             return
         if self.boot_at is not None and now >= self.boot_at:
             self.boot_at = None
             self._reset(power_up=True)
 
     def _read(self) -> bytes:
-        if self.master is None:
-            return b""
-        try:
-            data = os.read(self.master, 4096)
-        except BlockingIOError:
-            data = b""
-            opened = True
-        except OSError as exc:
-            if exc.errno != errno.EIO:
-                raise
-            data, opened = b"", False  # nobody has the slave open
-        else:
-            opened = True
-        if opened and not self.slave_open:
-            self.slave_open = True
+        data, just_opened = self._poll()
+        if just_opened:
             self.boot_at = time.monotonic() + self.boot_s  # DTR resets the Arduino: banner after boot
-        elif not opened:
-            self.slave_open = False
         if not data:
             return b""
         if time.monotonic() < self.frozen_until:
@@ -224,26 +174,15 @@ class GrblEmulator:
             return b""  # framing errors: nothing GRBL can parse
         return data
 
-    def _baud_matches(self) -> bool:
-        if self.master is None:
-            return False
-        speed = termios.tcgetattr(self.master)[5]
-        return BAUD_CODES.get(speed) == self.baud
-
     def _send(self, data: bytes) -> None:
         self._out += data
 
     def _flush(self) -> None:
-        if not self._out or self.master is None or not self.slave_open:
-            self._out.clear()
-            return
-        if time.monotonic() < self.frozen_until:
-            self._out.clear()
-            return
-        data = bytes(self._out) if self._baud_matches() else bytes(b ^ 0xA5 | 0x80 for b in self._out)
+        if self._out and time.monotonic() >= self.frozen_until:  # a frozen link loses what it sends too
+            self._write(
+                bytes(self._out) if self._baud_matches() else bytes(b ^ 0xA5 | 0x80 for b in self._out)
+            )
         self._out.clear()
-        with contextlib.suppress(BlockingIOError, OSError):
-            os.write(self.master, data)
 
     # -- bytes and lines --------------------------------------------------------------------------------
     def _byte(self, byte: int) -> None:
@@ -463,21 +402,6 @@ class GrblEmulator:
             self._unplug(now, f.disconnect_s)
             f.disconnect_s = 0.0
         return False
-
-    def unplug(self, seconds: float) -> None:
-        """The USB cable out for ``seconds``: the device node goes, then comes back as a new pty."""
-        with self.lock:
-            self._unplug(time.monotonic(), seconds)
-
-    def _unplug(self, now: float, seconds: float) -> None:
-        if self.master is not None:
-            os.close(self.master)
-        self.master = None
-        self.slave_open = False
-        self.gone_until = now + seconds
-        if self.link is not None:
-            with contextlib.suppress(FileNotFoundError):
-                self.link.unlink()
 
 
 def _word(line: str, letter: str) -> float | None:

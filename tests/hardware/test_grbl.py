@@ -128,13 +128,14 @@ def test_a_move_without_tap_leaves_z_alone(emulators, robots) -> None:  # type: 
 def test_streaming_never_overflows_grbls_receive_buffer(emulators, robots) -> None:  # type: ignore[no-untyped-def]
     # A 40-byte buffer and long dwells: lines queue behind each G4 and the counting must hold them back.
     emulator = emulators(rx_buffer=40)
-    params = quick_params(emulator.port, rx_buffer_bytes=40, tap_dwell_s=0.3)
+    # A 2 s dwell (0.2 s on the emulator's clock): time enough, even on a loaded machine, to queue behind it.
+    params = quick_params(emulator.port, rx_buffer_bytes=40, tap_dwell_s=2.0)
     mover = Mover(robots(params))
     for i in range(4):
         assert mover.move(float(i), 2.0 * i).problem == ""
-    assert emulator.overflows == 0
+    assert emulator.overflows == 0, emulator.received_lines
     assert emulator.max_rx_fill <= 39
-    assert emulator.max_rx_fill > 20  # the buffer was really used, not trickled one line at a time
+    assert emulator.max_rx_fill > 20, emulator.max_rx_fill  # the buffer was used, not trickled into
 
 
 def test_the_emulator_detects_a_host_that_overflows_its_buffer(emulators) -> None:  # type: ignore[no-untyped-def]
