@@ -414,30 +414,30 @@ class GrblLink:
                     raise GrblFault("GRBL did not acknowledge every line in time")
                 self._cond.wait(timeout=0.05)
 
+    def _wait_for(self, done: Callable[[], bool], timeout: float) -> bool:
+        """Wait until ``done()`` (checked under the lock, after every line GRBL sends) or the port is lost."""
+        end = time.monotonic() + timeout
+        with self._cond:
+            while not done() and not self.lost:
+                left = end - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cond.wait(timeout=left)
+            return done()
+
     def request_status(self, timeout: float) -> Status | None:
         """Ask ``?`` and wait for the report; None if none came within ``timeout``."""
         with self._cond:
             seq = self._status_seq
         self._write(REALTIME_STATUS)
-        end = time.monotonic() + timeout
+        if not self._wait_for(lambda: self._status_seq != seq, timeout):
+            return None
         with self._cond:
-            while self._status_seq == seq and not self.lost:
-                left = end - time.monotonic()
-                if left <= 0:
-                    return None
-                self._cond.wait(timeout=left)
-            return self._status if self._status_seq != seq else None
+            return self._status
 
     def wait_banner(self, after: int, timeout: float) -> bool:
         """Wait for a banner later than the ``after``-th; True if one came."""
-        end = time.monotonic() + timeout
-        with self._cond:
-            while self.banners <= after and not self.lost:
-                left = end - time.monotonic()
-                if left <= 0:
-                    return False
-                self._cond.wait(timeout=left)
-            return self.banners > after
+        return self._wait_for(lambda: self.banners > after, timeout)
 
     def synchronise(self, timeout: float) -> bool:
         """``$G`` and wait for its ``[GC:...]``: every line sent before it has been processed by then.
@@ -448,14 +448,7 @@ class GrblLink:
             seq = self._gc_seq
             self._in_flight.clear()
         self._write(b"$G\n")
-        end = time.monotonic() + timeout
-        with self._cond:
-            while self._gc_seq == seq and not self.lost:
-                left = end - time.monotonic()
-                if left <= 0:
-                    return False
-                self._cond.wait(timeout=left)
-            return self._gc_seq != seq
+        return self._wait_for(lambda: self._gc_seq != seq, timeout)
 
     def garbage_seen(self) -> str:
         with self._cond:
@@ -473,7 +466,6 @@ class GrblRobot(RobotBackend):
         self.link = GrblLink(params)
         self._worker: threading.Thread | None = None
         self._abort: str = ""  # "", "withdraw" or "stop"
-        self._lock = threading.Lock()
         self.alarm_detail = ""
         self.machine = (0.0, 0.0, 0.0)
         self.counts = {

@@ -76,7 +76,7 @@ class BoardEmulator(PtyDevice):
         value_type: int = 0,
         link: Path | None = None,
     ) -> None:
-        super().__init__(baud, link)
+        super().__init__(baud, link, "board-emulator")
         self.source = source
         self.rate_hz = rate_hz
         self.time_scale = time_scale
@@ -85,18 +85,6 @@ class BoardEmulator(PtyDevice):
         self.sequence = 0
         self.sent = 0  # frames written, good or not
         self._held: bytes | None = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="board-emulator", daemon=True)
-
-    def start(self) -> BoardEmulator:
-        self._new_pty()
-        self._thread.start()
-        return self
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self._close_pty()
 
     def _run(self) -> None:
         period = 1.0 / (self.rate_hz * self.time_scale)

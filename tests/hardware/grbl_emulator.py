@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 import re
-import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -73,7 +72,7 @@ class GrblEmulator(PtyDevice):
         rapid_mm_min: float = 5000.0,
         boot_s: float = 0.05,
     ) -> None:
-        super().__init__(baud, link)
+        super().__init__(baud, link, "grbl-emulator")
         self.time_scale = time_scale
         self.homing_required = homing_required
         self.home = home
@@ -104,27 +103,9 @@ class GrblEmulator(PtyDevice):
         self.resets = 0
         self.frozen_until = 0.0
         self.boot_at: float | None = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="grbl-emulator", daemon=True)
         self._out = bytearray()
 
     # -- setup ----------------------------------------------------------------------------------------
-    def start(self) -> GrblEmulator:
-        self._new_pty()
-        self._thread.start()
-        return self
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=5)
-        self._close_pty()
-
-    def __enter__(self) -> GrblEmulator:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
     # -- what tests look at ---------------------------------------------------------------------------
     def position(self) -> tuple[float, float, float]:
         with self.lock:

@@ -16,12 +16,15 @@ import termios
 import threading
 import time
 from pathlib import Path
+from typing import Self
 
 BAUD_CODES = {getattr(termios, f"B{b}"): b for b in (9600, 19200, 38400, 57600, 115200, 230400)}
 
 
 class PtyDevice:
-    def __init__(self, baud: int, link: Path | None) -> None:
+    """Runs ``_run`` on a thread of its own between ``start`` and ``close`` (or as a context manager)."""
+
+    def __init__(self, baud: int, link: Path | None, name: str) -> None:
         self.baud = baud
         self.link = link
         self.lock = threading.Lock()
@@ -30,6 +33,27 @@ class PtyDevice:
         self.slave_open = False
         self.ptys = 0  # how many device nodes it has had (each replug makes a new one)
         self.gone_until = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def _run(self) -> None:
+        raise NotImplementedError
+
+    def start(self) -> Self:
+        self._new_pty()
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self._close_pty()
+
+    def __enter__(self) -> Self:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     @property
     def port(self) -> str:
