@@ -535,9 +535,9 @@ class GrblRobot(RobotBackend):
             )
         self.link.alarm = None
         self.alarm_detail = ""
-        deadline = time.monotonic() + p.banner_timeout_s
-        self._send_all(["G21 G90 G94", f"G53 G0 Z{p.z_travel_mm:.3f}", "G4 P0"], deadline + 30)
-        self._settle(deadline + 30)
+        deadline = self._lift_deadline()
+        self._send_all(["G21 G90 G94", f"G53 G0 Z{p.z_travel_mm:.3f}", "G4 P0"], deadline)
+        self._settle(deadline)
 
     def _run_system(self, command: str, timeout: float, what: str) -> None:
         try:
@@ -796,11 +796,16 @@ class GrblRobot(RobotBackend):
             raise GrblFault(f"GRBL came back in {self.alarm_detail}")
         self.link.alarm = None
 
-    def _lift(self) -> None:
+    def _lift_deadline(self) -> float:
+        """When a lift to the travel height from the last known z must be over (at the z feed, a bound)."""
         p = self.params
-        deadline = (
+        return (
             time.monotonic() + abs(self.machine[2] - p.z_travel_mm) / (p.feed_z_mm_min / 60) + p.move_margin_s
         )
+
+    def _lift(self) -> None:
+        p = self.params
+        deadline = self._lift_deadline()
         saved, self._abort = self._abort, ""
         try:
             self._send_all([f"G53 G0 Z{p.z_travel_mm:.3f}", "G4 P0"], deadline)
