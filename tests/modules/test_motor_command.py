@@ -104,7 +104,9 @@ def test_the_watchdog_stops_a_motion_when_commands_cease() -> None:
 
 
 def test_unknown_backend_fails_at_load_with_the_known_names() -> None:
-    with pytest.raises(ConfigError, match=r"robot backend 'gantry' doesn't exist.*Known: kinematic, sim"):
+    with pytest.raises(
+        ConfigError, match=r"robot backend 'gantry' doesn't exist.*Known: grbl, kinematic, sim"
+    ):
         build_module(MotorCommand, {"backend": {"id": "gantry"}})
     with pytest.raises(ConfigError, match=r"speed_mm_s"):
         build_module(MotorCommand, {"backend": {"id": "sim", "params": {"speed_mm_s": -1}}})

@@ -71,8 +71,10 @@ def test_dangerous_pressure_sends_the_reflex_before_the_feedback() -> None:
 def test_thresholds_are_checked_at_load() -> None:
     with pytest.raises(ConfigError, match="safety_limit must be above contact_threshold"):
         build_module(TactileSensor, {"contact_threshold": 100, "safety_limit": 50})
-    with pytest.raises(ConfigError, match=r"sensor backend 'serial' doesn't exist.*Known: replay, sim, yarp"):
-        build_module(TactileSensor, {"backend": {"id": "serial"}})
+    with pytest.raises(
+        ConfigError, match=r"sensor backend 'skin' doesn't exist.*Known: replay, serial, sim, yarp"
+    ):
+        build_module(TactileSensor, {"backend": {"id": "skin"}})
 
 
 def test_segmenter_cuts_a_50hz_stream_into_taps_from_contact_onset() -> None:
