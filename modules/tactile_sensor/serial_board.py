@@ -62,6 +62,8 @@ CRC_SIZE = 2
 VALUE_TYPES: dict[int, np.dtype[Any]] = {0: np.dtype("<u1"), 1: np.dtype("<u2")}
 #: A sequence number this far behind the last one is a late frame; further back, the board restarted.
 REORDER_WINDOW = 64
+#: Frames read at once while no tap is being recorded (the read timeout caps the wait).
+QUIET_READ_FRAMES = 8
 #: A jump forward of more frames than this (80 s at 50 Hz) is a board that restarted, not frames lost.
 RESTART_JUMP = 4096
 BAD_REASONS = ("crc", "truncated", "bad_header", "out_of_order")
@@ -312,8 +314,7 @@ class SerialBoard(SensorBackend):
             try:
                 if link is None:
                     raise serial.SerialException("not open")
-                # At least a whole (uint8) frame per read: one wake-up per frame, not one per byte.
-                data = link.read(max(link.in_waiting, HEADER.size + p.n_taxels + CRC_SIZE))
+                data = link.read(max(link.in_waiting, self._read_size()))
             except (serial.SerialException, OSError, TypeError) as exc:
                 if not self._running:
                     return
@@ -329,6 +330,17 @@ class SerialBoard(SensorBackend):
                 self.counts["silences"] += 1
                 log.warning("serial board: no frame from %s for %.1f s", p.port, p.silence_s)
             silent = now - self.last_frame_at > p.silence_s
+
+    def _read_size(self) -> int:
+        """Bytes to wait for: a frame while a tap may end (its delivery waits on it), else several.
+
+        The port buffers what is not read yet, so reading a quiet stream a few frames at a time (at most
+        the read timeout late) loses nothing and wakes the thread less often; a tap's last frame is read
+        as soon as it comes.
+        """
+        frame = HEADER.size + self.params.n_taxels + CRC_SIZE  # the smallest (uint8) frame
+        tap_may_end = self._in_tap or self._tapped > self._delivered
+        return frame if tap_may_end else frame * QUIET_READ_FRAMES
 
     def _reconnect(self, why: str) -> None:
         p = self.params
