@@ -165,10 +165,13 @@ class MotorCommand(Module[MotorCommandConfig]):
         )
 
     def status(self) -> dict[str, Any]:
+        backend = getattr(self.robot, "status", None)  # a hardware backend's link counters, if it has them
+        extra = {"backend": backend()} if callable(backend) else {}
         return {
             "x_mm": self.x,
             "y_mm": self.y,
             "busy": self.in_flight is not None,
             "last_id": self.last_id,
             **self.counts,
+            **extra,
         }
