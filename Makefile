@@ -5,10 +5,10 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
 .DEFAULT_GOAL := help
-.PHONY: help install test lint bench demo clean
+.PHONY: help install install-yarp test lint bench demo clean
 
 help: ## list the targets
-	@grep -E '^[a-z]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-8s %s\n", $$1, $$2}'
+	@grep -E '^[a-z-]+:.*## ' $(MAKEFILE_LIST) | awk -F':.*## ' '{printf "  make %-13s %s\n", $$1, $$2}'
 
 install: $(STAMP) ## create .venv and install the project with its dev extra
 
@@ -19,6 +19,9 @@ $(STAMP): pyproject.toml setup.py tactile_mw/_fast.c
 	@$(PY) -c "import tactile_mw.messages as m; print('compiled hot path:', 'built' if m.COMPILED \
 		else 'not built (no C compiler?): ports run in pure Python, slower')"
 	touch $(STAMP)
+
+install-yarp: install ## build YARP's Python bindings into .venv (~10 min once, then from the wheel cache)
+	bash scripts/install-yarp.sh $(PY)
 
 test: install ## run the test suite
 	$(PY) -m pytest

@@ -37,6 +37,10 @@ class Backend:
     def close(self) -> None:
         """Release the hardware; called once, also after errors."""
 
+    def status(self) -> dict[str, Any]:
+        """What the module's ``status`` reports of the hardware (connection, counts); empty if nothing."""
+        return {}
+
 
 class SensorBackend(Backend):
     """Delivers taps: calls ``deliver(tap)`` (on the module's thread, via ``call_soon``) for each one."""
@@ -79,12 +83,13 @@ sensor_backends.register("replay", "modules.tactile_sensor.backends:ReplaySensor
 sensor_backends.register(
     "yarp",
     "modules.tactile_sensor.yarp_skin:YarpSkin",
-    install_hint="the YARP Python bindings (conda install -c robotology yarp)",
+    install_hint="the YARP Python bindings: make install-yarp",
 )
 
 robot_backends: Registry[RobotBackend] = Registry("robot backend")
 robot_backends.register("sim", "modules.motor_command.backends:SimRobot")
 robot_backends.register("kinematic", "modules.motor_command.backends:KinematicRobot")
+robot_backends.register("yarp", "modules.motor_command.yarp_robot:YarpRobot")
 
 
 class BackendConfig(BaseModel):

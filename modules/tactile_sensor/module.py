@@ -123,4 +123,5 @@ class TactileSensor(Module[TactileSensorConfig]):
         )
 
     def status(self) -> dict[str, Any]:
-        return dict(self.counts)
+        sensor = self.sensor.status()
+        return {**self.counts, "sensor": sensor} if sensor else dict(self.counts)
