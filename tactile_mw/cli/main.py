@@ -11,6 +11,7 @@ from importlib.metadata import entry_points
 
 import typer
 
+from tactile_mw.bridge.cli import bridge_app
 from tactile_mw.cli import tools
 from tactile_mw.cli.certs import certs_app
 from tactile_mw.cli.launch import launch_command, sweep_command
@@ -38,6 +39,7 @@ app.command("describe")(tools.describe_command)
 app.command("record")(record_command)
 app.command("play")(play_command)
 app.add_typer(certs_app, name="certs")
+app.add_typer(bridge_app, name="bridge")
 
 
 def _mount_plugins(argv: list[str]) -> None:

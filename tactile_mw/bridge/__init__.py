@@ -1,0 +1,1 @@
+"""Bridges between tactile-mw ports and other middlewares (``tmw bridge ...``)."""

@@ -1,0 +1,44 @@
+"""``tmw bridge yarp MAPPING.yaml``: YARP ports mirrored into tactile-mw ports and back."""
+
+from __future__ import annotations
+
+import signal
+from pathlib import Path
+from types import FrameType
+from typing import Annotated
+
+import typer
+
+from tactile_mw.cli.common import LogLevel, import_message_packages, network_options, setup_logging, user_errors
+from tactile_mw.network import NetworkConfig
+
+bridge_app = typer.Typer(help="Mirror another middleware's ports into tactile-mw ports and back.", no_args_is_help=True)
+
+
+@bridge_app.command("yarp")
+@network_options
+def yarp_command(
+    mapping_file: Annotated[
+        Path, typer.Argument(help="YAML mapping of the links (see docs/hardware.md)", exists=True, dir_okay=False)
+    ],
+    log_level: LogLevel = "info",
+    *,
+    network: NetworkConfig,
+) -> None:
+    """Run a YARP bridge until Ctrl-C: each link of the mapping mirrors one YARP port one way."""
+    setup_logging(log_level)
+    with user_errors():
+        from tactile_mw.bridge.mapping import load_mapping
+        from tactile_mw.bridge.yarp_bridge import YarpBridge
+
+        import_message_packages()
+        bridge = YarpBridge(load_mapping(mapping_file), network)
+
+        def on_signal(signum: int, frame: FrameType | None) -> None:
+            bridge.stop()
+
+        signal.signal(signal.SIGINT, on_signal)
+        signal.signal(signal.SIGTERM, on_signal)
+        bridge.run(ready=lambda line: typer.echo(line))
+        for port, counts in bridge.status().items():
+            typer.echo(f"{port}: {counts}")
