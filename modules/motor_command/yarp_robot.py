@@ -77,7 +77,9 @@ class YarpRobot(RobotBackend):
         try:
             import yarp
         except ImportError:
-            raise ModuleError(f"the yarp robot backend needs YARP's Python bindings: {INSTALL_HINT}") from None
+            raise ModuleError(
+                f"the yarp robot backend needs YARP's Python bindings: {INSTALL_HINT}"
+            ) from None
         yarp.Network.init()
         if not yarp.Network.checkNetwork(self.params.name_server_timeout_s):
             yarp.Network.fini()
@@ -120,7 +122,9 @@ class YarpRobot(RobotBackend):
         """Send one request; the reply's values as Python strings and floats."""
         yarp, p = self._yarp, self.params
         with self._lock:
-            if self._port.getOutputCount() == 0 and not yarp.Network.connect(p.local_port, p.rpc_port, "", True):
+            if self._port.getOutputCount() == 0 and not yarp.Network.connect(
+                p.local_port, p.rpc_port, "", True
+            ):
                 self.counts["unreachable"] += 1
                 raise ControllerProblem(
                     f"the Cartesian controller {p.rpc_port} is not reachable over YARP (is it running? "

@@ -202,7 +202,9 @@ class YarpSkin(SensorBackend):
         try:
             import yarp
         except ImportError:
-            raise ModuleError(f"the yarp sensor backend needs YARP's Python bindings: {INSTALL_HINT}") from None
+            raise ModuleError(
+                f"the yarp sensor backend needs YARP's Python bindings: {INSTALL_HINT}"
+            ) from None
         self._yarp = yarp
         self._call_soon = call_soon
         yarp.Network.init()

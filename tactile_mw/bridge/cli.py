@@ -9,17 +9,26 @@ from typing import Annotated
 
 import typer
 
-from tactile_mw.cli.common import LogLevel, import_message_packages, network_options, setup_logging, user_errors
+from tactile_mw.cli.common import (
+    LogLevel,
+    import_message_packages,
+    network_options,
+    setup_logging,
+    user_errors,
+)
 from tactile_mw.network import NetworkConfig
 
-bridge_app = typer.Typer(help="Mirror another middleware's ports into tactile-mw ports and back.", no_args_is_help=True)
+bridge_app = typer.Typer(
+    help="Mirror another middleware's ports into tactile-mw ports and back.", no_args_is_help=True
+)
 
 
 @bridge_app.command("yarp")
 @network_options
 def yarp_command(
     mapping_file: Annotated[
-        Path, typer.Argument(help="YAML mapping of the links (see docs/hardware.md)", exists=True, dir_okay=False)
+        Path,
+        typer.Argument(help="YAML mapping of the links (see docs/hardware.md)", exists=True, dir_okay=False),
     ],
     log_level: LogLevel = "info",
     *,
@@ -39,6 +48,6 @@ def yarp_command(
 
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
-        bridge.run(ready=lambda line: typer.echo(line))
+        bridge.run(ready=typer.echo)
         for port, counts in bridge.status().items():
             typer.echo(f"{port}: {counts}")

@@ -21,6 +21,7 @@ In a Bottle each field is one element: a number, a string, or a list for an arra
 
 from __future__ import annotations
 
+import builtins
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
@@ -75,7 +76,7 @@ class Link(BaseModel):
         return self
 
     @property
-    def msg_type(self) -> type[Message]:
+    def msg_type(self) -> builtins.type[Message]:  # the field ``type`` shadows the builtin in this class
         return message_type(self.type)
 
     def check_against_type(self, where: str) -> None:
@@ -163,7 +164,6 @@ class Link(BaseModel):
             detail = format_validation_error(exc, self.type).removeprefix("invalid config: ")
             raise MessageError(f"{self.yarp}: {detail}") from None
 
-
     def _array(self, name: str, values: Any, array: Array) -> np.ndarray:
         """YARP's numbers (doubles, from a Vector) as the field's dtype, refusing what does not fit."""
         try:
@@ -179,7 +179,8 @@ class Link(BaseModel):
             info = np.iinfo(target)
             if (raw != np.round(raw)).any() or raw.min() < info.min or raw.max() > info.max:
                 raise MessageError(
-                    f"{self.yarp}: field {name!r} needs whole numbers in [{info.min}, {info.max}] ({array.dtype})"
+                    f"{self.yarp}: field {name!r} needs whole numbers in "
+                    f"[{info.min}, {info.max}] ({array.dtype})"
                 )
         return raw.astype(target)
 

@@ -205,7 +205,9 @@ class YarpBridge:
     def _keep_connected(self, yarp: Any) -> None:
         if not yarp.Network.checkNetwork(0.5):
             if self.name_server:
-                log.warning("bridge: the YARP name server does not answer; retrying every %g s", self.mapping.retry_s)
+                log.warning(
+                    "bridge: the YARP name server does not answer; retrying every %g s", self.mapping.retry_s
+                )
             self.name_server = False
             return
         self.name_server = True
@@ -237,4 +239,7 @@ class YarpBridge:
                 log.info("bridge: connected %s -> %s", source, destination)
 
     def status(self) -> dict[str, Any]:
-        return {link.link.yarp: {**link.counts, "connected": self.connected.get(link.link.yarp)} for link in self.links}
+        return {
+            link.link.yarp: {**link.counts, "connected": self.connected.get(link.link.yarp)}
+            for link in self.links
+        }

@@ -93,10 +93,10 @@ class Helper:
         deadline = time.monotonic() + timeout
         while True:
             for item in self.events:
-                if item.get("event") == event and not item.get("_claimed"):
-                    if all(item.get(k) == v for k, v in match.items()):
-                        item["_claimed"] = True
-                        return item
+                wanted = item.get("event") == event and not item.get("_claimed")
+                if wanted and all(item.get(k) == v for k, v in match.items()):
+                    item["_claimed"] = True
+                    return item
             remaining = deadline - time.monotonic()
             if remaining <= 0 or (self.proc.poll() is not None and self._new.empty()):
                 raise AssertionError(f"{self.name}: no {event} {match or ''} in {timeout:g} s: {self.events}")
@@ -133,7 +133,9 @@ class YarpLab:
         for proc, _ in reversed(self.started):
             self.stop(proc)
         if self._made:
-            subprocess.run(["ip", "netns", "delete", self.netns], capture_output=True, timeout=10, check=False)
+            subprocess.run(
+                ["ip", "netns", "delete", self.netns], capture_output=True, timeout=10, check=False
+            )
             self._made = False
 
     # -- processes ----------------------------------------------------------------------------------
@@ -184,7 +186,9 @@ class YarpLab:
         self.started.append((proc, path))
         return Helper(proc, log)
 
-    def run(self, *argv: str, timeout: float = 30.0, stdin: str | None = None) -> subprocess.CompletedProcess[str]:
+    def run(
+        self, *argv: str, timeout: float = 30.0, stdin: str | None = None
+    ) -> subprocess.CompletedProcess[str]:
         return subprocess.run(
             self._argv(argv),
             cwd=REPO,

@@ -10,7 +10,9 @@ from modules.tactile_sensor.yarp_skin import TapSegmenter
 from tactile_mw.errors import ConfigError
 
 
-def press_stream(press_frames: int, rest_before: int = 10, rest_after: int = 60, n: int = 12) -> list[np.ndarray]:
+def press_stream(
+    press_frames: int, rest_before: int = 10, rest_after: int = 60, n: int = 12
+) -> list[np.ndarray]:
     return [np.zeros(n)] * rest_before + [np.full(n, 80.0)] * press_frames + [np.zeros(n)] * rest_after
 
 
@@ -49,11 +51,15 @@ def test_a_press_under_way_at_start_is_not_cut_into_a_tap() -> None:
 
 
 def test_release_needs_the_release_threshold_for_release_samples_frames() -> None:
-    segmenter = TapSegmenter(n_taxels=1, samples=4, pre_samples=0, start_threshold=5, release_threshold=2, release_samples=2)
+    segmenter = TapSegmenter(
+        n_taxels=1, samples=4, pre_samples=0, start_threshold=5, release_threshold=2, release_samples=2
+    )
     # arm, tap of 4 frames, then the pressure hovers at 4 (below start, above release): no re-arming.
     frames = [np.zeros(1)] * 2 + [np.full(1, 9.0)] * 4 + [np.full(1, 4.0)] * 3 + [np.full(1, 9.0)] * 4
     assert len(taps_of(segmenter, frames)) == 1
-    segmenter = TapSegmenter(n_taxels=1, samples=4, pre_samples=0, start_threshold=5, release_threshold=2, release_samples=2)
+    segmenter = TapSegmenter(
+        n_taxels=1, samples=4, pre_samples=0, start_threshold=5, release_threshold=2, release_samples=2
+    )
     frames = [np.zeros(1)] * 2 + [np.full(1, 9.0)] * 4 + [np.full(1, 1.0)] * 2 + [np.full(1, 9.0)] * 4
     assert len(taps_of(segmenter, frames)) == 2
 
@@ -63,7 +69,10 @@ def test_release_needs_the_release_threshold_for_release_samples_frames() -> Non
     [
         ({"part": "palm", "vector_length": 144}, "part palm is taxels 96-191, past the end of a 144-value"),
         ({"pre_samples": 100, "samples": 100}, "pre_samples must be at least 0 and less than samples"),
-        ({"release_threshold": 9, "start_threshold": 5}, "release_threshold must not be above start_threshold"),
+        (
+            {"release_threshold": 9, "start_threshold": 5},
+            "release_threshold must not be above start_threshold",
+        ),
         ({"convention": "inverted"}, "convention"),
         ({"finger": "index"}, "finger"),
     ],
