@@ -33,10 +33,10 @@ from pydantic import Field
 
 from modules.backends import BackendParams, MoveDone, RobotBackend
 from modules.messages import MoveCommand
+from tactile_mw.bridge.yarp_support import close_port, import_yarp, open_port, start_network
 from tactile_mw.errors import ModuleError
 
 log = logging.getLogger("modules.motor_command.yarp")
-INSTALL_HINT = "make install-yarp (or pip install 'tactile-mw[yarp]', which builds YARP: about 10 minutes)"
 
 
 class ControllerProblem(ModuleError):
@@ -74,28 +74,17 @@ class YarpRobot(RobotBackend):
         self.counts = {"requests": 0, "refused": 0, "unreachable": 0}
 
     def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
-        try:
-            import yarp
-        except ImportError:
-            raise ModuleError(
-                f"the yarp robot backend needs YARP's Python bindings: {INSTALL_HINT}"
-            ) from None
-        yarp.Network.init()
-        if not yarp.Network.checkNetwork(self.params.name_server_timeout_s):
-            yarp.Network.fini()
-            raise ModuleError(
-                "no YARP name server answers (as `yarp conf` or YARP_NAMESPACE names it); start "
-                "`yarpserver` (or point `yarp conf` at the running one), then start this module again"
-            )
+        yarp = import_yarp("the yarp robot backend")
+        start_network(yarp, self.params.name_server_timeout_s, "this module")
         self._yarp = yarp
-        self._port = yarp.Port()
-        self._port.setTimeout(self.params.timeout_s)
-        if not self._port.open(self.params.local_port):
+        port = yarp.Port()
+        port.setTimeout(self.params.timeout_s)
+        try:
+            open_port(port, self.params.local_port, "params.local_port")
+        except ModuleError:
             self.close()
-            raise ModuleError(
-                f"could not open the YARP port {self.params.local_port} (is the name in use? "
-                "`yarp name list` shows it); give params.local_port another name"
-            )
+            raise
+        self._port = port
         try:
             self.position = self._where()
         except ControllerProblem as exc:
@@ -106,8 +95,7 @@ class YarpRobot(RobotBackend):
         if self._worker is not None:
             self._worker.join(timeout=self.params.timeout_s + 1)
         if self._port is not None:
-            self._port.interrupt()
-            self._port.close()
+            close_port(self._port)
             self._port = None
         if self._yarp is not None:
             self._yarp.Network.fini()

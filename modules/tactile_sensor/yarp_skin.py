@@ -30,6 +30,7 @@ from pydantic import Field, model_validator
 
 from modules.backends import BackendParams, SensorBackend
 from modules.messages import MotorState, SkinTap
+from tactile_mw.bridge.yarp_support import close_port, import_yarp, open_port, start_network
 from tactile_mw.errors import ConfigError, ModuleError
 from tactile_mw.ports import Fifo
 
@@ -47,7 +48,6 @@ HAND_PARTS: dict[str, tuple[int, int]] = {
 HAND_VECTOR_LENGTH = 192
 NO_PRESSURE_RAW = 255.0
 COMMANDS_KEPT = 64
-INSTALL_HINT = "make install-yarp (or pip install 'tactile-mw[yarp]', which builds YARP: about 10 minutes)"
 
 
 class TapSegmenter:
@@ -199,32 +199,18 @@ class YarpSkin(SensorBackend):
 
     # -- start and stop -----------------------------------------------------------------------------
     def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
-        try:
-            import yarp
-        except ImportError:
-            raise ModuleError(
-                f"the yarp sensor backend needs YARP's Python bindings: {INSTALL_HINT}"
-            ) from None
+        yarp = import_yarp("the yarp sensor backend")
+        start_network(yarp, self.params.name_server_timeout_s, "this module")
         self._yarp = yarp
         self._call_soon = call_soon
-        yarp.Network.init()
-        if not yarp.Network.checkNetwork(self.params.name_server_timeout_s):
-            yarp.Network.fini()
-            self._yarp = None
-            raise ModuleError(
-                "no YARP name server answers (as `yarp conf` or YARP_NAMESPACE names it); start "
-                "`yarpserver` (or point `yarp conf` at the running one), then start this module again"
-            )
-        self._port = yarp.BufferedPortVector()
-        self._port.setStrict(True)  # every frame, in order: a tap is a run of consecutive frames
-        if not self._port.open(self.params.local_port):
-            self._port = None
-            yarp.Network.fini()
-            self._yarp = None
-            raise ModuleError(
-                f"could not open the YARP port {self.params.local_port} (is the name in use? "
-                "`yarp name list` shows it); give params.local_port another name"
-            )
+        port = yarp.BufferedPortVector()
+        port.setStrict(True)  # every frame, in order: a tap is a run of consecutive frames
+        try:
+            open_port(port, self.params.local_port, "params.local_port")
+        except ModuleError:
+            self.close()
+            raise
+        self._port = port
 
         def on_state(state: MotorState) -> None:
             at = time.monotonic()
@@ -239,8 +225,7 @@ class YarpSkin(SensorBackend):
         if self._thread is not None:
             self._thread.join(timeout=self.params.name_server_timeout_s + 2.0)
         if self._port is not None:
-            self._port.interrupt()
-            self._port.close()
+            close_port(self._port)
             self._port = None
         if self._yarp is not None:
             self._yarp.Network.fini()

@@ -18,6 +18,7 @@ from collections.abc import Callable
 from typing import Any
 
 from tactile_mw.bridge.mapping import BridgeMapping, Link
+from tactile_mw.bridge.yarp_support import close_port, import_yarp, open_port, start_network
 from tactile_mw.errors import MessageError, ModuleError
 from tactile_mw.messages import Message
 from tactile_mw.network import NetworkConfig
@@ -25,17 +26,8 @@ from tactile_mw.node import Node
 from tactile_mw.ports import Fifo
 
 log = logging.getLogger("tactile_mw.bridge")
-INSTALL_HINT = "make install-yarp (or pip install 'tactile-mw[yarp]', which builds YARP: about 10 minutes)"
 POLL_S = 0.005
 INT32 = 2**31
-
-
-def import_yarp() -> Any:
-    try:
-        import yarp
-    except ImportError:
-        raise ModuleError(f"the YARP bridge needs YARP's Python bindings: {INSTALL_HINT}") from None
-    return yarp
 
 
 def bottle_values(bottle: Any) -> list[Any]:
@@ -82,17 +74,14 @@ class YarpLink:
     def open(self) -> None:
         link = self.link
         if link.direction == "from_yarp":
-            self.port = self.yarp.BufferedPortBottle()
-            self.port.setStrict(True)  # in order, nothing dropped: a command is not a sensor stream
+            port = self.yarp.BufferedPortBottle()
+            port.setStrict(True)  # in order, nothing dropped: a command is not a sensor stream
         elif link.carrier == "vector":
-            self.port = self.yarp.BufferedPortVector()
+            port = self.yarp.BufferedPortVector()
         else:
-            self.port = self.yarp.BufferedPortBottle()
-        if not self.port.open(link.yarp):
-            self.port = None
-            raise ModuleError(
-                f"could not open the YARP port {link.yarp} (is the name in use? `yarp name list` shows it)"
-            )
+            port = self.yarp.BufferedPortBottle()
+        open_port(port, link.yarp, f"the link's yarp port ({link.yarp})")
+        self.port = port
 
     def malformed(self, problem: str) -> None:
         self.counts["malformed"] += 1
@@ -128,8 +117,7 @@ class YarpLink:
 
     def close(self) -> None:
         if self.port is not None:
-            self.port.interrupt()
-            self.port.close()
+            close_port(self.port)
             self.port = None
 
 
@@ -148,14 +136,9 @@ class YarpBridge:
         self._stop.set()
 
     def run(self, ready: Callable[[str], None] = log.info) -> None:
-        yarp = import_yarp()
-        yarp.Network.init()
+        yarp = import_yarp("the YARP bridge")
+        start_network(yarp, self.mapping.name_server_timeout_s, "the bridge")
         try:
-            if not yarp.Network.checkNetwork(self.mapping.name_server_timeout_s):
-                raise ModuleError(
-                    "no YARP name server answers (as `yarp conf` or YARP_NAMESPACE names it); start "
-                    "`yarpserver` (or point `yarp conf` at the running one), then start the bridge again"
-                )
             with Node(self.mapping.name, self.network) as node:
                 try:
                     self._open(yarp, node, ready)

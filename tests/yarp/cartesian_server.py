@@ -10,7 +10,6 @@ position, ``stop`` halts. The stage moves in simulated real time on a thread. It
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import threading
@@ -19,12 +18,10 @@ from typing import Any
 
 import yarp
 
+from tests.yarp.lines import say
+
 MAX_LIFETIME_S = 600.0
 STEP_S = 0.005
-
-
-def say(**event: Any) -> None:
-    print(json.dumps(event), flush=True)
 
 
 class Stage:

@@ -16,7 +16,6 @@ import os
 import queue
 import re
 import shutil
-import signal
 import subprocess
 import sys
 import threading
@@ -26,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from tests.conftest import REPO
+from tests.network.lab import Lab
 
 STOP_S = 5.0
 START_S = 30.0  # a process's start-up on a loaded 2-core machine
@@ -229,14 +229,7 @@ class YarpLab:
     @staticmethod
     def stop(proc: subprocess.Popen[str], timeout: float = STOP_S) -> int:
         """SIGINT, wait up to ``timeout``, then SIGKILL, all by PID; the exit code."""
-        if proc.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=5)
+        Lab.stop(proc, timeout)
         for stream in (proc.stdin, proc.stdout):
             if stream is not None:
                 with contextlib.suppress(OSError):

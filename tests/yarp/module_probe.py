@@ -15,9 +15,7 @@ import json
 import logging
 import queue
 import sys
-import threading
 import time
-from typing import Any
 
 from tactile_mw.cli.common import import_message_packages
 from tactile_mw.errors import TmwError
@@ -25,13 +23,10 @@ from tactile_mw.messages import encode, from_jsonable, message_type
 from tactile_mw.module import build_module
 from tactile_mw.ports import Publisher
 from tactile_mw.testing import MockRuntime
+from tests.yarp.lines import commands_from_stdin, say
 
 MAX_LIFETIME_S = 600.0
 TICK_S = 0.01
-
-
-def say(**event: Any) -> None:
-    print(json.dumps(event), flush=True)
 
 
 def main() -> int:
@@ -43,14 +38,7 @@ def main() -> int:
     except TmwError as exc:
         say(event="error", text=str(exc))
         return 1
-    commands: queue.Queue[dict[str, Any]] = queue.Queue()
-
-    def read_stdin() -> None:
-        for line in sys.stdin:
-            commands.put(json.loads(line))
-        commands.put({"quit": True})
-
-    threading.Thread(target=read_stdin, daemon=True).start()
+    commands = commands_from_stdin()
     say(event="started")
     outputs = [attr for attr, port in runtime.module._ports.items() if isinstance(port, Publisher)]
     seen = dict.fromkeys(outputs, 0)

@@ -10,20 +10,16 @@ after each press has been written; ``{"quit": true}`` or end of input stops it.
 from __future__ import annotations
 
 import argparse
-import json
 import queue
 import sys
-import threading
 import time
 from typing import Any
 
 import yarp
 
+from tests.yarp.lines import commands_from_stdin, say
+
 MAX_LIFETIME_S = 600.0
-
-
-def say(**event: Any) -> None:
-    print(json.dumps(event), flush=True)
 
 
 def main() -> int:
@@ -38,14 +34,7 @@ def main() -> int:
     if not port.open(args.port):
         say(event="error", text=f"cannot open {args.port}")
         return 1
-    commands: queue.Queue[dict[str, Any]] = queue.Queue()
-
-    def read_stdin() -> None:
-        for line in sys.stdin:
-            commands.put(json.loads(line))
-        commands.put({"quit": True})
-
-    threading.Thread(target=read_stdin, daemon=True).start()
+    commands = commands_from_stdin()
     rest = 255.0 if args.raw else 0.0
     say(event="ready")
     press: dict[str, Any] | None = None

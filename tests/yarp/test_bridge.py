@@ -35,6 +35,25 @@ def start_bridge(
     return bridge
 
 
+def echo(lab: YarpLab, port: str, count: int) -> list[dict[str, object]]:
+    """``count`` samples of a tactile-mw port, whole, as `tmw echo --json` prints them."""
+    result = lab.run_tmw(
+        "echo",
+        port,
+        "--count",
+        str(count),
+        "--json",
+        "--full",
+        "--timeout",
+        "60",
+        "--connect",
+        ROUTER,
+        timeout=90,
+    )
+    assert result.returncode == 0, result.stderr
+    return [json.loads(line) for line in result.stdout.strip().splitlines()]
+
+
 def test_tactile_mw_ticks_reach_yarp_read_and_yarp_write_reaches_tactile_mw(yarp_lab: YarpLab) -> None:
     start_router(yarp_lab)
     bridge = start_bridge(
@@ -123,21 +142,8 @@ def test_a_yarp_vector_stream_is_mirrored_and_kept_connected(yarp_lab: YarpLab) 
     publisher = yarp_lab.helper("skin.log", "tests.yarp.skin_publisher", "--port", SKIN)
     publisher.wait("ready", timeout=30)
     reader = yarp_lab.start("yarp-read.log", "yarp", "read", "/reader", "/tmw/skin:o")
-    echo = yarp_lab.run_tmw(
-        "echo",
-        "/skin/frames",
-        "--count",
-        "1",
-        "--json",
-        "--full",
-        "--timeout",
-        "60",
-        "--connect",
-        ROUTER,
-        timeout=90,
-    )
-    assert echo.returncode == 0, echo.stderr
-    frame = json.loads(echo.stdout.strip().splitlines()[-1])
+    samples = echo(yarp_lab, "/skin/frames", 1)
+    (frame,) = samples
     assert len(frame["values"]) == 192 and set(frame["values"]) == {0.0}
     # ...and back out as a YARP Vector that `yarp read` prints: 192 numbers.
     line = yarp_lab.wait_log(reader, r"^((?:-?[\d.]+ ){191}-?[\d.]+)$")
@@ -147,22 +153,8 @@ def test_a_yarp_vector_stream_is_mirrored_and_kept_connected(yarp_lab: YarpLab) 
     publisher = yarp_lab.helper("skin-again.log", "tests.yarp.skin_publisher", "--port", SKIN)
     publisher.wait("ready", timeout=30)
     publisher.send(press=42, frames=2000)
-    echo = yarp_lab.run_tmw(
-        "echo",
-        "/skin/frames",
-        "--count",
-        "5",
-        "--json",
-        "--full",
-        "--timeout",
-        "60",
-        "--connect",
-        ROUTER,
-        timeout=90,
-    )
-    assert echo.returncode == 0, echo.stderr
-    frames = [json.loads(line) for line in echo.stdout.strip().splitlines()]
-    assert any(f["values"][:12] == [42.0] * 12 for f in frames)
+    samples = echo(yarp_lab, "/skin/frames", 5)
+    assert any(f["values"][:12] == [42.0] * 12 for f in samples)
 
 
 def test_without_a_name_server_the_bridge_fails_in_one_line(lab: YarpLab, tmp_path: Path) -> None:

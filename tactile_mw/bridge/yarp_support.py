@@ -1,0 +1,45 @@
+"""What every YARP client of tactile-mw does the same way: import the bindings, find the name server,
+open a port, each failure as one line that says what to do."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from tactile_mw.errors import ModuleError
+
+INSTALL_HINT = "make install-yarp (or pip install 'tactile-mw[yarp]', which builds YARP: about 10 minutes)"
+
+
+def import_yarp(what: str) -> Any:
+    """The ``yarp`` module; ``what`` (e.g. "the YARP bridge") names who needs it in the error."""
+    try:
+        import yarp
+    except ImportError:
+        raise ModuleError(f"{what} needs YARP's Python bindings: {INSTALL_HINT}") from None
+    return yarp
+
+
+def start_network(yarp: Any, timeout_s: float, what: str) -> None:
+    """``Network.init``, then fail (after ``fini``) unless a name server answers within ``timeout_s``."""
+    yarp.Network.init()
+    if not yarp.Network.checkNetwork(timeout_s):
+        yarp.Network.fini()
+        raise ModuleError(
+            "no YARP name server answers (as `yarp conf` or YARP_NAMESPACE names it); start `yarpserver` "
+            f"(or point `yarp conf` at the running one), then start {what} again"
+        )
+
+
+def open_port(port: Any, name: str, setting: str = "its port name") -> None:
+    """Open (register) a YARP port under ``name``; ``setting`` is the config field to change on failure."""
+    if not port.open(name):
+        raise ModuleError(
+            f"could not open the YARP port {name} (is the name in use? `yarp name list` shows it); "
+            f"give {setting} another name"
+        )
+
+
+def close_port(port: Any) -> None:
+    """Wake any reader blocked on the port, then unregister and close it."""
+    port.interrupt()
+    port.close()
