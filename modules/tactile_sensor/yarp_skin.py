@@ -8,11 +8,13 @@ when any taxel exceeds ``start_threshold``, lasts ``samples`` frames beginning `
 the onset (the thesis's 2 s windows), and the next tap waits until the skin has been released.
 
 Each tap carries the id of the motor command in motion at its onset (from motor command's state port, as
-the replay backend does), so the module stamps it with that command's pose. The backend keeps its YARP
-connection up by itself: a skin port that appears late or restarts, or a name server that restarts, is
-reconnected within ``retry_s``; ``tmw rpc tactile_sensor status`` says under ``sensor`` whether it is
-connected and counts what it dropped. The segmenter is pure Python, so it is tested without YARP; only
-:class:`YarpSkin` imports the YARP bindings.
+the replay backend does), so the module stamps it with that command's pose. A command that reports
+``tapped`` without a tap having touched still gets one, without contact: the last window of frames.
+
+The backend keeps its YARP connection up by itself: a skin port that appears late or restarts, or a name
+server that restarts, is reconnected within ``retry_s``; ``tmw rpc tactile_sensor status`` says under
+``sensor`` whether it is connected and counts what it dropped. The segmenter is pure Python, so it is
+tested without YARP; only :class:`YarpSkin` imports the YARP bindings.
 """
 
 from __future__ import annotations
@@ -85,10 +87,25 @@ class TapSegmenter:
         self._released = 0
         #: The time (as passed to :meth:`push`) of the onset frame of the tap being cut or last cut.
         self.onset_s = 0.0
+        # The last window of frames whatever happened, for a tap without contact; read from another thread.
+        self._recent: deque[np.ndarray] = deque(maxlen=samples)
+        self._recent_lock = threading.Lock()
 
     @property
     def armed(self) -> bool:
         return self._current is None and self._released >= self.release_samples
+
+    @property
+    def cutting(self) -> bool:
+        """Whether a tap has begun and is not complete yet."""
+        return self._current is not None
+
+    def last_window(self) -> np.ndarray:
+        """The last ``samples`` frames as a (n_taxels, samples) uint8 tap, zeros before the first frame."""
+        with self._recent_lock:
+            frames = list(self._recent)
+        padding = [np.zeros(self.n_taxels)] * (self.samples - len(frames))
+        return np.rint(np.stack(padding + frames, axis=1)).astype(np.uint8)
 
     def push(self, frame: np.ndarray, at: float = 0.0) -> np.ndarray | None:
         """Add one frame of pressures (taken at time ``at``); returns a (n_taxels, samples) uint8 tap when
@@ -97,6 +114,8 @@ class TapSegmenter:
         if frame.shape != (self.n_taxels,):
             raise ModuleError(f"a skin frame needs {self.n_taxels} taxels, got shape {frame.shape}")
         peak = frame.max()
+        with self._recent_lock:
+            self._recent.append(frame)
         if self._current is not None:
             self._current.append(frame)
             if len(self._current) < self.samples:
@@ -145,6 +164,12 @@ class YarpSkinParams(BackendParams):
     match_slack_s: float = Field(
         default=0.5, ge=0, description="a tap's onset this close to a command's motion belongs to it"
     )
+    contactless_wait_s: float | None = Field(
+        default=None,
+        ge=0,
+        description="how long after a command's `tapped` a tap that never touched is given up on and sent "
+        "as its last window of frames (default: one tap window plus match_slack_s)",
+    )
     name_server_timeout_s: float = Field(
         default=3.0, gt=0, description="how long to look for the YARP name server at start"
     )
@@ -186,7 +211,16 @@ class YarpSkin(SensorBackend):
         )
         self.state = "starting"
         self.detail = ""
-        self.counts = {"frames": 0, "taps": 0, "wrong_length": 0, "unmatched": 0, "connects": 0}
+        self.counts = {
+            "frames": 0,
+            "taps": 0,
+            "contactless": 0,
+            "wrong_length": 0,
+            "unmatched": 0,
+            "connects": 0,
+        }
+        self._answered: deque[int] = deque(maxlen=COMMANDS_KEPT)  # commands that got their tap
+        self._timers: list[threading.Timer] = []
         self._wrong_lengths_logged: set[int] = set()
         self._last_frame_at: float | None = None
         # command id -> [start of its motion, end or None], in the order the commands began
@@ -222,6 +256,8 @@ class YarpSkin(SensorBackend):
 
     def close(self) -> None:
         self._stop.set()
+        for timer in self._timers:
+            timer.cancel()
         if self._thread is not None:
             self._thread.join(timeout=self.params.name_server_timeout_s + 2.0)
         if self._port is not None:
@@ -325,6 +361,31 @@ class YarpSkin(SensorBackend):
                 self._commands.popitem(last=False)
         elif state.command_id in self._commands and self._commands[state.command_id][1] is None:
             self._commands[state.command_id][1] = at
+        if state.status == "tapped":
+            p = self.params
+            wait = p.samples / p.sample_rate_hz + p.match_slack_s
+            self._check_later(
+                state.command_id, wait if p.contactless_wait_s is None else p.contactless_wait_s
+            )
+
+    def _check_later(self, command_id: int, delay: float) -> None:
+        self._timers = [t for t in self._timers if t.is_alive()]
+        timer = threading.Timer(
+            delay, self._call_soon, args=(functools.partial(self._tap_without_contact, command_id),)
+        )
+        timer.daemon = True
+        self._timers.append(timer)
+        timer.start()
+
+    def _tap_without_contact(self, command_id: int) -> None:
+        """A tap command whose tap never touched still gets its tap: the frames of its last window."""
+        if command_id in self._answered or self._stop.is_set():
+            return
+        if self.segmenter.cutting:  # a tap is being cut; it may be this command's
+            self._check_later(command_id, self.params.match_slack_s or 0.1)
+            return
+        self.counts["contactless"] += 1
+        self._send(self.segmenter.last_window(), command_id)
 
     def _command_at(self, onset: float) -> int:
         """The command whose motion the onset falls in (the latest to start, if several)."""
@@ -346,4 +407,9 @@ class YarpSkin(SensorBackend):
                     "with command_id 0 and the last known pose (counted as unmatched)",
                     self.params.motor_state_port,
                 )
+        self._send(tap, command_id)
+
+    def _send(self, tap: np.ndarray, command_id: int) -> None:
+        if command_id:
+            self._answered.append(command_id)
         self.deliver(SkinTap(taxels=tap, command_id=command_id, sample_rate_hz=self.params.sample_rate_hz))

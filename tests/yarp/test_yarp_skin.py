@@ -118,7 +118,13 @@ def test_the_raw_convention_and_another_finger_come_from_config(yarp_lab: YarpLa
     state(sensor, 2, "tapped", 7.0, 8.0)
     tap = sensor.wait("out", timeout=30, attr="taps")
     assert tap["command_id"] == 2 and tap["max_pressure"] == 90.0 and tap["taxels"][0][:5] == [0] * 5
-    assert sensor_status(sensor)["taps"] == 1
+    # A tap command that never touches still gets its tap (the last window of frames), without contact.
+    state(sensor, 3, "moving")
+    state(sensor, 3, "tapped", 9.0, 9.0)
+    untouched = sensor.wait("out", timeout=30, attr="taps", command_id=3)
+    assert (untouched["contact"], untouched["max_pressure"], untouched["x_mm"]) == (False, 0.0, 9.0)
+    status = sensor_status(sensor)
+    assert status["taps"] == 2 and status["sensor"]["contactless"] == 1 and status["sensor"]["taps"] == 1
 
 
 def test_a_skin_port_that_appears_late_or_restarts_is_reconnected(yarp_lab: YarpLab) -> None:
