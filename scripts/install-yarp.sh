@@ -81,6 +81,11 @@ for header in utility limits cstdint iterator algorithm functional memory cstrin
     stdexcept cmath mutex thread; do
     includes="$includes -include $header"
 done
+# tactile-mw uses none of YARP's device and carrier plugins (its ports use the tcp carrier, built into
+# libYARP_os): leaving them out saves a third of the build.
+sed -i 's|"-DYARP_COMPILE_UNMAINTAINED:BOOL=OFF",|&\n                "-DYARP_COMPILE_DEVICE_PLUGINS:BOOL=OFF",\n                "-DYARP_COMPILE_CARRIER_PLUGINS:BOOL=OFF",|' \
+    "$src/setup.py"
+grep -q YARP_COMPILE_DEVICE_PLUGINS "$src/setup.py" || fail "could not set the build options in $src/setup.py"
 (
     cd "$src"
     CXXFLAGS="${CXXFLAGS:-}$includes" CMAKE_POLICY_VERSION_MINIMUM=3.5 \
