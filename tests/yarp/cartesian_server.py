@@ -80,13 +80,9 @@ def main() -> int:
     def watch_stdin() -> None:
         sys.stdin.read()
         stop.set()
-        port.interrupt()
 
-    threading.Thread(target=watch_stdin, daemon=True).start()
-    say(event="ready")
-    started = time.monotonic()
-    try:
-        while not stop.is_set() and time.monotonic() - started < MAX_LIFETIME_S:
+    def serve() -> None:
+        while not stop.is_set():
             request = yarp.Bottle()
             if not port.read(request, True):
                 continue
@@ -102,8 +98,20 @@ def main() -> int:
                 else:
                     reply.addFloat64(value)
             port.reply(reply)
+
+    threading.Thread(target=watch_stdin, daemon=True).start()
+    # Requests are served on a thread, so that the main one, waiting here, takes SIGINT at once.
+    server = threading.Thread(target=serve, daemon=True)
+    server.start()
+    say(event="ready")
+    try:
+        stop.wait(MAX_LIFETIME_S)
+    except KeyboardInterrupt:
+        pass
     finally:
         stop.set()
+        port.interrupt()
+        server.join(timeout=5)
         port.close()
         yarp.Network.fini()
     return 0
