@@ -27,7 +27,7 @@ STEP_S = 0.005
 class Stage:
     def __init__(self) -> None:
         self.lock = threading.Lock()
-        self.position = [0.0, 0.0, 10.0]
+        self.position = [0.0, 0.0, 5.0]  # at the tests' travel height
         self.target = list(self.position)
         self.speed = 1.0
 
