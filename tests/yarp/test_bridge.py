@@ -3,6 +3,7 @@ tactile-mw modules and tools on the other, all in the lab's namespace with a rou
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
 import subprocess
@@ -97,12 +98,28 @@ def test_tactile_mw_ticks_reach_yarp_read_and_yarp_write_reaches_tactile_mw(yarp
     yarp_lab.stop(ticker)
 
     echo = yarp_lab.tmw(
-        "echo.log", "echo", "/yarp/ticks", "--count", "1", "--json", "--timeout", "60", "--connect", ROUTER
+        "echo.log",
+        "echo",
+        "/yarp/ticks",
+        "--count",
+        "1",
+        "--json",
+        "--full",
+        "--timeout",
+        "90",
+        "--connect",
+        ROUTER,
     )
-    # `yarp write` sends each line it reads as a Bottle; the bridge's port takes it as a typed Tick.
-    written = yarp_lab.run("yarp", "write", "/writer", "/tmw/ticks:i", stdin="9 (1.5 2.5)\n", timeout=30)
-    assert written.returncode == 0, written.stderr
-    assert echo.wait(timeout=60) == 0, yarp_lab.log(echo)
+    # `yarp write` sends each line it reads as a Bottle; the bridge's port takes it as a typed Tick. Until
+    # `tmw echo` has subscribed a Tick reaches nobody, so write again (bounded) until it has one.
+    for _ in range(30):
+        written = yarp_lab.run("yarp", "write", "/writer", "/tmw/ticks:i", stdin="9 (1.5 2.5)\n", timeout=30)
+        assert written.returncode == 0, written.stderr
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            echo.wait(timeout=1.0)
+        if echo.poll() is not None:
+            break
+    assert echo.poll() == 0, yarp_lab.log(echo)
     sample = json.loads(yarp_lab.log(echo).strip().splitlines()[-1])
     assert sample["count"] == 9 and sample["values"] == [1.5, 2.5] and sample["label"] == "from yarp"
 
