@@ -32,7 +32,13 @@ from pydantic import Field, model_validator
 
 from modules.backends import BackendParams, SensorBackend
 from modules.messages import MotorState, SkinTap
-from tactile_mw.bridge.yarp_support import close_port, import_yarp, open_port, start_network
+from tactile_mw.bridge.yarp_support import (
+    close_port,
+    import_yarp,
+    name_server_answers,
+    open_port,
+    start_network,
+)
 from tactile_mw.errors import ConfigError, ModuleError
 from tactile_mw.ports import Fifo
 
@@ -303,7 +309,7 @@ class YarpSkin(SensorBackend):
 
     def _connect(self) -> None:
         yarp, p = self._yarp, self.params
-        if not yarp.Network.checkNetwork(min(p.retry_s, 1.0)):
+        if not name_server_answers(yarp, min(p.retry_s, 1.0)):
             self._set_state("no name server", "no YARP name server answers (is `yarpserver` running?)")
             return
         if not yarp.Network.queryName(p.local_port).isValid():

@@ -18,7 +18,13 @@ from collections.abc import Callable
 from typing import Any
 
 from tactile_mw.bridge.mapping import BridgeMapping, Link
-from tactile_mw.bridge.yarp_support import close_port, import_yarp, open_port, start_network
+from tactile_mw.bridge.yarp_support import (
+    close_port,
+    import_yarp,
+    name_server_answers,
+    open_port,
+    start_network,
+)
 from tactile_mw.errors import MessageError, ModuleError
 from tactile_mw.messages import Message
 from tactile_mw.network import NetworkConfig
@@ -186,7 +192,7 @@ class YarpBridge:
                 self._stop.wait(POLL_S)
 
     def _keep_connected(self, yarp: Any) -> None:
-        if not yarp.Network.checkNetwork(0.5):
+        if not name_server_answers(yarp, 0.5):
             if self.name_server:
                 log.warning(
                     "bridge: the YARP name server does not answer; retrying every %g s", self.mapping.retry_s

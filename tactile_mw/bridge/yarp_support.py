@@ -3,6 +3,7 @@ open a port, each failure as one line that says what to do."""
 
 from __future__ import annotations
 
+import os
 from typing import Any
 
 from tactile_mw.errors import ModuleError
@@ -11,7 +12,12 @@ INSTALL_HINT = "make install-yarp (or pip install 'tactile-mw[yarp]', which buil
 
 
 def import_yarp(what: str) -> Any:
-    """The ``yarp`` module; ``what`` (e.g. "the YARP bridge") names who needs it in the error."""
+    """The ``yarp`` module; ``what`` (e.g. "the YARP bridge") names who needs it in the error.
+
+    YARP's own log then shows its warnings and errors, not a line per port opened and connection made
+    (set YARP_QUIET=0 to see those too): YARP reads the variable once, when it loads.
+    """
+    os.environ.setdefault("YARP_QUIET", "1")
     try:
         import yarp
     except ImportError:
@@ -19,10 +25,16 @@ def import_yarp(what: str) -> Any:
     return yarp
 
 
+def name_server_answers(yarp: Any, timeout_s: float) -> bool:
+    """Whether a name server is configured and answers. Without any configuration YARP's own
+    ``checkNetwork`` says yes, and ports open "anonymous", reachable by nobody."""
+    return bool(yarp.Network.getNameServerContact().isValid() and yarp.Network.checkNetwork(timeout_s))
+
+
 def start_network(yarp: Any, timeout_s: float, what: str) -> None:
     """``Network.init``, then fail (after ``fini``) unless a name server answers within ``timeout_s``."""
     yarp.Network.init()
-    if not yarp.Network.checkNetwork(timeout_s):
+    if not name_server_answers(yarp, timeout_s):
         yarp.Network.fini()
         raise ModuleError(
             "no YARP name server answers (as `yarp conf` or YARP_NAMESPACE names it); start `yarpserver` "

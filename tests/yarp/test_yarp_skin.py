@@ -180,7 +180,7 @@ def test_without_a_name_server_the_module_fails_in_one_line(lab: YarpLab) -> Non
         timeout=60,
     )
     assert result.returncode == 1, result.stderr
-    ours = [line for line in result.stderr.splitlines() if "name server" in line]
+    ours = [line for line in result.stderr.splitlines() if "no YARP name server answers" in line]
     assert len(ours) == 1 and "start `yarpserver`" in ours[0], result.stderr
 
 
