@@ -108,4 +108,6 @@ def test_a_controller_that_is_gone_ends_the_command_saying_so(yarp_lab: YarpLab)
     assert f"the Cartesian controller {RPC}" in stopped["detail"]
     controller(yarp_lab, log="controller-again.log")
     move(robot, 3, 3.0, 3.0, tap=False)
-    assert robot.wait("out", timeout=30, attr="state", command_id=3)["status"] == "arrived"
+    robot.wait("out", attr="state", command_id=3, status="moving")
+    after = robot.wait("out", timeout=30, attr="state", command_id=3)
+    assert (after["status"], after["x_mm"]) == ("arrived", 3.0), after
