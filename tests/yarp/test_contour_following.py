@@ -1,0 +1,54 @@
+"""The main job end to end with a YARP skin: configs/contour_following.yaml, the tactile sensor on its yarp
+backend, reading a real YARP skin port that the synthetic fingertip feeds (tests/yarp/sim_skin.py)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tests.yarp.lab import YarpLab
+
+pytestmark = [pytest.mark.yarp, pytest.mark.slow]
+
+SKIN = "/icub/skin/right_hand_comp"
+
+
+@pytest.mark.timeout(600)
+def test_contour_following_closes_the_contour_through_a_yarp_skin(yarp_lab: YarpLab) -> None:
+    out = yarp_lab.workdir / "run"
+    backend = "modules.tactile_sensor.config.backend"
+    launch = yarp_lab.tmw(
+        "launch.log",
+        "launch",
+        "configs/contour_following.yaml",
+        "--out",
+        str(out),
+        "--set",
+        f"{backend}.id=yarp",
+        "--set",
+        f"{backend}.params.port={SKIN}",
+        "--set",
+        f"{backend}.params.match_slack_s=2.0",
+        "--set",
+        f"{backend}.params.contactless_wait_s=1.0",
+        "--set",
+        "modules.tactile_sensor.config.pose_wait_s=3.0",
+    )
+    skin = yarp_lab.helper(
+        "sim-skin.log",
+        "tests.yarp.sim_skin",
+        "--port",
+        SKIN,
+        "--connect",
+        "tcp/127.0.0.1:7447",
+        "--namespace",
+        "contour",
+    )
+    skin.wait("ready", timeout=60)
+    assert launch.wait(timeout=500) == 0, yarp_lab.log(launch)[-4000:]
+    results = json.loads((out / "results.json").read_text())
+    assert results["completed"] and results["reason"].startswith("contour closed"), results["reason"]
+    assert results["angle_error_deg"] < 10 and results["position_error_mm"] < 2, results
+    log = yarp_lab.log(launch)
+    assert f"yarp skin: connected to {SKIN}" in log and "unmatched" not in log
