@@ -33,7 +33,7 @@ from pydantic import Field
 
 from modules.backends import BackendParams, MoveDone, RobotBackend
 from modules.messages import MoveCommand
-from tactile_mw.bridge.yarp_support import close_port, import_yarp, open_port, start_network
+from tactile_mw.bridge.yarp_support import import_yarp, open_port, release, start_network
 from tactile_mw.errors import ModuleError
 
 log = logging.getLogger("modules.motor_command.yarp")
@@ -94,12 +94,8 @@ class YarpRobot(RobotBackend):
         self._abort.set()
         if self._worker is not None:
             self._worker.join(timeout=self.params.timeout_s + 1)
-        if self._port is not None:
-            close_port(self._port)
-            self._port = None
-        if self._yarp is not None:
-            self._yarp.Network.fini()
-            self._yarp = None
+        release(self._yarp, self._port)
+        self._port = self._yarp = None
 
     def status(self) -> dict[str, Any]:
         connected = self._port is not None and self._port.getOutputCount() > 0

@@ -33,10 +33,10 @@ from pydantic import Field, model_validator
 from modules.backends import BackendParams, SensorBackend
 from modules.messages import MotorState, SkinTap
 from tactile_mw.bridge.yarp_support import (
-    close_port,
     import_yarp,
     name_server_answers,
     open_port,
+    release,
     start_network,
 )
 from tactile_mw.errors import ConfigError, ModuleError
@@ -266,12 +266,8 @@ class YarpSkin(SensorBackend):
             timer.cancel()
         if self._thread is not None:
             self._thread.join(timeout=self.params.name_server_timeout_s + 2.0)
-        if self._port is not None:
-            close_port(self._port)
-            self._port = None
-        if self._yarp is not None:
-            self._yarp.Network.fini()
-            self._yarp = None
+        release(self._yarp, self._port)
+        self._port = self._yarp = None
 
     def status(self) -> dict[str, Any]:
         age = None if self._last_frame_at is None else round(time.monotonic() - self._last_frame_at, 3)

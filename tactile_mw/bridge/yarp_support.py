@@ -55,3 +55,11 @@ def close_port(port: Any) -> None:
     """Wake any reader blocked on the port, then unregister and close it."""
     port.interrupt()
     port.close()
+
+
+def release(yarp: Any, port: Any) -> None:
+    """Close ``port`` (if opened) and end the network ``start_network`` began (if it did)."""
+    if port is not None:
+        close_port(port)
+    if yarp is not None:
+        yarp.Network.fini()
