@@ -30,13 +30,20 @@ from tests.network.lab import Lab
 STOP_S = 5.0
 START_S = 30.0  # a process's start-up on a loaded 2-core machine
 BIN = Path(sys.executable).parent
+YARP_TOOLS = ("yarp", "yarpserver")
 
 
 def yarp_tool(name: str) -> str | None:
-    """The path of a YARP executable (``yarp``, ``yarpserver``): beside this Python first, then PATH."""
-    local = BIN / name
-    if local.exists():
-        return str(local)
+    """The path of a YARP executable (``yarp``, ``yarpserver``): the binary inside the installed package
+    first (the console script beside this Python runs it as a child, which a signal to the script's PID
+    would not reach), then PATH."""
+    try:
+        import yarp
+    except ImportError:
+        return None
+    packaged = Path(yarp.__file__).parent / "bin" / name
+    if packaged.exists():
+        return str(packaged)
     return shutil.which(name)
 
 
@@ -46,7 +53,7 @@ def yarp_unavailable_reason() -> str | None:
         import yarp  # noqa: F401
     except ImportError as exc:
         return f"YARP's Python bindings are not installed ({exc}); run `make install-yarp`"
-    for tool in ("yarp", "yarpserver"):
+    for tool in YARP_TOOLS:
         if yarp_tool(tool) is None:
             return f"the `{tool}` executable is missing; run `make install-yarp`"
     if sys.platform != "linux":
@@ -152,7 +159,8 @@ class YarpLab:
         return env
 
     def _argv(self, argv: tuple[str, ...]) -> list[str]:
-        return ["ip", "netns", "exec", self.netns, *argv]
+        first = (yarp_tool(argv[0]) or argv[0]) if argv[0] in YARP_TOOLS else argv[0]
+        return ["ip", "netns", "exec", self.netns, first, *argv[1:]]
 
     def start(self, log: str, *argv: str) -> subprocess.Popen[str]:
         """A process in the namespace, its output in ``workdir/LOG``."""
@@ -239,9 +247,7 @@ class YarpLab:
     # -- YARP ---------------------------------------------------------------------------------------
     def yarpserver(self, log: str = "yarpserver.log") -> subprocess.Popen[str]:
         """A name server, returned once it answers (``yarp detect``)."""
-        server = yarp_tool("yarpserver")
-        assert server is not None
-        proc = self.start(log, server, "--write")
+        proc = self.start(log, "yarpserver", "--write")
         self.wait_name_server(proc)
         return proc
 
