@@ -37,6 +37,10 @@ class Backend:
     def close(self) -> None:
         """Release the hardware; called once, also after errors."""
 
+    def status(self) -> dict[str, Any]:
+        """What the module's ``status`` reports of the hardware (connection, counts); empty if nothing."""
+        return {}
+
 
 class SensorBackend(Backend):
     """Delivers taps: calls ``deliver(tap)`` (on the module's thread, via ``call_soon``) for each one."""
@@ -79,7 +83,7 @@ sensor_backends.register("replay", "modules.tactile_sensor.backends:ReplaySensor
 sensor_backends.register(
     "yarp",
     "modules.tactile_sensor.yarp_skin:YarpSkin",
-    install_hint="the YARP Python bindings (conda install -c robotology yarp)",
+    install_hint="the YARP Python bindings: make install-yarp",
 )
 sensor_backends.register(
     "serial",
@@ -93,6 +97,7 @@ robot_backends.register("kinematic", "modules.motor_command.backends:KinematicRo
 robot_backends.register(
     "grbl", "modules.motor_command.grbl:GrblRobot", install_hint="pip install 'tactile-mw[serial]'"
 )
+robot_backends.register("yarp", "modules.motor_command.yarp_robot:YarpRobot")
 
 
 class BackendConfig(BaseModel):

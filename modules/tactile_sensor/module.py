@@ -123,5 +123,5 @@ class TactileSensor(Module[TactileSensorConfig]):
         )
 
     def status(self) -> dict[str, Any]:
-        backend = getattr(self.sensor, "status", None)  # a hardware backend's link counters, if it has them
-        return {**self.counts, **({"backend": backend()} if callable(backend) else {})}
+        backend = self.sensor.status()  # a hardware backend's link counters and state, if it has any
+        return {**self.counts, "backend": backend} if backend else dict(self.counts)

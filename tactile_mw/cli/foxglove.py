@@ -28,7 +28,7 @@ def foxglove_command(
     network: NetworkConfig,
 ) -> None:
     """Serve ports live over the Foxglove WebSocket protocol until Ctrl-C; open ws://HOST:PORT in Foxglove."""
-    from tactile_mw.bridge import FoxgloveBridge
+    from tactile_mw.bridge.foxglove import FoxgloveBridge
 
     import_message_packages()  # known types get their channels (and heat maps) before their first sample
     stop = threading.Event()

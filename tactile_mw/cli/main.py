@@ -15,6 +15,7 @@ from typing import Annotated
 
 import typer
 
+from tactile_mw.bridge.cli import bridge_app
 from tactile_mw.cli import measure, tools
 from tactile_mw.cli.certs import certs_app
 from tactile_mw.cli.common import OneLineValueErrors
@@ -90,6 +91,7 @@ app.command("play")(play_command)
 app.command("foxglove")(foxglove_command)
 app.add_typer(certs_app, name="certs")
 app.add_typer(recording_app, name="recording")
+app.add_typer(bridge_app, name="bridge")
 
 
 def _mount_plugins(argv: list[str]) -> None:

@@ -27,7 +27,7 @@ from tactile_mw.names import ALIVE, key_port
 from tactile_mw.node import Node
 from tactile_mw.views import ChannelSpec, port_channels
 
-log = logging.getLogger("tactile_mw.bridge")
+log = logging.getLogger("tactile_mw.bridge.foxglove")
 
 _MAX_QUEUE = 4096  # samples waiting for the worker; beyond, the oldest are dropped (a viewer, not a log)
 
