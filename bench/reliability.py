@@ -52,9 +52,9 @@ MODULES = list(load_application(APP).modules)  # killed in the application's ord
 KILLS_PER_MODULE = 2  # 12 kills in one run
 RECOVERY_TARGET_S = 2.0
 WAIT_S = 30.0
-#: Extra kill targets beside the modules: name -> how to find its pid in the launcher's log. The router row
-#: joins here once the launcher restarts its router (``"router": _router_pid``); its recovery is measured
-#: like a module's, from the kill to the next step, with no announcement to wait for.
+#: Extra kill targets beside the modules: name -> how to find its pid in the launcher's log. The launcher
+#: restarts its router; its recovery is measured like a module's, from the kill to the next step, with no
+#: announcement to wait for.
 EXTRA_TARGETS: dict[str, Callable[[str], int | None]] = {}
 
 
@@ -84,6 +84,9 @@ def _module_pid(log: str, name: str) -> int | None:
 def _router_pid(log: str) -> int | None:
     found = re.findall(r"router started on .* \(pid (\d+)\)", log)
     return int(found[-1]) if found else None
+
+
+EXTRA_TARGETS["router"] = _router_pid
 
 
 @dataclass
