@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import struct
@@ -91,7 +92,11 @@ def test_fuzzing_every_port_changes_nothing(tmp_path_factory, batch: list[bytes]
                     payload,
                     congestion_control=zenoh.CongestionControl.BLOCK,
                 )
-                node.session.get(node.key(rpcs[i % len(rpcs)]), payload=payload, timeout=2.0).try_recv()
+                rpc = rpcs[i % len(rpcs)]
+                # A module's commands each have a key of their own: garbage goes to its status command's.
+                key = node.key(rpc) + ("/status" if rpc.endswith("/rpc") else "")
+                with contextlib.suppress(zenoh.ZError):  # "empty and closed": answered already, or refused
+                    node.session.get(key, payload=payload, timeout=2.0).try_recv()
             # Every rejected sample is counted where it arrived.
             rejected = {}
             for name in MODULES:
