@@ -401,3 +401,93 @@ def play(
     for publisher in publishers.values():
         publisher.undeclare()
     return sent
+
+
+@dataclass(frozen=True)
+class ChannelSummary:
+    """One channel of a recording, as ``tmw recording info`` shows it."""
+
+    topic: str
+    schema: str
+    messages: int
+    first_ns: int | None
+    last_ns: int | None
+    view_of: str | None
+    """The port a derived channel (a heat map) is a view of; None for a port's own channel."""
+
+
+@dataclass(frozen=True)
+class RecordingSummary:
+    """What a recording holds: its channels with message counts and times, and its metadata."""
+
+    path: Path
+    size_bytes: int
+    complete: bool
+    """Whether it has its summary and index; a cut file is counted by reading it record by record."""
+    channels: tuple[ChannelSummary, ...]
+    metadata: dict[str, dict[str, str]]
+
+    @property
+    def messages(self) -> int:
+        return sum(c.messages for c in self.channels)
+
+    @property
+    def start_ns(self) -> int | None:
+        firsts = [c.first_ns for c in self.channels if c.first_ns is not None]
+        return min(firsts) if firsts else None
+
+    @property
+    def end_ns(self) -> int | None:
+        lasts = [c.last_ns for c in self.channels if c.last_ns is not None]
+        return max(lasts) if lasts else None
+
+    @property
+    def duration_s(self) -> float:
+        start, end = self.start_ns, self.end_ns
+        return (end - start) / 1e9 if start is not None and end is not None else 0.0
+
+
+def summarize(path: str | Path) -> RecordingSummary:
+    """Channels, counts, times and metadata of a recording, complete or cut short (like ``ros2 bag info``)."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"no recording at {path}")
+    with path.open("rb") as stream:
+        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            raise DataError(f"{path} is not an MCAP recording (it does not start with the MCAP magic)")
+    schemas: dict[int, str] = {}
+    channels: dict[int, McapChannel] = {}
+    counts: dict[int, list[int]] = {}  # channel id -> [messages, first log time, last log time]
+    metadata: dict[str, dict[str, str]] = {}
+    complete = is_complete(path)
+    with path.open("rb") as stream:
+        reader = StreamReader(stream, skip_magic=False)
+        try:
+            for record in reader.records:
+                if isinstance(record, McapSchema):
+                    schemas[record.id] = record.name
+                elif isinstance(record, McapChannel):
+                    channels.setdefault(record.id, record)
+                elif isinstance(record, McapMetadata):
+                    metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, McapMessage):
+                    seen = counts.setdefault(record.channel_id, [0, record.log_time, record.log_time])
+                    seen[0] += 1
+                    seen[1] = min(seen[1], record.log_time)
+                    seen[2] = max(seen[2], record.log_time)
+        except READ_ERRORS as exc:
+            log.info("recording %s ends early (%s); summarised what it holds", path, type(exc).__name__)
+    summaries = []
+    for cid, channel in sorted(channels.items(), key=lambda item: item[1].topic):
+        found = counts.get(cid)
+        summaries.append(
+            ChannelSummary(
+                topic=channel.topic,
+                schema=schemas.get(channel.schema_id, ""),
+                messages=found[0] if found else 0,
+                first_ns=found[1] if found else None,
+                last_ns=found[2] if found else None,
+                view_of=channel.metadata.get(_VIEW),
+            )
+        )
+    return RecordingSummary(path, path.stat().st_size, complete, tuple(summaries), metadata)

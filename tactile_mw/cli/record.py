@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import signal
 import threading
 import time
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Annotated
 
@@ -18,10 +20,11 @@ from tactile_mw.errors import ConfigError
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 from tactile_mw.provenance import BUILD_RECORD, build_info, read_metadata_file
-from tactile_mw.recording import Recorded, Recorder, is_complete, play, recover
+from tactile_mw.recording import Recorded, Recorder, is_complete, play, recover, summarize
 
 recording_app = typer.Typer(
-    help="MCAP recordings (tmw record, tmw launch --record): make one cut short readable (recover).",
+    help="MCAP recordings (tmw record, tmw launch --record): what one holds (info), make one cut short "
+    "readable (recover).",
     no_args_is_help=True,
 )
 
@@ -181,3 +184,52 @@ def recover_command(
         f"recovered {recovery.messages} messages on {recovery.channels} channels from {recording} "
         f"into {recovery.out} (what was not yet flushed when it was cut is lost){lost}"
     )
+
+
+@recording_app.command("info")
+def info_command(
+    recording: Annotated[Path, typer.Argument(help="an MCAP recording", exists=True, dir_okay=False)],
+    as_json: Annotated[bool, typer.Option("--json", help="machine-readable JSON output")] = False,
+) -> None:
+    """What a recording holds: channels, message counts, rates, duration and metadata (like ros2 bag info)."""
+    with user_errors():
+        summary = summarize(recording)
+    if as_json:
+        data = {
+            "path": str(summary.path),
+            "size_bytes": summary.size_bytes,
+            "complete": summary.complete,
+            "messages": summary.messages,
+            "start_ns": summary.start_ns,
+            "end_ns": summary.end_ns,
+            "duration_s": summary.duration_s,
+            "channels": [vars(c) for c in summary.channels],
+            "metadata": summary.metadata,
+        }
+        typer.echo(json.dumps(data, indent=2))
+        return
+    state = "complete (indexed)" if summary.complete else "cut short: no index (`tmw recording recover` it)"
+    typer.echo(f"file:      {summary.path} ({summary.size_bytes / 1e6:.2f} MB, {state})")
+    typer.echo(f"duration:  {summary.duration_s:.3f} s")
+    if summary.start_ns is not None and summary.end_ns is not None:
+        start = datetime.fromtimestamp(summary.start_ns / 1e9, tz=UTC).isoformat(timespec="milliseconds")
+        end = datetime.fromtimestamp(summary.end_ns / 1e9, tz=UTC).isoformat(timespec="milliseconds")
+        typer.echo(f"start:     {start}\nend:       {end}")
+    typer.echo(f"messages:  {summary.messages}")
+    typer.echo(f"channels:  {len(summary.channels)}")
+    width = max((len(c.topic) for c in summary.channels), default=5)
+    for channel in summary.channels:
+        span = (
+            (channel.last_ns - channel.first_ns) / 1e9
+            if channel.first_ns is not None and channel.last_ns is not None
+            else 0.0
+        )
+        rate = (
+            f"{(channel.messages - 1) / span:8.2f} Hz"
+            if channel.messages > 1 and span > 0
+            else "        -   "
+        )
+        view = f"  (view of {channel.view_of})" if channel.view_of else ""
+        typer.echo(f"  {channel.topic:<{width}}  {channel.messages:>7} msgs  {rate}  {channel.schema}{view}")
+    if summary.metadata:
+        typer.echo("metadata:  " + ", ".join(sorted(summary.metadata)))

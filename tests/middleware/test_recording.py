@@ -213,3 +213,25 @@ def test_tmw_recording_recover_command(network: NetworkConfig, tmp_path: Path) -
         result.output.strip()
         == f"error: {text} is not an MCAP recording (it does not start with the MCAP magic)"
     )
+
+
+def test_tmw_recording_info_counts_channels_of_complete_and_cut_files(
+    network: NetworkConfig, tmp_path: Path
+) -> None:
+    cut, whole, _ = cut_recording(network, tmp_path)
+    for path, complete in ((whole, True), (cut, False)):
+        result = runner.invoke(app, ["recording", "info", str(path), "--json"])
+        assert result.exit_code == 0, result.output
+        info = json.loads(result.output)
+        assert info["complete"] is complete and info["messages"] == 30
+        (channel,) = info["channels"]
+        assert channel["topic"] == "/src/ticks" and channel["messages"] == 30
+        assert channel["schema"] == "tmw.Tick/1" and channel["view_of"] is None
+        assert info["duration_s"] == (channel["last_ns"] - channel["first_ns"]) / 1e9 > 0
+    text = runner.invoke(app, ["recording", "info", str(cut)])
+    assert text.exit_code == 0
+    assert "cut short: no index" in text.output and "/src/ticks" in text.output and "30 msgs" in text.output
+    garbage = tmp_path / "not.mcap"
+    garbage.write_bytes(b"hello")
+    result = runner.invoke(app, ["recording", "info", str(garbage)])
+    assert result.exit_code == 1 and "is not an MCAP recording" in result.output
