@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import copy
+import difflib
+import types
+import typing
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
@@ -62,16 +65,74 @@ def apply_overrides(data: Mapping[str, Any], overrides: Iterable[str]) -> dict[s
     return result
 
 
-def format_validation_error(exc: ValidationError, where: str) -> str:
+def format_validation_error(
+    exc: ValidationError, where: str, model: type[BaseModel] | None = None
+) -> str:
+    """One line naming each bad field by its full path; with ``model``, an unknown setting gets the close
+    matches among the settings that model allows at that place (``did you mean 'max_steps'?``)."""
     lines = []
     for error in exc.errors():
         loc = ".".join(str(p) for p in error["loc"])
         field = f"{where}.{loc}" if where and loc else (loc or where)
         if error["type"] == "extra_forbidden":
-            lines.append(f"{field}: unknown setting (check its spelling)")
+            known = known_settings(model, error["loc"][:-1]) if model is not None else []
+            lines.append(f"{field}: unknown setting{did_you_mean(str(error['loc'][-1]), known)}")
+        elif error["type"] == "value_error" and "error" in error.get("ctx", {}):
+            # A validator's own message (a backend's, a registry's) as it wrote it, without pydantic's prefix.
+            lines.append(f"{field}: {str(error['ctx']['error']).removeprefix('invalid config: ')}")
         else:
             lines.append(f"{field}: {error['msg']}")
     return "invalid config: " + "; ".join(lines)
+
+
+def did_you_mean(name: str, known: Iterable[str]) -> str:
+    """``"; did you mean 'x'?"`` for the closest of ``known``, or a hint to check the spelling."""
+    close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.6)
+    if close:
+        return f"; did you mean {close[0]!r}?"
+    known = sorted(known)
+    if known:
+        return f" (known: {', '.join(known)})"
+    return " (check its spelling)"
+
+
+def known_settings(model: type[BaseModel] | None, loc: tuple[int | str, ...]) -> list[str]:
+    """The field names of the model found at ``loc`` inside ``model`` (nested models, lists, dicts)."""
+    annotation: Any = model
+    for part in loc:
+        annotation = _model_in(annotation)
+        if annotation is None:
+            return []
+        if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+            info = annotation.model_fields.get(str(part))
+            if info is None:
+                return []
+            annotation = info.annotation
+        else:  # a list or dict of models: the index or key leads to the item type
+            annotation = annotation[1]
+    found = _model_in(annotation)
+    if isinstance(found, type) and issubclass(found, BaseModel):
+        return list(found.model_fields)
+    return []
+
+
+def _model_in(annotation: Any) -> Any:
+    """The model an annotation holds: itself, ``Model | None``, or ("item", Model) for list/dict items."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+    if origin in (typing.Union, types.UnionType):
+        for arg in args:
+            found = _model_in(arg)
+            if found is not None:
+                return found
+        return None
+    if origin in (list, tuple, set, frozenset) and args:
+        return ("item", args[0])
+    if origin in (dict, Mapping) and len(args) == 2:
+        return ("item", args[1])
+    return None
 
 
 def validate_model(model: type[ModelT], data: Mapping[str, Any], where: str = "") -> ModelT:
@@ -79,7 +140,7 @@ def validate_model(model: type[ModelT], data: Mapping[str, Any], where: str = ""
     try:
         return model.model_validate(dict(data))
     except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc, where)) from None
+        raise ConfigError(format_validation_error(exc, where, model)) from None
 
 
 def load_config(

@@ -51,9 +51,10 @@ from typing import IO, Any, Literal
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
-from tactile_mw.config import apply_overrides, read_yaml, validate_model
+from tactile_mw.config import apply_overrides, did_you_mean, parse_override, read_yaml, validate_model
 from tactile_mw.discovery import NodeWatcher
-from tactile_mw.errors import ConfigError, LaunchError, NetworkError
+from tactile_mw.errors import ConfigError, LaunchError, NetworkError, RegistryError
+from tactile_mw.module import modules as module_types
 from tactile_mw.names import check_module_name
 from tactile_mw.network import DEFAULT_ROUTER, NetworkConfig, load_network, with_files_from
 from tactile_mw.node import Node
@@ -169,9 +170,18 @@ def _param(name: str, params: dict[str, Any]) -> Any:
 def load_application(
     path: str | Path, overrides: Iterable[str] = (), params: dict[str, Any] | None = None
 ) -> Application:
-    """Read, override (``--set``), substitute parameters and validate an application file."""
+    """Read, override (``--set``), substitute parameters and validate an application file.
+
+    Everything is checked here, before any process starts: each ``--set`` names a parameter the file
+    declares and a module it has, and every module's config (after ``${param}`` substitution) is valid
+    for its module type, backends' params included. A mistake is a :class:`ConfigError` naming the full
+    path of the field, with the closest known name.
+    """
     path = Path(path)
-    data = apply_overrides(read_yaml(path), overrides)
+    overrides = list(overrides)
+    raw = read_yaml(path)
+    check_overrides(raw, overrides, params)
+    data = apply_overrides(raw, overrides)
     merged_params = dict(data.get("params") or {})
     merged_params.update(params or {})
     data["params"] = merged_params
@@ -191,7 +201,70 @@ def load_application(
     if app.router is not None:
         app.router.network = with_files_from(app.router.network, base_dir)
     app.check_hosts()
+    for name, entry in app.modules.items():
+        check_module_config(name, entry)
     return app
+
+
+def check_overrides(raw: dict[str, Any], overrides: Iterable[str], params: dict[str, Any] | None) -> None:
+    """Each ``--set`` must change something the application file has: a declared parameter, a module
+    it lists, a section an application has. A typo would otherwise add a setting nobody reads."""
+    declared = [*(raw.get("params") or {}), *(params or {})]
+    listed = list(raw.get("modules") or {})
+    for text in overrides:
+        keys, _ = parse_override(text)
+        section = keys[0]
+        if section == "params" and len(keys) > 1 and keys[1] not in declared:
+            raise ConfigError(
+                f"--set {text}: the application has no parameter {keys[1]!r}{did_you_mean(keys[1], declared)}"
+            )
+        if section == "modules" and len(keys) > 1 and keys[1] not in listed:
+            raise ConfigError(
+                f"--set {text}: the application has no module {keys[1]!r}{did_you_mean(keys[1], listed)}"
+            )
+        if section not in Application.model_fields:
+            hint = (
+                f"; did you mean 'params.{section}'?"
+                if section in declared
+                else did_you_mean(section, Application.model_fields)
+            )
+            raise ConfigError(f"--set {text}: an application has no section {section!r}{hint}")
+
+
+def module_config(name: str, entry: ModuleEntry) -> dict[str, Any]:
+    """What the module is started with: its ``config_file``, the entry's ``config`` over it, its name."""
+    config: dict[str, Any] = read_yaml(entry.config_file) if entry.config_file else {}
+    config.update(entry.config)
+    config["name"] = name
+    return config
+
+
+def check_module_config(name: str, entry: ModuleEntry) -> None:
+    """Validate a module's config against its module type's model, as ``tmw run`` will."""
+    try:
+        cls = module_types.load(entry.module)
+    except RegistryError as exc:
+        raise ConfigError(f"modules.{name}.module: {exc}") from None
+    model = getattr(cls, "config_model", None)
+    if model is None:
+        raise ConfigError(f"modules.{name}.module: {entry.module!r} is not a module class")
+    validate_model(model, module_config(name, entry), where=f"modules.{name}.config")
+
+
+def check_application(app: Application) -> list[str]:
+    """Everything ``tmw launch --check`` verifies beyond :func:`load_application`; a short summary."""
+    for host in app.hosts:
+        app.host_network(host)
+    if app.router is not None and app.router.network:
+        load_network(app.router.network)
+    lines = [f"{app.name}: {len(app.modules)} modules, hosts {', '.join(app.hosts)}"]
+    for name, entry in app.modules.items():
+        lines.append(f"  {name:<20} {entry.module} on {entry.host}")
+    if app.router is not None:
+        lines.append(f"  router on {app.router.host}: {', '.join(app.router.listen)}")
+    for key, value in app.params.items():
+        lines.append(f"  params.{key} = {json.dumps(value, default=str)}")
+    return lines
 
 
 @dataclass
@@ -616,9 +689,7 @@ class Launcher:
                     raise
 
     def _start_module(self, mp: ModuleProcess, watcher: NodeWatcher) -> None:
-        config: dict[str, Any] = read_yaml(mp.entry.config_file) if mp.entry.config_file else {}
-        config.update(mp.entry.config)
-        config["name"] = mp.name
+        config = module_config(mp.name, mp.entry)
         config_path = self.workdir / f"{mp.name}.yaml"
         network_path = self.workdir / f"{mp.name}.network.yaml"
         config_path.write_text(yaml.safe_dump(config))

@@ -9,7 +9,7 @@ import typer
 
 from tactile_mw.cli.common import setup_logging, user_errors
 from tactile_mw.cli.run import Sets
-from tactile_mw.launcher import LOCAL, launch
+from tactile_mw.launcher import LOCAL, Launcher, check_application, launch, load_application
 
 
 def launch_command(
@@ -25,10 +25,23 @@ def launch_command(
         Path | None, typer.Option("--record", help="record every port of the run into this .mcap file")
     ] = None,
     log_level: Annotated[str, typer.Option("--log-level", help="the launcher's own log level")] = "warning",
+    check: Annotated[
+        bool,
+        typer.Option("--check", help="validate the application, overrides and every module config; start nothing"),
+    ] = False,
 ) -> None:
     """Start every module of an application as its own process; Ctrl-C stops them all."""
     setup_logging(log_level)
     params = {"out": str(out.resolve())} if out is not None else None
+    if check:
+        with user_errors():
+            app = load_application(app_file, sets or [], params)
+            Launcher(app, host)  # the host and its network, as a launch would check them
+            summary = check_application(app)
+        typer.echo(f"OK: {app_file}: {summary[0]}")
+        for line in summary[1:]:
+            typer.echo(line)
+        raise typer.Exit(code=0)
     with user_errors():
         code = launch(app_file, sets or [], host=host, params=params, record=record)
     raise typer.Exit(code=code)

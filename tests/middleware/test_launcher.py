@@ -25,7 +25,7 @@ from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 from tactile_mw.ports import Fifo
 from tactile_mw.recording import read_messages
-from tests.conftest import LaunchedApp, alive, all_gone, free_port, wait_until
+from tests.conftest import REPO, LaunchedApp, alive, all_gone, free_port, wait_until
 
 
 def write_app(tmp_path: Path, **changes: object) -> tuple[Path, str]:
@@ -156,10 +156,79 @@ def test_never_policy_stops_the_application_with_a_report(  # type: ignore[no-un
 
 def test_a_module_that_cannot_start_is_reported(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
     path, _ = write_app(tmp_path)
-    app = launched(str(path), "--set", "modules.relay.config.gain=loud")
+    # A valid config, but a port name the module refuses when it opens its ports.
+    app = launched(str(path), "--set", "modules.relay.config.ports={ticks: /bad name}")
     assert app.proc.wait(timeout=30) == 1
-    app.wait_line(r"relay \| error: invalid config: relay.gain")
     app.wait_line(r"module relay \(relay\) exited while starting \(exit code 1\)")
+
+
+def run_tmw(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "tactile_mw.cli.main", *args],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def test_mistyped_overrides_are_refused_with_the_closest_name(tmp_path: Path) -> None:
+    path, _ = write_app(tmp_path)
+    with pytest.raises(
+        ConfigError,
+        match=r"^--set params.tick=3: the application has no parameter 'tick'; did you mean 'ticks'\?$",
+    ):
+        load_application(path, ["params.tick=3"])
+    with pytest.raises(ConfigError, match=r"no module 'rely'; did you mean 'relay'\?$"):
+        load_application(path, ["modules.rely.config.gain=3"])
+    with pytest.raises(ConfigError, match=r"no section 'ticks'; did you mean 'params.ticks'\?$"):
+        load_application(path, ["ticks=3"])
+    # Parameters the launcher adds (``--out`` gives ``out``) are known ones too.
+    assert load_application(path, ["params.out=x"], {"out": "y"}).params["out"] == "y"
+
+
+def test_every_module_config_is_validated_at_load_naming_its_path(tmp_path: Path) -> None:
+    path, _ = write_app(tmp_path)
+    with pytest.raises(
+        ConfigError, match=r"modules.relay.config.gian: unknown setting; did you mean 'gain'\?$"
+    ):
+        load_application(path, ["modules.relay.config.gian=3"])
+    with pytest.raises(ConfigError, match=r"modules.relay.config.gain: Input should be a valid number"):
+        load_application(path, ["modules.relay.config.gain=loud"])
+    # After substitution: a parameter of the wrong type is found in the module that uses it.
+    with pytest.raises(ConfigError, match=r"modules.ticker.config.limit: Input should be a valid integer"):
+        load_application(path, ["params.ticks=many"])
+    with pytest.raises(ConfigError, match=r"modules.relay.module: module 'rellay' doesn't exist. Did you mean: relay"):
+        load_application(path, ["modules.relay.module=rellay"])
+    with pytest.raises(ConfigError, match=r"app.modules.relay.restar: unknown setting; did you mean 'restart'\?"):
+        load_application(path, ["modules.relay.restar=never"])
+
+
+def test_a_bad_module_config_fails_the_launch_before_anything_starts(tmp_path: Path) -> None:
+    path, endpoint = write_app(tmp_path)
+    result = run_tmw("launch", str(path), "--set", "modules.relay.config.gian=3")
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines() == [
+        "error: invalid config: modules.relay.config.gian: unknown setting; did you mean 'gain'?"
+    ]
+    assert "router started" not in result.stdout and "alive" not in result.stdout
+
+
+def test_check_validates_everything_and_starts_nothing(tmp_path: Path) -> None:
+    path, endpoint = write_app(tmp_path)
+    result = run_tmw("launch", "--check", str(path), "--set", "params.ticks=3")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith(f"OK: {path}: t: 2 modules")
+    assert re.search(r"relay +relay on local", result.stdout)
+    assert "params.ticks = 3" in result.stdout
+    assert "router started" not in result.stdout
+    bad = run_tmw("launch", "--check", str(path), "--set", "params.tikcs=3")
+    assert bad.returncode == 1
+    assert bad.stderr.strip() == (
+        "error: --set params.tikcs=3: the application has no parameter 'tikcs'; did you mean 'ticks'?"
+    )
+    network = run_tmw("launch", "--check", str(path), "--set", "network.moed=peer")
+    assert network.returncode == 1 and "network.moed: unknown setting" in network.stderr
 
 
 def test_hosts_split_one_application_over_two_launchers(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
