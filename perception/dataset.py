@@ -288,6 +288,9 @@ def save_dataset(dataset: TactileDataset, path: str | os.PathLike[str]) -> Path:
     }
     descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        umask = os.umask(0o022)  # read (and restore): a dataset gets a user file's usual 0666 & ~umask,
+        os.umask(umask)  # not mkstemp's 0600
+        os.fchmod(descriptor, 0o666 & ~umask)
         with os.fdopen(descriptor, "wb") as stream:
             np.savez_compressed(stream, **arrays)
         os.replace(temporary, path)

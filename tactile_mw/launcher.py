@@ -29,6 +29,7 @@ An application file::
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import logging
 import os
@@ -68,6 +69,8 @@ HELPER_START_TIMEOUT_S = 30.0
 #: The recorder of ``--record`` is restarted this many times into new parts before the application fails.
 RECORDER_MAX_RESTARTS = 3
 WORKDIR_PREFIX = "tmw-launch-"
+#: The environment variable naming the JSON file that describes the launch to every process it starts.
+APPLICATION_ENV = "TMW_APPLICATION"
 Policy = Literal["never", "on-failure"]
 
 
@@ -265,6 +268,24 @@ def check_application(app: Application) -> list[str]:
     for key, value in app.params.items():
         lines.append(f"  params.{key} = {json.dumps(value, default=str)}")
     return lines
+
+
+def launched_application() -> dict[str, Any] | None:
+    """What the launcher that started this process ran: ``{"application": {name, host, overrides, file,
+    sha256, text}, "parameters": {...after --set...}}``; ``None`` outside a launch (``tmw run`` by hand).
+
+    A module that writes results records it, so a result says which application and parameters made it.
+    Read it when the module starts: the file lives as long as the launch.
+    """
+    path = os.environ.get(APPLICATION_ENV)
+    if not path:
+        return None
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        log.warning("cannot read the launch description %s: %s", path, exc)
+        return None
+    return data if isinstance(data, dict) else None
 
 
 @dataclass
@@ -478,6 +499,7 @@ class Launcher:
 
     def _spawn(self, args: list[str]) -> subprocess.Popen[str]:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env[APPLICATION_ENV] = str(self.workdir / "application.json")
         return subprocess.Popen(
             [self.python, "-m", "tactile_mw.cli.main", *args, "--parent-pid", str(os.getpid())],
             stdout=subprocess.PIPE,
@@ -563,8 +585,7 @@ class Launcher:
         path = record_part(self.record, part)
         network_path = self.workdir / "recorder.network.yaml"
         network_path.write_text(yaml.safe_dump(self.network.model_dump(mode="json")))
-        metadata_path = self.workdir / "recorder.metadata.json"
-        metadata_path.write_text(json.dumps(self._recording_metadata(), default=str))
+        metadata_path = self.workdir / "application.json"  # written by run(), handed to every process
         args = ["record", str(path), "--quiet", "--name", name, "--network", str(network_path)]
         proc = self._spawn([*args, "--metadata", str(metadata_path)])
         self._adopt(self._recorder, proc)
@@ -667,11 +688,14 @@ class Launcher:
             deadline += time.monotonic() - started
 
     def _recording_metadata(self) -> dict[str, dict[str, Any]]:
-        """What the recording keeps of the run: the application file and the parameters after --set."""
+        """What the recording and the results keep of the run: the application file and the parameters
+        after --set (the file ``application.json`` that :func:`launched_application` reads)."""
         application: dict[str, Any] = {"name": self.app.name, "host": self.host, "overrides": self.overrides}
         if self.app_file is not None:
+            text = self.app_file.read_text()
             application["file"] = str(self.app_file.resolve())
-            application["text"] = self.app_file.read_text()
+            application["sha256"] = hashlib.sha256(text.encode()).hexdigest()
+            application["text"] = text
         return {"application": application, "parameters": dict(self.app.params)}
 
     def _open_node(self, timeout: float = 20.0) -> Node:
@@ -780,6 +804,9 @@ class Launcher:
                 for stale in remove_stale_workdirs(root):
                     self.say(f"removed {stale}, the temporary folder of a launcher that is gone")
             self._workdir = make_workdir()
+            (self._workdir / "application.json").write_text(
+                json.dumps(self._recording_metadata(), default=str)
+            )
             self.module_states = ModuleStates(fallback=self._workdir / "state")
             return self._run()
         finally:

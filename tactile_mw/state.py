@@ -73,7 +73,7 @@ class StateStore:
             self._memory = text
             return
         path = self.directory / STATE_FILE
-        write_atomically(path, text.encode(), sync=self.sync_each_save)
+        write_atomically(path, text.encode(), sync=self.sync_each_save, private=True)
         if not self.sync_each_save:
             if self._syncer is None:
                 self._syncer = _BackgroundSync(path)
@@ -106,12 +106,18 @@ class StateStore:
             (self.directory / STATE_FILE).unlink(missing_ok=True)
 
 
-def write_atomically(path: Path, data: bytes, *, sync: bool = True) -> None:
+def write_atomically(path: Path, data: bytes, *, sync: bool = True, private: bool = False) -> None:
     """Write ``data`` so that ``path`` is either the old file or the whole new one, never half of it; with
-    ``sync``, on the disk once this returns (fsync of the file, rename, fsync of the folder)."""
+    ``sync``, on the disk once this returns (fsync of the file, rename, fsync of the folder).
+
+    The file gets the permissions of any file the user makes (``0666 & ~umask``, 0644 usually), as results
+    are read by other tools and people; ``private`` keeps it to its owner (0600), as for checkpoints.
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
     try:
+        if not private:
+            os.fchmod(fd, 0o666 & ~current_umask())  # mkstemp makes it 0600
         with os.fdopen(fd, "wb") as handle:
             handle.write(data)
             if sync:
@@ -123,6 +129,19 @@ def write_atomically(path: Path, data: bytes, *, sync: bool = True) -> None:
         raise
     if sync:
         _sync_folder(path.parent)
+
+
+def current_umask() -> int:
+    """The process's umask, read without changing it where the system says it (Linux /proc)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)  # elsewhere: set and restore, the only portable way to read it
+    os.umask(mask)
+    return mask
 
 
 class _BackgroundSync:

@@ -12,7 +12,12 @@ Experiments:
 
 Results go to ``out`` (written atomically): ``results.json`` and a PNG of the traced contour over the
 object when the world can describe it. Stopped before the end (Ctrl-C, the launcher stopping), it writes
-the results it has with ``completed: false`` and why.
+the results it has with ``completed: false`` and why. Started by ``tmw launch``, ``results.json`` also
+records the launch (``application``: file, sha256 and text of the application file, the ``--set``
+overrides; ``parameters``: the parameters after them), read from the launcher's description
+(:func:`tactile_mw.launcher.launched_application`). A tap source that runs out (a replayed recording)
+ends the run after the next stall with ``completed: false`` and ``reason: recording exhausted after N
+taps``, exit code 0.
 
 Crashes: the controller checkpoints the experiment after every step (:meth:`Module.save_state`); a
 restarted controller goes on from the last recorded step instead of starting over. A decision it missed
@@ -42,6 +47,7 @@ from modules.messages import Decision, MotorState, MoveCommand, StepControl, Tap
 from perception.policies import circular_error_deg
 from tactile_mw.discovery import NodeWatcher
 from tactile_mw.errors import RpcError
+from tactile_mw.launcher import launched_application
 from tactile_mw.module import Command, CommandReply, Input, Module, ModuleConfig, Output
 from tactile_mw.ports import COMMAND, Fifo
 from tactile_mw.state import write_atomically
@@ -61,6 +67,7 @@ UNDECIDED_TAPS_KEPT = 64
 PEER_STATUS_TIMEOUT_S = 1.0
 #: Short: a peer that hangs must not hold the controller (a Ctrl-C must still find it free to write results).
 RESUME_TIMEOUT_S = 1.0
+SENSOR_RPC = "/tactile_sensor/rpc"
 
 
 @dataclass
@@ -147,6 +154,8 @@ class Controller(Module[ControllerConfig]):
         )
         self.world_client = self.node.rpc_client(f"/{WORLD}/rpc", Command, CommandReply, timeout=5.0)  # type: ignore[union-attr]
         self.motor_client = self.node.rpc_client("/motor_command/rpc", Command, CommandReply, timeout=2.0)  # type: ignore[union-attr]
+        self.sensor_client = self.node.rpc_client(SENSOR_RPC, Command, CommandReply, timeout=2.0)  # type: ignore[union-attr]
+        self.launch = launched_application() or {}
         self.collected: list[np.ndarray] = []
         self.collect_plan: list[tuple[int, int]] = []
         self.next_command = 1
@@ -380,7 +389,24 @@ class Controller(Module[ControllerConfig]):
             log.warning("no tap for %.1f s: asking for this position's tap again", self.config.stall_s)
             self._collect_next()
             return
+        exhausted = self._taps_exhausted()
+        if exhausted is not None:
+            self.finish(False, exhausted)
+            return
         self._recover(f"no progress for {self.config.stall_s:g} s")
+
+    def _taps_exhausted(self) -> str | None:
+        """Why no tap can come any more (a replayed recording has run out), or ``None``."""
+        if "tactile_sensor" not in self.config.peers:
+            return None
+        try:
+            reply = self.sensor_client.call(Command(command="status"), timeout=PEER_STATUS_TIMEOUT_S)
+        except RpcError:
+            return None  # the sensor may be restarting: the stall recovery goes on
+        backend = reply.data.get("backend") if reply.ok and isinstance(reply.data, dict) else None
+        if isinstance(backend, dict) and backend.get("exhausted") is True:
+            return f"recording exhausted after {backend.get('recorded_taps')} taps"
+        return None
 
     def _recover(self, why: str) -> None:
         self.last_progress = time.monotonic()
@@ -619,6 +645,9 @@ class Controller(Module[ControllerConfig]):
             else {**self.peer_restarts, self.name: self.restarts},
             "outages": self.outages,
             "gaps": gaps,
+            # The application and parameters (after --set) of the launch that made these results.
+            "application": self.launch.get("application"),
+            "parameters": self.launch.get("parameters"),
         }
 
     def _plot(self, path: Path) -> None:

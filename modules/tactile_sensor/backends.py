@@ -51,7 +51,8 @@ class ReplaySensor(SensorBackend):
 
     Each time motor command reports ``tapped`` for a command, the next recorded tap is delivered with that
     command's id, so the pipeline downstream stamps it with the live pose. When the recording runs out the
-    backend logs it and delivers nothing more (or starts again with ``loop``).
+    backend logs it and delivers nothing more (or starts again with ``loop``); its ``status`` then says
+    ``exhausted`` (a tap was asked for and none was left), which the controller takes as the end of the run.
     """
 
     Params = ReplaySensorParams
@@ -66,6 +67,7 @@ class ReplaySensor(SensorBackend):
                 "pass backend params.port as the recorded skin or taps port"
             )
         self.next_index = 0
+        self.asked_beyond_end = False
 
         def on_state(state: MotorState) -> None:
             if state.status == "tapped":
@@ -76,11 +78,19 @@ class ReplaySensor(SensorBackend):
     def _replay(self, command_id: int) -> None:
         if self.next_index >= len(self.taps):
             if not self.params.loop:
-                if self.next_index == len(self.taps):
+                if not self.asked_beyond_end:
                     log.warning("replay: all %d recorded taps delivered; no more taps", len(self.taps))
-                    self.next_index += 1
+                    self.asked_beyond_end = True
                 return
             self.next_index = 0
         tap = self.taps[self.next_index]
         self.next_index += 1
         self.deliver(SkinTap(taxels=tap, command_id=command_id))
+
+    def status(self) -> dict[str, Any]:
+        taps = getattr(self, "taps", [])
+        return {
+            "recorded_taps": len(taps),
+            "delivered_taps": min(getattr(self, "next_index", 0), len(taps)),
+            "exhausted": getattr(self, "asked_beyond_end", False),
+        }

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 from pathlib import Path
 
 import pytest
 
 from tactile_mw.errors import ModuleError
 from tactile_mw.examples import Ticker, TickerConfig
-from tactile_mw.state import STATE_FILE, StateStore
+from tactile_mw.state import STATE_FILE, StateStore, write_atomically
 from tactile_mw.testing import MockRuntime
 
 
@@ -103,3 +104,19 @@ def test_every_save_reaches_the_disk_at_once_or_by_close(
         assert str(tmp_path / STATE_FILE) in synced, "the saved file itself was synced, in the background"
     assert str(tmp_path) in synced, "the folder holding the renamed file was synced"
     assert StateStore(tmp_path).load() == {"step": 2}
+
+
+def test_user_files_get_the_usual_permissions_and_checkpoints_stay_private(tmp_path: Path) -> None:
+    previous = os.umask(0o022)
+    try:
+        write_atomically(tmp_path / "results.json", b"{}")
+        store = StateStore(tmp_path / "state")
+        store.save({"step": 1})
+        store.close()
+        os.umask(0o002)
+        write_atomically(tmp_path / "shared.json", b"{}")
+    finally:
+        os.umask(previous)
+    assert stat.S_IMODE((tmp_path / "results.json").stat().st_mode) == 0o644
+    assert stat.S_IMODE((tmp_path / "shared.json").stat().st_mode) == 0o664
+    assert stat.S_IMODE((tmp_path / "state" / STATE_FILE).stat().st_mode) == 0o600

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import stat
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -208,3 +210,14 @@ def test_edge_offset_from_meta() -> None:
         dataset.taps, dataset.angles_deg, dataset.offsets_mm, 2, 50.0, meta={"edge_offset_mm": 2.0}
     )
     assert tagged.edge_offset_mm == 2.0
+
+
+def test_a_saved_dataset_is_readable_by_others_under_a_usual_umask(
+    tmp_path: Path, small_dataset: TactileDataset
+) -> None:
+    previous = os.umask(0o022)
+    try:
+        path = save_dataset(small_dataset, tmp_path / "set.npz")
+    finally:
+        os.umask(previous)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o644
