@@ -65,9 +65,7 @@ def apply_overrides(data: Mapping[str, Any], overrides: Iterable[str]) -> dict[s
     return result
 
 
-def format_validation_error(
-    exc: ValidationError, where: str, model: type[BaseModel] | None = None
-) -> str:
+def format_validation_error(exc: ValidationError, where: str, model: type[BaseModel] | None = None) -> str:
     """One line naming each bad field by its full path; with ``model``, an unknown setting gets the close
     matches among the settings that model allows at that place (``did you mean 'max_steps'?``)."""
     lines = []

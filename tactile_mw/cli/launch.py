@@ -27,7 +27,9 @@ def launch_command(
     log_level: Annotated[str, typer.Option("--log-level", help="the launcher's own log level")] = "warning",
     check: Annotated[
         bool,
-        typer.Option("--check", help="validate the application, overrides and every module config; start nothing"),
+        typer.Option(
+            "--check", help="validate the application, overrides and every module config; start nothing"
+        ),
     ] = False,
 ) -> None:
     """Start every module of an application as its own process; Ctrl-C stops them all."""

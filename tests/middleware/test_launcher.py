@@ -7,6 +7,7 @@ import io
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -169,7 +170,17 @@ def run_tmw(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[st
         capture_output=True,
         text=True,
         timeout=timeout,
+        check=False,
     )
+
+
+def listening(endpoint: str) -> bool:
+    host, _, port = endpoint.removeprefix("tcp/").rpartition(":")
+    try:
+        with socket.create_connection((host, int(port)), timeout=0.5):
+            return True
+    except OSError:
+        return False
 
 
 def test_mistyped_overrides_are_refused_with_the_closest_name(tmp_path: Path) -> None:
@@ -198,9 +209,13 @@ def test_every_module_config_is_validated_at_load_naming_its_path(tmp_path: Path
     # After substitution: a parameter of the wrong type is found in the module that uses it.
     with pytest.raises(ConfigError, match=r"modules.ticker.config.limit: Input should be a valid integer"):
         load_application(path, ["params.ticks=many"])
-    with pytest.raises(ConfigError, match=r"modules.relay.module: module 'rellay' doesn't exist. Did you mean: relay"):
+    with pytest.raises(
+        ConfigError, match=r"modules.relay.module: module 'rellay' doesn't exist. Did you mean: relay"
+    ):
         load_application(path, ["modules.relay.module=rellay"])
-    with pytest.raises(ConfigError, match=r"app.modules.relay.restar: unknown setting; did you mean 'restart'\?"):
+    with pytest.raises(
+        ConfigError, match=r"app.modules.relay.restar: unknown setting; did you mean 'restart'\?"
+    ):
         load_application(path, ["modules.relay.restar=never"])
 
 
@@ -212,6 +227,7 @@ def test_a_bad_module_config_fails_the_launch_before_anything_starts(tmp_path: P
         "error: invalid config: modules.relay.config.gian: unknown setting; did you mean 'gain'?"
     ]
     assert "router started" not in result.stdout and "alive" not in result.stdout
+    assert not listening(endpoint)
 
 
 def test_check_validates_everything_and_starts_nothing(tmp_path: Path) -> None:
@@ -222,6 +238,7 @@ def test_check_validates_everything_and_starts_nothing(tmp_path: Path) -> None:
     assert re.search(r"relay +relay on local", result.stdout)
     assert "params.ticks = 3" in result.stdout
     assert "router started" not in result.stdout
+    assert not listening(endpoint)
     bad = run_tmw("launch", "--check", str(path), "--set", "params.tikcs=3")
     assert bad.returncode == 1
     assert bad.stderr.strip() == (

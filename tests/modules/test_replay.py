@@ -10,7 +10,6 @@ from pathlib import Path
 from mcap.reader import make_reader
 
 from tactile_mw.recording import read_messages
-
 from tests.conftest import REPO
 from tests.modules.apps import launch_app
 
