@@ -50,7 +50,7 @@ from pathlib import Path
 from typing import IO, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator
 
 from tactile_mw.config import apply_overrides, did_you_mean, parse_override, read_yaml, validate_model
 from tactile_mw.discovery import NodeWatcher
@@ -113,6 +113,12 @@ class Application(_Strict):
     router: RouterEntry | None = Field(default_factory=RouterEntry)
     hosts: dict[str, HostEntry] = Field(default_factory=lambda: {LOCAL: HostEntry()})
     modules: dict[str, ModuleEntry]
+    _unchecked: dict[str, str] = PrivateAttr(default_factory=dict)
+
+    @property
+    def unchecked(self) -> dict[str, str]:
+        """Modules of other hosts whose config this machine cannot check, by name: what it lacks."""
+        return self._unchecked
 
     @field_validator("modules")
     @classmethod
@@ -171,14 +177,19 @@ def _param(name: str, params: dict[str, Any]) -> Any:
 
 
 def load_application(
-    path: str | Path, overrides: Iterable[str] = (), params: dict[str, Any] | None = None
+    path: str | Path,
+    overrides: Iterable[str] = (),
+    params: dict[str, Any] | None = None,
+    host: str | None = None,
 ) -> Application:
     """Read, override (``--set``), substitute parameters and validate an application file.
 
     Everything is checked here, before any process starts: each ``--set`` names a parameter the file
     declares and a module it has, and every module's config (after ``${param}`` substitution) is valid
     for its module type, backends' params included. A mistake is a :class:`ConfigError` naming the full
-    path of the field, with the closest known name.
+    path of the field, with the closest known name. With ``host``, a module placed on another host whose
+    module type or backend cannot be imported on this machine (its SDK lives on its own host) is left to
+    its own host's launcher, and named in ``app.unchecked``.
     """
     path = Path(path)
     overrides = list(overrides)
@@ -205,8 +216,20 @@ def load_application(
         app.router.network = with_files_from(app.router.network, base_dir)
     app.check_hosts()
     for name, entry in app.modules.items():
-        check_module_config(name, entry)
+        try:
+            check_module_config(name, entry)
+        except ConfigError as exc:
+            if host is None or entry.host == host or not _missing_software(exc):
+                raise
+            # Its own host has what it needs (an SDK, a driver); its launcher there checks it.
+            app.unchecked[name] = str(exc)
     return app
+
+
+def _missing_software(exc: ConfigError) -> bool:
+    """Whether a config failed only because this machine lacks a package it imports."""
+    text = str(exc)
+    return "Install it with:" in text or "cannot import" in text
 
 
 def check_overrides(raw: dict[str, Any], overrides: Iterable[str], params: dict[str, Any] | None) -> None:
@@ -263,6 +286,8 @@ def check_application(app: Application) -> list[str]:
     lines = [f"{app.name}: {len(app.modules)} modules, hosts {', '.join(app.hosts)}"]
     for name, entry in app.modules.items():
         lines.append(f"  {name:<20} {entry.module} on {entry.host}")
+        if name in app.unchecked:
+            lines.append(f"  {'':<20} not checked here (checked on {entry.host}): {app.unchecked[name]}")
     if app.router is not None:
         lines.append(f"  router on {app.router.host}: {', '.join(app.router.listen)}")
     for key, value in app.params.items():
@@ -916,5 +941,5 @@ def launch(
     record: Path | None = None,
 ) -> int:
     overrides = list(overrides)
-    app = load_application(path, overrides, params)
+    app = load_application(path, overrides, params, host=host)
     return Launcher(app, host, output=output, record=record, app_file=Path(path), overrides=overrides).run()

@@ -37,7 +37,7 @@ def launch_command(
     params = {"out": str(out.resolve())} if out is not None else None
     if check:
         with user_errors():
-            app = load_application(app_file, sets or [], params)
+            app = load_application(app_file, sets or [], params, host=host)
             Launcher(app, host)  # the host and its network, as a launch would check them
             summary = check_application(app)
         typer.echo(f"OK: {app_file}: {summary[0]}")

@@ -219,6 +219,23 @@ def test_every_module_config_is_validated_at_load_naming_its_path(tmp_path: Path
         load_application(path, ["modules.relay.restar=never"])
 
 
+def test_a_module_of_another_host_needing_what_this_machine_lacks_is_left_to_its_host(
+    tmp_path: Path,
+) -> None:
+    path, _ = write_app(tmp_path, hosts={"hub": {}, "robot": {}}, router={"host": "hub"})
+    sets = [
+        "modules.relay.host=robot",
+        "modules.ticker.host=hub",
+        "modules.relay.module=robot_sdk_only.relay:Relay",
+    ]
+    app = load_application(path, sets, host="hub")
+    assert "cannot import 'robot_sdk_only.relay'" in app.unchecked["relay"]
+    with pytest.raises(ConfigError, match=r"modules.relay.module: .*cannot import 'robot_sdk_only.relay'"):
+        load_application(path, sets, host="robot")
+    with pytest.raises(ConfigError, match=r"modules.relay.module: module 'rellay' doesn't exist"):
+        load_application(path, [*sets[:2], "modules.relay.module=rellay"], host="hub")
+
+
 def test_a_bad_module_config_fails_the_launch_before_anything_starts(tmp_path: Path) -> None:
     path, endpoint = write_app(tmp_path)
     result = run_tmw("launch", str(path), "--set", "modules.relay.config.gian=3")
