@@ -4,7 +4,9 @@ Like yarpmanager: ``tmw launch app.yaml`` starts a router (unless one is already
 module as its own OS process in the order listed, waiting until each is alive before the next; it
 prefixes and collects their logs, restarts failed modules under ``restart: on-failure``, and stops them
 all on Ctrl-C, when a module marked ``ends_application`` finishes, or when one fails for good.
-``--host NAME`` starts only the share of the application placed on host NAME.
+``--host NAME`` starts only the share of the application placed on host NAME. With ``log_dir`` (``tmw
+launch --out DIR`` gives ``DIR/logs``) each process's lines also go, without the prefix, to
+``log_dir/NAME.log``; a module entry's ``log_level`` is passed to its ``tmw run``.
 
 The router it starts, and the recorder of ``--record FILE``, are supervised like modules: a death is
 reported and the process restarted (the router on the same endpoints, under the ``router:`` entry's
@@ -22,7 +24,7 @@ An application file::
     hosts:
       local: {}                          # per-host network overrides, e.g. {connect: [tcp/10.0.0.1:7447]}
     modules:
-      ticker: {module: ticker, config: {limit: 20}, ends_application: true}
+      ticker: {module: ticker, config: {limit: 20}, ends_application: true, log_level: warning}
       relay: {module: relay, config: {gain: "${gain}"}, restart: on-failure}
 """
 
@@ -87,6 +89,9 @@ class ModuleEntry(_Strict):
     max_restarts: int = Field(default=3, ge=0)
     ends_application: bool = Field(default=False, description="its clean exit stops the application")
     start_timeout_s: float = Field(default=30.0, gt=0)
+    log_level: Literal["debug", "info", "warning", "error"] = Field(
+        default="info", description="the module's log level (tmw run --log-level)"
+    )
 
 
 class RouterEntry(_Strict):
@@ -464,6 +469,7 @@ class Launcher:
         record: Path | None = None,
         app_file: Path | None = None,
         overrides: Iterable[str] = (),
+        log_dir: Path | None = None,
     ) -> None:
         if host not in app.hosts:
             raise ConfigError(f"--host {host!r} is not in the application's hosts ({', '.join(app.hosts)})")
@@ -492,6 +498,7 @@ class Launcher:
         self._stopping = False
         self.app_file = app_file
         self.overrides = list(overrides)
+        self.log_dir = log_dir
         self._out_lock = threading.Lock()
         helpers = [h.name for h in (self._router, self._recorder) if h is not None]
         self._width = max((len(n) for n in [*self.processes, *helpers]), default=6)
@@ -504,11 +511,22 @@ class Launcher:
             self.output.flush()
 
     def _pump(self, name: str, stream: IO[str]) -> None:
-        for raw in stream:
-            line = raw.rstrip("\n")
-            with self._out_lock:
-                self.output.write(f"{name:>{self._width}} | {line}\n")
-                self.output.flush()
+        with self._log_file(name) as log_file:
+            for raw in stream:
+                line = raw.rstrip("\n")
+                with self._out_lock:
+                    self.output.write(f"{name:>{self._width}} | {line}\n")
+                    self.output.flush()
+                if log_file is not None:
+                    log_file.write(f"{line}\n")
+                    log_file.flush()
+
+    def _log_file(self, name: str) -> contextlib.AbstractContextManager[IO[str] | None]:
+        """``log_dir/NAME.log``, appended to (a restarted module's lines follow its previous process's)."""
+        if self.log_dir is None:
+            return contextlib.nullcontext()
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        return (self.log_dir / f"{name}.log").open("a")
 
     # -- processes ----------------------------------------------------------------------------------
     def _module_states(self) -> ModuleStates:
@@ -751,6 +769,8 @@ class Launcher:
                 str(config_path),
                 "--network",
                 str(network_path),
+                "--log-level",
+                mp.entry.log_level,
                 *self._module_states().run_args(mp),
             ]
         )
@@ -939,7 +959,11 @@ def launch(
     params: dict[str, Any] | None = None,
     output: IO[str] | None = None,
     record: Path | None = None,
+    log_dir: Path | None = None,
 ) -> int:
     overrides = list(overrides)
     app = load_application(path, overrides, params, host=host)
-    return Launcher(app, host, output=output, record=record, app_file=Path(path), overrides=overrides).run()
+    launcher = Launcher(
+        app, host, output=output, record=record, app_file=Path(path), overrides=overrides, log_dir=log_dir
+    )
+    return launcher.run()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import time
 from pathlib import Path
 from typing import Annotated
 
@@ -9,7 +11,7 @@ import typer
 
 from tactile_mw.cli.common import setup_logging, user_errors
 from tactile_mw.cli.run import Sets
-from tactile_mw.launcher import LOCAL, Launcher, check_application, launch, load_application
+from tactile_mw.launcher import LOCAL, Launcher, check_application, load_application
 
 
 def launch_command(
@@ -44,9 +46,46 @@ def launch_command(
         for line in summary[1:]:
             typer.echo(line)
         raise typer.Exit(code=0)
+    started = time.time()
     with user_errors():
-        code = launch(app_file, sets or [], host=host, params=params, record=record)
+        app = load_application(app_file, sets or [], params, host=host)
+        launcher = Launcher(
+            app,
+            host,
+            record=record,
+            app_file=app_file,
+            overrides=sets or [],
+            log_dir=out.resolve() / "logs" if out is not None else None,
+        )
+        code = launcher.run()
+    results = Path(str(app.params.get("out", ""))) / "results.json"
+    if "out" in app.params and results.is_file() and results.stat().st_mtime >= started:
+        for line in results_summary(results):
+            typer.echo(line)
     raise typer.Exit(code=code)
+
+
+#: The headline figures of a run's results, in the order shown at the end of a launch.
+HEADLINE = ("completed", "reason", "angle_error_deg", "position_error_mm", "reaction_time_taps", "total_taps")
+
+
+def results_summary(path: Path) -> list[str]:
+    """A short table of the headline figures of ``results.json`` (those it has); empty if unreadable."""
+    try:
+        results = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return []
+    if not isinstance(results, dict):
+        return []
+    rows = [(key, results[key]) for key in HEADLINE if key in results]
+    if not rows:
+        return []
+    width = max(len(key) for key, _ in rows)
+    lines = [f"results ({path}):"]
+    for key, value in rows:
+        shown = f"{value:.3g}" if isinstance(value, float) else "-" if value is None else str(value)
+        lines.append(f"  {key:<{width}}  {shown}")
+    return lines
 
 
 def sweep_command(

@@ -4,6 +4,7 @@ recorder and temporary folders."""
 from __future__ import annotations
 
 import io
+import json
 import os
 import re
 import signal
@@ -313,6 +314,47 @@ def wait_for_relayed_tick(endpoint: str, namespace: str, timeout: float = 60.0) 
         tick = sub.read(timeout=timeout)
         assert isinstance(tick, Tick)
         return tick
+
+
+def test_each_process_logs_into_its_own_file_at_its_own_level(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
+    path, _ = write_app(tmp_path)
+    out = tmp_path / "out"
+    app = launched(str(path), "--out", str(out), "--set", "modules.relay.log_level=warning")
+    assert app.proc.wait(timeout=60) == 0
+    ticker_lines = [line.split(" | ", 1)[1] for line in app.lines if line.startswith("ticker | ")]
+    assert any("ticker running" in line for line in ticker_lines)
+    # The same lines as the launcher shows, without its prefix.
+    assert (out / "logs" / "ticker.log").read_text().splitlines() == ticker_lines
+    assert "router listening" in (out / "logs" / "router.log").read_text()
+    # The relay at warning: none of its INFO lines, in the file or on the launcher's output.
+    assert "INFO" not in (out / "logs" / "relay.log").read_text()
+    assert not any(line.startswith(" relay | ") and "INFO" in line for line in app.lines)
+
+
+def test_the_headline_figures_of_results_are_summarised(tmp_path: Path) -> None:
+    from tactile_mw.cli.launch import results_summary
+
+    results = tmp_path / "results.json"
+    results.write_text(
+        json.dumps(
+            {
+                "completed": False,
+                "reason": "step budget of 5 spent",
+                "angle_error_deg": 3.14159,
+                "position_error_mm": None,
+                "steps": [1, 2],
+            }
+        )
+    )
+    assert results_summary(results) == [
+        f"results ({results}):",
+        "  completed          False",
+        "  reason             step budget of 5 spent",
+        "  angle_error_deg    3.14",
+        "  position_error_mm  -",
+    ]
+    results.write_text("not json")
+    assert results_summary(results) == []
 
 
 def test_a_killed_router_is_reported_and_restarted_and_the_modules_reconnect(  # type: ignore[no-untyped-def]

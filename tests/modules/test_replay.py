@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import stat
 from pathlib import Path
 
@@ -68,6 +69,10 @@ def test_replay_ends_when_the_recording_runs_out_with_results_of_the_launch(tmp_
     assert "params.max_steps=50" in application["overrides"]
     assert replayed["parameters"]["max_steps"] == 50
     assert replayed["parameters"]["recording"] == str(recording)
+    # The end of the launch shows the headline figures; each module's lines are in its own file.
+    log = (tmp_path / "replay" / "launch.log").read_text()
+    assert re.search(rf"^  reason +recording exhausted after {recorded} taps$", log, re.MULTILINE)
+    assert "controller running" in (tmp_path / "replay" / "logs" / "controller.log").read_text()
     # Files for the user keep the usual permissions (the umask of the test run: 022 → 0644).
     umask = os.umask(0o022)
     os.umask(umask)
