@@ -321,6 +321,7 @@ def test_each_process_logs_into_its_own_file_at_its_own_level(tmp_path: Path, la
     out = tmp_path / "out"
     app = launched(str(path), "--out", str(out), "--set", "modules.relay.log_level=warning")
     assert app.proc.wait(timeout=60) == 0
+    app.wait_line(r"tmw \|\s+router\s+\w+\s+pid \d+")  # the summary's last row: every line is read
     ticker_lines = [line.split(" | ", 1)[1] for line in app.lines if line.startswith("ticker | ")]
     assert any("ticker running" in line for line in ticker_lines)
     # The same lines as the launcher shows, without its prefix.
