@@ -4,7 +4,9 @@ Like yarpmanager: ``tmw launch app.yaml`` starts a router (unless one is already
 module as its own OS process in the order listed, waiting until each is alive before the next; it
 prefixes and collects their logs, restarts failed modules under ``restart: on-failure``, and stops them
 all on Ctrl-C, when a module marked ``ends_application`` finishes, or when one fails for good.
-``--host NAME`` starts only the share of the application placed on host NAME.
+``--host NAME`` starts only the share of the application placed on host NAME. With ``log_dir`` (``tmw
+launch --out DIR`` gives ``DIR/logs``) each process's lines also go, without the prefix, to
+``log_dir/NAME.log``; a module entry's ``log_level`` is passed to its ``tmw run``.
 
 The router it starts, and the recorder of ``--record FILE``, are supervised like modules: a death is
 reported and the process restarted (the router on the same endpoints, under the ``router:`` entry's
@@ -22,13 +24,14 @@ An application file::
     hosts:
       local: {}                          # per-host network overrides, e.g. {connect: [tcp/10.0.0.1:7447]}
     modules:
-      ticker: {module: ticker, config: {limit: 20}, ends_application: true}
+      ticker: {module: ticker, config: {limit: 20}, ends_application: true, log_level: warning}
       relay: {module: relay, config: {gain: "${gain}"}, restart: on-failure}
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import logging
 import os
@@ -49,11 +52,12 @@ from pathlib import Path
 from typing import IO, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator
 
-from tactile_mw.config import apply_overrides, read_yaml, validate_model
+from tactile_mw.config import apply_overrides, did_you_mean, parse_override, read_yaml, validate_model
 from tactile_mw.discovery import NodeWatcher
-from tactile_mw.errors import ConfigError, LaunchError, NetworkError
+from tactile_mw.errors import ConfigError, LaunchError, NetworkError, RegistryError
+from tactile_mw.module import modules as module_types
 from tactile_mw.names import check_module_name
 from tactile_mw.network import DEFAULT_ROUTER, NetworkConfig, load_network, with_files_from
 from tactile_mw.node import Node
@@ -67,6 +71,8 @@ HELPER_START_TIMEOUT_S = 30.0
 #: The recorder of ``--record`` is restarted this many times into new parts before the application fails.
 RECORDER_MAX_RESTARTS = 3
 WORKDIR_PREFIX = "tmw-launch-"
+#: The environment variable naming the JSON file that describes the launch to every process it starts.
+APPLICATION_ENV = "TMW_APPLICATION"
 Policy = Literal["never", "on-failure"]
 
 
@@ -83,6 +89,9 @@ class ModuleEntry(_Strict):
     max_restarts: int = Field(default=3, ge=0)
     ends_application: bool = Field(default=False, description="its clean exit stops the application")
     start_timeout_s: float = Field(default=30.0, gt=0)
+    log_level: Literal["debug", "info", "warning", "error"] = Field(
+        default="info", description="the module's log level (tmw run --log-level)"
+    )
 
 
 class RouterEntry(_Strict):
@@ -109,6 +118,12 @@ class Application(_Strict):
     router: RouterEntry | None = Field(default_factory=RouterEntry)
     hosts: dict[str, HostEntry] = Field(default_factory=lambda: {LOCAL: HostEntry()})
     modules: dict[str, ModuleEntry]
+    _unchecked: dict[str, str] = PrivateAttr(default_factory=dict)
+
+    @property
+    def unchecked(self) -> dict[str, str]:
+        """Modules of other hosts whose config this machine cannot check, by name: what it lacks."""
+        return self._unchecked
 
     @field_validator("modules")
     @classmethod
@@ -167,11 +182,25 @@ def _param(name: str, params: dict[str, Any]) -> Any:
 
 
 def load_application(
-    path: str | Path, overrides: Iterable[str] = (), params: dict[str, Any] | None = None
+    path: str | Path,
+    overrides: Iterable[str] = (),
+    params: dict[str, Any] | None = None,
+    host: str | None = None,
 ) -> Application:
-    """Read, override (``--set``), substitute parameters and validate an application file."""
+    """Read, override (``--set``), substitute parameters and validate an application file.
+
+    Everything is checked here, before any process starts: each ``--set`` names a parameter the file
+    declares and a module it has, and every module's config (after ``${param}`` substitution) is valid
+    for its module type, backends' params included. A mistake is a :class:`ConfigError` naming the full
+    path of the field, with the closest known name. With ``host``, a module placed on another host whose
+    module type or backend cannot be imported on this machine (its SDK lives on its own host) is left to
+    its own host's launcher, and named in ``app.unchecked``.
+    """
     path = Path(path)
-    data = apply_overrides(read_yaml(path), overrides)
+    overrides = list(overrides)
+    raw = read_yaml(path)
+    check_overrides(raw, overrides, params)
+    data = apply_overrides(raw, overrides)
     merged_params = dict(data.get("params") or {})
     merged_params.update(params or {})
     data["params"] = merged_params
@@ -191,7 +220,102 @@ def load_application(
     if app.router is not None:
         app.router.network = with_files_from(app.router.network, base_dir)
     app.check_hosts()
+    for name, entry in app.modules.items():
+        try:
+            check_module_config(name, entry)
+        except ConfigError as exc:
+            if host is None or entry.host == host or not _missing_software(exc):
+                raise
+            # Its own host has what it needs (an SDK, a driver); its launcher there checks it.
+            app.unchecked[name] = str(exc)
     return app
+
+
+def _missing_software(exc: ConfigError) -> bool:
+    """Whether a config failed only because this machine lacks a package it imports."""
+    text = str(exc)
+    return "Install it with:" in text or "cannot import" in text
+
+
+def check_overrides(raw: dict[str, Any], overrides: Iterable[str], params: dict[str, Any] | None) -> None:
+    """Each ``--set`` must change something the application file has: a declared parameter, a module
+    it lists, a section an application has. A typo would otherwise add a setting nobody reads."""
+    declared = [*(raw.get("params") or {}), *(params or {})]
+    listed = list(raw.get("modules") or {})
+    for text in overrides:
+        keys, _ = parse_override(text)
+        section = keys[0]
+        if section == "params" and len(keys) > 1 and keys[1] not in declared:
+            raise ConfigError(
+                f"--set {text}: the application has no parameter {keys[1]!r}{did_you_mean(keys[1], declared)}"
+            )
+        if section == "modules" and len(keys) > 1 and keys[1] not in listed:
+            raise ConfigError(
+                f"--set {text}: the application has no module {keys[1]!r}{did_you_mean(keys[1], listed)}"
+            )
+        if section not in Application.model_fields:
+            hint = (
+                f"; did you mean 'params.{section}'?"
+                if section in declared
+                else did_you_mean(section, Application.model_fields)
+            )
+            raise ConfigError(f"--set {text}: an application has no section {section!r}{hint}")
+
+
+def module_config(name: str, entry: ModuleEntry) -> dict[str, Any]:
+    """What the module is started with: its ``config_file``, the entry's ``config`` over it, its name."""
+    config: dict[str, Any] = read_yaml(entry.config_file) if entry.config_file else {}
+    config.update(entry.config)
+    config["name"] = name
+    return config
+
+
+def check_module_config(name: str, entry: ModuleEntry) -> None:
+    """Validate a module's config against its module type's model, as ``tmw run`` will."""
+    try:
+        cls = module_types.load(entry.module)
+    except RegistryError as exc:
+        raise ConfigError(f"modules.{name}.module: {exc}") from None
+    model = getattr(cls, "config_model", None)
+    if model is None:
+        raise ConfigError(f"modules.{name}.module: {entry.module!r} is not a module class")
+    validate_model(model, module_config(name, entry), where=f"modules.{name}.config")
+
+
+def check_application(app: Application) -> list[str]:
+    """Everything ``tmw launch --check`` verifies beyond :func:`load_application`; a short summary."""
+    for host in app.hosts:
+        app.host_network(host)
+    if app.router is not None and app.router.network:
+        load_network(app.router.network)
+    lines = [f"{app.name}: {len(app.modules)} modules, hosts {', '.join(app.hosts)}"]
+    for name, entry in app.modules.items():
+        lines.append(f"  {name:<20} {entry.module} on {entry.host}")
+        if name in app.unchecked:
+            lines.append(f"  {'':<20} not checked here (checked on {entry.host}): {app.unchecked[name]}")
+    if app.router is not None:
+        lines.append(f"  router on {app.router.host}: {', '.join(app.router.listen)}")
+    for key, value in app.params.items():
+        lines.append(f"  params.{key} = {json.dumps(value, default=str)}")
+    return lines
+
+
+def launched_application() -> dict[str, Any] | None:
+    """What the launcher that started this process ran: ``{"application": {name, host, overrides, file,
+    sha256, text}, "parameters": {...after --set...}}``; ``None`` outside a launch (``tmw run`` by hand).
+
+    A module that writes results records it, so a result says which application and parameters made it.
+    Read it when the module starts: the file lives as long as the launch.
+    """
+    path = os.environ.get(APPLICATION_ENV)
+    if not path:
+        return None
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        log.warning("cannot read the launch description %s: %s", path, exc)
+        return None
+    return data if isinstance(data, dict) else None
 
 
 @dataclass
@@ -345,6 +469,7 @@ class Launcher:
         record: Path | None = None,
         app_file: Path | None = None,
         overrides: Iterable[str] = (),
+        log_dir: Path | None = None,
     ) -> None:
         if host not in app.hosts:
             raise ConfigError(f"--host {host!r} is not in the application's hosts ({', '.join(app.hosts)})")
@@ -373,6 +498,7 @@ class Launcher:
         self._stopping = False
         self.app_file = app_file
         self.overrides = list(overrides)
+        self.log_dir = log_dir
         self._out_lock = threading.Lock()
         helpers = [h.name for h in (self._router, self._recorder) if h is not None]
         self._width = max((len(n) for n in [*self.processes, *helpers]), default=6)
@@ -385,11 +511,22 @@ class Launcher:
             self.output.flush()
 
     def _pump(self, name: str, stream: IO[str]) -> None:
-        for raw in stream:
-            line = raw.rstrip("\n")
-            with self._out_lock:
-                self.output.write(f"{name:>{self._width}} | {line}\n")
-                self.output.flush()
+        with self._log_file(name) as log_file:
+            for raw in stream:
+                line = raw.rstrip("\n")
+                with self._out_lock:
+                    self.output.write(f"{name:>{self._width}} | {line}\n")
+                    self.output.flush()
+                if log_file is not None:
+                    log_file.write(f"{line}\n")
+                    log_file.flush()
+
+    def _log_file(self, name: str) -> contextlib.AbstractContextManager[IO[str] | None]:
+        """``log_dir/NAME.log``, appended to (a restarted module's lines follow its previous process's)."""
+        if self.log_dir is None:
+            return contextlib.nullcontext()
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        return (self.log_dir / f"{name}.log").open("a")
 
     # -- processes ----------------------------------------------------------------------------------
     def _module_states(self) -> ModuleStates:
@@ -405,6 +542,7 @@ class Launcher:
 
     def _spawn(self, args: list[str]) -> subprocess.Popen[str]:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
+        env[APPLICATION_ENV] = str(self.workdir / "application.json")
         return subprocess.Popen(
             [self.python, "-m", "tactile_mw.cli.main", *args, "--parent-pid", str(os.getpid())],
             stdout=subprocess.PIPE,
@@ -490,8 +628,7 @@ class Launcher:
         path = record_part(self.record, part)
         network_path = self.workdir / "recorder.network.yaml"
         network_path.write_text(yaml.safe_dump(self.network.model_dump(mode="json")))
-        metadata_path = self.workdir / "recorder.metadata.json"
-        metadata_path.write_text(json.dumps(self._recording_metadata(), default=str))
+        metadata_path = self.workdir / "application.json"  # written by run(), handed to every process
         args = ["record", str(path), "--quiet", "--name", name, "--network", str(network_path)]
         proc = self._spawn([*args, "--metadata", str(metadata_path)])
         self._adopt(self._recorder, proc)
@@ -594,11 +731,14 @@ class Launcher:
             deadline += time.monotonic() - started
 
     def _recording_metadata(self) -> dict[str, dict[str, Any]]:
-        """What the recording keeps of the run: the application file and the parameters after --set."""
+        """What the recording and the results keep of the run: the application file and the parameters
+        after --set (the file ``application.json`` that :func:`launched_application` reads)."""
         application: dict[str, Any] = {"name": self.app.name, "host": self.host, "overrides": self.overrides}
         if self.app_file is not None:
+            text = self.app_file.read_text()
             application["file"] = str(self.app_file.resolve())
-            application["text"] = self.app_file.read_text()
+            application["sha256"] = hashlib.sha256(text.encode()).hexdigest()
+            application["text"] = text
         return {"application": application, "parameters": dict(self.app.params)}
 
     def _open_node(self, timeout: float = 20.0) -> Node:
@@ -616,9 +756,7 @@ class Launcher:
                     raise
 
     def _start_module(self, mp: ModuleProcess, watcher: NodeWatcher) -> None:
-        config: dict[str, Any] = read_yaml(mp.entry.config_file) if mp.entry.config_file else {}
-        config.update(mp.entry.config)
-        config["name"] = mp.name
+        config = module_config(mp.name, mp.entry)
         config_path = self.workdir / f"{mp.name}.yaml"
         network_path = self.workdir / f"{mp.name}.network.yaml"
         config_path.write_text(yaml.safe_dump(config))
@@ -631,6 +769,8 @@ class Launcher:
                 str(config_path),
                 "--network",
                 str(network_path),
+                "--log-level",
+                mp.entry.log_level,
                 *self._module_states().run_args(mp),
             ]
         )
@@ -709,6 +849,9 @@ class Launcher:
                 for stale in remove_stale_workdirs(root):
                     self.say(f"removed {stale}, the temporary folder of a launcher that is gone")
             self._workdir = make_workdir()
+            (self._workdir / "application.json").write_text(
+                json.dumps(self._recording_metadata(), default=str)
+            )
             self.module_states = ModuleStates(fallback=self._workdir / "state")
             return self._run()
         finally:
@@ -816,7 +959,11 @@ def launch(
     params: dict[str, Any] | None = None,
     output: IO[str] | None = None,
     record: Path | None = None,
+    log_dir: Path | None = None,
 ) -> int:
     overrides = list(overrides)
-    app = load_application(path, overrides, params)
-    return Launcher(app, host, output=output, record=record, app_file=Path(path), overrides=overrides).run()
+    app = load_application(path, overrides, params, host=host)
+    launcher = Launcher(
+        app, host, output=output, record=record, app_file=Path(path), overrides=overrides, log_dir=log_dir
+    )
+    return launcher.run()

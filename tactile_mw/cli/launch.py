@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import time
 from pathlib import Path
 from typing import Annotated
 
@@ -9,7 +11,7 @@ import typer
 
 from tactile_mw.cli.common import setup_logging, user_errors
 from tactile_mw.cli.run import Sets
-from tactile_mw.launcher import LOCAL, launch
+from tactile_mw.launcher import LOCAL, Launcher, check_application, load_application
 
 
 def launch_command(
@@ -25,13 +27,65 @@ def launch_command(
         Path | None, typer.Option("--record", help="record every port of the run into this .mcap file")
     ] = None,
     log_level: Annotated[str, typer.Option("--log-level", help="the launcher's own log level")] = "warning",
+    check: Annotated[
+        bool,
+        typer.Option(
+            "--check", help="validate the application, overrides and every module config; start nothing"
+        ),
+    ] = False,
 ) -> None:
     """Start every module of an application as its own process; Ctrl-C stops them all."""
     setup_logging(log_level)
     params = {"out": str(out.resolve())} if out is not None else None
+    if check:
+        with user_errors():
+            app = load_application(app_file, sets or [], params, host=host)
+            Launcher(app, host)  # the host and its network, as a launch would check them
+            summary = check_application(app)
+        typer.echo(f"OK: {app_file}: {summary[0]}")
+        for line in summary[1:]:
+            typer.echo(line)
+        raise typer.Exit(code=0)
+    started = time.time()
     with user_errors():
-        code = launch(app_file, sets or [], host=host, params=params, record=record)
+        app = load_application(app_file, sets or [], params, host=host)
+        launcher = Launcher(
+            app,
+            host,
+            record=record,
+            app_file=app_file,
+            overrides=sets or [],
+            log_dir=out.resolve() / "logs" if out is not None else None,
+        )
+        code = launcher.run()
+    results = Path(str(app.params.get("out", ""))) / "results.json"
+    if "out" in app.params and results.is_file() and results.stat().st_mtime >= started:
+        for line in results_summary(results):
+            typer.echo(line)
     raise typer.Exit(code=code)
+
+
+#: The headline figures of a run's results, in the order shown at the end of a launch.
+HEADLINE = ("completed", "reason", "angle_error_deg", "position_error_mm", "reaction_time_taps", "total_taps")
+
+
+def results_summary(path: Path) -> list[str]:
+    """A short table of the headline figures of ``results.json`` (those it has); empty if unreadable."""
+    try:
+        results = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return []
+    if not isinstance(results, dict):
+        return []
+    rows = [(key, results[key]) for key in HEADLINE if key in results]
+    if not rows:
+        return []
+    width = max(len(key) for key, _ in rows)
+    lines = [f"results ({path}):"]
+    for key, value in rows:
+        shown = f"{value:.3g}" if isinstance(value, float) else "-" if value is None else str(value)
+        lines.append(f"  {key:<{width}}  {shown}")
+    return lines
 
 
 def sweep_command(

@@ -4,9 +4,11 @@ recorder and temporary folders."""
 from __future__ import annotations
 
 import io
+import json
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -25,7 +27,7 @@ from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 from tactile_mw.ports import Fifo
 from tactile_mw.recording import read_messages
-from tests.conftest import LaunchedApp, alive, all_gone, free_port, wait_until
+from tests.conftest import REPO, LaunchedApp, alive, all_gone, free_port, wait_until
 
 
 def write_app(tmp_path: Path, **changes: object) -> tuple[Path, str]:
@@ -156,10 +158,112 @@ def test_never_policy_stops_the_application_with_a_report(  # type: ignore[no-un
 
 def test_a_module_that_cannot_start_is_reported(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
     path, _ = write_app(tmp_path)
-    app = launched(str(path), "--set", "modules.relay.config.gain=loud")
+    # A valid config, but a port name the module refuses when it opens its ports.
+    app = launched(str(path), "--set", "modules.relay.config.ports={ticks: /bad name}")
     assert app.proc.wait(timeout=30) == 1
-    app.wait_line(r"relay \| error: invalid config: relay.gain")
     app.wait_line(r"module relay \(relay\) exited while starting \(exit code 1\)")
+
+
+def run_tmw(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "tactile_mw.cli.main", *args],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+
+
+def listening(endpoint: str) -> bool:
+    host, _, port = endpoint.removeprefix("tcp/").rpartition(":")
+    try:
+        with socket.create_connection((host, int(port)), timeout=0.5):
+            return True
+    except OSError:
+        return False
+
+
+def test_mistyped_overrides_are_refused_with_the_closest_name(tmp_path: Path) -> None:
+    path, _ = write_app(tmp_path)
+    with pytest.raises(
+        ConfigError,
+        match=r"^--set params.tick=3: the application has no parameter 'tick'; did you mean 'ticks'\?$",
+    ):
+        load_application(path, ["params.tick=3"])
+    with pytest.raises(ConfigError, match=r"no module 'rely'; did you mean 'relay'\?$"):
+        load_application(path, ["modules.rely.config.gain=3"])
+    with pytest.raises(ConfigError, match=r"no section 'ticks'; did you mean 'params.ticks'\?$"):
+        load_application(path, ["ticks=3"])
+    # Parameters the launcher adds (``--out`` gives ``out``) are known ones too.
+    assert load_application(path, ["params.out=x"], {"out": "y"}).params["out"] == "y"
+
+
+def test_every_module_config_is_validated_at_load_naming_its_path(tmp_path: Path) -> None:
+    path, _ = write_app(tmp_path)
+    with pytest.raises(
+        ConfigError, match=r"modules.relay.config.gian: unknown setting; did you mean 'gain'\?$"
+    ):
+        load_application(path, ["modules.relay.config.gian=3"])
+    with pytest.raises(ConfigError, match=r"modules.relay.config.gain: Input should be a valid number"):
+        load_application(path, ["modules.relay.config.gain=loud"])
+    # After substitution: a parameter of the wrong type is found in the module that uses it.
+    with pytest.raises(ConfigError, match=r"modules.ticker.config.limit: Input should be a valid integer"):
+        load_application(path, ["params.ticks=many"])
+    with pytest.raises(
+        ConfigError, match=r"modules.relay.module: module 'rellay' doesn't exist. Did you mean: relay"
+    ):
+        load_application(path, ["modules.relay.module=rellay"])
+    with pytest.raises(
+        ConfigError, match=r"app.modules.relay.restar: unknown setting; did you mean 'restart'\?"
+    ):
+        load_application(path, ["modules.relay.restar=never"])
+
+
+def test_a_module_of_another_host_needing_what_this_machine_lacks_is_left_to_its_host(
+    tmp_path: Path,
+) -> None:
+    path, _ = write_app(tmp_path, hosts={"hub": {}, "robot": {}}, router={"host": "hub"})
+    sets = [
+        "modules.relay.host=robot",
+        "modules.ticker.host=hub",
+        "modules.relay.module=robot_sdk_only.relay:Relay",
+    ]
+    app = load_application(path, sets, host="hub")
+    assert "cannot import 'robot_sdk_only.relay'" in app.unchecked["relay"]
+    with pytest.raises(ConfigError, match=r"modules.relay.module: .*cannot import 'robot_sdk_only.relay'"):
+        load_application(path, sets, host="robot")
+    with pytest.raises(ConfigError, match=r"modules.relay.module: module 'rellay' doesn't exist"):
+        load_application(path, [*sets[:2], "modules.relay.module=rellay"], host="hub")
+
+
+def test_a_bad_module_config_fails_the_launch_before_anything_starts(tmp_path: Path) -> None:
+    path, endpoint = write_app(tmp_path)
+    result = run_tmw("launch", str(path), "--set", "modules.relay.config.gian=3")
+    assert result.returncode == 1
+    assert result.stderr.strip().splitlines() == [
+        "error: invalid config: modules.relay.config.gian: unknown setting; did you mean 'gain'?"
+    ]
+    assert "router started" not in result.stdout and "alive" not in result.stdout
+    assert not listening(endpoint)
+
+
+def test_check_validates_everything_and_starts_nothing(tmp_path: Path) -> None:
+    path, endpoint = write_app(tmp_path)
+    result = run_tmw("launch", "--check", str(path), "--set", "params.ticks=3")
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith(f"OK: {path}: t: 2 modules")
+    assert re.search(r"relay +relay on local", result.stdout)
+    assert "params.ticks = 3" in result.stdout
+    assert "router started" not in result.stdout
+    assert not listening(endpoint)
+    bad = run_tmw("launch", "--check", str(path), "--set", "params.tikcs=3")
+    assert bad.returncode == 1
+    assert bad.stderr.strip() == (
+        "error: --set params.tikcs=3: the application has no parameter 'tikcs'; did you mean 'ticks'?"
+    )
+    network = run_tmw("launch", "--check", str(path), "--set", "network.moed=peer")
+    assert network.returncode == 1 and "network.moed: unknown setting" in network.stderr
 
 
 def test_hosts_split_one_application_over_two_launchers(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
@@ -210,6 +314,48 @@ def wait_for_relayed_tick(endpoint: str, namespace: str, timeout: float = 60.0) 
         tick = sub.read(timeout=timeout)
         assert isinstance(tick, Tick)
         return tick
+
+
+def test_each_process_logs_into_its_own_file_at_its_own_level(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
+    path, _ = write_app(tmp_path)
+    out = tmp_path / "out"
+    app = launched(str(path), "--out", str(out), "--set", "modules.relay.log_level=warning")
+    assert app.proc.wait(timeout=60) == 0
+    app.wait_line(r"tmw \|\s+router\s+\w+\s+pid \d+")  # the summary's last row: every line is read
+    ticker_lines = [line.split(" | ", 1)[1] for line in app.lines if line.startswith("ticker | ")]
+    assert any("ticker running" in line for line in ticker_lines)
+    # The same lines as the launcher shows, without its prefix.
+    assert (out / "logs" / "ticker.log").read_text().splitlines() == ticker_lines
+    assert "router listening" in (out / "logs" / "router.log").read_text()
+    # The relay at warning: none of its INFO lines, in the file or on the launcher's output.
+    assert "INFO" not in (out / "logs" / "relay.log").read_text()
+    assert not any(line.startswith(" relay | ") and "INFO" in line for line in app.lines)
+
+
+def test_the_headline_figures_of_results_are_summarised(tmp_path: Path) -> None:
+    from tactile_mw.cli.launch import results_summary
+
+    results = tmp_path / "results.json"
+    results.write_text(
+        json.dumps(
+            {
+                "completed": False,
+                "reason": "step budget of 5 spent",
+                "angle_error_deg": 3.14159,
+                "position_error_mm": None,
+                "steps": [1, 2],
+            }
+        )
+    )
+    assert results_summary(results) == [
+        f"results ({results}):",
+        "  completed          False",
+        "  reason             step budget of 5 spent",
+        "  angle_error_deg    3.14",
+        "  position_error_mm  -",
+    ]
+    results.write_text("not json")
+    assert results_summary(results) == []
 
 
 def test_a_killed_router_is_reported_and_restarted_and_the_modules_reconnect(  # type: ignore[no-untyped-def]
