@@ -72,7 +72,6 @@ HELPER_START_TIMEOUT_S = 30.0
 RECORDER_MAX_RESTARTS = 3
 WORKDIR_PREFIX = "tmw-launch-"
 #: The environment variable naming the JSON file that describes the launch to every process it starts.
-APPLICATION_ENV = "TMW_APPLICATION"
 Policy = Literal["never", "on-failure"]
 
 
@@ -300,18 +299,14 @@ def check_application(app: Application) -> list[str]:
     return lines
 
 
-def launched_application() -> dict[str, Any] | None:
-    """What the launcher that started this process ran: ``{"application": {name, host, overrides, file,
-    sha256, text}, "parameters": {...after --set...}}``; ``None`` outside a launch (``tmw run`` by hand).
-
-    A module that writes results records it, so a result says which application and parameters made it.
-    Read it when the module starts: the file lives as long as the launch.
-    """
-    path = os.environ.get(APPLICATION_ENV)
-    if not path:
-        return None
+def read_launch_description(path: Path) -> dict[str, Any] | None:
+    """What the launcher that started a module ran: ``{"application": {name, host, overrides, file, sha256,
+    text}, "parameters": {...after --set...}}``, from the file it hands each module (``tmw run
+    --application FILE``); ``None`` when it cannot be read. The runtime gives it to the module as
+    ``Module.application``, so a module that writes results can say which application and parameters made
+    them."""
     try:
-        data = json.loads(Path(path).read_text())
+        data = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
         log.warning("cannot read the launch description %s: %s", path, exc)
         return None
@@ -542,7 +537,6 @@ class Launcher:
 
     def _spawn(self, args: list[str]) -> subprocess.Popen[str]:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
-        env[APPLICATION_ENV] = str(self.workdir / "application.json")
         return subprocess.Popen(
             [self.python, "-m", "tactile_mw.cli.main", *args, "--parent-pid", str(os.getpid())],
             stdout=subprocess.PIPE,
@@ -732,7 +726,7 @@ class Launcher:
 
     def _recording_metadata(self) -> dict[str, dict[str, Any]]:
         """What the recording and the results keep of the run: the application file and the parameters
-        after --set (the file ``application.json`` that :func:`launched_application` reads)."""
+        after --set (the file ``application.json`` handed to every module with ``tmw run --application``)."""
         application: dict[str, Any] = {"name": self.app.name, "host": self.host, "overrides": self.overrides}
         if self.app_file is not None:
             text = self.app_file.read_text()
@@ -771,6 +765,8 @@ class Launcher:
                 str(network_path),
                 "--log-level",
                 mp.entry.log_level,
+                "--application",
+                str(self.workdir / "application.json"),
                 *self._module_states().run_args(mp),
             ]
         )

@@ -171,7 +171,9 @@ def rpc_command(name: str, help: str) -> Callable[[Callable[..., Any]], Callable
 
 
 #: Attributes every module instance has; a port of the same name would hide one.
-_INSTANCE_ATTRS = frozenset({"config", "name", "period_s", "lifecycle", "node", "exit_code", "started_at"})
+_INSTANCE_ATTRS = frozenset(
+    {"config", "name", "period_s", "lifecycle", "node", "exit_code", "started_at", "application"}
+)
 
 State = Literal["created", "starting", "running", "stopping", "stopped"]
 
@@ -221,6 +223,9 @@ class Module(Generic[ConfigT]):
         self._logged_errors: set[str] = set()
         self._state = StateStore()
         self._restored: Any = None
+        #: What the launcher that started this module ran (application file, overrides, parameters), handed
+        #: over with ``tmw run --application FILE``; None when started by hand.
+        self.application: dict[str, Any] | None = None
 
     # -- what modules override ----------------------------------------------------------------------
     def on_start(self) -> None:

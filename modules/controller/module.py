@@ -14,10 +14,10 @@ Results go to ``out`` (written atomically): ``results.json`` and a PNG of the tr
 object when the world can describe it. Stopped before the end (Ctrl-C, the launcher stopping), it writes
 the results it has with ``completed: false`` and why. Started by ``tmw launch``, ``results.json`` also
 records the launch (``application``: file, sha256 and text of the application file, the ``--set``
-overrides; ``parameters``: the parameters after them), read from the launcher's description
-(:func:`tactile_mw.launcher.launched_application`). A tap source that runs out (a replayed recording)
-ends the run after the next stall with ``completed: false`` and ``reason: recording exhausted after N
-taps``, exit code 0.
+overrides; ``parameters``: the parameters after them), from the launcher's description that the runtime
+hands every module (``Module.application``). A tap source that runs out (a replayed recording) ends the
+run after the next stall with ``completed: false`` and ``reason: recording exhausted after N taps``, exit
+code 0.
 
 Crashes: the controller checkpoints the experiment after every step (:meth:`Module.save_state`); a
 restarted controller goes on from the last recorded step instead of starting over. A decision it missed
@@ -47,7 +47,6 @@ from modules.messages import Decision, MotorState, MoveCommand, StepControl, Tap
 from perception.policies import circular_error_deg
 from tactile_mw.discovery import NodeWatcher
 from tactile_mw.errors import RpcError
-from tactile_mw.launcher import launched_application
 from tactile_mw.module import Command, CommandReply, Input, Module, ModuleConfig, Output
 from tactile_mw.ports import COMMAND, Fifo
 from tactile_mw.state import write_atomically
@@ -155,7 +154,7 @@ class Controller(Module[ControllerConfig]):
         self.world_client = self.node.rpc_client(f"/{WORLD}/rpc", Command, CommandReply, timeout=5.0)  # type: ignore[union-attr]
         self.motor_client = self.node.rpc_client("/motor_command/rpc", Command, CommandReply, timeout=2.0)  # type: ignore[union-attr]
         self.sensor_client = self.node.rpc_client(SENSOR_RPC, Command, CommandReply, timeout=2.0)  # type: ignore[union-attr]
-        self.launch = launched_application() or {}
+        self.launch = self.application or {}
         self.collected: list[np.ndarray] = []
         self.collect_plan: list[tuple[int, int]] = []
         self.next_command = 1

@@ -25,6 +25,7 @@ from tactile_mw.cli.common import (
 )
 from tactile_mw.cli.introspection import complete_module_type
 from tactile_mw.config import apply_overrides, read_yaml
+from tactile_mw.launcher import read_launch_description
 from tactile_mw.module import build_module
 from tactile_mw.network import DEFAULT_ROUTER, NetworkConfig, load_network, open_session
 from tactile_mw.state import StateStore
@@ -64,6 +65,12 @@ def run_command(
     restarts: Annotated[
         int, typer.Option("--restarts", min=0, help="how many times this module was restarted before")
     ] = 0,
+    application: Annotated[
+        Path | None,
+        typer.Option(
+            "--application", hidden=True, help="the launch description tmw launch hands its modules"
+        ),
+    ] = None,
     log_level: LogLevel = "info",
     *,
     network: NetworkConfig,
@@ -78,6 +85,8 @@ def run_command(
         if name is not None:
             data["name"] = name
         instance = build_module(module, data)
+        if application is not None:
+            instance.application = read_launch_description(application)
         state = StateStore(state_dir, restarts) if state_dir is not None or restarts else None
         code = instance.run(network, state=state)
     raise typer.Exit(code=code)
