@@ -170,6 +170,15 @@ class NetworkConfig(_Strict):
         }
         if self.mode == "client":
             base["connect"]["timeout_ms"] = int(self.connect_timeout_s * 1000)
+        if self.mode != "router":
+            # Zenoh retries a lost link after 1 s, then 2, 4...: a router restarted in half a second would
+            # be found only seconds later. Retry often and never wait more than a second between tries
+            # (raw keys under `zenoh:`, e.g. connect/retry/period_max_ms, override this).
+            base["connect"]["retry"] = {
+                "period_init_ms": 100,
+                "period_max_ms": 1000,
+                "period_increase_factor": 1.5,
+            }
         try:
             config = zn.Config.from_json5(json.dumps(base))
         except zn.ZError as exc:
