@@ -8,6 +8,7 @@ fails at config load with the known names; a backend whose SDK is missing fails 
 from __future__ import annotations
 
 import abc
+import threading
 from collections.abc import Callable
 from typing import Any, ClassVar
 
@@ -15,7 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from modules.messages import MoveCommand, SkinTap
 from tactile_mw.config import format_validation_error
-from tactile_mw.errors import ConfigError
+from tactile_mw.errors import ConfigError, ModuleError
 from tactile_mw.registry import Registry
 
 
@@ -75,6 +76,38 @@ class RobotBackend(Backend, abc.ABC):
     @abc.abstractmethod
     def busy(self) -> bool:
         """Whether a motion is in flight."""
+
+
+class ThreadedRobot(RobotBackend):
+    """A robot backend whose motions each run on a thread of their own, one at a time: subclasses give
+    ``_move`` (the motion, calling ``done``) and ``_arm`` (clear what aborted the last one)."""
+
+    thread_name: ClassVar[str] = "robot-move"
+
+    def __init__(self, params: BackendParams) -> None:
+        super().__init__(params)
+        self._worker: threading.Thread | None = None
+
+    @property
+    def busy(self) -> bool:
+        return self._worker is not None and self._worker.is_alive()
+
+    def start_move(self, command: MoveCommand, x_mm: float, y_mm: float, done: MoveDone) -> None:
+        if self.busy:
+            raise ModuleError("the robot is already moving; wait for the current motion to finish")
+        self._arm()
+        self._worker = threading.Thread(
+            target=self._move, args=(command, x_mm, y_mm, done), name=self.thread_name, daemon=True
+        )
+        self._worker.start()
+
+    @abc.abstractmethod
+    def _arm(self) -> None:
+        """Make ready for a new motion: forget the abort of the previous one."""
+
+    @abc.abstractmethod
+    def _move(self, command: MoveCommand, x_mm: float, y_mm: float, done: MoveDone) -> None:
+        """Run the motion on this thread; end by calling ``done`` exactly once."""
 
 
 sensor_backends: Registry[SensorBackend] = Registry("sensor backend")

@@ -10,9 +10,9 @@ from typing import Any
 
 from pydantic import Field
 
-from modules.backends import BackendParams, MoveDone, RobotBackend
+from modules.backends import BackendParams, MoveDone, RobotBackend, ThreadedRobot
 from modules.messages import MoveCommand, RobotReply, RobotRequest
-from tactile_mw.errors import ModuleError, RpcError, RpcNoServer, RpcTimeout
+from tactile_mw.errors import RpcError, RpcNoServer, RpcTimeout
 
 log = logging.getLogger("modules.motor_command")
 
@@ -31,7 +31,7 @@ class SimRobotParams(BackendParams):
     )
 
 
-class SimRobot(RobotBackend):
+class SimRobot(ThreadedRobot):
     """The thesis's XY table and z axis, simulated: motions go to the ``sim_world`` module over RPC.
 
     Travel and tap times are waited out on the backend's thread with an abortable wait, so a reflex or the
@@ -40,13 +40,13 @@ class SimRobot(RobotBackend):
     world executes a repeated command id once, so asking again never taps twice.
     """
 
+    thread_name = "sim-robot"
     Params = SimRobotParams
     params: SimRobotParams
 
     def __init__(self, params: SimRobotParams) -> None:
         super().__init__(params)
         self._abort = threading.Event()
-        self._worker: threading.Thread | None = None
         self._client: Any = None
         self._x = 0.0
         self._y = 0.0
@@ -57,18 +57,8 @@ class SimRobot(RobotBackend):
         )
         self._call_soon = call_soon
 
-    @property
-    def busy(self) -> bool:
-        return self._worker is not None and self._worker.is_alive()
-
-    def start_move(self, command: MoveCommand, x_mm: float, y_mm: float, done: MoveDone) -> None:
-        if self.busy:
-            raise ModuleError("the robot is already moving; wait for the current motion to finish")
+    def _arm(self) -> None:
         self._abort.clear()
-        self._worker = threading.Thread(
-            target=self._move, args=(command, x_mm, y_mm, done), name="sim-robot", daemon=True
-        )
-        self._worker.start()
 
     def _move(self, command: MoveCommand, x_mm: float, y_mm: float, done: MoveDone) -> None:
         travel = ((x_mm - self._x) ** 2 + (y_mm - self._y) ** 2) ** 0.5

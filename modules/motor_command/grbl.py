@@ -36,7 +36,7 @@ from typing import Any, Literal
 import serial
 from pydantic import Field, model_validator
 
-from modules.backends import BackendParams, MoveDone, RobotBackend
+from modules.backends import BackendParams, MoveDone, ThreadedRobot
 from modules.messages import MoveCommand
 from modules.serial_link import open_port, reopen_port
 from tactile_mw.errors import ModuleError
@@ -455,16 +455,16 @@ class GrblLink:
             return " ".join(self.messages)[-60:]
 
 
-class GrblRobot(RobotBackend):
+class GrblRobot(ThreadedRobot):
     """The XY table and z axis of the rig, on GRBL 1.1. See the module docstring for the protocol."""
 
+    thread_name = "grbl-move"
     Params = GrblParams
     params: GrblParams
 
     def __init__(self, params: GrblParams) -> None:
         super().__init__(params)
         self.link = GrblLink(params)
-        self._worker: threading.Thread | None = None
         self._abort: str = ""  # "", "withdraw" or "stop"
         self.alarm_detail = ""
         self.machine = (0.0, 0.0, 0.0)
@@ -566,18 +566,8 @@ class GrblRobot(RobotBackend):
         return self.machine[0] - self.params.origin_x_mm, self.machine[1] - self.params.origin_y_mm
 
     # -- motions ------------------------------------------------------------------------------------
-    @property
-    def busy(self) -> bool:
-        return self._worker is not None and self._worker.is_alive()
-
-    def start_move(self, command: MoveCommand, x_mm: float, y_mm: float, done: MoveDone) -> None:
-        if self.busy:
-            raise ModuleError("the robot is already moving; wait for the current motion to finish")
+    def _arm(self) -> None:
         self._abort = ""
-        self._worker = threading.Thread(
-            target=self._move, args=(command, x_mm, y_mm, done), name="grbl-move", daemon=True
-        )
-        self._worker.start()
 
     def _lines(self, mx: float, my: float, tap: bool) -> list[str]:
         p = self.params

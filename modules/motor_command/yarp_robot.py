@@ -31,7 +31,7 @@ from typing import Any
 
 from pydantic import Field
 
-from modules.backends import BackendParams, MoveDone, RobotBackend
+from modules.backends import BackendParams, MoveDone, ThreadedRobot
 from modules.messages import MoveCommand
 from tactile_mw.bridge.yarp_support import import_yarp, open_port, release, start_network
 from tactile_mw.errors import ModuleError
@@ -57,9 +57,10 @@ class YarpRobotParams(BackendParams):
     name_server_timeout_s: float = Field(default=3.0, gt=0)
 
 
-class YarpRobot(RobotBackend):
+class YarpRobot(ThreadedRobot):
     """Moves the fingertip through a Cartesian controller's YARP RPC port (protocol in the module doc)."""
 
+    thread_name = "yarp-robot"
     Params = YarpRobotParams
     params: YarpRobotParams
 
@@ -67,7 +68,6 @@ class YarpRobot(RobotBackend):
         super().__init__(params)
         self._abort = threading.Event()
         self._lock = threading.Lock()  # one request at a time on the RPC port
-        self._worker: threading.Thread | None = None
         self._yarp: Any = None
         self._port: Any = None
         self.position = (0.0, 0.0, params.travel_z_mm)
@@ -157,18 +157,8 @@ class YarpRobot(RobotBackend):
                 )
 
     # -- the backend ---------------------------------------------------------------------------------
-    @property
-    def busy(self) -> bool:
-        return self._worker is not None and self._worker.is_alive()
-
-    def start_move(self, command: MoveCommand, x_mm: float, y_mm: float, done: MoveDone) -> None:
-        if self.busy:
-            raise ModuleError("the robot is already moving; wait for the current motion to finish")
+    def _arm(self) -> None:
         self._abort.clear()
-        self._worker = threading.Thread(
-            target=self._move, args=(command, x_mm, y_mm, done), name="yarp-robot", daemon=True
-        )
-        self._worker.start()
 
     def _move(self, command: MoveCommand, x_mm: float, y_mm: float, done: MoveDone) -> None:
         p = self.params
