@@ -130,6 +130,10 @@ class MotorCommand(Module[MotorCommandConfig]):
 
     def _finished(self, cmd: MoveCommand, x: float, y: float, tapped: bool, problem: str) -> None:
         if self.in_flight is not cmd:  # pre-empted by a reflex or the watchdog, already reported
+            # The backend knows where the interrupted motion left the fingertip: adopt it, or the next
+            # relative move (and the tactile sensor's pose) would start from the pose before it.
+            self.x, self.y = x, y
+            self.save_state({"last_id": self.last_id, "x_mm": x, "y_mm": y})
             self._next()
             return
         self.in_flight = None

@@ -81,3 +81,22 @@ def test_an_alarm_stops_the_command_with_the_true_pose(emulators) -> None:  # ty
         assert runtime.command("status").data["x_mm"] == stopped.x_mm  # motor command adopted it
     finally:
         runtime.stop()
+
+
+def test_a_reflex_mid_move_leaves_the_true_pose_in_the_status(emulators) -> None:  # type: ignore[no-untyped-def]
+    emulator = emulators()
+    runtime = motor_on(emulator)
+    robot = runtime.module.robot
+    try:
+        runtime.feed("commands", MoveCommand(command_id=1, to_x_mm=40.0, to_y_mm=0.0))
+        assert wait_until(lambda: emulator.position()[0] > 5.0, timeout=10)
+        runtime.feed("reflexes", Reflex(pressure=255.0, taxel=0, command_id=1))
+        assert states(runtime)[-1].status == "withdrawn"
+        settle(runtime, lambda: not robot.busy and runtime.command("status").data["x_mm"] != 0.0)
+        x, y, _ = emulator.position()
+        assert 5.0 < x < 40.0, "the reflex did not stop the travel"
+        status = runtime.command("status").data
+        # As the status report gives it: three decimals.
+        assert (status["x_mm"], status["y_mm"]) == (round(x, 3), round(y, 3))
+    finally:
+        runtime.stop()
