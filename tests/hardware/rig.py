@@ -18,8 +18,9 @@ import signal
 import sys
 import threading
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -79,8 +80,22 @@ class FingertipOnGantry:
         return np.zeros(self.n_taxels, dtype=np.uint8)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
+class Skin(Protocol):
+    """Where the fingertip's frames go: the board emulator here, a YARP skin port in tests/yarp."""
+
+    @property
+    def port(self) -> str: ...
+
+    @property
+    def sent(self) -> int: ...
+
+    def start(self) -> object: ...
+
+    def close(self) -> None: ...
+
+
+def rig_parser(description: str | None) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--dir", type=Path, required=True)
     parser.add_argument("--time-scale", type=float, default=10.0)
     parser.add_argument("--radius-mm", type=float, default=22.9)
@@ -89,8 +104,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--crush-mm", type=float, default=4.0)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--source", choices=("dataset", "sensor"), default="dataset")
-    args = parser.parse_args(argv)
+    return parser
 
+
+def run_rig(args: argparse.Namespace, make_skin: Callable[[FingertipOnGantry], Skin]) -> int:
+    """The gantry and the skin ``make_skin`` gives on one world; one JSON line, then until SIGTERM/SIGINT."""
     dataset = load_dataset(default_dataset_paths()[1])
     world = World.for_dataset(Circle(args.radius_mm), dataset)
     origin = (args.origin[0], args.origin[1])
@@ -117,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
         crush_mm=args.crush_mm,
         seed=args.seed,
     )
-    board = BoardEmulator(source, time_scale=args.time_scale, link=args.dir / "tmw-skin")
+    skin = make_skin(source)
     stop = threading.Event()
 
     def on_signal(signum: int, frame: Any) -> None:
@@ -126,22 +144,33 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     gantry.start()
-    board.start()
     try:
-        print(json.dumps({"gantry": gantry.port, "skin": board.port}), flush=True)
+        skin.start()
+    except BaseException:
+        gantry.close()
+        raise
+    try:
+        print(json.dumps({"event": "ready", "gantry": gantry.port, "skin": skin.port}), flush=True)
         while not stop.wait(0.5):
             pass
     finally:
-        board.close()
+        skin.close()
         gantry.close()
         summary = {
             "presses": len(source.presses),
             "overflows": gantry.overflows,
             "lines": len(gantry.received_lines),
-            "frames": board.sent,
+            "frames": skin.sent,
         }
         (args.dir / "rig.json").write_text(json.dumps({**summary, "pressed_at": source.presses}))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = rig_parser(__doc__.splitlines()[0] if __doc__ else None).parse_args(argv)
+    return run_rig(
+        args, lambda source: BoardEmulator(source, time_scale=args.time_scale, link=args.dir / "tmw-skin")
+    )
 
 
 if __name__ == "__main__":

@@ -58,6 +58,12 @@ def emulated_rig(folder: Path, *args: str) -> Iterator[dict[str, str]]:
 
 def hardware_sets(gantry: str, skin: str, **grbl: object) -> list[str]:
     """The ``--set`` lines that put an application on the rig: backends only, plus no simulated truth."""
+    sensor = {"id": "serial", "params": {"port": skin}}
+    return [*gantry_sets(gantry, **grbl), f"modules.tactile_sensor.config.backend={json.dumps(sensor)}"]
+
+
+def gantry_sets(gantry: str, **grbl: object) -> list[str]:
+    """The ``--set`` lines for motor command on the rig's gantry, and no simulated truth for the controller."""
     params = {
         "port": gantry,
         "homing": "home",
@@ -74,7 +80,6 @@ def hardware_sets(gantry: str, skin: str, **grbl: object) -> list[str]:
     }
     return [
         f"modules.motor_command.config.backend={json.dumps({'id': 'grbl', 'params': params})}",
-        f"modules.tactile_sensor.config.backend={json.dumps({'id': 'serial', 'params': {'port': skin}})}",
         "modules.controller.config.ground_truth=false",
     ]
 

@@ -13,6 +13,7 @@ import argparse
 import queue
 import sys
 import time
+from typing import Any
 
 import numpy as np
 import yarp
@@ -30,6 +31,16 @@ HAND = 192
 REST_RATE_HZ = 50.0
 
 
+def write_frame(port: Any, frame: np.ndarray) -> None:
+    """One hand vector on ``port``, the index fingertip's taxels at 0-11; waits until it is sent."""
+    vector = port.prepare()
+    vector.resize(HAND, 0.0)
+    vector.zero()
+    for i, value in enumerate(frame):
+        vector[i] = float(value)
+    port.writeStrict()
+
+
 def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument("--port", default="/icub/skin/right_hand_comp")
@@ -44,12 +55,7 @@ def main() -> int:
     taps: queue.Queue[np.ndarray] = queue.Queue()
 
     def write(frame: np.ndarray) -> None:
-        vector = port.prepare()
-        vector.resize(HAND, 0.0)
-        vector.zero()
-        for i, value in enumerate(frame):
-            vector[i] = float(value)
-        port.writeStrict()
+        write_frame(port, frame)
 
     network = NetworkConfig(connect=[args.connect], namespace=args.namespace)
     rest = np.zeros(12)
