@@ -13,7 +13,9 @@ the replay backend does), so the module stamps it with that command's pose. A co
 
 The backend keeps its YARP connection up by itself: a skin port that appears late or restarts, or a name
 server that restarts, is reconnected within ``retry_s``; ``tmw rpc tactile_sensor status`` says under
-``sensor`` whether it is connected and counts what it dropped. The segmenter is pure Python, so it is
+``backend`` whether it is connected and counts what it dropped. A skin port the name server does not know
+(a wrong ``params.port``, or a robot whose skin is not running) is waited for; after
+``missing_port_report_s`` one warning names the port and ``yarp name list`` as the way to check it. The segmenter is pure Python, so it is
 tested without YARP; only :class:`YarpSkin` imports the YARP bindings.
 """
 
@@ -180,6 +182,11 @@ class YarpSkinParams(BackendParams):
         default=3.0, gt=0, description="how long to look for the YARP name server at start"
     )
     retry_s: float = Field(default=1.0, gt=0, description="time between reconnection attempts")
+    missing_port_report_s: float = Field(
+        default=5.0,
+        gt=0,
+        description="how long the skin port may be missing from the name server before a warning says so",
+    )
     poll_s: float = Field(default=0.005, gt=0, description="idle wait between reads of the port")
 
     @model_validator(mode="after")
@@ -229,6 +236,8 @@ class YarpSkin(SensorBackend):
         self._timers: list[threading.Timer] = []
         self._wrong_lengths_logged: set[int] = set()
         self._last_frame_at: float | None = None
+        self._missing_since: float | None = None  # when the skin port was first found missing, this wait
+        self._missing_reported = False
         # command id -> [start of its motion, end or None], in the order the commands began
         self._commands: OrderedDict[int, list[float | None]] = OrderedDict()
         self._stop = threading.Event()
@@ -281,12 +290,14 @@ class YarpSkin(SensorBackend):
         }
 
     # -- the YARP side (the reader thread) ----------------------------------------------------------
-    def _set_state(self, state: str, detail: str) -> None:
+    def _set_state(self, state: str, detail: str, level: int = logging.WARNING) -> None:
         if (state, detail) == (self.state, self.detail):
             return
         self.state, self.detail = state, detail
         if state == "connected":
             log.info("yarp skin: %s", detail)
+        elif level < logging.WARNING:
+            log.log(level, "yarp skin: %s", detail)
         else:
             log.warning("yarp skin: %s; retrying every %g s", detail, self.params.retry_s)
 
@@ -307,6 +318,7 @@ class YarpSkin(SensorBackend):
         yarp, p = self._yarp, self.params
         if not name_server_answers(yarp, min(p.retry_s, 1.0)):
             self._set_state("no name server", "no YARP name server answers (is `yarpserver` running?)")
+            self._missing_since, self._missing_reported = None, False
             return
         if not yarp.Network.queryName(p.local_port).isValid():
             # The name server restarted and forgot this port: register it again.
@@ -315,13 +327,37 @@ class YarpSkin(SensorBackend):
                 self._set_state("no local port", f"could not register {p.local_port} again")
                 return
         if not yarp.Network.exists(p.port, True):
-            self._set_state("waiting", f"waiting for the skin port {p.port} to appear")
+            self._port_missing()
             return
+        self._missing_since, self._missing_reported = None, False
         if not yarp.Network.connect(p.port, p.local_port, "", True):
             self._set_state("waiting", f"could not connect {p.port} to {p.local_port}")
             return
         self.counts["connects"] += 1
         self._set_state("connected", f"connected to {p.port}")
+
+    def _port_missing(self) -> None:
+        """Wait for the skin port; once it has been missing ``missing_port_report_s``, say so in one line."""
+        p, now = self.params, time.monotonic()
+        if self._missing_since is None:
+            self._missing_since = now
+        if self._missing_reported:
+            return
+        if now - self._missing_since < p.missing_port_report_s:
+            # A skin port may well appear after this module: not a warning yet.
+            self._set_state("waiting", f"waiting for the skin port {p.port} to appear", logging.INFO)
+            return
+        self._missing_reported = True
+        self.state = "waiting"
+        self.detail = (
+            f"no YARP port named {p.port} for {now - self._missing_since:.0f} s; check the name with "
+            "`yarp name list` and set the backend's params.port"
+        )
+        log.warning(
+            "yarp skin: %s (still waiting: it connects when the port appears, retrying every %g s)",
+            self.detail,
+            p.retry_s,
+        )
 
     def _drain(self) -> bool:
         """Read every frame waiting; whether there was one."""

@@ -37,7 +37,11 @@ def probe(lab: YarpLab, log: str = "probe.log", **params: Any) -> Helper:
 
 
 def skin(lab: YarpLab, *args: str, log: str = "skin.log") -> Helper:
-    helper = lab.helper(log, "tests.yarp.skin_publisher", "--port", SKIN, *args)
+    return skin_named(lab, SKIN, *args, log=log)
+
+
+def skin_named(lab: YarpLab, name: str, *args: str, log: str = "skin-named.log") -> Helper:
+    helper = lab.helper(log, "tests.yarp.skin_publisher", "--port", name, *args)
     helper.wait("ready", timeout=30)
     return helper
 
@@ -197,3 +201,26 @@ def test_a_vector_of_the_wrong_length_is_dropped_and_reported(yarp_lab: YarpLab)
     assert not sensor.of("out")
     log = yarp_lab.log_of(sensor)
     assert log.count("sends 10 values per frame, the hand layout needs 192") == 1, log
+
+
+def test_a_skin_port_name_that_does_not_exist_is_waited_for_and_reported_in_one_line(
+    yarp_lab: YarpLab,
+) -> None:
+    wrong = "/icub/skin/right_hand"  # the real port is SKIN: "_comp" left out
+    skin(yarp_lab)
+    sensor = probe(yarp_lab, port=wrong)
+    sensor.wait("started", timeout=60)
+    started = time.monotonic()
+    line = yarp_lab.wait_log(sensor.proc, r"^.*no YARP port named .*$", timeout=30)
+    waited = time.monotonic() - started
+    assert 4.0 < waited < 25.0, f"reported after {waited:.1f} s, not after the default 5 s"
+    assert f"no YARP port named {wrong} for 5 s; check the name with `yarp name list`" in line[0], line[0]
+    assert "set the backend's params.port" in line[0] and "still waiting" in line[0]
+    status = sensor_status(sensor)["backend"]
+    assert (status["connected"], status["state"], status["port"]) == (False, "waiting", wrong)
+    assert "`yarp name list`" in status["detail"]
+    # It keeps waiting: once a port of that name appears, it connects and taps flow.
+    publisher = skin_named(yarp_lab, wrong)
+    wait_sensor(sensor, lambda s: s["connected"])
+    tap_once(sensor, publisher, 1, 0.0, 0.0)
+    assert yarp_lab.log_of(sensor).count("no YARP port named") == 1, yarp_lab.log_of(sensor)
