@@ -7,6 +7,12 @@
 - reflex -> feed hold: from ``withdraw`` to the GRBL emulator receiving ``!``;
 - idle CPU: each backend alone in a process of its own (as in its module), for ``IDLE_S``: ``grbl`` between
   moves, ``serial`` reading 50 Hz frames with nothing pressed. Measured from ``/proc/<pid>/stat``.
+- the ``yarp`` sensor backend against real YARP (a ``yarpserver`` and a ``BufferedPort<Vector>`` skin in a
+  private network namespace, tests/yarp/lab.py): tap -> SkinTap, from writing a tap's last frame on the
+  skin port to the backend delivering the tap (YARP's TCP carrier on loopback, the reader thread's poll,
+  segmentation); and its idle CPU while the skin sends 50 Hz rest frames (tests/yarp/skin_publisher.py).
+  No motor state reaches it here, so its taps go out unmatched; that costs nothing on the way. These rows
+  are skipped, with the reason printed, without YARP's bindings (``make install-yarp``) or root.
 
 The emulators run in this process; their 1 ms loop tick is part of the robot-side figures. Targets: each
 latency median <= 5 ms, idle CPU <= 2 % of a core per backend. Results: ``bench/results/hardware.json``.
@@ -20,6 +26,7 @@ import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -32,6 +39,7 @@ from modules.motor_command.grbl import GrblParams, GrblRobot
 from modules.tactile_sensor.serial_board import SerialBoard, SerialBoardParams
 from tests.hardware.board_emulator import BoardEmulator, TapPlayer
 from tests.hardware.grbl_emulator import GrblEmulator
+from tests.yarp.lab import Helper, LabError, YarpLab, yarp_unavailable_reason
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "bench" / "results" / "hardware.json"
@@ -41,6 +49,7 @@ TAPS = 40
 MOVES = 40
 IDLE_S = 10.0
 TIME_SCALE = 10.0
+YARP_SKIN = "/bench/skin"
 
 
 def _median_ms(values: list[float]) -> dict[str, float | int | None]:
@@ -154,6 +163,14 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _idle_percent(pid: int) -> float:
+    """Percent of a core process ``pid`` uses over the next ``IDLE_S``."""
+    start_cpu, start = _cpu_seconds(pid), time.monotonic()
+    time.sleep(IDLE_S)  # the measurement window itself
+    used, elapsed = _cpu_seconds(pid) - start_cpu, time.monotonic() - start
+    return round(100.0 * used / elapsed, 2)
+
+
 def measure_idle_cpu(kind: str) -> float | None:
     """Percent of a core a backend alone in its process uses while idle."""
     emulator: GrblEmulator | BoardEmulator
@@ -172,12 +189,10 @@ def measure_idle_cpu(kind: str) -> float | None:
         assert proc.stdout is not None and proc.stdin is not None
         if proc.stdout.readline().strip() != "ready":
             return None
-        start_cpu, start = _cpu_seconds(proc.pid), time.monotonic()
-        time.sleep(IDLE_S)  # the measurement window itself
-        used, elapsed = _cpu_seconds(proc.pid) - start_cpu, time.monotonic() - start
+        percent = _idle_percent(proc.pid)
         proc.stdin.close()
         proc.wait(timeout=15)
-        return round(100.0 * used / elapsed, 2)
+        return percent
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -204,16 +219,130 @@ def _idle_peer(kind: str, port: str) -> int:
     return 0
 
 
+# -- the yarp sensor backend, against real YARP ----------------------------------------------------------
+class _NoMotorState:
+    """The node the yarp backend subscribes to motor state on; none comes in the bench."""
+
+    def subscriber(self, *args: Any, **kwargs: Any) -> None:
+        return None
+
+
+def _yarp_skin(deliver: Any) -> Any:
+    """The yarp sensor backend on the bench's skin port, open and connected (or an error)."""
+    from modules.tactile_sensor.yarp_skin import YarpSkin, YarpSkinParams
+
+    backend = YarpSkin(YarpSkinParams(port=YARP_SKIN, local_port="/bench/skin:i", retry_s=0.2))
+    backend.bind(deliver)
+    backend.open(_NoMotorState(), lambda f: f())
+    deadline = time.monotonic() + 30
+    while not backend.status()["connected"]:
+        if time.monotonic() > deadline:
+            backend.close()
+            raise LabError(f"the yarp backend did not connect to {YARP_SKIN}: {backend.status()['detail']}")
+        time.sleep(0.05)
+    return backend
+
+
+def _yarp_latency_peer() -> int:
+    """In the namespace: a skin port and the backend reading it; tap -> SkinTap for ``TAPS`` taps, as JSON."""
+    import yarp
+
+    from tests.yarp.sim_skin import write_frame
+
+    pressed, rest = np.full(12, 80.0), np.zeros(12)
+    yarp.Network.init()
+    port = yarp.BufferedPortVector()
+    if not port.open(YARP_SKIN):
+        print(json.dumps({"event": "result", "error": f"cannot open {YARP_SKIN}"}), flush=True)
+        return 1
+    delivered: list[float] = []
+    last_frame: list[float] = []
+    ready = threading.Event()
+
+    def deliver(tap: SkinTap) -> None:
+        delivered.append(time.monotonic())
+        ready.set()
+
+    backend = None
+    try:
+        backend = _yarp_skin(deliver)
+        period = 1.0 / (50.0 * TIME_SCALE)  # the serial row's pace: 50 Hz frames, ten times faster
+        for _ in range(TAPS):
+            ready.clear()
+            for i in range(110):  # frames 5-94 pressed: the tap window ends on frame 99; then rest
+                if i == 99:
+                    last_frame.append(time.monotonic())
+                write_frame(port, pressed if 5 <= i < 95 else rest)
+                time.sleep(period)
+            if not ready.wait(10):
+                break
+    finally:
+        if backend is not None:
+            backend.close()
+        port.close()
+        yarp.Network.fini()
+    figures = _median_ms([d - e for d, e in zip(delivered, last_frame, strict=False)])
+    print(json.dumps({"event": "result", **figures}), flush=True)
+    return 0
+
+
+def _yarp_idle_peer() -> int:
+    """In the namespace: the backend alone, connected to the skin port, until SIGINT."""
+    backend = _yarp_skin(lambda tap: None)
+    try:
+        print(json.dumps({"event": "ready"}), flush=True)
+        threading.Event().wait(IDLE_S * 10)  # the parent ends it by PID well before
+    except KeyboardInterrupt:
+        pass
+    finally:
+        backend.close()
+    return 0
+
+
+def measure_yarp(workdir: Path) -> dict[str, Any]:
+    """The yarp backend's rows, or ``{"skipped": reason}``."""
+    reason = yarp_unavailable_reason()
+    if reason is not None:
+        return {"skipped": reason}
+    lab = YarpLab(workdir)
+    try:
+        lab.make()
+        lab.yarpserver()
+        latency: Helper = lab.helper("latency.log", "bench.hardware", "--yarp-latency")
+        result = latency.wait("result", timeout=120)
+        lab.stop(latency.proc)
+        lab.helper("skin.log", "tests.yarp.skin_publisher", "--port", YARP_SKIN).wait("ready", timeout=30)
+        idle = lab.helper("idle.log", "bench.hardware", "--yarp-idle")
+        idle.wait("ready", timeout=60)
+        percent = _idle_percent(idle.proc.pid)
+    except (LabError, AssertionError) as exc:
+        return {"skipped": f"the YARP lab failed: {str(exc).splitlines()[0]}"}
+    finally:
+        lab.close()
+    result.pop("event")
+    result.pop("_claimed", None)
+    if "error" in result:
+        return {"skipped": result["error"]}
+    return {"tap_to_skintap": result, "idle_cpu_percent": percent}
+
+
 def main() -> None:
     sensor = measure_sensor_side()
     robot = measure_robot_side()
-    idle = {kind: measure_idle_cpu(kind) for kind in ("grbl", "serial")}
-    print("hardware backends on their emulators (pseudo-terminals)")
+    idle: dict[str, float | None] = {kind: measure_idle_cpu(kind) for kind in ("grbl", "serial")}
+    with tempfile.TemporaryDirectory(prefix="bench-yarp-") as workdir:
+        yarp_rows = measure_yarp(Path(workdir))
+    print("hardware backends on their emulators (pseudo-terminals), the yarp skin on real YARP")
     figures = {
         "tap -> SkinTap (serial)": sensor,
         "command -> controller (grbl)": robot["command_to_controller"],
         "reflex -> feed hold (grbl)": robot["reflex_to_feed_hold"],
     }
+    if "skipped" in yarp_rows:
+        print(f"  yarp skin rows skipped: {yarp_rows['skipped']}")
+    else:
+        figures["tap -> SkinTap (yarp)"] = yarp_rows["tap_to_skintap"]
+        idle["yarp"] = yarp_rows["idle_cpu_percent"]
     verdicts = []
     for label, q in figures.items():
         met = q["median_ms"] is not None and q["median_ms"] <= LATENCY_TARGET_MS
@@ -234,6 +363,7 @@ def main() -> None:
             {
                 "tap_to_skintap": sensor,
                 **robot,
+                "yarp_skin": yarp_rows,
                 "idle_cpu_percent": idle,
                 "targets": {"latency_ms": LATENCY_TARGET_MS, "idle_cpu_percent": IDLE_CPU_TARGET_PERCENT},
             },
@@ -246,4 +376,8 @@ def main() -> None:
 if __name__ == "__main__":
     if len(sys.argv) == 4 and sys.argv[1] == "--idle":
         sys.exit(_idle_peer(sys.argv[2], sys.argv[3]))
+    if sys.argv[1:] == ["--yarp-latency"]:
+        sys.exit(_yarp_latency_peer())
+    if sys.argv[1:] == ["--yarp-idle"]:
+        sys.exit(_yarp_idle_peer())
     main()

@@ -15,8 +15,10 @@ The backend keeps its YARP connection up by itself: a skin port that appears lat
 server that restarts, is reconnected within ``retry_s``; ``tmw rpc tactile_sensor status`` says under
 ``backend`` whether it is connected and counts what it dropped. A skin port the name server does not know
 (a wrong ``params.port``, or a robot whose skin is not running) is waited for; after
-``missing_port_report_s`` one warning names the port and ``yarp name list`` as the way to check it. The segmenter is pure Python, so it is
-tested without YARP; only :class:`YarpSkin` imports the YARP bindings.
+``missing_port_report_s`` one warning names the port and ``yarp name list`` as the way to check it.
+A quiet skin is read every ``quiet_poll_s``, a few frames at a time; a tap being cut every ``poll_s``.
+The segmenter is pure Python, so it is tested without YARP; only :class:`YarpSkin` imports the YARP
+bindings.
 """
 
 from __future__ import annotations
@@ -187,7 +189,15 @@ class YarpSkinParams(BackendParams):
         gt=0,
         description="how long the skin port may be missing from the name server before a warning says so",
     )
-    poll_s: float = Field(default=0.005, gt=0, description="idle wait between reads of the port")
+    poll_s: float = Field(
+        default=0.005, gt=0, description="wait between reads of the port while a tap is cut"
+    )
+    quiet_poll_s: float = Field(
+        default=0.05,
+        gt=0,
+        description="wait between reads while no tap is being cut: a quiet skin is read a few frames at a "
+        "time (idle CPU), and only a tap's onset is seen up to this much later",
+    )
 
     @model_validator(mode="after")
     def _fits(self) -> YarpSkinParams:
@@ -312,7 +322,7 @@ class YarpSkin(SensorBackend):
                     next_attempt = now + self.params.retry_s
                     self._connect()
             if not self._drain():
-                self._stop.wait(self.params.poll_s)
+                self._stop.wait(self.params.poll_s if self.segmenter.cutting else self.params.quiet_poll_s)
 
     def _connect(self) -> None:
         yarp, p = self._yarp, self.params
