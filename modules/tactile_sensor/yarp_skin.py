@@ -360,7 +360,7 @@ class YarpSkin(SensorBackend):
         self._missing_reported = True
         self.state = "waiting"
         self.detail = (
-            f"no YARP port named {p.port} for {now - self._missing_since:.0f} s; check the name with "
+            f"no YARP port named {p.port} for {p.missing_port_report_s:g} s; check the name with "
             "`yarp name list` and set the backend's params.port"
         )
         log.warning(
