@@ -4,6 +4,8 @@ backend, reading a real YARP skin port that the synthetic fingertip feeds (tests
 from __future__ import annotations
 
 import json
+import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -14,25 +16,23 @@ pytestmark = [pytest.mark.yarp, pytest.mark.slow]
 SKIN = "/icub/skin/right_hand_comp"
 
 
+def launch_contour_following(lab: YarpLab, out: Path, *sets: str) -> subprocess.Popen[str]:
+    """``tmw launch configs/contour_following.yaml`` in the lab, with these ``--set`` lines."""
+    args = [arg for item in sets for arg in ("--set", item)]
+    return lab.tmw("launch.log", "launch", "configs/contour_following.yaml", "--out", str(out), *args)
+
+
 @pytest.mark.timeout(600)
 def test_contour_following_closes_the_contour_through_a_yarp_skin(yarp_lab: YarpLab) -> None:
     out = yarp_lab.workdir / "run"
     backend = "modules.tactile_sensor.config.backend"
-    launch = yarp_lab.tmw(
-        "launch.log",
-        "launch",
-        "configs/contour_following.yaml",
-        "--out",
-        str(out),
-        "--set",
+    launch = launch_contour_following(
+        yarp_lab,
+        out,
         f"{backend}.id=yarp",
-        "--set",
         f"{backend}.params.port={SKIN}",
-        "--set",
         f"{backend}.params.match_slack_s=2.0",
-        "--set",
         f"{backend}.params.contactless_wait_s=1.0",
-        "--set",
         "modules.tactile_sensor.config.pose_wait_s=3.0",
     )
     skin = yarp_lab.helper(

@@ -12,10 +12,9 @@ import pytest
 
 from tests.hardware.test_end_to_end import RADIUS_MM, RIG_TIME_SCALE, gantry_sets
 from tests.yarp.lab import YarpLab
+from tests.yarp.test_contour_following import SKIN, launch_contour_following
 
 pytestmark = [pytest.mark.yarp, pytest.mark.slow]
-
-SKIN = "/icub/skin/right_hand_comp"
 
 
 @pytest.mark.timeout(500)
@@ -45,14 +44,7 @@ def test_contour_following_closes_the_contour_on_the_gantry_with_a_yarp_skin(yar
         f"params.radius_mm={RADIUS_MM}",
         "params.max_steps=80",
     ]
-    launch = yarp_lab.tmw(
-        "launch.log",
-        "launch",
-        "configs/contour_following.yaml",
-        "--out",
-        str(out),
-        *[arg for item in sets for arg in ("--set", item)],
-    )
+    launch = launch_contour_following(yarp_lab, out, *sets)
     assert launch.wait(timeout=400) == 0, yarp_lab.log(launch)[-4000:]
     results = json.loads((out / "results.json").read_text())
     assert results["completed"] and results["reason"].startswith("contour closed"), results["reason"]
