@@ -134,6 +134,8 @@ class Recorder:
     def _on_sample(self, sample: zenoh.Sample) -> None:
         item = (str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
         with self._cond:
+            if self._stopping:
+                return  # the file is being finished: nothing may be queued behind its summary
             self._queue.append(item)
             self._cond.notify()
 
@@ -207,15 +209,20 @@ class Recorder:
         return channels
 
     def close(self) -> None:
-        """Stop, write what is queued, then the summary and index."""
-        for sub in self._subscribers:
-            sub.undeclare()
+        """Stop, write what is queued, then the summary and index.
+
+        The file is finished before the subscribers are undeclared: undeclaring talks to the network,
+        which may be slow or gone (the launcher and its router killed), and a process stopped because its
+        parent died has only a few seconds before it is ended outright.
+        """
         with self._cond:
             self._stopping = True
             self._cond.notify()
-        self._thread.join(timeout=30)
+        self._thread.join()  # it ends once the queue, closed to new samples, is written
         self._writer.finish()
         self._file.close()
+        for sub in self._subscribers:
+            sub.undeclare()
 
 
 @dataclass(frozen=True)
