@@ -109,34 +109,16 @@ class Lab:
     def tmw(self, host: str, *args: str, log: str) -> subprocess.Popen[str]:
         """``tmw ARGS`` in host's namespace, its output in ``workdir/LOG``; `ip netns exec` execs, so
         the PID is the tmw process's own and signals reach it."""
-        path = self.workdir / log
-        with path.open("w") as sink:
-            proc = subprocess.Popen(
-                self._command(host, args),
-                cwd=REPO,
-                env=self.env(),
-                stdout=sink,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-                text=True,
-            )
-        self.started.append((proc, path))
-        return proc
+        return self.spawn(self._command(host, args), log)
 
     def python(self, host: str, module: str, *args: str, log: str) -> subprocess.Popen[str]:
         """``python -m MODULE ARGS`` in host's namespace, talking over stdin and stdout (stderr to LOG)."""
-        path = self.workdir / log
-        with path.open("w") as sink:
-            proc = subprocess.Popen(
-                ["ip", "netns", "exec", self.netns[host], sys.executable, "-m", module, *args],
-                cwd=REPO,
-                env=self.env(),
-                stdout=subprocess.PIPE,
-                stderr=sink,
-                stdin=subprocess.PIPE,
-                text=True,
-            )
-        self.started.append((proc, path))
+        argv = ["ip", "netns", "exec", self.netns[host], sys.executable, "-m", module, *args]
+        return self.spawn(argv, log, talk=True)
+
+    def spawn(self, argv: list[str], log: str, *, talk: bool = False) -> subprocess.Popen[str]:
+        proc = spawn_logged(argv, self.workdir / log, self.env(), talk=talk)
+        self.started.append((proc, self.workdir / log))
         return proc
 
     def run(self, host: str, *args: str, timeout: float = 30.0) -> subprocess.CompletedProcess[str]:
@@ -193,6 +175,23 @@ class Lab:
                 with contextlib.suppress(OSError):
                     stream.close()
         return proc.returncode
+
+
+def spawn_logged(
+    argv: list[str], path: Path, env: dict[str, str], *, talk: bool = False
+) -> subprocess.Popen[str]:
+    """``argv`` from the repository, its output in ``path``; with ``talk`` its stdin and stdout are piped to
+    the test (JSON lines) and only stderr goes to ``path``. The caller ends it by its PID."""
+    with path.open("w") as sink:
+        return subprocess.Popen(
+            argv,
+            cwd=REPO,
+            env=env,
+            stdout=subprocess.PIPE if talk else sink,
+            stderr=sink if talk else subprocess.STDOUT,
+            stdin=subprocess.PIPE if talk else subprocess.DEVNULL,
+            text=True,
+        )
 
 
 Timed = tuple[subprocess.CompletedProcess[str], float]

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from tests.conftest import REPO
-from tests.network.lab import Lab
+from tests.network.lab import Lab, spawn_logged
 
 STOP_S = 5.0
 START_S = 30.0  # a process's start-up on a loaded 2-core machine
@@ -165,32 +165,14 @@ class YarpLab:
     def start(self, log: str, *argv: str) -> subprocess.Popen[str]:
         """A process in the namespace, its output in ``workdir/LOG``."""
         path = self.workdir / log
-        with path.open("w") as sink:
-            proc = subprocess.Popen(
-                self._argv(argv),
-                cwd=REPO,
-                env=self.env(),
-                stdout=sink,
-                stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL,
-                text=True,
-            )
+        proc = spawn_logged(self._argv(argv), path, self.env())
         self.started.append((proc, path))
         return proc
 
     def helper(self, log: str, module: str, *args: str) -> Helper:
         """``python -m MODULE ARGS`` in the namespace, on JSON lines (stderr to ``workdir/LOG``)."""
         path = self.workdir / log
-        with path.open("w") as sink:
-            proc = subprocess.Popen(
-                self._argv((sys.executable, "-m", module, *args)),
-                cwd=REPO,
-                env=self.env(),
-                stdout=subprocess.PIPE,
-                stderr=sink,
-                stdin=subprocess.PIPE,
-                text=True,
-            )
+        proc = spawn_logged(self._argv((sys.executable, "-m", module, *args)), path, self.env(), talk=True)
         self.started.append((proc, path))
         return Helper(proc, log)
 
