@@ -10,7 +10,7 @@ import json
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
@@ -20,7 +20,7 @@ from perception.dataset import load_dataset, save_dataset
 from perception.defaults import default_dataset_paths
 from perception.sensor import SensorParams, synthesize_pair
 from perception.strategies import ADAPTIVE, StrategyConfig
-from tactile_mw.errors import TmwError
+from tactile_mw.errors import ConfigError, TmwError
 
 dataset_app = typer.Typer(
     help="Tactile datasets (.npz): synthesise a pair (synth), summarise a file (info), draw its taps (plot).",
@@ -115,6 +115,72 @@ def plot(
         raise _fail(error) from None
     for path in paths:
         typer.echo(f"wrote {path}")
+
+
+@dataset_app.command("calibrate")
+def calibrate_command(
+    train: Annotated[Path, typer.Argument(help="the training dataset .npz (the test set is never read)")],
+    out: Annotated[
+        Path | None, typer.Option("--out", help="the calibration file (default: <train>.calibration.json)")
+    ] = None,
+    threshold: Annotated[float, typer.Option(help="the belief threshold you will run at")] = 0.9,
+    trials: Annotated[int, typer.Option(help="held-out Monte Carlo trials per candidate")] = 2000,
+    folds: Annotated[
+        int | None, typer.Option(help="folds (default: min(5, taps per position class))")
+    ] = None,
+    seed: Annotated[int, typer.Option(help="seed of the held-out draws")] = 0,
+    taps_budget: Annotated[
+        str,
+        typer.Option(
+            "--taps-budget",
+            help="held-out mean taps the search may spend: default (no slower than the defaults), a number, "
+            "or none (accuracy alone)",
+        ),
+    ] = "default",
+) -> None:
+    """Choose histogram bins, floor, fixation point and tap cap by cross-validation within TRAIN."""
+    from perception.calibration import calibrate, save_calibration
+
+    try:
+        budget = _budget(taps_budget)
+        dataset = load_dataset(train)
+        calibration = calibrate(
+            dataset,
+            threshold=threshold,
+            folds=folds,
+            trials=trials,
+            seed=seed,
+            taps_budget=budget,
+            train_name=str(train),
+            progress=lambda stage: typer.echo(f"  searching {stage} ...", err=True),
+        )
+        path = save_calibration(calibration, out or train.with_suffix(".calibration.json"))
+    except (TmwError, OSError) as error:
+        raise _fail(error) from None
+    chosen, default = calibration.held_out, calibration.default
+    typer.echo(
+        f"chosen     bins {calibration.n_bins}, floor {calibration.floor:g}, fixation "
+        f"{calibration.target_position_mm:g} mm, cap {calibration.max_taps} taps (threshold {threshold:g})"
+    )
+    for label, score in (("held out", chosen), ("defaults", default)):
+        typer.echo(
+            f"{label:<10} angle {score.angle_error_deg:.2f} deg, position {score.position_error_mm:.3f} mm, "
+            f"{score.taps:.1f} taps, {100 * score.capped:.0f}% capped"
+        )
+    typer.echo(f"wrote {path}  (use: tmw experiment ... --calibration {path}, or calibration: in the app)")
+
+
+def _budget(text: str) -> float | Literal["default"] | None:
+    if text == "default":
+        return "default"
+    if text == "none":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise ConfigError(
+            f"--taps-budget: expected default, none or a number of taps, got {text!r}"
+        ) from None
 
 
 # --- tmw experiment -----------------------------------------------------------------------------------------
