@@ -7,6 +7,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 from typer.testing import CliRunner
 
@@ -21,7 +22,7 @@ from perception.calibration import (
     subset,
 )
 from perception.cli import dataset_app
-from perception.dataset import save_dataset
+from perception.dataset import TactileDataset, save_dataset
 from perception.defaults import DEFAULT_SEED, load_default_datasets
 from perception.exploration import DEFAULT_MAX_TAPS, fixation_target_mm
 from perception.model import DEFAULT_BINS, DEFAULT_FLOOR, MeasurementModel
@@ -40,13 +41,15 @@ SECOND_SENSOR = replace(
     press_depth_mm=2.3,
 )
 
+Pair = tuple[TactileDataset, TactileDataset]
+
 
 @pytest.fixture(scope="module")
-def small_pair():  # type: ignore[no-untyped-def]
+def small_pair() -> Pair:
     return synthesize_pair(SMALL, seed=5)
 
 
-def test_folds_hold_the_same_share_of_every_class(small_pair) -> None:  # type: ignore[no-untyped-def]
+def test_folds_hold_the_same_share_of_every_class(small_pair: Pair) -> None:
     train, _ = small_pair
     fold = fold_of_taps(train, 3)
     per_class = fold.reshape(train.n_positions, train.taps_per_position)
@@ -57,7 +60,7 @@ def test_folds_hold_the_same_share_of_every_class(small_pair) -> None:  # type: 
     assert np.array_equal(held.taps, train.taps[:, fold == 1])
 
 
-def test_bad_folds_and_single_tap_sessions_say_what_to_do(small_pair) -> None:  # type: ignore[no-untyped-def]
+def test_bad_folds_and_single_tap_sessions_say_what_to_do(small_pair: Pair) -> None:
     train, _ = small_pair
     with pytest.raises(ConfigError, match=r"folds: must be an integer in 2\.\.3"):
         fold_of_taps(train, 4)
@@ -66,7 +69,7 @@ def test_bad_folds_and_single_tap_sessions_say_what_to_do(small_pair) -> None:  
         fold_of_taps(one_tap, 2)
 
 
-def test_every_tap_is_scored_by_a_model_that_never_saw_it(small_pair) -> None:  # type: ignore[no-untyped-def]
+def test_every_tap_is_scored_by_a_model_that_never_saw_it(small_pair: Pair) -> None:
     train, _ = small_pair
     fold = fold_of_taps(train, 3)
     table = out_of_fold_table(train, fold, DEFAULT_BINS, DEFAULT_FLOOR)
@@ -88,7 +91,7 @@ def test_clearly_better_needs_more_than_one_paired_standard_error() -> None:
     assert not clearly_better(base + 0.05, base)
 
 
-def test_the_search_is_deterministic_and_reports_every_candidate(small_pair) -> None:  # type: ignore[no-untyped-def]
+def test_the_search_is_deterministic_and_reports_every_candidate(small_pair: Pair) -> None:
     train, _ = small_pair
     first = calibrate(train, trials=120, seed=3)
     again = calibrate(train, trials=120, seed=3)
@@ -105,7 +108,7 @@ def test_the_search_is_deterministic_and_reports_every_candidate(small_pair) -> 
     assert unbounded.held_out.angle_error_deg <= first.held_out.angle_error_deg + 1e-9
 
 
-def test_the_file_round_trips_and_refuses_a_bad_or_foreign_one(tmp_path: Path, small_pair) -> None:  # type: ignore[no-untyped-def]
+def test_the_file_round_trips_and_refuses_a_bad_or_foreign_one(tmp_path: Path, small_pair: Pair) -> None:
     train, test = small_pair
     calibration = calibrate(train, trials=60, seed=1, train_name="train.npz")
     path = save_calibration(calibration, tmp_path / "cal.json")
@@ -130,7 +133,7 @@ def test_the_file_round_trips_and_refuses_a_bad_or_foreign_one(tmp_path: Path, s
         load_calibration(tmp_path / "extra.json")
 
 
-def test_the_command_writes_the_file_and_reports_the_choice(tmp_path: Path, small_pair) -> None:  # type: ignore[no-untyped-def]
+def test_the_command_writes_the_file_and_reports_the_choice(tmp_path: Path, small_pair: Pair) -> None:
     train, _ = small_pair
     train_path = save_dataset(train, tmp_path / "train.npz")
     runner = CliRunner()
@@ -149,7 +152,10 @@ def test_the_command_writes_the_file_and_reports_the_choice(tmp_path: Path, smal
     assert missing.exit_code == 1 and "error:" in missing.output
 
 
-def _test_set_errors(train, test, n_bins, floor, target, cap, threshold):  # type: ignore[no-untyped-def]
+def _test_set_errors(
+    train: TactileDataset, test: TactileDataset, n_bins: int, floor: float, target: float, cap: int,
+    threshold: float,
+) -> npt.NDArray[np.float64]:  # fmt: skip
     model = MeasurementModel.from_dataset(train, n_bins=n_bins, floor=floor)
     table = model.log_likelihood_table(test)
     # Drawn at the widest cap and cut, so every setting sees the same starts and taps.
@@ -158,7 +164,7 @@ def _test_set_errors(train, test, n_bins, floor, target, cap, threshold):  # typ
         model, table, test, start_angle, start_position, uniforms=uniforms[:, :cap], mode="active",
         target_position_mm=target, stop_threshold=threshold,
     )  # fmt: skip
-    return decisions_at(trajectories, threshold, model, test).angle_error_deg
+    return np.asarray(decisions_at(trajectories, threshold, model, test).angle_error_deg, dtype=np.float64)
 
 
 @pytest.mark.slow
