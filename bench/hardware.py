@@ -37,6 +37,7 @@ import numpy as np
 from modules.messages import MoveCommand, SkinTap
 from modules.motor_command.grbl import GrblParams, GrblRobot
 from modules.tactile_sensor.serial_board import SerialBoard, SerialBoardParams
+from tactile_mw.testing import MockNode
 from tests.hardware.board_emulator import BoardEmulator, TapPlayer
 from tests.hardware.grbl_emulator import GrblEmulator
 from tests.yarp.lab import Helper, LabError, YarpLab, yarp_unavailable_reason
@@ -103,7 +104,7 @@ def measure_sensor_side() -> dict[str, Any]:
 
     backend.bind(deliver)
     try:
-        backend.open(None, lambda f: f())
+        backend.open(MockNode("bench"), lambda f: f())
         tap = np.zeros((12, 100), np.uint8)
         tap[:, 5:95] = 80  # onset at frame 5: the tap window ends on the last frame
         for _ in range(TAPS):
@@ -125,7 +126,7 @@ def measure_robot_side() -> dict[str, Any]:
     first_line: list[float] = []
     holds: list[float] = []
     try:
-        robot.open(None, lambda f: f())
+        robot.open(MockNode("bench"), lambda f: f())
         for i in range(MOVES):
             finished = threading.Event()
             before = len(emulator.received_lines)
@@ -210,7 +211,7 @@ def _idle_peer(kind: str, port: str) -> int:
     else:
         backend = SerialBoard(SerialBoardParams(port=port))
         backend.bind(lambda tap: None)
-    backend.open(None, lambda f: f())
+    backend.open(MockNode("bench"), lambda f: f())
     try:
         print("ready", flush=True)
         sys.stdin.read()  # until the parent closes it
@@ -220,20 +221,13 @@ def _idle_peer(kind: str, port: str) -> int:
 
 
 # -- the yarp sensor backend, against real YARP ----------------------------------------------------------
-class _NoMotorState:
-    """The node the yarp backend subscribes to motor state on; none comes in the bench."""
-
-    def subscriber(self, *args: Any, **kwargs: Any) -> None:
-        return None
-
-
 def _yarp_skin(deliver: Any) -> Any:
     """The yarp sensor backend on the bench's skin port, open and connected (or an error)."""
     from modules.tactile_sensor.yarp_skin import YarpSkin, YarpSkinParams
 
     backend = YarpSkin(YarpSkinParams(port=YARP_SKIN, local_port="/bench/skin:i", retry_s=0.2))
     backend.bind(deliver)
-    backend.open(_NoMotorState(), lambda f: f())
+    backend.open(MockNode("bench"), lambda f: f())  # no motor state comes in the bench
     deadline = time.monotonic() + 30
     while not backend.status()["connected"]:
         if time.monotonic() > deadline:

@@ -17,7 +17,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from modules.messages import MoveCommand, SkinTap
 from tactile_mw.config import format_validation_error
 from tactile_mw.errors import ConfigError, ModuleError
+from tactile_mw.node import NodeProtocol
 from tactile_mw.registry import Registry
+from tactile_mw.rpc import Executor
 
 
 class BackendParams(BaseModel):
@@ -32,7 +34,7 @@ class Backend:
     def __init__(self, params: BackendParams) -> None:
         self.params = params
 
-    def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
+    def open(self, node: NodeProtocol, call_soon: Executor) -> None:
         """Connect to the hardware. ``call_soon`` runs a function on the module's thread."""
 
     def close(self) -> None:

@@ -61,6 +61,7 @@ from tactile_mw.module import modules as module_types
 from tactile_mw.names import check_module_name
 from tactile_mw.network import DEFAULT_ROUTER, NetworkConfig, load_network, with_files_from
 from tactile_mw.node import Node
+from tactile_mw.signals import stop_signals
 
 log = logging.getLogger("tactile_mw.launcher")
 
@@ -835,11 +836,12 @@ class Launcher:
                 helper.exit_code = helper.proc.returncode
 
     # -- the run ------------------------------------------------------------------------------------
-    def run(self, install_signals: bool = True) -> int:
-        previous: dict[int, Any] = {}
-        if install_signals and threading.current_thread() is threading.main_thread():
-            for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-                previous[signum] = signal.signal(signum, lambda s, f: self._events.put(("signal", s)))
+    def run(self) -> int:
+        on_signal = lambda signum: self._events.put(("signal", signum))  # noqa: E731
+        with stop_signals(on_signal, (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)):
+            return self._run_in_workdir()
+
+    def _run_in_workdir(self) -> int:
         try:
             for root in (None, ModuleStates.SHARED_MEMORY):
                 for stale in remove_stale_workdirs(root):
@@ -852,8 +854,6 @@ class Launcher:
             return self._run()
         finally:
             self.stop_all()
-            for number, handler in previous.items():
-                signal.signal(number, handler)
             if self._workdir is not None:
                 shutil.rmtree(self._workdir, ignore_errors=True)
             if self.module_states is not None:

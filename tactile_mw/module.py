@@ -41,9 +41,9 @@ import queue
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
-from types import FrameType
+from types import MappingProxyType
 from typing import Any, ClassVar, Generic, Literal, TypeVar, overload
 
 import yaml
@@ -54,9 +54,10 @@ from tactile_mw.errors import ConfigError, ModuleError, TmwError
 from tactile_mw.messages import Message
 from tactile_mw.names import check_module_name, resolve_port
 from tactile_mw.network import NetworkConfig
-from tactile_mw.node import Node, message_schema
+from tactile_mw.node import Node, NodeProtocol, message_schema
 from tactile_mw.ports import DEFAULT, Buffering, Latest, Publisher, QoS, Subscriber
 from tactile_mw.registry import Registry
+from tactile_mw.signals import stop_signals
 from tactile_mw.state import StateStore
 
 log = logging.getLogger("tactile_mw.module")
@@ -212,7 +213,7 @@ class Module(Generic[ConfigT]):
         self.name = check_module_name(config.name or self.default_name)
         self.period_s = config.period_s if config.period_s is not None else self.default_period_s
         self.lifecycle: State = "created"
-        self.node: Node | None = None
+        self.node: NodeProtocol | None = None
         self.exit_code = 0
         self.started_at = 0.0
         self._counters = _Counters()
@@ -223,6 +224,10 @@ class Module(Generic[ConfigT]):
         self._logged_errors: set[str] = set()
         self._state = StateStore()
         self._restored: Any = None
+        for decl in self.port_declarations():
+            handler = getattr(decl, "handler", None)
+            if handler is not None and not callable(getattr(self, handler, None)):
+                raise ModuleError(f"{type(self).__name__}: input {decl.attr} names no method {handler}")
         #: What the launcher that started this module ran (application file, overrides, parameters), handed
         #: over with ``tmw run --application FILE``; None when started by hand.
         self.application: dict[str, Any] | None = None
@@ -335,33 +340,24 @@ class Module(Generic[ConfigT]):
         }
 
     # -- the runtime ----------------------------------------------------------------------------------
-    def run(
-        self,
-        network: NetworkConfig | None = None,
-        *,
-        install_signals: bool = True,
-        state: StateStore | None = None,
-    ) -> int:
+    def run(self, network: NetworkConfig | None = None, *, state: StateStore | None = None) -> int:
         """Open the node, run until stopped, close everything. Returns the exit code.
 
-        ``state`` is where the module's checkpoint lives (default: in memory, nothing restored)."""
+        ``state`` is where the module's checkpoint lives (default: in memory, nothing restored). SIGINT and
+        SIGTERM stop the module when it runs on the main thread."""
         if state is not None:
             self.attach_state(state)
-        previous = self._install_signals() if install_signals else {}
-        self.lifecycle = "starting"
         try:
-            with Node(self.name, network, ready=False) as node:
-                self.node = node
-                self._open_ports(node)
-                node.rpc_server(f"/{self.name}/rpc", Command, CommandReply, self._on_command, self.call_soon)
-                self.started_at = time.time()
+            with (
+                stop_signals(lambda signum: self.request_stop(f"signal {signal.Signals(signum).name}")),
+                Node(self.name, network, ready=False) as node,
+            ):
                 try:
-                    self.on_start()
+                    self.start_runtime(node)
                 except TmwError as exc:
                     log.error("%s failed to start: %s", self.name, exc)
                     self.exit_code = 1
                     return 1
-                self.lifecycle = "running"
                 node.declare_ready()
                 if self.restarts:
                     restored = "its saved state" if self._restored is not None else "no saved state"
@@ -370,31 +366,78 @@ class Module(Generic[ConfigT]):
                 try:
                     self._loop()
                 finally:
-                    self.lifecycle = "stopping"
-                    self._safely("on_stop", self.on_stop)
-                    self._state.close()
-            self.lifecycle = "stopped"
+                    self.stop_runtime()
             if self._stop_reason:
                 log.info("%s stopped: %s", self.name, self._stop_reason)
             return self.exit_code
         finally:
             self.node = None
-            for signum, handler in previous.items():
-                signal.signal(signum, handler)
 
-    def _open_ports(self, node: Node) -> None:
+    # The lifecycle, in the order the runtime calls it; :class:`tactile_mw.testing.MockRuntime` drives a
+    # module through the same calls on an in-memory node.
+    def start_runtime(self, node: NodeProtocol) -> None:
+        """Open the declared ports and the RPC port on ``node``, then run ``on_start``: the module is
+        ``running`` when this returns. An error of ``on_start`` propagates (the module is not running)."""
+        if self.lifecycle != "created":
+            raise ModuleError(
+                f"{self.name} was started already (it is {self.lifecycle}); make a new instance"
+            )
+        self.lifecycle = "starting"
+        self.node = node
+        self._open_ports(node)
+        node.rpc_server(f"/{self.name}/rpc", Command, CommandReply, self.handle_command, self.call_soon)
+        self.started_at = time.time()
+        self.on_start()
+        self.lifecycle = "running"
+
+    def run_pending(self, limit: int) -> int:
+        """Run up to ``limit`` queued callbacks (handlers, ``call_soon``) without waiting; says how many."""
+        ran = 0
+        while ran < limit:
+            try:
+                event = self._events.get_nowait()
+            except queue.Empty:
+                break
+            if event is not None:
+                event()
+            ran += 1
+        return ran
+
+    def run_update(self) -> None:
+        """Run ``update`` once, as the period does: an error is counted and logged, and the module goes on."""
+        self._counters.updates += 1
+        self._safely("update", self.update)
+
+    @property
+    def stop_requested(self) -> bool:
+        """Whether :meth:`request_stop` was called (by the module, ``quit``, a signal)."""
+        return self._stop_requested.is_set()
+
+    @property
+    def opened_ports(self) -> Mapping[str, Subscriber[Any] | Publisher[Any]]:
+        """The open ports by attribute name (empty before :meth:`start_runtime`)."""
+        return MappingProxyType(self._ports)
+
+    def stop_runtime(self) -> None:
+        """Run ``on_stop`` (an error is logged) and put the last saved state on the disk; the ports close
+        with the node. Safe to call twice."""
+        if self.lifecycle not in ("starting", "running"):
+            return
+        self.lifecycle = "stopping"
+        try:
+            self._safely("on_stop", self.on_stop)
+        finally:
+            self._state.close()
+            self.lifecycle = "stopped"
+
+    def _open_ports(self, node: NodeProtocol) -> None:
         for decl in self.port_declarations():
             port_name = resolve_port(decl.declared, self.name, self.config.ports)
             port: Subscriber[Any] | Publisher[Any]
             if isinstance(decl, Input):
                 port = node.subscriber(port_name, decl.msg_type, decl.buffering)
                 if decl.handler is not None:
-                    handler = getattr(self, decl.handler, None)
-                    if not callable(handler):
-                        raise ModuleError(
-                            f"{type(self).__name__}: input {decl.attr} names no method {decl.handler}"
-                        )
-                    port.set_ready_callback(self._drainer(port, handler))
+                    port.set_ready_callback(self._drainer(port, getattr(self, decl.handler)))
             else:
                 port = node.publisher(port_name, decl.msg_type, decl.qos)
             self._ports[decl.attr] = port
@@ -432,8 +475,7 @@ class Module(Generic[ConfigT]):
             if event is not None:
                 event()
             if period and time.monotonic() >= next_update and not self._stop_requested.is_set():
-                self._counters.updates += 1
-                self._safely("update", self.update)
+                self.run_update()
                 next_update += period
                 now = time.monotonic()
                 if next_update < now:  # fell behind: skip the missed ticks rather than burst
@@ -452,20 +494,9 @@ class Module(Generic[ConfigT]):
                     "%s: %s failed; the module keeps running (repeats are counted)", self.name, what
                 )
 
-    def _install_signals(self) -> dict[int, Any]:
-        if threading.current_thread() is not threading.main_thread():
-            return {}
-
-        def on_signal(signum: int, frame: FrameType | None) -> None:
-            self.request_stop(f"signal {signal.Signals(signum).name}")
-
-        previous: dict[int, Any] = {}
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            previous[signum] = signal.signal(signum, on_signal)
-        return previous
-
     # -- built-in RPC ---------------------------------------------------------------------------------
-    def _on_command(self, request: Command) -> CommandReply:
+    def handle_command(self, request: Command) -> CommandReply:
+        """Answer one request of the module's RPC port (the built-in commands and the module's own)."""
         builtins: dict[str, Callable[[list[str]], CommandReply]] = {
             "help": self._cmd_help,
             "status": lambda args: CommandReply(ok=True, data=self.status_report()),

@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from types import TracebackType
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import zenoh
 
@@ -28,8 +28,66 @@ from tactile_mw.rpc import Executor, Rep, Req, RpcClient, RpcServer
 log = logging.getLogger("tactile_mw.node")
 
 
-class _Closable(Protocol):
+class Closable(Protocol):
     def close(self) -> None: ...
+
+
+RequestT_contra = TypeVar("RequestT_contra", bound=Message, contravariant=True)
+ReplyT_co = TypeVar("ReplyT_co", bound=Message, covariant=True)
+
+
+class RpcCaller(Protocol[RequestT_contra, ReplyT_co]):
+    """The client side of an RPC port, as :meth:`NodeProtocol.rpc_client` gives it."""
+
+    port: str
+
+    def call(self, request: RequestT_contra, timeout: float | None = None) -> ReplyT_co: ...
+
+    def close(self) -> None: ...
+
+
+class NodeProtocol(Protocol):
+    """What a module and its backends may use of a node: its identity, ports and RPC.
+
+    :class:`Node` (over Zenoh) and :class:`tactile_mw.testing.MockNode` (in memory) both implement it, and
+    mypy checks both against it where the runtime hands a node to :meth:`Module.start
+    <tactile_mw.module.Module.start>` and a module to a backend's ``open``. Code that needs more (the
+    Zenoh session, for discovery) asks ``isinstance(node, Node)`` and says what it does without one.
+    """
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def namespace(self) -> str: ...
+
+    def key(self, port: str) -> str:
+        """The Zenoh key of ``port`` in this node's namespace."""
+        ...
+
+    def publisher(self, port: str, msg_type: type[M], qos: QoS = DEFAULT) -> Publisher[M]: ...
+
+    def subscriber(
+        self,
+        port: str,
+        msg_type: type[M],
+        buffering: Buffering | None = None,
+        callback: Callable[[M], None] | None = None,
+        inline: bool = False,
+    ) -> Subscriber[M]: ...
+
+    def rpc_server(
+        self,
+        port: str,
+        request_type: type[Req],
+        reply_type: type[Rep],
+        handler: Callable[[Req], Rep],
+        executor: Executor | None = None,
+    ) -> Closable: ...
+
+    def rpc_client(
+        self, port: str, request_type: type[Req], reply_type: type[Rep], timeout: float = 2.0
+    ) -> RpcCaller[Req, Rep]: ...
 
 
 class Node:
@@ -49,7 +107,7 @@ class Node:
         self.namespace = self.network.namespace
         self.announce = announce
         self.session: zenoh.Session = open_session(self.network)
-        self._ports: list[_Closable] = []
+        self._ports: list[Closable] = []
         self._tokens: list[zenoh.LivelinessToken] = []
         self._closed = False
         self._ready = False

@@ -14,13 +14,14 @@ from __future__ import annotations
 import time
 from collections import defaultdict
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Generic
 
 from tactile_mw.errors import ModuleError, RpcNoServer
 from tactile_mw.messages import M, Message, decode, encode
 from tactile_mw.module import Command, CommandReply, Module
+from tactile_mw.node import Closable
 from tactile_mw.ports import DEFAULT, Buffering, Publisher, QoS, Subscriber
-from tactile_mw.rpc import Rep, Req
+from tactile_mw.rpc import Executor, Rep, Req
 from tactile_mw.state import StateStore
 
 MAX_EVENTS_PER_PUMP = 100_000
@@ -55,19 +56,19 @@ class MockBus:
 class _MockRpcServer:
     def __init__(self, bus: MockBus, port: str) -> None:
         self._bus = bus
-        self._port = port
+        self.port = port
 
     def close(self) -> None:
-        self._bus.rpc.pop(self._port, None)
+        self._bus.rpc.pop(self.port, None)
 
 
-class _MockRpcClient:
-    def __init__(self, bus: MockBus, port: str, reply_type: type[Message]) -> None:
+class _MockRpcClient(Generic[Req, Rep]):
+    def __init__(self, bus: MockBus, port: str, reply_type: type[Rep]) -> None:
         self._bus = bus
         self.port = port
         self.reply_type = reply_type
 
-    def call(self, request: Message, timeout: float | None = None) -> Any:
+    def call(self, request: Req, timeout: float | None = None) -> Rep:
         handler = self._bus.rpc.get(self.port)
         if handler is None:
             raise RpcNoServer(f"nobody serves {self.port}")
@@ -78,18 +79,23 @@ class _MockRpcClient:
 
 
 class MockNode:
-    """Stands in for :class:`tactile_mw.node.Node`; frames still go through the codec."""
+    """Stands in for :class:`tactile_mw.node.Node` (both implement :class:`NodeProtocol`); frames still go
+    through the codec. ``close`` closes every port it made, as a real node does."""
 
-    def __init__(self, name: str, bus: MockBus | None = None, namespace: str = "tmw") -> None:
+    def __init__(self, name: str = "mock", bus: MockBus | None = None, namespace: str = "tmw") -> None:
         self.name = name
         self.namespace = namespace
         self.bus = bus or MockBus()
+        self.opened: list[Closable] = []
+        self.closed = False
 
     def key(self, port: str) -> str:
         return f"{self.namespace}{port}"
 
     def publisher(self, port: str, msg_type: type[M], qos: QoS = DEFAULT) -> Publisher[M]:
-        return Publisher(None, self.key(port), port, msg_type, qos, sink=lambda b: self.bus.deliver(port, b))
+        pub = Publisher(None, self.key(port), port, msg_type, qos, sink=lambda b: self.bus.deliver(port, b))
+        self.opened.append(pub)
+        return pub
 
     def subscriber(
         self,
@@ -101,6 +107,7 @@ class MockNode:
     ) -> Subscriber[M]:
         sub = Subscriber(None, self.key(port), port, msg_type, buffering, callback, inline)
         self.bus.subscribers[port].append(sub)
+        self.opened.append(_Unsubscribe(self.bus, port, sub))
         return sub
 
     def rpc_server(
@@ -109,22 +116,46 @@ class MockNode:
         request_type: type[Req],
         reply_type: type[Rep],
         handler: Callable[[Req], Rep],
-        executor: Any = None,
+        executor: Executor | None = None,
     ) -> _MockRpcServer:
         self.bus.rpc[port] = handler
-        return _MockRpcServer(self.bus, port)
+        server = _MockRpcServer(self.bus, port)
+        self.opened.append(server)
+        return server
 
     def rpc_client(
         self, port: str, request_type: type[Req], reply_type: type[Rep], timeout: float = 2.0
-    ) -> _MockRpcClient:
-        return _MockRpcClient(self.bus, port, reply_type)
+    ) -> _MockRpcClient[Req, Rep]:
+        client: _MockRpcClient[Req, Rep] = _MockRpcClient(self.bus, port, reply_type)
+        self.opened.append(client)
+        return client
 
     def close(self) -> None:
-        pass
+        """Close every port this node made (the bus forgets its subscribers and servers). Safe twice."""
+        if self.closed:
+            return
+        self.closed = True
+        for port in reversed(self.opened):
+            port.close()
+        self.opened.clear()
+
+
+class _Unsubscribe:
+    """Closes an in-memory subscriber and takes it off the bus."""
+
+    def __init__(self, bus: MockBus, port: str, sub: Subscriber[Any]) -> None:
+        self._bus, self._port, self._sub = bus, port, sub
+
+    def close(self) -> None:
+        self._sub.close()
+        self._bus.subscribers[self._port] = [
+            s for s in self._bus.subscribers[self._port] if s is not self._sub
+        ]
 
 
 class MockRuntime:
-    """Runs one module's callbacks synchronously on the caller's thread."""
+    """Runs one module's callbacks synchronously on the caller's thread, through the module's own lifecycle
+    (:meth:`Module.start_runtime`, :meth:`Module.handle_command`, :meth:`Module.stop_runtime`)."""
 
     def __init__(
         self, module: Module[Any], bus: MockBus | None = None, *, state: StateStore | None = None
@@ -134,12 +165,11 @@ class MockRuntime:
             module.attach_state(state)
         self.bus = bus or MockBus()
         self.node = MockNode(module.name, self.bus)
-        module.node = self.node  # type: ignore[assignment]
-        module._open_ports(self.node)  # type: ignore[arg-type]
-        self.node.rpc_server(f"/{module.name}/rpc", Command, CommandReply, module._on_command)
-        module.started_at = time.time()
-        module.on_start()
-        module.lifecycle = "running"
+        try:
+            module.start_runtime(self.node)
+        except BaseException:
+            self.node.close()
+            raise
         self.bus.runtimes.append(self)
 
     def feed(self, attr: str, msg: Message) -> None:
@@ -147,57 +177,50 @@ class MockRuntime:
         self.feed_raw(attr, encode(msg, seq=msg.seq or 1, stamp=msg.stamp or time.time()))
 
     def feed_raw(self, attr: str, payload: bytes) -> None:
-        port = self.module._ports.get(attr)
+        port = self.module.opened_ports.get(attr)
         if not isinstance(port, Subscriber):
             raise ModuleError(f"{attr!r} is not an input of {type(self.module).__name__}")
         port.inject(payload)
         self.bus.pump()
 
     def pump(self) -> int:
-        ran = 0
-        events = self.module._events
-        while not events.empty() and ran < MAX_EVENTS_PER_PUMP:
-            event = events.get_nowait()
-            if event is not None:
-                event()
-            ran += 1
-        return ran
+        return self.module.run_pending(MAX_EVENTS_PER_PUMP)
 
     def tick(self, times: int = 1) -> None:
         for _ in range(times):
-            self.module._safely("update", self.module.update)
+            self.module.run_update()
             self.bus.pump()
 
     def outputs(self, attr: str) -> list[Any]:
         """Every message the module published on output ``attr``, decoded."""
-        port = self.module._ports.get(attr)
+        port = self.module.opened_ports.get(attr)
         if not isinstance(port, Publisher):
             raise ModuleError(f"{attr!r} is not an output of {type(self.module).__name__}")
         return [decode(frame, port.msg_type) for frame in self.bus.frames[port.port]]
 
     def command(self, command: str, *args: str) -> CommandReply:
-        reply = self.module._on_command(Command(command=command, args=list(args)))
+        reply = self.module.handle_command(Command(command=command, args=list(args)))
         self.bus.pump()
         return reply
 
     @property
     def stop_requested(self) -> bool:
-        return self.module._stop_requested.is_set()
+        return self.module.stop_requested
 
     def stop(self) -> None:
-        self.module.on_stop()
-        self.module.lifecycle = "stopped"
+        """Stop the module as the runtime does: ``on_stop``, then its node closes every port."""
+        try:
+            self.module.stop_runtime()
+        finally:
+            self.node.close()
+            if self in self.bus.runtimes:
+                self.bus.runtimes.remove(self)
 
     def crash(self) -> None:
         """End the module as ``kill -9`` would: off the bus at once, without ``on_stop``.
 
         What it saved with ``save_state`` stays in its store, for a new runtime of the module to restore."""
-        for subscribers in self.bus.subscribers.values():
-            subscribers[:] = [s for s in subscribers if all(s is not p for p in self.module._ports.values())]
-        for port in [
-            p for p, handler in self.bus.rpc.items() if getattr(handler, "__self__", None) is self.module
-        ]:
-            del self.bus.rpc[port]
+        self.node.close()
         if self in self.bus.runtimes:
             self.bus.runtimes.remove(self)
         self.module.lifecycle = "stopped"

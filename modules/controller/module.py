@@ -48,6 +48,7 @@ from perception.policies import circular_error_deg
 from tactile_mw.discovery import NodeWatcher
 from tactile_mw.errors import RpcError
 from tactile_mw.module import Command, CommandReply, Input, Module, ModuleConfig, Output
+from tactile_mw.node import Node
 from tactile_mw.ports import COMMAND, Fifo
 from tactile_mw.state import write_atomically
 
@@ -176,10 +177,9 @@ class Controller(Module[ControllerConfig]):
             log.warning("restarted with no saved experiment: it starts from the beginning")
             self.outages.append({"module": self.name, "restart": self.restarts, "resumed_after_steps": 0})
         # An in-memory node (tests) has no session: no peers to watch there.
-        session = getattr(self.node, "session", None)
         self.watcher = (
-            NodeWatcher(session, self.node.namespace, self._peer_changed)  # type: ignore[union-attr]
-            if session is not None
+            NodeWatcher(self.node.session, self.node.namespace, self._peer_changed)
+            if isinstance(self.node, Node)
             else None
         )
 
@@ -439,6 +439,8 @@ class Controller(Module[ControllerConfig]):
             return False
         if not self.config.peers:
             return True
+        if not isinstance(node, Node):
+            return False  # an in-memory node (tests) sees no peers
         alive = list_alive(node.session, node.namespace, timeout=1.0)
         return all(peer in alive for peer in self.config.peers)
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
 from typing import Any
 
 from pydantic import Field
@@ -13,6 +12,8 @@ from pydantic import Field
 from modules.backends import BackendParams, MoveDone, RobotBackend, ThreadedRobot
 from modules.messages import MoveCommand, RobotReply, RobotRequest
 from tactile_mw.errors import RpcError, RpcNoServer, RpcTimeout
+from tactile_mw.node import NodeProtocol
+from tactile_mw.rpc import Executor
 
 log = logging.getLogger("modules.motor_command")
 
@@ -51,11 +52,10 @@ class SimRobot(ThreadedRobot):
         self._x = 0.0
         self._y = 0.0
 
-    def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
+    def open(self, node: NodeProtocol, call_soon: Executor) -> None:
         self._client = node.rpc_client(
             self.params.world_port, RobotRequest, RobotReply, timeout=self.params.timeout_s
         )
-        self._call_soon = call_soon
 
     def _arm(self) -> None:
         self._abort.clear()

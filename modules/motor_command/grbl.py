@@ -40,6 +40,8 @@ from modules.backends import BackendParams, MoveDone, ThreadedRobot
 from modules.messages import MoveCommand
 from modules.serial_link import open_port, reopen_port
 from tactile_mw.errors import ModuleError
+from tactile_mw.node import NodeProtocol
+from tactile_mw.rpc import Executor
 
 log = logging.getLogger("modules.motor_command.grbl")
 
@@ -480,7 +482,7 @@ class GrblRobot(ThreadedRobot):
         }
 
     # -- lifecycle ----------------------------------------------------------------------------------
-    def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
+    def open(self, node: NodeProtocol, call_soon: Executor) -> None:
         try:
             before = self.link.banners
             self.link.connect()

@@ -26,7 +26,6 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
 from typing import Any
 
 from pydantic import Field
@@ -35,6 +34,8 @@ from modules.backends import BackendParams, MoveDone, ThreadedRobot
 from modules.messages import MoveCommand
 from tactile_mw.bridge.yarp_support import import_yarp, open_port, release, start_network
 from tactile_mw.errors import ModuleError
+from tactile_mw.node import NodeProtocol
+from tactile_mw.rpc import Executor
 
 log = logging.getLogger("modules.motor_command.yarp")
 
@@ -73,7 +74,7 @@ class YarpRobot(ThreadedRobot):
         self.position = (0.0, 0.0, params.travel_z_mm)
         self.counts = {"requests": 0, "refused": 0, "unreachable": 0}
 
-    def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
+    def open(self, node: NodeProtocol, call_soon: Executor) -> None:
         yarp = import_yarp("the yarp robot backend")
         start_network(yarp, self.params.name_server_timeout_s, "this module")
         self._yarp = yarp

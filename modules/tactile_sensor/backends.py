@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -13,8 +12,10 @@ from pydantic import Field
 from modules.backends import BackendParams, SensorBackend
 from modules.messages import MotorState, SkinTap
 from tactile_mw.errors import ModuleError
+from tactile_mw.node import NodeProtocol
 from tactile_mw.ports import Fifo
 from tactile_mw.recording import read_messages
+from tactile_mw.rpc import Executor
 
 log = logging.getLogger("modules.tactile_sensor")
 
@@ -29,7 +30,7 @@ class SimSensor(SensorBackend):
     Params = SimSensorParams
     params: SimSensorParams
 
-    def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
+    def open(self, node: NodeProtocol, call_soon: Executor) -> None:
         def on_tap(tap: SkinTap) -> None:
             call_soon(lambda: self.deliver(tap))
 
@@ -58,7 +59,7 @@ class ReplaySensor(SensorBackend):
     Params = ReplaySensorParams
     params: ReplaySensorParams
 
-    def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
+    def open(self, node: NodeProtocol, call_soon: Executor) -> None:
         frames = [r.frame for r in read_messages(self.params.recording) if r.port == self.params.port]
         self.taps = [np.ascontiguousarray(f.arrays["taxels"]) for f in frames if "taxels" in f.arrays]
         if not self.taps:

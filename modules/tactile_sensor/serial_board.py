@@ -37,7 +37,7 @@ import struct
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -51,7 +51,9 @@ from modules.messages import MotorState, SkinTap
 from modules.serial_link import open_port, reopen_port
 from modules.tactile_sensor.yarp_skin import TapSegmenter
 from tactile_mw.errors import ModuleError
+from tactile_mw.node import NodeProtocol
 from tactile_mw.ports import Fifo
+from tactile_mw.rpc import Executor
 
 log = logging.getLogger("modules.tactile_sensor.serial_board")
 
@@ -229,7 +231,7 @@ class SerialBoard(SensorBackend):
         self._running = False
         self._serial: serial.Serial | None = None
         self._thread: threading.Thread | None = None
-        self._call_soon: Callable[[Callable[[], None]], None] = lambda f: f()
+        self._call_soon: Executor  # the module thread's, given to open
         self.counts = {
             "taps": 0,
             "quiet_taps": 0,
@@ -246,7 +248,7 @@ class SerialBoard(SensorBackend):
         return TapSegmenter(p.n_taxels, p.samples, p.pre_samples, p.start_threshold)
 
     # -- lifecycle ----------------------------------------------------------------------------------
-    def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
+    def open(self, node: NodeProtocol, call_soon: Executor) -> None:
         p = self.params
         self._call_soon = call_soon
         self._serial = open_port(p.port, p.baud, read_timeout_s=0.05)
@@ -261,19 +263,18 @@ class SerialBoard(SensorBackend):
                 "check params.baud and params.n_taxels, and that the board runs the tmw frame firmware "
                 "(docs/hardware.md)"
             )
-        if node is not None:
 
-            def on_state(state: MotorState) -> None:
-                # One int written from the port's thread; the reader thread only reads it.
-                if state.status == "moving":
-                    self._moving = state.command_id
-                    return
-                if state.status == "tapped":
-                    self._tapped = state.command_id
-                if state.command_id == self._moving:
-                    self._moving = 0
+        def on_state(state: MotorState) -> None:
+            # One int written from the port's thread; the reader thread only reads it.
+            if state.status == "moving":
+                self._moving = state.command_id
+                return
+            if state.status == "tapped":
+                self._tapped = state.command_id
+            if state.command_id == self._moving:
+                self._moving = 0
 
-            self._sub = node.subscriber(p.motor_state_port, MotorState, Fifo(256), callback=on_state)
+        self._sub = node.subscriber(p.motor_state_port, MotorState, Fifo(256), callback=on_state)
 
     def _no_frame_detail(self) -> str:
         q = self.parser

@@ -28,7 +28,6 @@ import logging
 import threading
 import time
 from collections import OrderedDict, deque
-from collections.abc import Callable
 from typing import Any, Literal
 
 import numpy as np
@@ -44,7 +43,9 @@ from tactile_mw.bridge.yarp_support import (
     start_network,
 )
 from tactile_mw.errors import ConfigError, ModuleError
+from tactile_mw.node import NodeProtocol
 from tactile_mw.ports import Fifo
+from tactile_mw.rpc import Executor
 
 log = logging.getLogger("modules.tactile_sensor.yarp")
 
@@ -257,7 +258,7 @@ class YarpSkin(SensorBackend):
         self._sub: Any = None
 
     # -- start and stop -----------------------------------------------------------------------------
-    def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
+    def open(self, node: NodeProtocol, call_soon: Executor) -> None:
         yarp = import_yarp("the yarp sensor backend")
         start_network(yarp, self.params.name_server_timeout_s, "this module")
         self._yarp = yarp

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import signal
 from pathlib import Path
-from types import FrameType
 from typing import Annotated
 
 import typer
@@ -17,6 +15,7 @@ from tactile_mw.cli.common import (
     user_errors,
 )
 from tactile_mw.network import NetworkConfig
+from tactile_mw.signals import stop_signals
 
 bridge_app = typer.Typer(
     help="Mirror another middleware's ports into tactile-mw ports and back.", no_args_is_help=True
@@ -43,11 +42,7 @@ def yarp_command(
         import_message_packages()
         bridge = YarpBridge(load_mapping(mapping_file), network)
 
-        def on_signal(signum: int, frame: FrameType | None) -> None:
-            bridge.stop()
-
-        signal.signal(signal.SIGINT, on_signal)
-        signal.signal(signal.SIGTERM, on_signal)
-        bridge.run(ready=typer.echo)
+        with stop_signals(lambda _signum: bridge.stop()):
+            bridge.run(ready=typer.echo)
         for port, counts in bridge.status().items():
             typer.echo(f"{port}: {counts}")

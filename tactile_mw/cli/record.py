@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import signal
 import threading
 import time
 from datetime import UTC, datetime
@@ -21,6 +20,7 @@ from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 from tactile_mw.provenance import BUILD_RECORD, build_info, read_metadata_file
 from tactile_mw.recording import Recorded, Recorder, is_complete, play, recover, summarize
+from tactile_mw.signals import stop_signals
 
 recording_app = typer.Typer(
     help="MCAP recordings (tmw record, tmw launch --record): what one holds (info), make one cut short "
@@ -29,15 +29,6 @@ recording_app = typer.Typer(
 )
 
 console = Console(stderr=True)
-
-
-def _stop_on_signals(stop: threading.Event) -> dict[int, object]:
-    return {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-
-
-def _restore(previous: dict[int, object]) -> None:
-    for s, handler in previous.items():
-        signal.signal(s, handler)  # type: ignore[arg-type]
 
 
 @network_options
@@ -63,8 +54,7 @@ def record_command(
     if parent_pid is not None:
         exit_with_parent(parent_pid)
     stop = threading.Event()
-    previous = _stop_on_signals(stop)
-    try:
+    with stop_signals(lambda _signum: stop.set()):
         with user_errors():
             if metadata is not None:
                 records.update(read_metadata_file(metadata))
@@ -104,8 +94,6 @@ def record_command(
                 console.print(f"  {stats.rejected} samples were not tactile-mw frames and were skipped")
             if stats.view_errors:
                 console.print(f"  {stats.view_errors} samples got no heat map (or other view); see the log")
-    finally:
-        _restore(previous)
 
 
 @network_options
@@ -129,33 +117,29 @@ def play_command(
     if rate <= 0:
         raise typer.BadParameter("--rate must be positive")
     stop = threading.Event()
-    previous = _stop_on_signals(stop)
-    try:
-        with user_errors():
-            if not recording.suffix == ".mcap":
-                raise ConfigError(f"{recording} is not an .mcap recording")
-            with Node("_tmw_play", network, announce=False) as node:
-                shown = [0]
-                with Live(
-                    console=Console(stderr=True, quiet=quiet), refresh_per_second=4, transient=True
-                ) as live:
+    with stop_signals(lambda _signum: stop.set()), user_errors():
+        if not recording.suffix == ".mcap":
+            raise ConfigError(f"{recording} is not an .mcap recording")
+        with Node("_tmw_play", network, announce=False) as node:
+            shown = [0]
+            with Live(
+                console=Console(stderr=True, quiet=quiet), refresh_per_second=4, transient=True
+            ) as live:
 
-                    def progress(item: Recorded) -> None:
-                        shown[0] += 1
-                        live.update(f"playing {recording}: {shown[0]} messages, last on {item.port}")
+                def progress(item: Recorded) -> None:
+                    shown[0] += 1
+                    live.update(f"playing {recording}: {shown[0]} messages, last on {item.port}")
 
-                    sent = play(
-                        node,
-                        recording,
-                        rate=None if fast else rate,
-                        loop=loop,
-                        remap=mapping,
-                        stop=stop,
-                        on_message=progress,
-                    )
-            console.print(f"played {sent} messages from {recording}")
-    finally:
-        _restore(previous)
+                sent = play(
+                    node,
+                    recording,
+                    rate=None if fast else rate,
+                    loop=loop,
+                    remap=mapping,
+                    stop=stop,
+                    on_message=progress,
+                )
+        console.print(f"played {sent} messages from {recording}")
 
 
 @recording_app.command("recover")

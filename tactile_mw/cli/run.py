@@ -28,6 +28,7 @@ from tactile_mw.config import apply_overrides, read_yaml
 from tactile_mw.launcher import read_launch_description
 from tactile_mw.module import build_module
 from tactile_mw.network import DEFAULT_ROUTER, NetworkConfig, load_network, open_session
+from tactile_mw.signals import stop_signals
 from tactile_mw.state import StateStore
 
 PR_SET_PDEATHSIG = 1
@@ -144,13 +145,12 @@ def router_command(
         data["connect"] = connect or data.get("connect") or []
         net = load_network(data)
         stop = threading.Event()
-        previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
-        session = open_session(net)
-        try:
-            typer.echo(f"router listening on {', '.join(net.listen)} (namespace-agnostic); Ctrl-C stops it")
-            while not stop.wait(1.0):
-                pass
-        finally:
-            session.close()
-            for s, handler in previous.items():
-                signal.signal(s, handler)
+        with stop_signals(lambda _signum: stop.set()):
+            session = open_session(net)
+            try:
+                listening = ", ".join(net.listen)
+                typer.echo(f"router listening on {listening} (namespace-agnostic); Ctrl-C stops it")
+                while not stop.wait(1.0):
+                    pass
+            finally:
+                session.close()

@@ -12,6 +12,7 @@ import pytest
 
 from modules.messages import MoveCommand
 from modules.motor_command.grbl import GrblParams, GrblRobot
+from tactile_mw.testing import MockNode
 from tests.hardware.grbl_emulator import GrblEmulator
 
 #: The emulated machine runs ten times faster than a real one, so a 2 s tap takes 0.2 s.
@@ -98,7 +99,7 @@ def robots() -> Iterator[Callable[[GrblParams], GrblRobot]]:
 
     def make(params: GrblParams) -> GrblRobot:
         robot = GrblRobot(params)
-        robot.open(None, lambda f: f())
+        robot.open(MockNode("test"), lambda f: f())
         opened.append(robot)
         return robot
 

@@ -14,6 +14,7 @@ import pytest
 from modules.backends import robot_backends
 from modules.motor_command.grbl import GRBL_ALARMS, GRBL_ERRORS, GrblParams, GrblRobot, parse_status
 from tactile_mw.errors import ModuleError
+from tactile_mw.testing import MockNode
 from tests.conftest import wait_until
 from tests.hardware.conftest import Mover, Outcome, quick_params
 from tests.hardware.grbl_emulator import GrblEmulator
@@ -70,7 +71,7 @@ def test_an_alarm_at_start_without_homing_or_unlock_says_which_param_to_set(emul
     emulator = emulators(homing_required=True)
     robot = GrblRobot(quick_params(emulator.port, homing="none"))
     with pytest.raises(ModuleError, match=r"alarm \(homing required\); set the backend's params.homing"):
-        robot.open(None, lambda f: f())
+        robot.open(MockNode("test"), lambda f: f())
     assert not (robot.link._reader and robot.link._reader.is_alive())
 
 
@@ -78,14 +79,14 @@ def test_a_wrong_baud_rate_gets_no_banner_and_says_what_to_check(emulators) -> N
     emulator = emulators(baud=115200)
     robot = GrblRobot(quick_params(emulator.port, baud=9600, boot_wait_s=0.3, banner_timeout_s=0.5))
     with pytest.raises(ModuleError, match=r"no GRBL banner at 9600 baud .*check params.baud"):
-        robot.open(None, lambda f: f())
+        robot.open(MockNode("test"), lambda f: f())
     assert not (robot.link._reader and robot.link._reader.is_alive())  # the port was closed again
 
 
 def test_a_missing_device_says_to_plug_it_in(tmp_path) -> None:  # type: ignore[no-untyped-def]
     robot = GrblRobot(quick_params(str(tmp_path / "ttyUSB9")))
     with pytest.raises(ModuleError, match=r"ttyUSB9: no such device; is the device plugged in"):
-        robot.open(None, lambda f: f())
+        robot.open(MockNode("test"), lambda f: f())
 
 
 def test_a_move_and_tap_runs_at_the_feed_rate_and_ends_idle_at_the_target(emulators, robots) -> None:  # type: ignore[no-untyped-def]
@@ -288,7 +289,7 @@ def test_stop_halts_travel_where_it_is(emulators, robots) -> None:  # type: igno
 def test_close_while_moving_stops_the_machine(emulators) -> None:  # type: ignore[no-untyped-def]
     emulator = emulators(time_scale=1.0)
     robot = GrblRobot(quick_params(emulator.port))
-    robot.open(None, lambda f: f())
+    robot.open(MockNode("test"), lambda f: f())
     Mover(robot).start(60.0, 0.0, tap=False)
     assert wait_until(lambda: emulator.position()[0] > 2.0, timeout=10)
     robot.close()

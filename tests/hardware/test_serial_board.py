@@ -23,7 +23,7 @@ from modules.tactile_sensor.serial_board import (
 from tactile_mw.errors import ModuleError
 from tactile_mw.messages import encode
 from tactile_mw.module import build_module
-from tactile_mw.testing import MockRuntime
+from tactile_mw.testing import MockNode, MockRuntime
 from tests.conftest import wait_until
 from tests.hardware.board_emulator import BoardEmulator, TapPlayer
 from tests.hardware.conftest import TIME_SCALE
@@ -138,7 +138,7 @@ def boards(tmp_path: Path) -> Iterator[Callable[..., Board]]:
         board = Board(emulator, player, backend)
         backend.bind(board.deliver)
         made.append(board)
-        backend.open(None, lambda f: f())
+        backend.open(MockNode("test"), lambda f: f())
         return board
 
     yield make
@@ -240,7 +240,7 @@ def test_a_wrong_baud_rate_fails_at_open_with_what_to_check(tmp_path) -> None:  
     try:
         backend = SerialBoard(SerialBoardParams(port=emulator.port, baud=9600, first_frame_timeout_s=1.0))
         with pytest.raises(ModuleError, match=r"no valid frame at 9600 baud .*check params.baud"):
-            backend.open(None, lambda f: f())
+            backend.open(MockNode("test"), lambda f: f())
         assert backend._thread is not None and not backend._thread.is_alive()
     finally:
         emulator.close()
@@ -253,7 +253,7 @@ def test_a_taxel_count_mismatch_says_what_the_frames_carry() -> None:
         with pytest.raises(
             ModuleError, match=r"frames say version 1, value type 0, 16 taxels; params.n_taxels is 12"
         ):
-            backend.open(None, lambda f: f())
+            backend.open(MockNode("test"), lambda f: f())
     finally:
         emulator.close()
 

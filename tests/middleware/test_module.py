@@ -49,7 +49,7 @@ class Fragile(Module[FragileConfig]):
 
 def test_handler_errors_are_counted_and_the_module_keeps_running(network: NetworkConfig) -> None:
     module = build_module(Fragile, {})
-    runner = threading.Thread(target=module.run, args=(network,), kwargs={"install_signals": False})
+    runner = threading.Thread(target=module.run, args=(network,))
     with Node("driver", network) as node:
         pub = node.publisher("/src/ticks", Tick)
         out = node.subscriber("/fragile/doubled", Tick, Fifo(64))
@@ -78,7 +78,7 @@ def test_an_input_naming_a_missing_handler_fails_clearly(network: NetworkConfig)
         ticks = Input(Tick, "/x/ticks", handler="nope")
 
     with pytest.raises(ModuleError, match="input ticks names no method nope"):
-        build_module(Broken).run(network, install_signals=False)
+        build_module(Broken).run(network)
 
 
 def test_only_module_classes_can_be_built() -> None:

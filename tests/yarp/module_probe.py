@@ -40,7 +40,7 @@ def main() -> int:
         return 1
     commands = commands_from_stdin()
     say(event="started")
-    outputs = [attr for attr, port in runtime.module._ports.items() if isinstance(port, Publisher)]
+    outputs = [attr for attr, port in runtime.module.opened_ports.items() if isinstance(port, Publisher)]
     seen = dict.fromkeys(outputs, 0)
     started = time.monotonic()
     try:
