@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 import zlib
 from dataclasses import dataclass, field
@@ -34,6 +33,7 @@ import numpy as np
 import numpy.typing as npt
 
 from tactile_mw.errors import DataError
+from tactile_mw.files import atomic_file
 
 REQUIRED_KEYS = ("taps", "angles_deg", "offsets_mm", "taps_per_position", "sample_rate_hz")
 META_KEY = "meta"
@@ -286,15 +286,6 @@ def save_dataset(dataset: TactileDataset, path: str | os.PathLike[str]) -> Path:
         "sample_rate_hz": np.asarray(dataset.sample_rate_hz, dtype=np.float64),
         META_KEY: np.asarray(meta_json),
     }
-    descriptor, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        umask = os.umask(0o022)  # read (and restore): a dataset gets a user file's usual 0666 & ~umask,
-        os.umask(umask)  # not mkstemp's 0600
-        os.fchmod(descriptor, 0o666 & ~umask)
-        with os.fdopen(descriptor, "wb") as stream:
-            np.savez_compressed(stream, **arrays)
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
+    with atomic_file(path, sync=False) as stream:
+        np.savez_compressed(stream, **arrays)
     return path

@@ -19,9 +19,7 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import struct
-import tempfile
 import threading
 import time
 from collections import Counter, deque
@@ -44,6 +42,7 @@ from mcap.writer import Writer
 
 from tactile_mw import schemas
 from tactile_mw.errors import DataError, DecodeError
+from tactile_mw.files import atomic_file
 from tactile_mw.messages import Frame, decode_frame, encode_frame
 from tactile_mw.names import key_port
 from tactile_mw.node import Node
@@ -303,16 +302,8 @@ def recover(path: str | Path, out: str | Path) -> Recovery:
     with path.open("rb") as stream:
         if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
             raise DataError(f"{path} is not an MCAP recording (it does not start with the MCAP magic)")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    descriptor, temporary = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(descriptor, "wb") as sink:
-            recovery = _copy_records(path, sink, out)
-        os.replace(temporary, out)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
-    return recovery
+    with atomic_file(out, sync=False) as sink:
+        return _copy_records(path, sink, out)
 
 
 def _copy_records(path: Path, sink: IO[bytes], out: Path) -> Recovery:

@@ -20,12 +20,12 @@ from __future__ import annotations
 import json
 import logging
 import os
-import tempfile
 import threading
 from pathlib import Path
 from typing import Any
 
 from tactile_mw.errors import ModuleError
+from tactile_mw.files import sync_folder, write_atomically
 
 log = logging.getLogger("tactile_mw.state")
 
@@ -106,44 +106,6 @@ class StateStore:
             (self.directory / STATE_FILE).unlink(missing_ok=True)
 
 
-def write_atomically(path: Path, data: bytes, *, sync: bool = True, private: bool = False) -> None:
-    """Write ``data`` so that ``path`` is either the old file or the whole new one, never half of it; with
-    ``sync``, on the disk once this returns (fsync of the file, rename, fsync of the folder).
-
-    The file gets the permissions of any file the user makes (``0666 & ~umask``, 0644 usually), as results
-    are read by other tools and people; ``private`` keeps it to its owner (0600), as for checkpoints.
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        if not private:
-            os.fchmod(fd, 0o666 & ~current_umask())  # mkstemp makes it 0600
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            if sync:
-                handle.flush()
-                os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    if sync:
-        _sync_folder(path.parent)
-
-
-def current_umask() -> int:
-    """The process's umask, read without changing it where the system says it (Linux /proc)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("Umask:"):
-                return int(line.split()[1], 8)
-    except (OSError, ValueError, IndexError):
-        pass
-    mask = os.umask(0o022)  # elsewhere: set and restore, the only portable way to read it
-    os.umask(mask)
-    return mask
-
-
 class _BackgroundSync:
     """Puts the latest ``path`` on the disk soon after each save, one fsync for any number of saves."""
 
@@ -189,18 +151,4 @@ class _BackgroundSync:
             log.warning("cannot put the state %s on the disk: %s", self.path, exc.strerror)
         finally:
             os.close(fd)
-        _sync_folder(self.path.parent)
-
-
-def _sync_folder(directory: Path) -> None:
-    # The rename is durable only once the folder's entry is on the disk too.
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return  # a platform without directory handles (Windows): the rename is as durable as it gets
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass  # some file systems refuse fsync on folders; the rename itself is still atomic
-    finally:
-        os.close(fd)
+        sync_folder(self.path.parent)

@@ -47,10 +47,10 @@ from modules.messages import Decision, MotorState, MoveCommand, StepControl, Tap
 from perception.policies import circular_error_deg
 from tactile_mw.discovery import NodeWatcher
 from tactile_mw.errors import RpcError
+from tactile_mw.files import write_atomically
 from tactile_mw.module import Command, CommandReply, Input, Module, ModuleConfig, Output
 from tactile_mw.node import Node
 from tactile_mw.ports import COMMAND, Fifo
-from tactile_mw.state import write_atomically
 
 log = logging.getLogger("modules.controller")
 

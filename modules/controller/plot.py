@@ -10,6 +10,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+from tactile_mw.files import atomic_file
+
 
 def plot_contour(
     path: Path,
@@ -37,9 +39,7 @@ def plot_contour(
     ax.set_title(title, fontsize=9)
     ax.legend(loc="best", fontsize=8)
     ax.grid(alpha=0.3)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    figure.savefig(tmp, dpi=110, bbox_inches="tight")
+    with atomic_file(path, sync=False) as stream:
+        figure.savefig(stream, format="png", dpi=110, bbox_inches="tight")
     plt.close(figure)
-    tmp.replace(path)
     return path

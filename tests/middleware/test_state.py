@@ -11,7 +11,8 @@ import pytest
 
 from tactile_mw.errors import ModuleError
 from tactile_mw.examples import Ticker, TickerConfig
-from tactile_mw.state import STATE_FILE, StateStore, write_atomically
+from tactile_mw.files import atomic_file, write_atomically
+from tactile_mw.state import STATE_FILE, StateStore
 from tactile_mw.testing import MockRuntime
 
 
@@ -120,3 +121,16 @@ def test_user_files_get_the_usual_permissions_and_checkpoints_stay_private(tmp_p
     assert stat.S_IMODE((tmp_path / "results.json").stat().st_mode) == 0o644
     assert stat.S_IMODE((tmp_path / "shared.json").stat().st_mode) == 0o664
     assert stat.S_IMODE((tmp_path / "state" / STATE_FILE).stat().st_mode) == 0o600
+
+
+def test_a_write_that_fails_midway_leaves_the_old_file_and_no_temporary(tmp_path: Path) -> None:
+    target = tmp_path / "results.json"
+    write_atomically(target, b'{"old": true}')
+    with pytest.raises(ValueError, match="figure failed"), atomic_file(target) as stream:
+        stream.write(b'{"new": ')
+        raise ValueError("figure failed")
+    assert target.read_bytes() == b'{"old": true}'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results.json"]
+    with atomic_file(tmp_path / "deeper" / "new.bin", sync=False) as stream:
+        stream.write(b"whole")
+    assert (tmp_path / "deeper" / "new.bin").read_bytes() == b"whole"
