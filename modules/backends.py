@@ -1,8 +1,10 @@
-"""Hardware behind swappable backends, chosen in config as ``backend: {id: NAME, params: {...}}``.
+"""The two kinds of hardware behind the sensorimotor modules: tactile sensors and robots.
 
-Each kind has a registry keyed by name with lazy ``"module:Class"`` entry points; a backend is a class with
-a pydantic ``Params`` model. Adding one needs its own file and one ``register`` line here. An unknown name
-fails at config load with the known names; a backend whose SDK is missing fails with the install line.
+Each kind has a base class here and a registry keyed by name (see :mod:`tactile_mw.backends`): the
+backends of this package are registered below; another package adds its own through the entry-point
+group ``tactile_mw.sensor_backends`` or ``tactile_mw.robot_backends``, with one line of its
+``pyproject.toml``. An unknown name fails at config load with the known names; a backend whose SDK is
+missing fails with the install line.
 """
 
 from __future__ import annotations
@@ -10,39 +12,11 @@ from __future__ import annotations
 import abc
 import threading
 from collections.abc import Callable
-from typing import Any, ClassVar
-
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from typing import ClassVar
 
 from modules.messages import MoveCommand, SkinTap
-from tactile_mw.config import format_validation_error
-from tactile_mw.errors import ConfigError, ModuleError
-from tactile_mw.node import NodeProtocol
-from tactile_mw.registry import Registry
-from tactile_mw.rpc import Executor
-
-
-class BackendParams(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class Backend:
-    """What every backend has: validated params, ``open`` with the module's node, ``close``."""
-
-    Params: ClassVar[type[BackendParams]] = BackendParams
-
-    def __init__(self, params: BackendParams) -> None:
-        self.params = params
-
-    def open(self, node: NodeProtocol, call_soon: Executor) -> None:
-        """Connect to the hardware. ``call_soon`` runs a function on the module's thread."""
-
-    def close(self) -> None:
-        """Release the hardware; called once, also after errors."""
-
-    def status(self) -> dict[str, Any]:
-        """What the module's ``status`` reports of the hardware (connection, counts); empty if nothing."""
-        return {}
+from tactile_mw.backends import Backend, BackendConfig, BackendParams, BackendRegistry
+from tactile_mw.errors import ModuleError
 
 
 class SensorBackend(Backend):
@@ -112,7 +86,9 @@ class ThreadedRobot(RobotBackend):
         """Run the motion on this thread; end by calling ``done`` exactly once."""
 
 
-sensor_backends: Registry[SensorBackend] = Registry("sensor backend")
+sensor_backends: BackendRegistry[SensorBackend] = BackendRegistry(
+    "sensor backend", SensorBackend, group="tactile_mw.sensor_backends"
+)
 sensor_backends.register("sim", "modules.tactile_sensor.backends:SimSensor")
 sensor_backends.register("replay", "modules.tactile_sensor.backends:ReplaySensor")
 sensor_backends.register(
@@ -126,39 +102,15 @@ sensor_backends.register(
     install_hint="pip install 'tactile-mw[serial]'",
 )
 
-robot_backends: Registry[RobotBackend] = Registry("robot backend")
+robot_backends: BackendRegistry[RobotBackend] = BackendRegistry(
+    "robot backend", RobotBackend, group="tactile_mw.robot_backends"
+)
 robot_backends.register("sim", "modules.motor_command.backends:SimRobot")
 robot_backends.register("kinematic", "modules.motor_command.backends:KinematicRobot")
 robot_backends.register(
     "grbl", "modules.motor_command.grbl:GrblRobot", install_hint="pip install 'tactile-mw[serial]'"
 )
 robot_backends.register("yarp", "modules.motor_command.yarp_robot:YarpRobot")
-
-
-class BackendConfig(BaseModel):
-    """``{id: NAME, params: {...}}``; the registry a field uses is given by its ``kind``."""
-
-    model_config = ConfigDict(extra="forbid")
-    registry: ClassVar[Registry[Any]]
-
-    id: str
-    params: dict[str, Any] = Field(default_factory=dict)
-
-    @model_validator(mode="after")
-    def _known(self) -> BackendConfig:
-        cls = self.registry.load(self.id)  # unknown id: RegistryError lists the known ones
-        try:
-            cls.Params.model_validate(self.params)
-        except ValidationError as exc:
-            raise ValueError(format_validation_error(exc, f"params ({self.id})")) from None
-        return self
-
-    def build(self) -> Any:
-        cls = self.registry.load(self.id)
-        try:
-            return cls(cls.Params.model_validate(self.params))
-        except ValidationError as exc:
-            raise ConfigError(format_validation_error(exc, f"backend {self.id} params")) from None
 
 
 class SensorBackendConfig(BackendConfig):

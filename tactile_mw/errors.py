@@ -71,3 +71,8 @@ class LaunchError(TmwError):
 
 class DataError(TmwError, ValueError):
     """A data file (dataset, recording, results) is missing, malformed or inconsistent; names the key."""
+
+
+class ConformanceError(TmwError):
+    """A module or backend breaks the contract :func:`tactile_mw.testing.check_module` and
+    :func:`~tactile_mw.testing.check_backend` check; the message lists every problem found."""
