@@ -386,7 +386,8 @@ def _call_form(name: str, func: Callable[..., Any]) -> str:
     """``name(self, a, b=...)``: what a caller must pass, without the annotations."""
     shown = []
     for param in inspect.signature(func).parameters.values():
-        text = {param.VAR_POSITIONAL: "*", param.VAR_KEYWORD: "**"}.get(param.kind, "") + param.name
+        stars: dict[inspect._ParameterKind, str] = {param.VAR_POSITIONAL: "*", param.VAR_KEYWORD: "**"}
+        text = stars.get(param.kind, "") + param.name
         shown.append(text if param.default is param.empty else f"{text}=...")
     return f"{name}({', '.join(shown)})"
 
@@ -420,15 +421,17 @@ def _json_problems(what: str, produce: Callable[[], Any]) -> list[str]:
 
 
 def _module_lifecycle_problems(cls: type[Module[Any]], config: ModuleConfig) -> list[str]:
-    threads_before = set(threading.enumerate())
+    with _ThreadWatch() as threads:
+        problems = _module_lifecycle(cls, config)
+    return problems + threads.problems
+
+
+def _module_lifecycle(cls: type[Module[Any]], config: ModuleConfig) -> list[str]:
     module = cls(config)
     try:
         runtime = MockRuntime(module)
     except Exception as exc:  # noqa: BLE001 - the checker reports whatever the module raises
-        return [
-            f"does not start on a MockRuntime: {type(exc).__name__}: {exc}",
-            *_threads_left(threads_before),
-        ]
+        return [f"does not start on a MockRuntime: {type(exc).__name__}: {exc}"]
     problems = []
     try:
         if module.lifecycle != "running":
@@ -447,7 +450,7 @@ def _module_lifecycle_problems(cls: type[Module[Any]], config: ModuleConfig) -> 
     left = [port for port, subs in runtime.bus.subscribers.items() if subs] + list(runtime.bus.rpc)
     if left:
         problems.append(f"ports still open on the bus after stop: {', '.join(sorted(left))}")
-    return problems + _threads_left(threads_before)
+    return problems
 
 
 def _command_problems(runtime: MockRuntime, cls: type[Module[Any]]) -> list[str]:
@@ -479,7 +482,12 @@ def _command_problems(runtime: MockRuntime, cls: type[Module[Any]]) -> list[str]
 
 
 def _backend_lifecycle_problems(cls: type[Backend], params: BackendParams) -> list[str]:
-    threads_before = set(threading.enumerate())
+    with _ThreadWatch() as threads:
+        problems = _backend_lifecycle(cls, params)
+    return problems + threads.problems
+
+
+def _backend_lifecycle(cls: type[Backend], params: BackendParams) -> list[str]:
     node = MockNode(f"check_{cls.__name__.lower()}")
     scheduled: list[Callable[[], None]] = []
     try:
@@ -487,10 +495,7 @@ def _backend_lifecycle_problems(cls: type[Backend], params: BackendParams) -> li
         backend.open(node, scheduled.append)
     except Exception as exc:  # noqa: BLE001 - the checker reports whatever the backend raises
         node.close()
-        return [
-            f"does not open on an in-memory node: {type(exc).__name__}: {exc}",
-            *_threads_left(threads_before),
-        ]
+        return [f"does not open on an in-memory node: {type(exc).__name__}: {exc}"]
     problems = []
     try:
         status = backend.status()
@@ -503,23 +508,44 @@ def _backend_lifecycle_problems(cls: type[Backend], params: BackendParams) -> li
         except Exception as exc:  # noqa: BLE001 - reported, as any failure of the backend
             problems.append(f"close() failed: {type(exc).__name__}: {exc}")
         node.close()
-    return problems + _threads_left(threads_before)
+    return problems
 
 
-def _threads_left(before: set[threading.Thread]) -> list[str]:
-    deadline = time.monotonic() + THREADS_END_WITHIN_S
-    while True:
-        left = [t for t in threading.enumerate() if t not in before and t.is_alive()]
-        if not left or time.monotonic() > deadline:
-            break
-        left[0].join(timeout=0.05)
-    if not left:
-        return []
-    names = ", ".join(sorted(t.name for t in left))
-    return [
-        f"threads still running {THREADS_END_WITHIN_S:g} s after it stopped: {names}; "
-        "end them in on_stop (a module) or close (a backend)"
-    ]
+class _ThreadWatch:
+    """What the threads started inside the block did: any still running (after a bounded wait) or ended by
+    an exception nobody caught is a problem."""
+
+    def __init__(self) -> None:
+        self.problems: list[str] = []
+        self._died: list[str] = []
+
+    def __enter__(self) -> _ThreadWatch:
+        self._before = set(threading.enumerate())
+        self._previous_hook = threading.excepthook
+
+        def on_uncaught(args: threading.ExceptHookArgs) -> None:
+            name = args.thread.name if args.thread is not None else "?"
+            self._died.append(f"{name}: {args.exc_type.__name__}: {args.exc_value}")
+            self._previous_hook(args)
+
+        threading.excepthook = on_uncaught
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        deadline = time.monotonic() + THREADS_END_WITHIN_S
+        while True:
+            left = [t for t in threading.enumerate() if t not in self._before and t.is_alive()]
+            if not left or time.monotonic() > deadline:
+                break
+            left[0].join(timeout=0.05)
+        threading.excepthook = self._previous_hook
+        self.problems += [f"a thread died of an uncaught exception: {died}" for died in self._died]
+        if left:
+            names = ", ".join(sorted(t.name for t in left))
+            self.problems.append(
+                f"threads still running {THREADS_END_WITHIN_S:g} s after it stopped: {names}; "
+                "end them in on_stop (a module) or close (a backend)"
+            )
 
 
 def _report(where: str, problems: list[str]) -> str:

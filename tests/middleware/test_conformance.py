@@ -183,3 +183,22 @@ def test_a_backend_of_another_kind_or_one_that_fails_to_open_does_not_conform() 
     assert "pass check_backend(..., params={...})" in problems_of(
         testing.check_backend, Ruler, probes, params={"length": 1}
     )
+
+
+@pytest.mark.filterwarnings(
+    "ignore::pytest.PytestUnhandledThreadExceptionWarning"
+)  # the thread's, on purpose
+def test_a_backend_whose_thread_dies_of_an_uncaught_exception_does_not_conform() -> None:
+    class Crashing(Ruler):
+        def open(self, node: NodeProtocol, call_soon: Executor) -> None:
+            self._reader = threading.Thread(target=self._read, name="crashing-reader")
+            self._reader.start()
+
+        def _read(self) -> None:
+            raise ValueError("frame of 7 bytes")
+
+        def close(self) -> None:
+            self._reader.join(timeout=5.0)
+
+    report = problems_of(testing.check_backend, Crashing, probes)
+    assert "a thread died of an uncaught exception: crashing-reader: ValueError: frame of 7 bytes" in report
