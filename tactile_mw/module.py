@@ -379,9 +379,7 @@ class Module(Generic[ConfigT]):
         """Open the declared ports and the RPC port on ``node``, then run ``on_start``: the module is
         ``running`` when this returns. An error of ``on_start`` propagates (the module is not running)."""
         if self.lifecycle != "created":
-            raise ModuleError(
-                f"{self.name} was started already (it is {self.lifecycle}); make a new instance"
-            )
+            raise ModuleError(f"{self.name} is {self.lifecycle}: a module starts once; make a new instance")
         self.lifecycle = "starting"
         self.node = node
         self._open_ports(node)

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from tactile_mw.errors import ModuleError
 from tactile_mw.examples import Relay, RelayConfig, Tick, Ticker, TickerConfig
 from tactile_mw.messages import encode
-from tactile_mw.testing import MockBus, MockRuntime
+from tactile_mw.testing import MockBus, MockNode, MockRuntime
 
 
 def test_feed_runs_the_handler_and_records_outputs() -> None:
@@ -35,3 +37,17 @@ def test_runtimes_on_one_bus_are_wired_by_port_name() -> None:
     ticker.tick(2)
     assert [t.values.tolist() for t in relay.outputs("ticks_out")] == [[10.0, 20.0, 30.0], [20.0, 30.0, 40.0]]
     assert ticker.stop_requested
+
+
+def test_the_harness_drives_the_modules_own_lifecycle_and_stop_closes_its_ports() -> None:
+    bus = MockBus()
+    relay = MockRuntime(Relay(RelayConfig()), bus)
+    assert relay.module.lifecycle == "running"
+    assert bus.subscribers["/ticker/ticks"] and "/relay/rpc" in bus.rpc
+    with pytest.raises(ModuleError, match="a module starts once"):
+        relay.module.start_runtime(MockNode("again", bus))
+    relay.stop()
+    assert relay.module.lifecycle == "stopped"
+    assert bus.subscribers["/ticker/ticks"] == [] and "/relay/rpc" not in bus.rpc
+    bus.deliver("/ticker/ticks", encode(Tick(count=1, values=[1.0])))
+    assert relay.outputs("ticks_out") == [], "a stopped module hears nothing more"
