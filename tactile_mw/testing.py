@@ -406,6 +406,9 @@ def _port_problems(cls: type[Module[Any]]) -> list[str]:
         except TmwError as exc:
             problems.append(f"port {decl.attr}: {exc}")
             continue
+        handler = getattr(decl, "handler", None)
+        if handler is not None and not callable(getattr(cls, handler, None)):
+            problems.append(f"input {decl.attr} names no method {handler}")
         other = resolved.setdefault((decl.direction, port), decl.attr)
         if other != decl.attr:
             problems.append(f"ports {other} and {decl.attr} are both {decl.direction} on {port}")

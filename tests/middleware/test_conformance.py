@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import abc
 import threading
 from typing import Any
 
@@ -44,6 +45,7 @@ def test_declaration_problems_are_listed_together() -> None:
         runtime_params = ("gain",)
         out = Output(Tick, "ticks")
         also_out = Output(Tick, "ticks")
+        ticks = Input(Tick, "/ticker/ticks", handler="on_tik")
 
         @rpc_command("status", "my own status")
         def my_status(self) -> str:
@@ -58,6 +60,7 @@ def test_declaration_problems_are_listed_together() -> None:
     assert "runtime_params names 'gain'" in report
     assert "ports out and also_out are both out on /sloppy/ticks" in report
     assert "rpc command 'status' hides the built-in command" in report
+    assert "input ticks names no method on_tik" in report
     assert "on_set(self) cannot be called as Module.on_set(self, param, value)" in report
 
 
@@ -202,3 +205,21 @@ def test_a_backend_whose_thread_dies_of_an_uncaught_exception_does_not_conform()
 
     report = problems_of(testing.check_backend, Crashing, probes)
     assert "a thread died of an uncaught exception: crashing-reader: ValueError: frame of 7 bytes" in report
+
+
+class Gauge(Backend, abc.ABC):
+    """A kind whose base leaves its one method to implement."""
+
+    @abc.abstractmethod
+    def read_mm(self) -> float: ...
+
+
+def test_a_backend_leaving_an_abstract_method_of_its_kind_does_not_conform() -> None:
+    gauges: BackendRegistry[Gauge] = BackendRegistry("gauge", Gauge, group="tactile_mw.test_gauges")
+
+    class Unfinished(Gauge):
+        pass
+
+    assert "leaves abstract methods of Gauge unimplemented: read_mm" in problems_of(
+        testing.check_backend, Unfinished, gauges
+    )
