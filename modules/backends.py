@@ -14,7 +14,7 @@ from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from modules.messages import MoveCommand, SkinTap
+from modules.messages import MotorState, MoveCommand, SkinTap
 from tactile_mw.config import format_validation_error
 from tactile_mw.errors import ConfigError, ModuleError
 from tactile_mw.registry import Registry
@@ -51,6 +51,13 @@ class SensorBackend(Backend):
     def bind(self, deliver: Callable[[SkinTap], None]) -> None:
         self.deliver = deliver
 
+    # The module owns the ports; it hands each backend what it reads (on the module's thread).
+    def robot_state(self, state: MotorState) -> None:
+        """Motor command's state, from the module's ``motor_state`` input (the replay taps on each tap)."""
+
+    def world_skin(self, tap: SkinTap) -> None:
+        """A simulated world's skin tap, from the module's ``world_skin`` input (the ``sim`` backend)."""
+
 
 #: ``done(x_mm, y_mm, tapped, problem)``: where the motion ended; ``problem`` is empty on success.
 MoveDone = Callable[[float, float, bool, str], None]
@@ -58,6 +65,10 @@ MoveDone = Callable[[float, float, bool, str], None]
 
 class RobotBackend(Backend, abc.ABC):
     """Moves the fingertip. Motions run on the backend's own thread and report through ``done``."""
+
+    def connect_world(self, world: Any) -> None:
+        """The module's ``world`` client (a simulated world's ``robot`` service), for the ``sim`` backend;
+        given before ``open``. Other backends ignore it."""
 
     @abc.abstractmethod
     def start_move(self, command: MoveCommand, x_mm: float, y_mm: float, done: MoveDone) -> None:

@@ -1,7 +1,8 @@
 """Two small modules that ship with the middleware, for the README's tour and the tests.
 
 - ``ticker`` publishes a :class:`Tick` every period on ``/<name>/ticks``;
-- ``relay`` republishes every tick it reads on ``/<name>/ticks``, scaled by ``gain`` (settable at run time).
+- ``relay`` republishes every tick its ``ticks_in`` reads (by default ``ticker/ticks``) on
+  ``/<name>/ticks``, scaled by ``gain`` (settable at run time).
 """
 
 from __future__ import annotations
@@ -69,7 +70,8 @@ class Relay(Module[RelayConfig]):
     config_model = RelayConfig
     default_name = "relay"
     runtime_params = ("gain",)
-    ticks_in = Input(Tick, "/ticker/ticks", buffering=Fifo(64), handler="on_tick")
+    default_connections = {"ticks_in": "ticker/ticks"}
+    ticks_in = Input(Tick, buffering=Fifo(64), handler="on_tick")
     ticks_out = Output(Tick, "ticks")
 
     def on_tick(self, tick: Tick) -> None:

@@ -5,11 +5,19 @@ A module is a class with a pydantic config model and typed ports declared on the
     class Echo(Module[EchoConfig]):
         config_model = EchoConfig
         default_name = "echo"
-        taps = Input(Tap, "/sensor/taps", handler="on_tap")
-        out = Output(Tap, "taps")            # relative: /<name>/taps
+        default_connections = {"taps": "sensor/taps"}   # what `tmw run echo` reads when not told
+        taps = Input(Tap, handler="on_tap")
+        out = Output(Tap, "taps")                        # published as /<name>/taps
 
         def on_tap(self, tap: Tap) -> None:
             self.out.publish(tap)
+
+Connections: a module publishes only under its own name (``/<name>/<output>``) and names no peer. Each
+input, and each RPC client of a peer (:class:`Client`), is connected from outside: the config's ``inputs``
+and ``clients`` (``{taps: sensor/taps}``, an address ``MODULE/PORT``; ``null`` leaves it unconnected),
+which the launcher fills in from the application file, else the module's ``default_connections``. An
+input or client connected by neither fails at start, naming the setting to give. A module also serves
+RPC services of its own (:class:`Service`, ``/<name>/<service>``) beside its ``/<name>/rpc``.
 
 The runtime owns the loop. Message handlers, the periodic ``update``, RPC commands and ``on_stop`` all
 run on one thread, so module code never needs locks. It also gives every module an RPC port
@@ -52,30 +60,41 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from tactile_mw.config import format_validation_error
 from tactile_mw.errors import ConfigError, ModuleError, TmwError
 from tactile_mw.messages import Message
-from tactile_mw.names import check_module_name, resolve_port
+from tactile_mw.config import did_you_mean
+from tactile_mw.errors import RpcNoServer
+from tactile_mw.names import check_module_name, connection_port, resolve_port
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node, message_schema
 from tactile_mw.ports import DEFAULT, Buffering, Latest, Publisher, QoS, Subscriber
 from tactile_mw.registry import Registry
+from tactile_mw.rpc import RpcClient
 from tactile_mw.state import StateStore
 
 log = logging.getLogger("tactile_mw.module")
 
 MsgT = TypeVar("MsgT", bound=Message)
+ReqT = TypeVar("ReqT", bound=Message)
+RepT = TypeVar("RepT", bound=Message)
 
 
 class ModuleConfig(BaseModel):
     """Settings every module has; a module's own config model derives from it.
 
-    ``ports`` remaps port names: keys are the declared names (``taps`` or ``/sensor/taps``), values the
-    names to use instead.
+    ``inputs`` and ``clients`` connect the module's inputs and RPC clients: input (or client) name ->
+    ``MODULE/PORT`` it reads (``tactile_sensor/taps``, ``sim_world/robot``), or ``null`` for none. What is
+    not named keeps the module's ``default_connections``.
     """
 
     model_config = ConfigDict(extra="forbid")
 
     name: str | None = Field(default=None, description="instance name; default: the module's own")
     period_s: float | None = Field(default=None, gt=0, description="period of update(); default: module's")
-    ports: dict[str, str] = Field(default_factory=dict, description="port remapping, declared -> used")
+    inputs: dict[str, str | None] = Field(
+        default_factory=dict, description="input -> MODULE/PORT it reads (null: unconnected)"
+    )
+    clients: dict[str, str | None] = Field(
+        default_factory=dict, description="RPC client -> MODULE/SERVICE it calls (null: unconnected)"
+    )
 
 
 ConfigT = TypeVar("ConfigT", bound=ModuleConfig)
@@ -98,6 +117,63 @@ class CommandReply(Message):
     data: Any = None
 
 
+class Client(Generic[ReqT, RepT]):
+    """An RPC client of a peer, named by its attribute and connected like an input: the config's
+    ``clients`` (``{world: sim_world/rpc}``), else the module's ``default_connections``. Unconnected
+    (``null``), each call raises :class:`RpcNoServer`, as for a peer that is not running."""
+
+    direction: ClassVar[str] = "client"
+
+    def __init__(self, request: type[ReqT], reply: type[RepT], *, timeout: float = 2.0) -> None:
+        self.msg_type = request
+        self.reply_type = reply
+        self.timeout = timeout
+        self.attr = ""
+
+    def __set_name__(self, owner: type, attr: str) -> None:
+        self.attr = attr
+
+    @overload
+    def __get__(self, obj: None, owner: type) -> Client[ReqT, RepT]: ...
+    @overload
+    def __get__(self, obj: object, owner: type) -> RpcClient[ReqT, RepT]: ...
+    def __get__(self, obj: object | None, owner: type) -> Any:
+        if obj is None:
+            return self
+        raise ModuleError(f"client {self.attr!r} is used before the module started")
+
+
+class Service(Generic[ReqT, RepT]):
+    """An RPC service the module serves at ``/<name>/<attribute>``; ``handler`` names the method that
+    answers, run on the module's thread."""
+
+    direction: ClassVar[str] = "service"
+
+    def __init__(self, request: type[ReqT], reply: type[RepT], *, handler: str) -> None:
+        self.msg_type = request
+        self.reply_type = reply
+        self.handler = handler
+        self.attr = ""
+
+    def __set_name__(self, owner: type, attr: str) -> None:
+        self.attr = attr
+
+
+class _Unconnected:
+    """The client of a connection left open: every call says so, as a peer that is not there would."""
+
+    def __init__(self, module: str, attr: str) -> None:
+        self.port = ""
+        self._text = f"{module}: client {attr} is not connected (clients.{attr} is null)"
+
+    def call(self, request: Message, timeout: float | None = None) -> Any:
+        raise RpcNoServer(self._text)
+
+    def close(self) -> None:
+        """Nothing to close."""
+
+
+
 class _PortDecl:
     def __init__(self, msg_type: type[Message], name: str | None) -> None:
         self.msg_type = msg_type
@@ -115,19 +191,20 @@ class _PortDecl:
 
 
 class Input(_PortDecl, Generic[MsgT]):
-    """An input port. ``handler`` names a method called for each message on the module's thread."""
+    """An input port, named by its attribute. It names no port: what it reads is its connection (the
+    config's ``inputs``, else the module's ``default_connections``). ``handler`` names a method called for
+    each message on the module's thread."""
 
     direction: ClassVar[str] = "in"
 
     def __init__(
         self,
         msg_type: type[MsgT],
-        name: str | None = None,
         *,
         buffering: Buffering | None = None,
         handler: str | None = None,
     ) -> None:
-        super().__init__(msg_type, name)
+        super().__init__(msg_type, None)
         self.buffering = buffering or Latest()
         self.handler = handler
 
@@ -138,6 +215,8 @@ class Input(_PortDecl, Generic[MsgT]):
     def __get__(self, obj: object | None, owner: type) -> Any:
         if obj is None:
             return self
+        if self.attr in getattr(obj, "_unconnected", ()):
+            raise ModuleError(f"input {self.attr!r} is not connected (inputs.{self.attr} is null)")
         raise ModuleError(f"input {self.attr!r} is used before the module started")
 
 
@@ -147,6 +226,11 @@ class Output(_PortDecl, Generic[MsgT]):
     direction: ClassVar[str] = "out"
 
     def __init__(self, msg_type: type[MsgT], name: str | None = None, *, qos: QoS = DEFAULT) -> None:
+        if name is not None and name.startswith("/"):
+            raise ModuleError(
+                f"Output {name!r}: a module publishes under its own name only; give a relative name "
+                "and connect the reader's input to it in the application"
+            )
         super().__init__(msg_type, name)
         self.qos = qos
 
@@ -158,6 +242,10 @@ class Output(_PortDecl, Generic[MsgT]):
         if obj is None:
             return self
         raise ModuleError(f"output {self.attr!r} is used before the module started")
+
+
+#: What a module reads and calls: an input or an RPC client, each connected to a peer's port.
+Connection = Input[Any] | Client[Any, Any]
 
 
 def rpc_command(name: str, help: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
@@ -198,13 +286,25 @@ class Module(Generic[ConfigT]):
     default_period_s: ClassVar[float | None] = None
     runtime_params: ClassVar[tuple[str, ...]] = ()
     description: ClassVar[str] = ""
+    #: Input or client name -> ``MODULE/PORT`` it reads when neither the config nor the application says
+    #: (``tmw run`` alone); the module's peers under their default names.
+    default_connections: ClassVar[dict[str, str]] = {}
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
         for attr, value in vars(cls).items():
-            if isinstance(value, Input | Output) and (hasattr(Module, attr) or attr in _INSTANCE_ATTRS):
+            if isinstance(value, Input | Output | Client | Service) and (
+                hasattr(Module, attr) or attr in _INSTANCE_ATTRS
+            ):
                 raise ModuleError(
                     f"{cls.__name__}.{attr}: a port may not be named like Module.{attr}; rename it"
+                )
+        connectable = {decl.attr for decl in cls.connection_declarations()}
+        for attr in cls.default_connections:
+            if attr not in connectable:
+                raise ModuleError(
+                    f"{cls.__name__}.default_connections: {attr!r} is no input or client"
+                    f"{did_you_mean(attr, connectable)}"
                 )
 
     def __init__(self, config: ConfigT) -> None:
@@ -220,6 +320,7 @@ class Module(Generic[ConfigT]):
         self._stop_reason = ""
         self._stop_requested = threading.Event()
         self._ports: dict[str, Subscriber[Any] | Publisher[Any]] = {}
+        self._unconnected: set[str] = set()
         self._logged_errors: set[str] = set()
         self._state = StateStore()
         self._restored: Any = None
@@ -290,6 +391,66 @@ class Module(Generic[ConfigT]):
                     yield value
 
     @classmethod
+    def connection_declarations(cls) -> Iterator[Connection]:
+        """The inputs and RPC clients: what the application connects to its peers' outputs and services."""
+        seen: set[str] = set()
+        for klass in cls.__mro__:
+            for attr, value in vars(klass).items():
+                if isinstance(value, Input | Client) and attr not in seen:
+                    seen.add(attr)
+                    yield value
+
+    @classmethod
+    def service_declarations(cls) -> Iterator[Service[Any, Any]]:
+        seen: set[str] = set()
+        for klass in cls.__mro__:
+            for attr, value in vars(klass).items():
+                if isinstance(value, Service) and attr not in seen:
+                    seen.add(attr)
+                    yield value
+
+    @classmethod
+    def check_connections(cls, config: ModuleConfig, where: str = "") -> None:
+        """Each name in ``inputs`` and ``clients`` is an input or client of this module; a
+        :class:`ConfigError` names the bad one with the close matches."""
+        where = where or cls.default_name
+        for section, kind in (("inputs", Input), ("clients", Client)):
+            declared = [d.attr for d in cls.connection_declarations() if isinstance(d, kind)]
+            for name, address in getattr(config, section).items():
+                if name not in declared:
+                    raise ConfigError(
+                        f"{where}.{section}.{name}: {cls.__name__} has no such "
+                        f"{section[:-1]}{did_you_mean(name, declared)}"
+                    )
+                if address is not None:
+                    connection_port(address, f"{where}.{section}.{name}")
+
+    @classmethod
+    def connection_of(cls, config: ModuleConfig, decl: Connection) -> str | None:
+        """The port ``decl`` is connected to (``/module/port``), or ``None`` when left unconnected.
+
+        The config's ``inputs``/``clients`` first, then ``default_connections``; neither is an error."""
+        section = "inputs" if isinstance(decl, Input) else "clients"
+        given: dict[str, str | None] = getattr(config, section)
+        if decl.attr in given:
+            address = given[decl.attr]
+        elif decl.attr in cls.default_connections:
+            address = cls.default_connections[decl.attr]
+        else:
+            raise ConfigError(
+                f"{config.name or cls.default_name}: {section[:-1]} {decl.attr} is not connected: set "
+                f"{section}.{decl.attr} to the MODULE/PORT it reads (null leaves it unconnected)"
+            )
+        return None if address is None else connection_port(address, f"{section}.{decl.attr}")
+
+    def connection(self, attr: str) -> str | None:
+        """The port input or client ``attr`` is connected to, ``None`` when unconnected."""
+        decl = next((d for d in self.connection_declarations() if d.attr == attr), None)
+        if decl is None:
+            raise ModuleError(f"{type(self).__name__} has no input or client {attr!r}")
+        return self.connection_of(self.config, decl)
+
+    @classmethod
     def rpc_commands(cls) -> dict[str, tuple[str, Callable[..., Any]]]:
         found: dict[str, tuple[str, Callable[..., Any]]] = {}
         for attr in dir(cls):
@@ -304,12 +465,17 @@ class Module(Generic[ConfigT]):
             {
                 "attr": decl.attr,
                 "declared": decl.declared,
-                "port": resolve_port(decl.declared, self.name, self.config.ports),
+                "port": self._port_name(decl),
                 "direction": decl.direction,
                 "schema": decl.msg_type.schema_id(),
             }
             for decl in self.port_declarations()
         ]
+
+    def _port_name(self, decl: Input[Any] | Output[Any]) -> str | None:
+        if isinstance(decl, Input):
+            return self.connection_of(self.config, decl)
+        return resolve_port(decl.declared, self.name)
 
     @classmethod
     def describe(cls) -> dict[str, Any]:
@@ -326,9 +492,20 @@ class Module(Generic[ConfigT]):
                     "direction": decl.direction,
                     "schema": decl.msg_type.schema_id(),
                     "message": message_schema(decl.msg_type),
+                    **({"default": cls.default_connections.get(decl.attr)} if decl.direction == "in" else {}),
                 }
                 for decl in cls.port_declarations()
             ],
+            "clients": [
+                {"attr": d.attr, "schema": d.msg_type.schema_id(), "default": cls.default_connections.get(d.attr)}
+                for d in cls.connection_declarations()
+                if isinstance(d, Client)
+            ],
+            "services": [
+                {"attr": s.attr, "schema": f"{s.msg_type.schema_id()}+{s.reply_type.schema_id()}"}
+                for s in cls.service_declarations()
+            ],
+            "default_connections": dict(cls.default_connections),
             "parameters": cls.config_model.model_json_schema(),
             "runtime_params": list(cls.runtime_params),
             "commands": {name: text for name, (text, _) in cls.rpc_commands().items()},
@@ -384,8 +561,11 @@ class Module(Generic[ConfigT]):
 
     def _open_ports(self, node: Node) -> None:
         for decl in self.port_declarations():
-            port_name = resolve_port(decl.declared, self.name, self.config.ports)
+            port_name = self._port_name(decl)
             port: Subscriber[Any] | Publisher[Any]
+            if port_name is None:
+                self._unconnected.add(decl.attr)
+                continue
             if isinstance(decl, Input):
                 port = node.subscriber(port_name, decl.msg_type, decl.buffering)
                 if decl.handler is not None:
@@ -399,6 +579,22 @@ class Module(Generic[ConfigT]):
                 port = node.publisher(port_name, decl.msg_type, decl.qos)
             self._ports[decl.attr] = port
             self.__dict__[decl.attr] = port
+        for client in self.connection_declarations():
+            if not isinstance(client, Client):
+                continue
+            target = self.connection_of(self.config, client)
+            self.__dict__[client.attr] = (
+                node.rpc_client(target, client.msg_type, client.reply_type, timeout=client.timeout)
+                if target is not None
+                else _Unconnected(self.name, client.attr)
+            )
+        for service in self.service_declarations():
+            answer = getattr(self, service.handler, None)
+            if not callable(answer):
+                raise ModuleError(f"{type(self).__name__}: service {service.attr} names no method {service.handler}")
+            node.rpc_server(
+                f"/{self.name}/{service.attr}", service.msg_type, service.reply_type, answer, self.call_soon
+            )
 
     def _drainer(self, port: Subscriber[Any], handler: Callable[[Any], None]) -> Callable[[], None]:
         scheduled = threading.Event()
@@ -575,4 +771,7 @@ def build_module(target: str | type[Module[Any]], config_data: dict[str, Any] | 
         config = cls.config_model.model_validate(config_data or {})
     except ValidationError as exc:
         raise ConfigError(format_validation_error(exc, cls.default_name)) from None
+    cls.check_connections(config)
+    for decl in cls.connection_declarations():
+        cls.connection_of(config, decl)  # an input connected by nothing fails here, before any port opens
     return cls(config)

@@ -8,8 +8,6 @@ ports are ordinary ports (``/<module>/rpc``) served by a queryable.
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
-
 from tactile_mw.errors import ConfigError
 
 _SEGMENT = re.compile(r"^[A-Za-z0-9_.\-]+$")
@@ -53,13 +51,25 @@ def key_port(namespace: str, key: str) -> str:
     return "/" + key[len(prefix) :]
 
 
-def resolve_port(name: str, module: str, remap: Mapping[str, str] | None = None) -> str:
-    """The absolute name of a port declared as ``name`` in ``module``.
-
-    Relative names (``"taps"``) live under the module: ``/<module>/taps``. A remap, keyed by the declared
-    name or by the resolved absolute name, replaces the result.
-    """
+def resolve_port(name: str, module: str) -> str:
+    """The absolute name of a port declared as ``name`` in ``module``: relative names (``"taps"``) live
+    under the module, ``/<module>/taps``."""
     absolute = name if name.startswith("/") else f"/{module}/{name}"
-    if remap:
-        absolute = remap.get(name, remap.get(absolute, absolute))
     return check_port_name(absolute)
+
+
+def connection_port(address: str, where: str = "") -> str:
+    """The port a connection address names: ``tactile_sensor/taps`` (or ``/tactile_sensor/taps``) ->
+    ``/tactile_sensor/taps``. The first segment is the module that publishes or serves it."""
+    port = address if address.startswith("/") else f"/{address}"
+    if port.count("/") < 2:
+        label = f"{where}: " if where else ""
+        raise ConfigError(
+            f"{label}{address!r} is not a connection: write MODULE/PORT, e.g. tactile_sensor/taps"
+        )
+    return check_port_name(port)
+
+
+def port_module(port: str) -> str:
+    """The module a port belongs to: its first segment (``/tactile_sensor/taps`` -> ``tactile_sensor``)."""
+    return port.lstrip("/").split("/", 1)[0]

@@ -6,7 +6,9 @@
 - ``decided``: wait for the controller's :class:`StepControl`; if it says proceed, take one exploration step
   along the edge, at the perceived angle + 90 degrees (Algorithm 2), and tap there.
 
-It is the only publisher of motor commands, so command ids increase without coordination.
+It owns the motor commands of an exploration: the application connects motor command's ``commands`` to
+this module's ``moves`` (and to nothing else), so command ids increase without coordination. The
+controller moves the fingertip only in a data collection, an application without action generation.
 
 Its exploration survives a crash (:meth:`tactile_mw.module.Module.save_state`): it checkpoints the step,
 whether it is exploring and the decision waiting for the controller each time one of them changes, before
@@ -42,15 +44,16 @@ class ActionGenerationConfig(ModuleConfig):
 
 
 class ActionGeneration(Module[ActionGenerationConfig]):
-    """Turns decisions into movements; the only source of motor commands."""
+    """Turns decisions into movements; the owner of motor commands during an exploration."""
 
     config_model = ActionGenerationConfig
     default_name = "action_generation"
     runtime_params = ("step_mm",)
 
-    decisions = Input(Decision, "/active_perception/decision", buffering=Fifo(64), handler="on_decision")
-    control = Input(StepControl, "/controller/control", buffering=Fifo(64), handler="on_control")
-    moves = Output(MoveCommand, "/motor_command/commands", qos=COMMAND)
+    default_connections = {"decisions": "active_perception/decision", "control": "controller/control"}
+    decisions = Input(Decision, buffering=Fifo(64), handler="on_decision")
+    control = Input(StepControl, buffering=Fifo(64), handler="on_control")
+    moves = Output(MoveCommand, "moves", qos=COMMAND)
 
     def on_start(self) -> None:
         saved: dict[str, Any] = self.restored_state() or {}

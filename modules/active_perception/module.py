@@ -65,7 +65,8 @@ class ActivePerception(Module[ActivePerceptionConfig]):
     default_name = "active_perception"
     runtime_params = ("threshold", "mode", "max_taps")
 
-    taps = Input(Tap, "/tactile_sensor/taps", buffering=Fifo(64), handler="on_tap")
+    default_connections = {"taps": "tactile_sensor/taps"}
+    taps = Input(Tap, buffering=Fifo(64), handler="on_tap")
     belief = Output(Belief, "belief")
     decision = Output(Decision, "decision", qos=COMMAND)
 

@@ -22,7 +22,8 @@ code 0.
 Crashes: the controller checkpoints the experiment after every step (:meth:`Module.save_state`); a
 restarted controller goes on from the last recorded step instead of starting over. A decision it missed
 while it was gone is still waiting in action generation (``pending``); it takes it from there, with the
-pose from motor command and the truth from the world. It watches its peers: a peer that comes back after a
+pose from motor command and the truth from the world. It watches its peers (the modules its inputs and
+clients are connected to, by the application): a peer that comes back after a
 crash with the robot idle and nothing moving for ``RESTART_QUIET_S`` gets the stall recovery at once rather
 than after ``stall_s``. ``results.json`` records every restart (``restarts``, ``outages``) and any step
 missing from the trace (``gaps``).
@@ -47,26 +48,26 @@ from modules.messages import Decision, MotorState, MoveCommand, StepControl, Tap
 from perception.policies import circular_error_deg
 from tactile_mw.discovery import NodeWatcher
 from tactile_mw.errors import RpcError
-from tactile_mw.module import Command, CommandReply, Input, Module, ModuleConfig, Output
+from tactile_mw.join import Found, Join
+from tactile_mw.module import Client, Command, CommandReply, Input, Module, ModuleConfig, Output
+from tactile_mw.names import port_module
 from tactile_mw.ports import COMMAND, Fifo
 from tactile_mw.state import write_atomically
 
 log = logging.getLogger("modules.controller")
 
-WORLD = "sim_world"
 TRUTH_WAIT_S = 2.0
 #: A peer back after a crash, and nothing moving for this long: a message was lost with it; recover now.
 RESTART_QUIET_S = 0.5
 #: A tap with no decision yet may still be on its way this long: tactile sensor holds a tap whose pose was
 #: lost (with motor command) for its ``pose_wait_s``, 1 s by default, before it passes it on.
 TAP_IN_FLIGHT_S = 1.5
-#: Modules a tap passes through: one made while one of these was gone went with it.
-TAP_PIPELINE = ("tactile_sensor", "active_perception")
+#: The inputs a tap passes through on its way here: one made while their modules were gone went with them.
+TAP_PIPELINE = ("taps", "decisions")
 UNDECIDED_TAPS_KEPT = 64
 PEER_STATUS_TIMEOUT_S = 1.0
 #: Short: a peer that hangs must not hold the controller (a Ctrl-C must still find it free to write results).
 RESUME_TIMEOUT_S = 1.0
-SENSOR_RPC = "/tactile_sensor/rpc"
 
 
 @dataclass
@@ -106,10 +107,6 @@ class ControllerConfig(ModuleConfig):
     min_path_mm: float = Field(default=10.0, ge=0, description="path length before the contour may close")
     close_distance_mm: float = Field(default=2.5, gt=0, description="distance to the start that closes it")
     off_object_steps: int = Field(default=3, ge=1)
-    peers: list[str] = Field(
-        default_factory=lambda: ["tactile_sensor", "active_perception", "action_generation", "motor_command"],
-        description="modules that must be alive before the experiment starts",
-    )
     start_timeout_s: float = Field(default=60.0, gt=0)
     plot: bool = True
     ground_truth: bool = Field(default=True, description="a simulated world reports the true edge per tap")
@@ -127,33 +124,56 @@ class Controller(Module[ControllerConfig]):
     config_model = ControllerConfig
     default_name = "controller"
 
-    decisions = Input(Decision, "/active_perception/decision", buffering=Fifo(256), handler="on_decision")
-    world = Input(WorldState, "/sim_world/state", buffering=Fifo(1024), handler="on_world")
-    motor = Input(MotorState, "/motor_command/state", buffering=Fifo(1024), handler="on_motor")
-    taps = Input(Tap, "/tactile_sensor/taps", buffering=Fifo(1024), handler="on_tap")
+    #: Its peers under their default names; an application connects them (``null``: not in it). The modules
+    #: connected are the peers that must be alive before the experiment starts, and that it watches.
+    default_connections = {
+        "decisions": "active_perception/decision",
+        "world": "sim_world/state",
+        "motor": "motor_command/state",
+        "taps": "tactile_sensor/taps",
+        "action_rpc": "action_generation/rpc",
+        "world_rpc": "sim_world/rpc",
+        "motor_rpc": "motor_command/rpc",
+        "sensor_rpc": "tactile_sensor/rpc",
+    }
+    decisions = Input(Decision, buffering=Fifo(256), handler="on_decision")
+    world = Input(WorldState, buffering=Fifo(1024), handler="on_world")
+    motor = Input(MotorState, buffering=Fifo(1024), handler="on_motor")
+    taps = Input(Tap, buffering=Fifo(1024), handler="on_tap")
+    action_rpc = Client(Command, CommandReply, timeout=5.0)
+    world_rpc = Client(Command, CommandReply, timeout=5.0)
+    motor_rpc = Client(Command, CommandReply, timeout=2.0)
+    sensor_rpc = Client(Command, CommandReply, timeout=2.0)
     control = Output(StepControl, "control", qos=COMMAND)
-    moves = Output(MoveCommand, "/motor_command/commands", qos=COMMAND)
+    #: Motor commands of a data collection; in an exploration action generation owns them (the application
+    #: connects motor command's ``commands`` to one of the two).
+    moves = Output(MoveCommand, "moves", qos=COMMAND)
 
     def on_start(self) -> None:
         self.started = False
         self.finished = False
         self.began_at = time.monotonic()
-        self.truth: dict[int, WorldState] = {}
         self.path: list[tuple[float, float]] = []
         self.records: list[StepRecord] = []
-        self.waiting: list[Decision] = []
-        self.waiting_since = 0.0
-        self.tap_poses: dict[int, tuple[float, float]] = {}
+        # A decision waits for its tap's pose (motor command) and, with ground truth, the world's truth:
+        # they travel other ways and may come later. Whatever did not arrive in time will not come.
+        truth = ("truth",) if self.config.ground_truth else ()
+        self.waiting: Join[Decision] = Join(
+            needs=("pose", *truth),
+            also=() if truth else ("truth",),
+            key=lambda decision: decision.command_id,
+            release=self._released,
+            wait_s=TRUTH_WAIT_S,
+            keep=1024,
+        )
+        connected = {attr: self.connection(attr) for attr in self.default_connections}
+        self.peers = sorted({port_module(port) for port in connected.values() if port is not None})
+        self.motor_peer = port_module(connected["motor"]) if connected["motor"] else None
+        self.tap_pipeline = {port_module(p) for a in TAP_PIPELINE if (p := connected[a]) is not None}
         self.last_progress = time.monotonic()
         self.last_control: StepControl | None = None
         self.stalls = 0
         self.off_object_run = 0
-        self.client = self.node.rpc_client(  # type: ignore[union-attr]
-            "/action_generation/rpc", Command, CommandReply, timeout=5.0
-        )
-        self.world_client = self.node.rpc_client(f"/{WORLD}/rpc", Command, CommandReply, timeout=5.0)  # type: ignore[union-attr]
-        self.motor_client = self.node.rpc_client("/motor_command/rpc", Command, CommandReply, timeout=2.0)  # type: ignore[union-attr]
-        self.sensor_client = self.node.rpc_client(SENSOR_RPC, Command, CommandReply, timeout=2.0)  # type: ignore[union-attr]
         self.launch = self.application or {}
         self.collected: list[np.ndarray] = []
         self.collect_plan: list[tuple[int, int]] = []
@@ -248,7 +268,7 @@ class Controller(Module[ControllerConfig]):
         self.call_soon(lambda: self._on_peer(node, alive))
 
     def _on_peer(self, node: str, alive: bool) -> None:
-        if node not in self.config.peers and node != WORLD:
+        if node not in self.peers:
             return
         now = time.monotonic()
         if not alive:
@@ -266,7 +286,7 @@ class Controller(Module[ControllerConfig]):
         self.outages.append({"module": node, "gone_after_steps": gone[1], "down_s": round(now - gone[0], 3)})
         log.info("%s is back after %.2f s", node, now - gone[0])
         self._checkpoint()
-        if node == "motor_command":
+        if node == self.motor_peer:
             self.robot_moving = False  # its motion in flight went with it
         if self.started and not self.finished:
             self.back_at = now
@@ -288,7 +308,7 @@ class Controller(Module[ControllerConfig]):
         in_flight = [
             seen
             for seen in self.undecided_taps.values()
-            if now - seen < TAP_IN_FLIGHT_S and not (peer in TAP_PIPELINE and seen >= gone_at)
+            if now - seen < TAP_IN_FLIGHT_S and not (peer in self.tap_pipeline and seen >= gone_at)
         ]
         if in_flight:
             # Recovering now would start a second chain of taps beside the one still on its way.
@@ -302,7 +322,7 @@ class Controller(Module[ControllerConfig]):
         if not self.started or self.finished or self.config.experiment == "collect_dataset":
             return
         try:
-            reply = self.client.call(Command(command="pending"), timeout=RESUME_TIMEOUT_S)
+            reply = self.action_rpc.call(Command(command="pending"), timeout=RESUME_TIMEOUT_S)
         except RpcError as exc:
             log.warning("cannot ask action generation for a missed decision: %s", exc)
             return
@@ -322,25 +342,27 @@ class Controller(Module[ControllerConfig]):
 
     def _fetch_missed(self, command_id: int) -> None:
         """The pose and the truth of a tap whose messages went past while this controller was gone."""
-        if command_id not in self.tap_poses:
+        if not self.waiting.has("pose", command_id):
             with contextlib.suppress(RpcError):
-                reply = self.motor_client.call(Command(command="status"), timeout=2.0)
+                reply = self.motor_rpc.call(Command(command="status"), timeout=2.0)
                 status = reply.data if reply.ok and isinstance(reply.data, dict) else {}
                 # The robot has not moved since: action generation waits for this step's word.
                 if status.get("last_id") == command_id and not status.get("busy"):
-                    self.tap_poses[command_id] = (float(status["x_mm"]), float(status["y_mm"]))
-                    self.path.append(self.tap_poses[command_id])
-        if self.config.ground_truth and command_id not in self.truth:
+                    pose = (float(status["x_mm"]), float(status["y_mm"]))
+                    self.path.append(pose)
+                    self.waiting.offer("pose", command_id, pose)
+        if self.config.ground_truth and not self.waiting.has("truth", command_id):
             with contextlib.suppress(RpcError):
-                reply = self.world_client.call(Command(command="truth", args=[str(command_id)]), timeout=2.0)
+                reply = self.world_rpc.call(Command(command="truth", args=[str(command_id)]), timeout=2.0)
                 if reply.ok and isinstance(reply.data, dict):
-                    self.truth[command_id] = WorldState.model_validate(reply.data)
+                    self.waiting.offer("truth", command_id, WorldState.model_validate(reply.data))
 
     def _peer_restart_counts(self) -> dict[str, int]:
         """Restarts per module: the controller's own, what it saw, and what each peer says of itself."""
         counts = dict(self.peer_restarts)
         counts[self.name] = self.restarts
-        for peer in self.config.peers:
+        for peer in self.peers:
+            # Every module serves /<name>/rpc: its status says how often it restarted.
             client = self.node.rpc_client(f"/{peer}/rpc", Command, CommandReply)  # type: ignore[union-attr]
             try:
                 reply = client.call(Command(command="status"), timeout=PEER_STATUS_TIMEOUT_S)
@@ -356,15 +378,12 @@ class Controller(Module[ControllerConfig]):
             self._quick_check()
         if self.started and not self.finished and self.config.stall_s:
             self._recover_from_stall()
-        if self.waiting and time.monotonic() - self.waiting_since > TRUTH_WAIT_S:
-            # Whatever did not arrive in time will not come: score the decision with what is known.
-            self._decided(self.waiting.pop(0))
-            self.waiting_since = time.monotonic()
+        self.waiting.expire()  # a decision whose pose or truth did not come in time: scored with what is known
         if self.started or self.finished:
             return
         if not self._peers_alive():
             if time.monotonic() - self.began_at > self.config.start_timeout_s:
-                self.finish(False, f"peers {', '.join(self.config.peers)} not all alive", exit_code=1)
+                self.finish(False, f"peers {', '.join(self.peers)} not all alive", exit_code=1)
             return
         self.started = True
         self.last_progress = time.monotonic()
@@ -372,7 +391,7 @@ class Controller(Module[ControllerConfig]):
             self._start_collection()
             return
         self._checkpoint()
-        reply = self.client.call(
+        reply = self.action_rpc.call(
             Command(command="start", args=[repr(self.config.start_x_mm), repr(self.config.start_y_mm)])
         )
         if not reply.ok:
@@ -396,10 +415,10 @@ class Controller(Module[ControllerConfig]):
 
     def _taps_exhausted(self) -> str | None:
         """Why no tap can come any more (a replayed recording has run out), or ``None``."""
-        if "tactile_sensor" not in self.config.peers:
+        if self.connection("sensor_rpc") is None:
             return None
         try:
-            reply = self.sensor_client.call(Command(command="status"), timeout=PEER_STATUS_TIMEOUT_S)
+            reply = self.sensor_rpc.call(Command(command="status"), timeout=PEER_STATUS_TIMEOUT_S)
         except RpcError:
             return None  # the sensor may be restarting: the stall recovery goes on
         backend = reply.data.get("backend") if reply.ok and isinstance(reply.data, dict) else None
@@ -416,7 +435,7 @@ class Controller(Module[ControllerConfig]):
             return
         self._repeat_last_control()
         try:
-            reply = self.client.call(Command(command="resume"), timeout=RESUME_TIMEOUT_S)
+            reply = self.action_rpc.call(Command(command="resume"), timeout=RESUME_TIMEOUT_S)
         except RpcError:
             return  # action generation may be restarting; the next stall tries again
         if reply.ok and reply.data == "inactive" and not self.finished:
@@ -425,7 +444,7 @@ class Controller(Module[ControllerConfig]):
                 return
             log.warning("action generation has not started the exploration: starting it again")
             with contextlib.suppress(RpcError):  # the next stall tries again
-                self.client.call(
+                self.action_rpc.call(
                     Command(
                         command="start", args=[repr(self.config.start_x_mm), repr(self.config.start_y_mm)]
                     )
@@ -437,17 +456,16 @@ class Controller(Module[ControllerConfig]):
         node = self.node
         if node is None:
             return False
-        if not self.config.peers:
+        if not self.peers:
             return True
         alive = list_alive(node.session, node.namespace, timeout=1.0)
-        return all(peer in alive for peer in self.config.peers)
+        return all(peer in alive for peer in self.peers)
 
     # -- what the world and the robot say -------------------------------------------------------------
     def on_world(self, state: WorldState) -> None:
         self.last_progress = time.monotonic()
-        self.truth[state.command_id] = state
         self._tap_seen(state.command_id)
-        self._release_ready()
+        self.waiting.offer("truth", state.command_id, state)
 
     def _tap_seen(self, command_id: int) -> None:
         self.undecided_taps.setdefault(command_id, self.last_progress)
@@ -460,8 +478,7 @@ class Controller(Module[ControllerConfig]):
         if state.status == "tapped":
             self._tap_seen(state.command_id)
             self.path.append((state.x_mm, state.y_mm))
-            self.tap_poses[state.command_id] = (state.x_mm, state.y_mm)
-            self._release_ready()
+            self.waiting.offer("pose", state.command_id, (state.x_mm, state.y_mm))
         elif state.status in ("refused", "stopped", "withdrawn") and self.started and not self.finished:
             self.finish(False, f"motor command {state.status} command {state.command_id}: {state.detail}")
 
@@ -475,24 +492,15 @@ class Controller(Module[ControllerConfig]):
         if self._known_step(decision.step):
             return  # taken already from action generation after a restart
         # The robot's pose for this tap, and the world's truth, travel other ways and may come later.
-        self.waiting.append(decision)
-        if len(self.waiting) == 1:
-            self.waiting_since = time.monotonic()
-        self._release_ready()
+        self.waiting.add(decision)
 
-    def _ready(self, decision: Decision) -> bool:
-        has_pose = decision.command_id in self.tap_poses
-        return has_pose and (not self.config.ground_truth or decision.command_id in self.truth)
+    def _released(self, decision: Decision, found: Found) -> None:
+        if not self.finished:
+            self._decided(decision, found)
 
-    def _release_ready(self) -> None:
-        while self.waiting and not self.finished and self._ready(self.waiting[0]):
-            self._decided(self.waiting.pop(0))
-            self.waiting_since = time.monotonic()
-
-    def _decided(self, decision: Decision) -> None:
-        x, y = self.tap_poses.get(
-            decision.command_id,
-            self.path[-1] if self.path else (self.config.start_x_mm, self.config.start_y_mm),
+    def _decided(self, decision: Decision, found: Found) -> None:
+        x, y = found.get(
+            "pose", self.path[-1] if self.path else (self.config.start_x_mm, self.config.start_y_mm)
         )
         record = StepRecord(
             step=decision.step,
@@ -502,7 +510,7 @@ class Controller(Module[ControllerConfig]):
             perceived_angle_deg=decision.angle_deg,
             perceived_position_mm=decision.position_mm,
         )
-        truth = self.truth.get(decision.command_id)
+        truth = found.get("truth")
         if truth is not None:
             record.true_angle_deg = truth.true_angle_deg
             record.true_position_mm = truth.true_offset_mm
@@ -557,7 +565,7 @@ class Controller(Module[ControllerConfig]):
         angle_step, edge = self._collect_geometry()
         angle = angle_index * angle_step
         if tap_index == 0:
-            reply = self.world_client.call(Command(command="set_edge", args=[repr(angle)]))
+            reply = self.world_rpc.call(Command(command="set_edge", args=[repr(angle)]))
             if not reply.ok:
                 self.finish(False, f"the world cannot set the edge angle: {reply.text}", exit_code=1)
                 return
@@ -607,7 +615,7 @@ class Controller(Module[ControllerConfig]):
         if self.config.experiment != "collect_dataset":
             self._checkpoint()
         with contextlib.suppress(RpcError):  # action generation may be gone already; the run is over anyway
-            self.client.call(Command(command="halt"))
+            self.action_rpc.call(Command(command="halt"))
         self.results = self._results(completed, reason, self._peer_restart_counts())
         out = self.config.out
         write_atomically(out / "results.json", json.dumps(self.results, indent=2).encode())
@@ -652,7 +660,7 @@ class Controller(Module[ControllerConfig]):
     def _plot(self, path: Path) -> None:
         outline: list[list[float]] = []
         try:
-            reply = self.world_client.call(Command(command="outline"))
+            reply = self.world_rpc.call(Command(command="outline"))
             if reply.ok and isinstance(reply.data, list):
                 outline = reply.data
         except RpcError:

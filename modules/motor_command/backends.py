@@ -12,7 +12,7 @@ from pydantic import Field
 
 from modules.backends import BackendParams, MoveDone, RobotBackend, ThreadedRobot
 from modules.messages import MoveCommand, RobotReply, RobotRequest
-from tactile_mw.errors import RpcError, RpcNoServer, RpcTimeout
+from tactile_mw.errors import ModuleError, RpcError, RpcNoServer, RpcTimeout
 
 log = logging.getLogger("modules.motor_command")
 
@@ -20,7 +20,6 @@ WORLD_RETRY_INTERVAL_S = 0.1
 
 
 class SimRobotParams(BackendParams):
-    world_port: str = Field(default="/sim_world/robot", description="the simulated world's robot RPC port")
     speed_mm_s: float | None = Field(default=None, gt=0, description="travel speed; None: instantaneous")
     tap_duration_s: float = Field(default=0.0, ge=0, description="time a tap takes (2.0 at real speed)")
     timeout_s: float = Field(default=5.0, gt=0)
@@ -32,7 +31,8 @@ class SimRobotParams(BackendParams):
 
 
 class SimRobot(ThreadedRobot):
-    """The thesis's XY table and z axis, simulated: motions go to the ``sim_world`` module over RPC.
+    """The thesis's XY table and z axis, simulated: motions go to a simulated world over RPC, through the
+    module's ``world`` client (connected to the world's ``robot`` service by the application).
 
     Travel and tap times are waited out on the backend's thread with an abortable wait, so a reflex or the
     watchdog can stop a motion in flight, as on the real robot. A world that is briefly gone (restarted
@@ -51,10 +51,12 @@ class SimRobot(ThreadedRobot):
         self._x = 0.0
         self._y = 0.0
 
+    def connect_world(self, world: Any) -> None:
+        self._client = world
+
     def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
-        self._client = node.rpc_client(
-            self.params.world_port, RobotRequest, RobotReply, timeout=self.params.timeout_s
-        )
+        if self._client is None:
+            raise ModuleError("the sim robot backend needs the module's world client; none was given")
         self._call_soon = call_soon
 
     def _arm(self) -> None:
@@ -91,7 +93,7 @@ class SimRobot(ThreadedRobot):
         while True:
             attempts += 1
             try:
-                reply: RobotReply = self._client.call(request)
+                reply: RobotReply = self._client.call(request, timeout=self.params.timeout_s)
             except (RpcNoServer, RpcTimeout) as exc:
                 if time.monotonic() >= deadline or self._abort.is_set():
                     raise

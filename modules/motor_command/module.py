@@ -22,8 +22,8 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from modules.backends import RobotBackend, RobotBackendConfig
-from modules.messages import MotorState, MotorStatus, MoveCommand, Reflex
-from tactile_mw.module import Input, Module, ModuleConfig, Output
+from modules.messages import MotorState, MotorStatus, MoveCommand, Reflex, RobotReply, RobotRequest
+from tactile_mw.module import Client, Input, Module, ModuleConfig, Output
 from tactile_mw.ports import COMMAND, Fifo
 
 
@@ -67,12 +67,21 @@ class MotorCommand(Module[MotorCommandConfig]):
     default_name = "motor_command"
     runtime_params = ("watchdog_s",)
 
-    commands = Input(MoveCommand, "commands", buffering=Fifo(256), handler="on_command")
-    reflexes = Input(Reflex, "/tactile_sensor/reflex", buffering=Fifo(64), handler="on_reflex")
+    #: ``commands`` reads one owner of the motor commands, named by the application: action generation
+    #: during an exploration, the controller in a data collection (see docs/operations.md).
+    default_connections = {
+        "commands": "action_generation/moves",
+        "reflexes": "tactile_sensor/reflex",
+        "world": "sim_world/robot",
+    }
+    commands = Input(MoveCommand, buffering=Fifo(256), handler="on_command")
+    reflexes = Input(Reflex, buffering=Fifo(64), handler="on_reflex")
+    world = Client(RobotRequest, RobotReply, timeout=5.0)
     state = Output(MotorState, "state", qos=COMMAND)
 
     def on_start(self) -> None:
         self.robot: RobotBackend = self.config.backend.build()
+        self.robot.connect_world(self.world)
         self.robot.open(self.node, self.call_soon)
         saved: dict[str, Any] = self.restored_state() or {}
         self.x = float(saved.get("x_mm", self.config.start_x_mm))

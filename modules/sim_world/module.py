@@ -13,9 +13,10 @@ random generator's state, its tap count and clock, the edge set by ``set_edge`` 
 one would have. A request repeating the last command id (motor command asking again after the world came
 back) is answered from that reply, never executed twice.
 
-Ports: the robot RPC (``/sim_world/robot``, used by motor command's ``sim`` backend), the skin
-(``/sim_world/skin``, read by tactile sensor's ``sim`` backend), the ground truth per tap (``state``) and
-the simulated clock (``clock``; 2 s per tap).
+Ports, all under the module's configured name (``/<name>/...``): the robot service (``robot``, called by
+motor command's ``world`` client for its ``sim`` backend), the skin (``skin``, read by tactile sensor's
+``world_skin`` input for its ``sim`` backend), the ground truth per tap (``state``) and the simulated clock
+(``clock``; 2 s per tap).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from perception.defaults import default_dataset_paths
 from perception.sensor import FingertipSensor, SensorParams
 from perception.world import Circle, DatasetTapSource, Line, Polygon, SensorTapSource, Shape, TapSource, World
 from tactile_mw.errors import ModuleError
-from tactile_mw.module import Module, ModuleConfig, Output, rpc_command
+from tactile_mw.module import Module, ModuleConfig, Output, Service, rpc_command
 from tactile_mw.ports import COMMAND
 
 log = logging.getLogger("modules.sim_world")
@@ -95,6 +96,7 @@ class SimWorld(Module[SimWorldConfig]):
     config_model = SimWorldConfig
     default_name = "sim_world"
 
+    robot = Service(RobotRequest, RobotReply, handler="on_robot")
     skin = Output(SkinTap, "skin", qos=COMMAND)
     state = Output(WorldState, "state", qos=COMMAND)
     clock = Output(Clock, "clock")
@@ -116,9 +118,6 @@ class SimWorld(Module[SimWorldConfig]):
         saved = self.restored_state()
         if saved:
             self._restore(saved)
-        if self.node is None:
-            raise ModuleError("sim_world started without a node")
-        self.node.rpc_server("/sim_world/robot", RobotRequest, RobotReply, self.on_robot, self.call_soon)
 
     def _source(self, dataset: TactileDataset) -> TapSource:
         if self.config.source == "dataset":

@@ -13,44 +13,30 @@ from pydantic import Field
 from modules.backends import BackendParams, SensorBackend
 from modules.messages import MotorState, SkinTap
 from tactile_mw.errors import ModuleError
-from tactile_mw.ports import Fifo
 from tactile_mw.recording import read_messages
 
 log = logging.getLogger("modules.tactile_sensor")
 
 
-class SimSensorParams(BackendParams):
-    skin_port: str = Field(default="/sim_world/skin", description="where the simulated world publishes taps")
-
-
 class SimSensor(SensorBackend):
-    """Taps published by the simulated world, as the iCub skin would deliver them."""
+    """Taps published by the simulated world, as the iCub skin would deliver them: the module's
+    ``world_skin`` input (connected to the world's ``skin`` output) hands each one over."""
 
-    Params = SimSensorParams
-    params: SimSensorParams
-
-    def open(self, node: Any, call_soon: Callable[[Callable[[], None]], None]) -> None:
-        def on_tap(tap: SkinTap) -> None:
-            call_soon(lambda: self.deliver(tap))
-
-        # Taps are rare (one per 2 s) and each one matters: keep them all, in order.
-        self._sub = node.subscriber(self.params.skin_port, SkinTap, Fifo(64), callback=on_tap)
+    def world_skin(self, tap: SkinTap) -> None:
+        self.deliver(tap)
 
 
 class ReplaySensorParams(BackendParams):
     recording: Path = Field(description="an .mcap recording made by `tmw record` or `tmw launch --record`")
     port: str = Field(default="/sim_world/skin", description="the recorded port holding the taps")
-    motor_state_port: str = Field(
-        default="/motor_command/state", description="where the robot reports its taps"
-    )
     loop: bool = Field(default=False, description="start again at the first tap when the recording runs out")
 
 
 class ReplaySensor(SensorBackend):
     """The taps of a recorded run, one each time the robot taps: a recorded experiment fed to a live pipeline.
 
-    Each time motor command reports ``tapped`` for a command, the next recorded tap is delivered with that
-    command's id, so the pipeline downstream stamps it with the live pose. When the recording runs out the
+    Each time motor command reports ``tapped`` for a command (the module's ``motor_state`` input hands the
+    state over), the next recorded tap is delivered with that command's id, so the pipeline downstream stamps it with the live pose. When the recording runs out the
     backend logs it and delivers nothing more (or starts again with ``loop``); its ``status`` then says
     ``exhausted`` (a tap was asked for and none was left), which the controller takes as the end of the run.
     """
@@ -69,11 +55,9 @@ class ReplaySensor(SensorBackend):
         self.next_index = 0
         self.asked_beyond_end = False
 
-        def on_state(state: MotorState) -> None:
-            if state.status == "tapped":
-                call_soon(lambda: self._replay(state.command_id))
-
-        self._sub = node.subscriber(self.params.motor_state_port, MotorState, Fifo(256), callback=on_state)
+    def robot_state(self, state: MotorState) -> None:
+        if state.status == "tapped":
+            self._replay(state.command_id)
 
     def _replay(self, command_id: int) -> None:
         if self.next_index >= len(self.taps):

@@ -6,15 +6,19 @@ tap is stamped with the pose it was taken at and ``contact`` (``max pressure > c
 published for perception.
 
 The pose comes from motor command's state for the tap's command, which may arrive after the tap itself
-(the robot reports where it ended once the tap is over). A tap waits for it up to ``pose_wait_s``, then
-goes out with the last known pose and is counted in ``status`` as ``pose_unknown``.
+(the robot reports where it ended once the tap is over). A tap waits for it up to ``pose_wait_s`` (a
+:class:`tactile_mw.join.Join`), then goes out with the last known pose and is counted in ``status`` as
+``pose_unknown``.
+
+Inputs (connected by the application; defaults for ``tmw run`` alone in ``default_connections``):
+``motor_state`` (motor command's state: the poses, and what a backend needs of the robot, e.g. the
+replay's "one tap per tap the robot makes") and ``world_skin`` (a simulated world's skin, for the ``sim``
+backend; ``null`` on a real fingertip). The module owns the ports; each backend gets what it needs from
+it through :meth:`SensorBackend.robot_state` and :meth:`SensorBackend.world_skin`.
 """
 
 from __future__ import annotations
 
-import time
-from collections import OrderedDict
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -22,6 +26,7 @@ from pydantic import Field, model_validator
 
 from modules.backends import SensorBackend, SensorBackendConfig
 from modules.messages import MotorState, Reflex, SkinTap, Tap
+from tactile_mw.join import Found, Join
 from tactile_mw.module import Input, Module, ModuleConfig, Output
 from tactile_mw.ports import COMMAND, SAFETY, Fifo
 
@@ -51,14 +56,22 @@ class TactileSensor(Module[TactileSensorConfig]):
     default_name = "tactile_sensor"
     runtime_params = ("contact_threshold", "safety_limit")
 
-    motor_state = Input(MotorState, "/motor_command/state", buffering=Fifo(256), handler="on_motor_state")
+    default_connections = {"motor_state": "motor_command/state", "world_skin": "sim_world/skin"}
+    motor_state = Input(MotorState, buffering=Fifo(256), handler="on_motor_state")
+    world_skin = Input(SkinTap, buffering=Fifo(64), handler="on_world_skin")
     taps = Output(Tap, "taps", qos=COMMAND)
     reflex = Output(Reflex, "reflex", qos=SAFETY)
 
     def on_start(self) -> None:
-        self.poses: OrderedDict[int, tuple[float, float]] = OrderedDict()
         self.pose = (0.0, 0.0)
-        self.waiting: list[tuple[float, SkinTap, float]] = []  # (arrival, tap, peak)
+        # A tap (with its peak) waits for the pose of its command; id 0 (no command) waits for nothing.
+        self.waiting: Join[tuple[SkinTap, float]] = Join(
+            needs=("pose",),
+            key=lambda item: item[0].command_id or None,
+            release=self._publish,
+            wait_s=self.config.pose_wait_s,
+            keep=POSES_KEPT,
+        )
         self.counts = {"taps": 0, "contacts": 0, "reflexes": 0, "pose_unknown": 0}
         self.sensor: SensorBackend = self.config.backend.build()
         self.sensor.bind(self.on_skin_tap)
@@ -70,23 +83,14 @@ class TactileSensor(Module[TactileSensorConfig]):
     def on_motor_state(self, state: MotorState) -> None:
         self.pose = (state.x_mm, state.y_mm)
         if state.status in ("arrived", "tapped"):
-            self.poses[state.command_id] = self.pose
-            while len(self.poses) > POSES_KEPT:
-                self.poses.popitem(last=False)
-            self._release(lambda item: self._pose_known(item[1]))
+            self.waiting.offer("pose", state.command_id, self.pose)
+        self.sensor.robot_state(state)
 
-    def _pose_known(self, skin: SkinTap) -> bool:
-        return skin.command_id == 0 or skin.command_id in self.poses
+    def on_world_skin(self, skin: SkinTap) -> None:
+        self.sensor.world_skin(skin)
 
     def update(self) -> None:
-        deadline = time.monotonic() - self.config.pose_wait_s
-        self._release(lambda item: item[0] <= deadline)
-
-    def _release(self, ready: Callable[[tuple[float, SkinTap, float]], bool]) -> None:
-        # In arrival order: a tap never overtakes an earlier one.
-        while self.waiting and ready(self.waiting[0]):
-            _, skin, peak = self.waiting.pop(0)
-            self._publish(skin, peak)
+        self.waiting.expire()
 
     def on_skin_tap(self, skin: SkinTap) -> None:
         taxels = skin.taxels
@@ -103,14 +107,12 @@ class TactileSensor(Module[TactileSensorConfig]):
                     reason="pressure over safety limit",
                 )
             )
-        if self.waiting or not self._pose_known(skin):
-            self.waiting.append((time.monotonic(), skin, peak))
-            return
-        self._publish(skin, peak)
+        self.waiting.add((skin, peak))
 
-    def _publish(self, skin: SkinTap, peak: float) -> None:
+    def _publish(self, item: tuple[SkinTap, float], found: Found) -> None:
+        skin, peak = item
         taxels = skin.taxels
-        pose = self.poses.get(skin.command_id)
+        pose = found.get("pose")
         if pose is None:
             self.counts["pose_unknown"] += 1
             pose = self.pose

@@ -9,7 +9,7 @@ import pytest
 from tactile_mw.config import apply_overrides, load_config
 from tactile_mw.errors import ConfigError, NetworkError
 from tactile_mw.examples import TickerConfig
-from tactile_mw.names import check_port_name, resolve_port
+from tactile_mw.names import check_port_name, connection_port, port_module, resolve_port
 from tactile_mw.network import NetworkConfig, load_network, open_session
 
 
@@ -72,8 +72,11 @@ def test_unreachable_router_gives_a_hint() -> None:
 def test_port_names() -> None:
     assert resolve_port("taps", "sensor") == "/sensor/taps"
     assert resolve_port("/a/b", "sensor") == "/a/b"
-    assert resolve_port("taps", "sensor", {"taps": "/left/taps"}) == "/left/taps"
-    assert resolve_port("taps", "sensor", {"/sensor/taps": "/x"}) == "/x"
+    assert connection_port("tactile_sensor/taps") == connection_port("/tactile_sensor/taps")
+    assert connection_port("tactile_sensor/taps") == "/tactile_sensor/taps"
+    assert port_module("/tactile_sensor/taps") == "tactile_sensor"
+    with pytest.raises(ConfigError, match=r"inputs.taps: 'taps' is not a connection: write MODULE/PORT"):
+        connection_port("taps", "inputs.taps")
     for bad in ("taps", "/", "/a//b", "/a b", "/a/*"):
         with pytest.raises(ConfigError):
             check_port_name(bad)
