@@ -22,17 +22,32 @@ modules:
       object: {kind: line, angle_deg: 0.0}
       source: sensor
       seed: "${seed}"
-  motor_command: {module: motor_command}
-  tactile_sensor: {module: tactile_sensor}
+  motor_command:
+    module: motor_command
+    # No action generation here: the controller owns the motor commands, one per grid position.
+    inputs: {commands: controller/moves, reflexes: tactile_sensor/reflex}
+    clients: {world: sim_world/robot}
+  tactile_sensor:
+    module: tactile_sensor
+    inputs: {motor_state: motor_command/state, world_skin: sim_world/skin}
   controller:
     module: controller
     ends_application: true
     config:
       experiment: collect_dataset
       out: "${out}"
-      peers: [sim_world, motor_command, tactile_sensor]
       collect:
         n_angles: "${n_angles}"
         n_taps: "${n_taps}"
         offset_step_mm: "${offset_step_mm}"
         taps_per_position: "${taps_per_position}"
+    inputs:
+      decisions: null             # no perception: the controller taps a grid
+      world: sim_world/state
+      motor: motor_command/state
+      taps: tactile_sensor/taps
+    clients:
+      action_rpc: null
+      world_rpc: sim_world/rpc
+      motor_rpc: motor_command/rpc
+      sensor_rpc: tactile_sensor/rpc

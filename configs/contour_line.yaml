@@ -20,14 +20,21 @@ modules:
     config:
       object: {kind: line, angle_deg: "${angle_deg}"}
       seed: "${seed}"
-  motor_command: {module: motor_command}
-  tactile_sensor: {module: tactile_sensor}
+  motor_command:
+    module: motor_command
+    inputs: {commands: action_generation/moves, reflexes: tactile_sensor/reflex}
+    clients: {world: sim_world/robot}
+  tactile_sensor:
+    module: tactile_sensor
+    inputs: {motor_state: motor_command/state, world_skin: sim_world/skin}
   active_perception:
     module: active_perception
     config: {mode: "${mode}", threshold: "${threshold}"}
+    inputs: {taps: tactile_sensor/taps}
   action_generation:
     module: action_generation
     config: {step_mm: "${step_mm}"}
+    inputs: {decisions: active_perception/decision, control: controller/control}
   controller:
     module: controller
     ends_application: true
@@ -37,4 +44,13 @@ modules:
       start_x_mm: 0.0
       start_y_mm: 0.0
       max_steps: "${max_steps}"
-      peers: [sim_world, motor_command, tactile_sensor, active_perception, action_generation]
+    inputs:
+      decisions: active_perception/decision
+      world: sim_world/state
+      motor: motor_command/state
+      taps: tactile_sensor/taps
+    clients:
+      action_rpc: action_generation/rpc
+      world_rpc: sim_world/rpc
+      motor_rpc: motor_command/rpc
+      sensor_rpc: tactile_sensor/rpc

@@ -23,16 +23,22 @@ modules:
     module: motor_command
     config:
       backend: {id: kinematic}
+    inputs: {commands: action_generation/moves, reflexes: tactile_sensor/reflex}
+    clients: {world: null}          # no simulated world: the kinematic robot goes where it is told
   tactile_sensor:
     module: tactile_sensor
     config:
       backend: {id: replay, params: {recording: "${recording}", port: /sim_world/skin}}
+    # One recorded tap per tap the robot makes: the module hands motor command's state to the replay.
+    inputs: {motor_state: motor_command/state, world_skin: null}
   active_perception:
     module: active_perception
     config: {mode: "${mode}", threshold: "${threshold}"}
+    inputs: {taps: tactile_sensor/taps}
   action_generation:
     module: action_generation
     config: {step_mm: "${step_mm}"}
+    inputs: {decisions: active_perception/decision, control: controller/control}
   controller:
     module: controller
     ends_application: true
@@ -43,4 +49,13 @@ modules:
       start_y_mm: "${start_y_mm}"
       max_steps: "${max_steps}"
       ground_truth: false
-      peers: [motor_command, tactile_sensor, active_perception, action_generation]
+    inputs:
+      decisions: active_perception/decision
+      world: null
+      motor: motor_command/state
+      taps: tactile_sensor/taps
+    clients:
+      action_rpc: action_generation/rpc
+      world_rpc: null
+      motor_rpc: motor_command/rpc
+      sensor_rpc: tactile_sensor/rpc

@@ -25,7 +25,16 @@ An application file::
       local: {}                          # per-host network overrides, e.g. {connect: [tcp/10.0.0.1:7447]}
     modules:
       ticker: {module: ticker, config: {limit: 20}, ends_application: true, log_level: warning}
-      relay: {module: relay, config: {gain: "${gain}"}, restart: on-failure}
+      relay:
+        module: relay
+        config: {gain: "${gain}"}
+        restart: on-failure
+        inputs: {ticks_in: ticker/ticks}   # what each input reads: MODULE/PORT, or null (unconnected)
+        clients: {}                        # each RPC client's peer service, e.g. {world: sim_world/robot}
+
+Connections (``inputs``, ``clients``) are checked at load against the other modules' outputs and
+services (see :mod:`tactile_mw.wiring`); what an entry does not name keeps the module's
+``default_connections``. They reach each process in its config, as ``tmw run --set inputs.X=M/P`` would.
 """
 
 from __future__ import annotations
@@ -90,6 +99,12 @@ class ModuleEntry(_Strict):
     start_timeout_s: float = Field(default=30.0, gt=0)
     log_level: Literal["debug", "info", "warning", "error"] = Field(
         default="info", description="the module's log level (tmw run --log-level)"
+    )
+    inputs: dict[str, str | None] = Field(
+        default_factory=dict, description="input -> MODULE/PORT it reads (null: unconnected)"
+    )
+    clients: dict[str, str | None] = Field(
+        default_factory=dict, description="RPC client -> MODULE/SERVICE it calls (null: unconnected)"
     )
 
 
@@ -227,6 +242,9 @@ def load_application(
                 raise
             # Its own host has what it needs (an SDK, a driver); its launcher there checks it.
             app.unchecked[name] = str(exc)
+    from tactile_mw.wiring import app_graph
+
+    app_graph(app)  # every connection names an output (or service) of the application, of its type
     return app
 
 
@@ -266,6 +284,10 @@ def module_config(name: str, entry: ModuleEntry) -> dict[str, Any]:
     config: dict[str, Any] = read_yaml(entry.config_file) if entry.config_file else {}
     config.update(entry.config)
     config["name"] = name
+    for section in ("inputs", "clients"):  # the application's connections, over any in the config
+        given = getattr(entry, section)
+        if given:
+            config[section] = {**(config.get(section) or {}), **given}
     return config
 
 
@@ -287,7 +309,15 @@ def check_application(app: Application) -> list[str]:
         app.host_network(host)
     if app.router is not None and app.router.network:
         load_network(app.router.network)
+    from tactile_mw.wiring import app_graph
+
+    graph = app_graph(app)
+    defaults = sum(link.default for link in graph.links)
     lines = [f"{app.name}: {len(app.modules)} modules, hosts {', '.join(app.hosts)}"]
+    lines.append(
+        f"  connections: {len(graph.links)} checked ({defaults} by module defaults), "
+        f"{len(graph.open)} left unconnected; `tmw graph` draws them"
+    )
     for name, entry in app.modules.items():
         lines.append(f"  {name:<20} {entry.module} on {entry.host}")
         if name in app.unchecked:

@@ -14,6 +14,7 @@ modules:
   relay:
     module: relay
     config: {gain: "${gain}"}
+    inputs: {ticks_in: ticker/ticks}
     restart: on-failure
     max_restarts: 2
   ticker:
