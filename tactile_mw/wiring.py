@@ -12,12 +12,13 @@ namespace; :func:`graph_text` and :func:`draw_graph` show either.
 
 from __future__ import annotations
 
+import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-from tactile_mw.config import did_you_mean, validate_model
+from tactile_mw.config import validate_model
 from tactile_mw.discovery import NodeInfo
 from tactile_mw.errors import ConfigError, RegistryError
 from tactile_mw.module import Client, Command, Input, Module, modules
@@ -137,9 +138,10 @@ def _checked_link(
     if offer is None or offer.kind != kind:
         what = "output" if kind == "topic" else "service"
         own = sorted(p.lstrip("/") for p, o in offered.items() if port_module(p) == writer and o.kind == kind)
-        raise ConfigError(
-            f"{where}: {writer} has no {what} {address!r}{how}{did_you_mean(address, own)}"
-        )
+        # The close match among the module's own ports, by their last part: ``ticker/tick`` -> ``ticks``.
+        close = difflib.get_close_matches(address.split("/", 1)[1], [o.split("/", 1)[1] for o in own], n=1)
+        hint = f"; did you mean '{writer}/{close[0]}'?" if close else f" ({what}s of {writer}: {', '.join(own) or 'none'})"
+        raise ConfigError(f"{where}: {writer} has no {what} {address!r}{how}{hint}")
     if offer.schema != schema:
         raise ConfigError(
             f"{where}: {address} carries {offer.schema} but {decl.attr} reads {schema}; "
@@ -187,7 +189,7 @@ def live_graph(alive: dict[str, NodeInfo], name: str = "live") -> Graph:
 
 # -- showing a graph ----------------------------------------------------------------------------------
 def _short(schema: str) -> str:
-    return schema.split("/", 1)[0].rsplit(".", 1)[-1]
+    return schema.split("/", 1)[0]  # without its version
 
 
 def graph_text(graph: Graph) -> list[str]:
@@ -232,11 +234,11 @@ def draw_graph(graph: Graph, path: Path) -> Path:
     ax.set_aspect("equal")
     ax.axis("off")
     ax.set_title(f"{graph.name}: {len(graph.modules)} modules, {len(graph.links)} connections")
-    pairs: dict[tuple[str, str], list[Link]] = {}
+    pairs: dict[tuple[str, str, str], list[Link]] = {}
     for link in graph.links:
         source, target = (link.writer, link.reader) if link.kind == "topic" else (link.reader, link.writer)
-        pairs.setdefault((source, target), []).append(link)
-    for (source, target), links in pairs.items():
+        pairs.setdefault((source, target, link.kind), []).append(link)
+    for (source, target, _), links in pairs.items():
         if source not in place or target not in place or source == target:
             continue
         rpc = links[0].kind == "rpc"

@@ -52,7 +52,8 @@ def test_describe_a_module_type_without_running_it() -> None:
     assert result.exit_code == 0, result.output
     info = json.loads(result.output)
     assert info["module"] == "Relay" and info["runtime_params"] == ["gain"]
-    assert {p["declared"] for p in info["ports"]} == {"/ticker/ticks", "ticks"}
+    assert {p["declared"] for p in info["ports"]} == {"ticks_in", "ticks"}
+    assert info["default_connections"] == {"ticks_in": "ticker/ticks"}
     assert info["parameters"]["properties"]["gain"]["default"] == 1.0
 
 

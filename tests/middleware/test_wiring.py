@@ -1,0 +1,159 @@
+"""Connections in the application file: checked at load, shown by `tmw graph`, from the file or live."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from tactile_mw.cli.main import app as cli
+from tactile_mw.discovery import NodeWatcher
+from tactile_mw.errors import ConfigError
+from tactile_mw.launcher import load_application, module_config
+from tactile_mw.network import NetworkConfig
+from tactile_mw.node import Node
+from tactile_mw.wiring import app_graph, draw_graph, graph_text
+from tests.conftest import REPO, Processes
+
+runner = CliRunner()
+APPS = sorted((REPO / "configs").glob("*.yaml")) + sorted((REPO / "configs" / "examples").glob("*.yaml"))
+
+
+def write_app(tmp_path: Path, relay: dict[str, object], ticker: dict[str, object] | None = None) -> Path:
+    path = tmp_path / "app.yaml"
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "name": "wired",
+                "modules": {"ticker": {"module": "ticker", **(ticker or {})}, "relay": {"module": "relay", **relay}},
+            }
+        )
+    )
+    return path
+
+
+@pytest.mark.parametrize("path", APPS, ids=lambda p: p.name)
+def test_every_shipped_application_names_all_its_connections(path: Path) -> None:
+    """The file shows the whole graph: nothing comes from a module's defaults, and the motor commands
+    have one owner."""
+    graph = app_graph(load_application(path))
+    assert graph.links and not [link for link in graph.links if link.default]
+    commands = [link for link in graph.links if (link.reader, link.attr) == ("motor_command", "commands")]
+    assert len(commands) == (1 if "motor_command" in graph.modules else 0)
+
+
+def test_the_application_connections_reach_the_module_config(tmp_path: Path) -> None:
+    app = load_application(write_app(tmp_path, {"inputs": {"ticks_in": "ticker/ticks"}}))
+    assert module_config("relay", app.modules["relay"])["inputs"] == {"ticks_in": "ticker/ticks"}
+    graph = app_graph(app)
+    assert [(l.writer, l.port, l.reader, l.attr, l.default) for l in graph.links] == [
+        ("ticker", "/ticker/ticks", "relay", "ticks_in", False)
+    ]
+    assert graph.unread == ["relay/ticks"]
+
+
+@pytest.mark.parametrize(
+    ("relay", "message"),
+    [
+        (
+            {"inputs": {"ticks_in": "ticker/tick"}},
+            r"^modules.relay.inputs.ticks_in: ticker has no output 'ticker/tick'; did you mean 'ticker/ticks'\?$",
+        ),
+        (
+            {"inputs": {"tick_in": "ticker/ticks"}},
+            r"^modules.relay.inputs.tick_in: Relay has no such input; did you mean 'ticks_in'\?$",
+        ),
+        (
+            {"inputs": {"ticks_in": "clock/ticks"}},
+            r"^modules.relay.inputs.ticks_in: clock/ticks: the application has no module 'clock'; "
+            r"connect it to one of relay/ticks, ticker/ticks \(or null to leave it unconnected\)$",
+        ),
+        (
+            {"inputs": {"ticks_in": "ticker/rpc"}},
+            r"^modules.relay.inputs.ticks_in: ticker has no output 'ticker/rpc' \(outputs of ticker: ticker/ticks\)$",
+        ),
+    ],
+)
+def test_a_bad_connection_is_one_line_naming_module_input_and_outputs(
+    tmp_path: Path, relay: dict[str, object], message: str
+) -> None:
+    with pytest.raises(ConfigError, match=message):
+        load_application(write_app(tmp_path, relay))
+
+
+def test_a_default_connection_to_a_module_not_in_the_application_is_an_error(tmp_path: Path) -> None:
+    path = tmp_path / "app.yaml"
+    path.write_text(yaml.safe_dump({"name": "alone", "modules": {"relay": {"module": "relay"}}}))
+    with pytest.raises(ConfigError, match=r"ticks_in: ticker/ticks \(the module's default connection\)"):
+        load_application(path)
+
+
+def test_a_connection_of_another_message_type_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "app.yaml"
+    modules = {
+        "sim_world": {"module": "sim_world"},
+        "motor_command": {
+            "module": "motor_command",
+            "inputs": {"commands": "sim_world/state", "reflexes": None},
+        },
+    }
+    path.write_text(yaml.safe_dump({"name": "typed", "modules": modules}))
+    with pytest.raises(ConfigError, match=r"commands: sim_world/state carries world.State/1 but commands reads motor.Move/1"):
+        load_application(path)
+
+
+def test_launch_check_reports_a_bad_connection_in_one_line(tmp_path: Path) -> None:
+    result = runner.invoke(cli, ["launch", "--check", str(write_app(tmp_path, {"inputs": {"ticks_in": "ticker/tock"}}))])
+    assert result.exit_code == 1
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and "modules.relay.inputs.ticks_in" in lines[0] and "'ticker/ticks'" in lines[0]
+
+
+def test_graph_of_an_application_file_as_text_png_and_svg(tmp_path: Path) -> None:
+    result = runner.invoke(cli, ["graph", str(REPO / "configs" / "contour_following.yaml")])
+    assert result.exit_code == 0, result.output
+    assert "  tactile_sensor/taps        --tactile.Tap--> active_perception.taps" in result.output
+    assert "  sim_world/robot            <==rpc== motor_command.world" in result.output
+    assert "action_generation/moves    --motor.Move--> motor_command.commands" in result.output
+    assert "controller/moves" in result.output.split("read by nobody:")[1]
+    for suffix, magic in ((".png", b"\x89PNG"), (".svg", b"<svg")):
+        out = tmp_path / f"graph{suffix}"
+        drawn = runner.invoke(cli, ["graph", str(REPO / "configs" / "replay.yaml"), "--out", str(out)])
+        assert drawn.exit_code == 0, drawn.output
+        assert magic in out.read_bytes()[:400]
+    with pytest.raises(ConfigError, match="a .png or .svg"):
+        draw_graph(app_graph(load_application(REPO / "configs" / "replay.yaml")), tmp_path / "graph.gif")
+
+
+def test_graph_text_marks_default_and_open_connections(tmp_path: Path) -> None:
+    lines = graph_text(app_graph(load_application(write_app(tmp_path, {}))))
+    assert "  ticker/ticks --tmw.Tick--> relay.ticks_in  (default)" in lines
+    lines = graph_text(app_graph(load_application(write_app(tmp_path, {"inputs": {"ticks_in": None}}))))
+    assert "unconnected: relay.ticks_in" in lines
+
+
+def test_live_graph_from_discovery_of_real_processes(processes: Processes, network: NetworkConfig) -> None:
+    """A ticker and a relay run as processes, the relay connected to the ticker on the command line;
+    `tmw graph --live` finds the connection from their announcements."""
+    with Node("observer", network) as node:
+        watcher = NodeWatcher(node.session, network.namespace)
+        try:
+            procs = [
+                processes.tmw("run", "ticker", "--set", "name=source", "--set", "period_s=0.5"),
+                processes.tmw("run", "relay", "--set", "inputs.ticks_in=source/ticks"),
+            ]
+            assert watcher.wait_for(lambda alive: {"source", "relay"} <= alive, timeout=30.0), [
+                p.poll() for p in procs
+            ]
+        finally:
+            watcher.close()
+    result = processes.run_tool("graph", "--live", "--timeout", "3")
+    assert result.returncode == 0, result.stderr
+    assert f"namespace {network.namespace}: 2 modules, 1 connections" in result.stdout
+    assert "  source/ticks --tmw.Tick--> relay.ticks" in result.stdout
+    assert "read by nobody: relay/ticks" in result.stdout
+    empty = processes.run_tool("graph", "--live", "--namespace", "nobody_here", "--timeout", "1")
+    assert empty.returncode == 1 and "no module is alive in namespace 'nobody_here'" in empty.stderr
+
