@@ -3,7 +3,7 @@
 Every module runs as its own process (``tmw launch``), with simulated taps as fast as possible.
 
 - tap -> command: from the world's publication of a tap (``/sim_world/skin``) to the publication of the
-  motor command it causes (``/motor_command/commands``, the next command id), through tactile sensor,
+  motor command it causes (``/action_generation/moves``, the next command id), through tactile sensor,
   active perception, action generation (and the controller, for exploration steps);
 - reflex -> motor: from tactile sensor's reflex to motor command's ``withdrawn`` state, with every tap
   made dangerous (``safety_limit`` below any contact);
@@ -141,7 +141,7 @@ def measure_circle(work: Path, flooders: int = 0) -> dict[str, Any]:
                     moves[move.command_id] = (move.stamp, move.purpose)
 
             node.subscriber("/sim_world/skin", SkinTap, Fifo(4096), callback=on_skin)
-            node.subscriber("/motor_command/commands", MoveCommand, Fifo(4096), callback=on_move)
+            node.subscriber("/action_generation/moves", MoveCommand, Fifo(4096), callback=on_move)
             stop = threading.Event()
             sent = [0] * flooders
             floods = [
@@ -188,9 +188,10 @@ REFLEX_APP = {
     "name": "reflex_bench",
     "network": {},
     "router": {},
+    "external": ["bench"],  # the bench's driver node gives the motor commands
     "modules": {
         "sim_world": {"module": "sim_world", "config": {"object": {"kind": "line", "angle_deg": 0.0}}},
-        "motor_command": {"module": "motor_command"},
+        "motor_command": {"module": "motor_command", "inputs": {"commands": "bench/commands"}},
         "tactile_sensor": {
             "module": "tactile_sensor",
             "config": {"contact_threshold": 0.0, "safety_limit": 0.5},
@@ -223,7 +224,7 @@ def measure_reflex(work: Path) -> dict[str, Any]:
 
             node.subscriber("/tactile_sensor/reflex", Reflex, Fifo(1024), callback=on_reflex)
             node.subscriber("/motor_command/state", MotorState, Fifo(4096), callback=on_state)
-            commands = node.publisher("/motor_command/commands", MoveCommand)
+            commands = node.publisher("/bench/commands", MoveCommand)
             watcher = NodeWatcher(node.session, namespace)
             modules = set(REFLEX_APP["modules"])
             if not watcher.wait_for(lambda alive: modules <= alive, timeout=60):

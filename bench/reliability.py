@@ -157,7 +157,7 @@ def _audit(recording: Path, results: dict[str, Any]) -> dict[str, Any]:
         if r.port == "/motor_command/state" and r.frame.fields["status"] == "tapped"
     ]
     skins = Counter(r.frame.fields["command_id"] for r in records if r.port == "/sim_world/skin")
-    commanded = {r.frame.fields["command_id"] for r in records if r.port == "/motor_command/commands"}
+    commanded = {r.frame.fields["command_id"] for r in records if r.port == "/action_generation/moves"}
     decided = {
         r.frame.fields["step"]
         for r in records
@@ -218,7 +218,7 @@ def measure(work: Path, kills_per_module: int = KILLS_PER_MODULE) -> dict[str, A
                 callback=lambda c: watch.add(watch.controls, c),
             )
             node.subscriber(
-                "/motor_command/commands",
+                "/action_generation/moves",
                 MoveCommand,
                 Fifo(4096),
                 callback=lambda m: watch.add(watch.commands, m.command_id),

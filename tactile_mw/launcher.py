@@ -132,6 +132,10 @@ class Application(_Strict):
     router: RouterEntry | None = Field(default_factory=RouterEntry)
     hosts: dict[str, HostEntry] = Field(default_factory=lambda: {LOCAL: HostEntry()})
     modules: dict[str, ModuleEntry]
+    external: list[str] = Field(
+        default_factory=list,
+        description="names of nodes outside the application (a bench, a bridge) whose ports it may read",
+    )
     _unchecked: dict[str, str] = PrivateAttr(default_factory=dict)
 
     @property

@@ -93,6 +93,7 @@ def app_graph(app: Application) -> Graph:
             raise ConfigError(f"modules.{name}.module: {exc}") from None
     offered = {port: offer for name, cls in classes.items() for port, offer in offers(name, cls).items()}
     graph = Graph(app.name, {n: f"{e.module} on {e.host}" for n, e in app.modules.items()})
+    graph.modules.update({n: "outside the application" for n in app.external})
     for name, cls in classes.items():
         entry = app.modules[name]
         config = validate_model(cls.config_model, module_config(name, entry), where=f"modules.{name}.config")
@@ -128,6 +129,8 @@ def _checked_link(
     schema = decl.msg_type.schema_id()
     how = " (the module's default connection)" if default else ""
     address = port.lstrip("/")
+    if writer in app.external:  # a node outside the application: its ports are not known here
+        return Link(name, decl.attr, kind, writer, port, schema, default)
     if writer not in app.modules:
         raise ConfigError(
             f"{where}: {address}{how}: the application has no module {writer!r}; {_choices(offered, decl)}"

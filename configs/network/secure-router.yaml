@@ -90,7 +90,8 @@ access_control:
       flows: [ingress]
       permission: allow
       key_exprs:
-        - "**/motor_command/commands"             # the only login that may move the robot
+        - "**/action_generation/moves"            # the motor commands: the only login that may move
+        - "**/controller/moves"                   # the robot (motor command reads one of these)
         - "**/controller/control"
         - "**/active_perception/belief"
         - "**/active_perception/decision"

@@ -157,11 +157,12 @@ def test_never_policy_stops_the_application_with_a_report(  # type: ignore[no-un
 
 
 def test_a_module_that_cannot_start_is_reported(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
-    path, _ = write_app(tmp_path)
-    # A valid config, but a port name the module refuses when it opens its ports.
-    app = launched(str(path), "--set", "modules.relay.config.ports={ticks: /bad name}")
-    assert app.proc.wait(timeout=30) == 1
-    app.wait_line(r"module relay \(relay\) exited while starting \(exit code 1\)")
+    # A valid config, but a dataset file the module finds missing when it starts.
+    missing = tmp_path / "missing.npz"
+    path, _ = write_app(tmp_path, modules={"world": {"module": "sim_world", "config": {"test": str(missing)}}})
+    app = launched(str(path))
+    assert app.proc.wait(timeout=60) == 1
+    app.wait_line(r"module world \(sim_world\) exited while starting \(exit code 1\)")
 
 
 def run_tmw(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:

@@ -27,7 +27,7 @@ def test_launch_records_a_run_and_replay_reproduces_its_decisions(tmp_path: Path
     assert {
         "/sim_world/skin",
         "/tactile_sensor/taps",
-        "/motor_command/commands",
+        "/action_generation/moves",
         "/active_perception/decision",
     } <= topics
     replayed = launch_app(

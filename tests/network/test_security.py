@@ -100,9 +100,9 @@ def test_an_authenticated_user_but_the_controller_cannot_publish_motor_commands(
     publications = [
         # The robot machine's login may publish elsewhere: a reflex reaches motor command...
         ("B", robot, "/tactile_sensor/reflex", "tactile.Reflex", '{"pressure": 1.0, "taxel": 0}'),
-        # ...but not a motor command; the controller's may.
-        ("B", robot, "/motor_command/commands", "motor.Move", move % 1),
-        ("A", controller, "/motor_command/commands", "motor.Move", move % 2),
+        # ...but not a motor command (motor command reads action generation's moves); the controller's may.
+        ("B", robot, "/action_generation/moves", "motor.Move", move % 1),
+        ("A", controller, "/action_generation/moves", "motor.Move", move % 2),
     ]
     for host, network, port, schema, fields in publications:
         pub = secured.run(

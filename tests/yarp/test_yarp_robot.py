@@ -43,7 +43,7 @@ def motor(lab: YarpLab, **params: Any) -> Helper:
 
 def move(helper: Helper, command_id: int, x: float, y: float, tap: bool = True) -> None:
     helper.send(
-        deliver="/motor_command/commands",
+        deliver="/action_generation/moves",  # what motor command reads by default
         type="motor.Move",
         msg={"command_id": command_id, "to_x_mm": x, "to_y_mm": y, "tap": tap},
     )
