@@ -57,11 +57,9 @@ from typing import Any, ClassVar, Generic, Literal, TypeVar, overload
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from tactile_mw.config import format_validation_error
-from tactile_mw.errors import ConfigError, ModuleError, TmwError
+from tactile_mw.config import did_you_mean, format_validation_error
+from tactile_mw.errors import ConfigError, ModuleError, RpcNoServer, TmwError
 from tactile_mw.messages import Message
-from tactile_mw.config import did_you_mean
-from tactile_mw.errors import RpcNoServer
 from tactile_mw.names import check_module_name, connection_port, resolve_port
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node, message_schema
@@ -171,7 +169,6 @@ class _Unconnected:
 
     def close(self) -> None:
         """Nothing to close."""
-
 
 
 class _PortDecl:
@@ -472,6 +469,14 @@ class Module(Generic[ConfigT]):
             for decl in self.port_declarations()
         ]
 
+    def resolved_clients(self) -> list[dict[str, Any]]:
+        """Each RPC client with the service it calls here (``default``: as ``describe`` names it)."""
+        return [
+            {"attr": d.attr, "schema": d.msg_type.schema_id(), "default": self.connection(d.attr)}
+            for d in self.connection_declarations()
+            if isinstance(d, Client)
+        ]
+
     def _port_name(self, decl: Input[Any] | Output[Any]) -> str | None:
         if isinstance(decl, Input):
             return self.connection_of(self.config, decl)
@@ -497,7 +502,11 @@ class Module(Generic[ConfigT]):
                 for decl in cls.port_declarations()
             ],
             "clients": [
-                {"attr": d.attr, "schema": d.msg_type.schema_id(), "default": cls.default_connections.get(d.attr)}
+                {
+                    "attr": d.attr,
+                    "schema": d.msg_type.schema_id(),
+                    "default": cls.default_connections.get(d.attr),
+                }
                 for d in cls.connection_declarations()
                 if isinstance(d, Client)
             ],
@@ -591,7 +600,9 @@ class Module(Generic[ConfigT]):
         for service in self.service_declarations():
             answer = getattr(self, service.handler, None)
             if not callable(answer):
-                raise ModuleError(f"{type(self).__name__}: service {service.attr} names no method {service.handler}")
+                raise ModuleError(
+                    f"{type(self).__name__}: service {service.attr} names no method {service.handler}"
+                )
             node.rpc_server(
                 f"/{self.name}/{service.attr}", service.msg_type, service.reply_type, answer, self.call_soon
             )
@@ -666,7 +677,8 @@ class Module(Generic[ConfigT]):
             "help": self._cmd_help,
             "status": lambda args: CommandReply(ok=True, data=self.status_report()),
             "describe": lambda args: CommandReply(
-                ok=True, data={**self.describe(), "ports": self.resolved_ports()}
+                ok=True,
+                data={**self.describe(), "ports": self.resolved_ports(), "clients": self.resolved_clients()},
             ),
             "get": self._cmd_get,
             "set": self._cmd_set,

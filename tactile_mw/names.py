@@ -8,6 +8,7 @@ ports are ordinary ports (``/<module>/rpc``) served by a queryable.
 from __future__ import annotations
 
 import re
+
 from tactile_mw.errors import ConfigError
 
 _SEGMENT = re.compile(r"^[A-Za-z0-9_.\-]+$")

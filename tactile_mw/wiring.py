@@ -143,7 +143,11 @@ def _checked_link(
         own = sorted(p.lstrip("/") for p, o in offered.items() if port_module(p) == writer and o.kind == kind)
         # The close match among the module's own ports, by their last part: ``ticker/tick`` -> ``ticks``.
         close = difflib.get_close_matches(address.split("/", 1)[1], [o.split("/", 1)[1] for o in own], n=1)
-        hint = f"; did you mean '{writer}/{close[0]}'?" if close else f" ({what}s of {writer}: {', '.join(own) or 'none'})"
+        hint = (
+            f"; did you mean '{writer}/{close[0]}'?"
+            if close
+            else f" ({what}s of {writer}: {', '.join(own) or 'none'})"
+        )
         raise ConfigError(f"{where}: {writer} has no {what} {address!r}{how}{hint}")
     if offer.schema != schema:
         raise ConfigError(

@@ -378,7 +378,8 @@ class Controller(Module[ControllerConfig]):
             self._quick_check()
         if self.started and not self.finished and self.config.stall_s:
             self._recover_from_stall()
-        self.waiting.expire()  # a decision whose pose or truth did not come in time: scored with what is known
+        # A decision whose pose or truth did not come in time: scored with what is known.
+        self.waiting.expire()
         if self.started or self.finished:
             return
         if not self._peers_alive():

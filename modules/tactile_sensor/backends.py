@@ -36,9 +36,10 @@ class ReplaySensor(SensorBackend):
     """The taps of a recorded run, one each time the robot taps: a recorded experiment fed to a live pipeline.
 
     Each time motor command reports ``tapped`` for a command (the module's ``motor_state`` input hands the
-    state over), the next recorded tap is delivered with that command's id, so the pipeline downstream stamps it with the live pose. When the recording runs out the
-    backend logs it and delivers nothing more (or starts again with ``loop``); its ``status`` then says
-    ``exhausted`` (a tap was asked for and none was left), which the controller takes as the end of the run.
+    state over), the next recorded tap is delivered with that command's id, so the pipeline downstream
+    stamps it with the live pose. When the recording runs out the backend logs it and delivers nothing more
+    (or starts again with ``loop``); its ``status`` then says ``exhausted`` (a tap was asked for and none
+    was left), which the controller takes as the end of the run.
     """
 
     Params = ReplaySensorParams

@@ -340,7 +340,18 @@ def describe_command(
     typer.echo(f"{info['module']} (default name {info['default_name']}): {info['description']}")
     typer.echo("ports:")
     for port in info["ports"]:
-        typer.echo(f"  {port['direction']:<4} {port.get('port', port['declared']):<36} {port['schema']}")
+        # A running module says what each input reads; a module type, its default connection.
+        shown = port.get("port", port["declared"]) if port["direction"] == "out" else port["attr"]
+        reads = port.get("port", port.get("default")) if port["direction"] == "in" else None
+        where = (
+            f"  <- {str(reads).lstrip('/') if reads else 'unconnected'}" if port["direction"] == "in" else ""
+        )
+        typer.echo(f"  {port['direction']:<4} {shown:<36} {port['schema']}{where}")
+    for client in info.get("clients", []):
+        target = client.get("default")
+        typer.echo(f"  rpc  {client['attr']:<36} {client['schema']}  calls {target or 'unconnected'}")
+    for service in info.get("services", []):
+        typer.echo(f"  serv {service['attr']:<36} {service['schema']}")
     typer.echo("parameters:")
     props = info["parameters"].get("properties", {})
     for name, prop in props.items():

@@ -25,7 +25,9 @@ class Clock:
         return self.now
 
 
-def make(clock: Clock, needs: tuple[str, ...] = ("pose",), **kw: Any) -> tuple[Join[Item], list[tuple[str, Found]]]:
+def make(
+    clock: Clock, needs: tuple[str, ...] = ("pose",), **kw: Any
+) -> tuple[Join[Item], list[tuple[str, Found]]]:
     released: list[tuple[str, Found]] = []
     join: Join[Item] = Join(
         needs=needs,

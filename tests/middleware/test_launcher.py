@@ -159,7 +159,9 @@ def test_never_policy_stops_the_application_with_a_report(  # type: ignore[no-un
 def test_a_module_that_cannot_start_is_reported(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
     # A valid config, but a dataset file the module finds missing when it starts.
     missing = tmp_path / "missing.npz"
-    path, _ = write_app(tmp_path, modules={"world": {"module": "sim_world", "config": {"test": str(missing)}}})
+    path, _ = write_app(
+        tmp_path, modules={"world": {"module": "sim_world", "config": {"test": str(missing)}}}
+    )
     app = launched(str(path))
     assert app.proc.wait(timeout=60) == 1
     app.wait_line(r"module world \(sim_world\) exited while starting \(exit code 1\)")

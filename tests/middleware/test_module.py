@@ -125,7 +125,9 @@ def test_an_input_connected_by_nothing_fails_naming_the_setting() -> None:
 
 
 def test_a_connection_to_an_unknown_input_names_the_close_ones() -> None:
-    with pytest.raises(ConfigError, match=r"reader.inputs.tiks: Reader has no such input; did you mean 'ticks'"):
+    with pytest.raises(
+        ConfigError, match=r"reader.inputs.tiks: Reader has no such input; did you mean 'ticks'"
+    ):
         build_module(Reader, {"inputs": {"tiks": "a/b", "other": None}, "clients": {"peer": None}})
     with pytest.raises(ConfigError, match=r"reader.clients.peer: 'x' is not a connection"):
         build_module(Reader, {"inputs": {"other": None}, "clients": {"peer": "x"}})
@@ -141,7 +143,11 @@ def test_connections_from_the_config_override_the_defaults(network: NetworkConfi
     client calls the peer it is connected to; the service answers under the module's configured name."""
     module = build_module(
         Reader,
-        {"name": "reader2", "inputs": {"ticks": "left/ticks", "other": None}, "clients": {"peer": "reader2/rpc"}},
+        {
+            "name": "reader2",
+            "inputs": {"ticks": "left/ticks", "other": None},
+            "clients": {"peer": "reader2/rpc"},
+        },
     )
     runner = threading.Thread(target=module.run, args=(network,), kwargs={"install_signals": False})
     with Node("driver", network) as node:
@@ -157,7 +163,9 @@ def test_connections_from_the_config_override_the_defaults(network: NetworkConfi
             assert wait_until(lambda: len(module.counts) >= 3, 10.0)
             echo = node.rpc_client("/reader2/echo", Command, CommandReply)
             assert echo.call(Command(command="echo", args=["a", "b"])).text == "a b"
-            described = node.rpc_client("/reader2/rpc", Command, CommandReply).call(Command(command="describe"))
+            described = node.rpc_client("/reader2/rpc", Command, CommandReply).call(
+                Command(command="describe")
+            )
             ports = {p["attr"]: p["port"] for p in described.data["ports"]}
             assert ports == {"ticks": "/left/ticks", "other": None}
             assert module.peer.call(Command(command="status")).data["name"] == "reader2"

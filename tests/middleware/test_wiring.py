@@ -27,7 +27,10 @@ def write_app(tmp_path: Path, relay: dict[str, object], ticker: dict[str, object
         yaml.safe_dump(
             {
                 "name": "wired",
-                "modules": {"ticker": {"module": "ticker", **(ticker or {})}, "relay": {"module": "relay", **relay}},
+                "modules": {
+                    "ticker": {"module": "ticker", **(ticker or {})},
+                    "relay": {"module": "relay", **relay},
+                },
             }
         )
     )
@@ -48,7 +51,7 @@ def test_the_application_connections_reach_the_module_config(tmp_path: Path) -> 
     app = load_application(write_app(tmp_path, {"inputs": {"ticks_in": "ticker/ticks"}}))
     assert module_config("relay", app.modules["relay"])["inputs"] == {"ticks_in": "ticker/ticks"}
     graph = app_graph(app)
-    assert [(l.writer, l.port, l.reader, l.attr, l.default) for l in graph.links] == [
+    assert [(link.writer, link.port, link.reader, link.attr, link.default) for link in graph.links] == [
         ("ticker", "/ticker/ticks", "relay", "ticks_in", False)
     ]
     assert graph.unread == ["relay/ticks"]
@@ -100,12 +103,16 @@ def test_a_connection_of_another_message_type_is_refused(tmp_path: Path) -> None
         },
     }
     path.write_text(yaml.safe_dump({"name": "typed", "modules": modules}))
-    with pytest.raises(ConfigError, match=r"commands: sim_world/state carries world.State/1 but commands reads motor.Move/1"):
+    with pytest.raises(
+        ConfigError, match=r"commands: sim_world/state carries world.State/1 but commands reads motor.Move/1"
+    ):
         load_application(path)
 
 
 def test_launch_check_reports_a_bad_connection_in_one_line(tmp_path: Path) -> None:
-    result = runner.invoke(cli, ["launch", "--check", str(write_app(tmp_path, {"inputs": {"ticks_in": "ticker/tock"}}))])
+    result = runner.invoke(
+        cli, ["launch", "--check", str(write_app(tmp_path, {"inputs": {"ticks_in": "ticker/tock"}}))]
+    )
     assert result.exit_code == 1
     lines = result.output.strip().splitlines()
     assert len(lines) == 1 and "modules.relay.inputs.ticks_in" in lines[0] and "'ticker/ticks'" in lines[0]
@@ -156,4 +163,3 @@ def test_live_graph_from_discovery_of_real_processes(processes: Processes, netwo
     assert "read by nobody: relay/ticks" in result.stdout
     empty = processes.run_tool("graph", "--live", "--namespace", "nobody_here", "--timeout", "1")
     assert empty.returncode == 1 and "no module is alive in namespace 'nobody_here'" in empty.stderr
-
