@@ -1,5 +1,6 @@
 # The controller machine (controller, action generation, perception) on the secured hub
-# (secure-router.yaml): the only login allowed to publish /motor_command/commands, and the operator's
+# (secure-router.yaml): the only login allowed to publish motor commands (/action_generation/moves,
+# /controller/moves), and the operator's
 # (every RPC command to every module).
 #   tmw launch APP --host A    with this as hosts.A.network of the application file
 mode: client
