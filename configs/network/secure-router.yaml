@@ -12,6 +12,8 @@
 # exact-port rules below and is denied like any key nobody was given. `**/` in front of a port name
 # covers every namespace. A user must match both its login and its certificate's name (one subject
 # with both lists); a login or certificate named in no policy may connect but do nothing.
+# `tmw acl APP --login A=controller --login B=robot` makes this list from an application's placement and
+# connections (tests/middleware/test_wiring.py checks that it allows exactly what this one does).
 mode: router
 listen: [tls/0.0.0.0:7447]
 connect: []

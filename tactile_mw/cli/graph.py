@@ -58,3 +58,42 @@ def graph_command(
             typer.echo(line)
         if out is not None:
             typer.echo(f"drawn into {draw_graph(graph, out)}")
+
+
+def acl_command(
+    app_file: Annotated[
+        Path,
+        typer.Argument(help="application YAML with its modules placed on hosts", exists=True, dir_okay=False),
+    ],
+    sets: Sets = None,
+    login: Annotated[
+        list[str] | None,
+        typer.Option("--login", help="HOST=LOGIN: the login (and certificate name) of a host's machine"),
+    ] = None,
+    operator: Annotated[
+        str | None,
+        typer.Option(
+            "--operator", help="the host whose login may send every command (default: the router's)"
+        ),
+    ] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="write the section into this file too")] = None,
+) -> None:
+    """Print the secured router's access_control section for an application: each host's login may
+    publish, serve, announce and call only what its modules do (see docs/operations.md)."""
+    import yaml
+
+    from tactile_mw.acl import access_control
+    from tactile_mw.launcher import load_application
+
+    with user_errors():
+        logins = {}
+        for item in login or []:
+            host, sep, name = item.partition("=")
+            if not sep or not host or not name:
+                raise ConfigError(f"--login {item!r}: write HOST=LOGIN, e.g. --login A=controller")
+            logins[host] = name
+        section = access_control(load_application(app_file, sets or []), logins, operator)
+    text = yaml.safe_dump({"access_control": section}, sort_keys=False)
+    typer.echo(text, nl=False)
+    if out is not None:
+        out.write_text(text)

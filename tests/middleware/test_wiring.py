@@ -8,7 +8,9 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
+from tactile_mw.acl import access_control, permissions
 from tactile_mw.cli.main import app as cli
+from tactile_mw.config import read_yaml
 from tactile_mw.discovery import NodeWatcher
 from tactile_mw.errors import ConfigError
 from tactile_mw.launcher import load_application, module_config
@@ -16,6 +18,7 @@ from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 from tactile_mw.wiring import app_graph, draw_graph, graph_text
 from tests.conftest import REPO, Processes
+from tests.network.apps import split_app
 
 runner = CliRunner()
 APPS = sorted((REPO / "configs").glob("*.yaml")) + sorted((REPO / "configs" / "examples").glob("*.yaml"))
@@ -163,3 +166,35 @@ def test_live_graph_from_discovery_of_real_processes(processes: Processes, netwo
     assert "read by nobody: relay/ticks" in result.stdout
     empty = processes.run_tool("graph", "--live", "--namespace", "nobody_here", "--timeout", "1")
     assert empty.returncode == 1 and "no module is alive in namespace 'nobody_here'" in empty.stderr
+
+
+def test_acl_made_from_the_split_application_allows_what_the_hand_written_list_allows(tmp_path: Path) -> None:
+    """configs/network/secure-router.yaml, written by hand, and `tmw acl` on the application split over
+    the controller (A) and robot (B) machines give each login the same permissions, key for key."""
+    split = split_app(tmp_path, {"A": {}, "B": {}}, {"host": "A"})
+    out = tmp_path / "acl.yaml"
+    result = runner.invoke(
+        cli, ["acl", str(split), "--login", "A=controller", "--login", "B=robot", "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    made = yaml.safe_load(out.read_text())["access_control"]
+    by_hand = read_yaml(REPO / "configs" / "network" / "secure-router.yaml")["access_control"]
+    assert permissions(made) == permissions(by_hand)
+    assert made["default_permission"] == "deny" and yaml.safe_load(result.output) == {"access_control": made}
+    # What the robot's login may do follows the application: a module moved to A takes its ports along.
+    moved = access_control(load_application(split, ["modules.tactile_sensor.host=A"]), {"A": "c", "B": "r"})
+    robot = {key for user, _, message, _, key in permissions(moved) if user == "r" and message == "put"}
+    assert "**/tactile_sensor/taps" not in robot and "**/motor_command/state" in robot
+    bad = runner.invoke(cli, ["acl", str(split), "--login", "C=x"])
+    assert bad.exit_code == 1 and "the application has no host 'C'" in bad.output
+
+
+def test_a_node_outside_the_application_is_read_when_listed_as_external(tmp_path: Path) -> None:
+    path = write_app(tmp_path, {"inputs": {"ticks_in": "bench/ticks"}})
+    with pytest.raises(ConfigError, match="the application has no module 'bench'"):
+        load_application(path)
+    data = yaml.safe_load(path.read_text())
+    path.write_text(yaml.safe_dump({**data, "external": ["bench"]}))
+    graph = app_graph(load_application(path))
+    assert [(link.writer, link.reader) for link in graph.links] == [("bench", "relay")]
+    assert graph.modules["bench"] == "outside the application"
