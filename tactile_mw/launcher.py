@@ -32,10 +32,11 @@ An application file::
         inputs: {ticks_in: ticker/ticks}   # what each input reads: MODULE/PORT, or null (unconnected)
         clients: {}                        # each RPC client's peer service, e.g. {world: sim_world/robot}
 
-A node outside the application (a bench's driver, a bridge) whose ports a module reads is listed under
-``external: [NAME]``. Connections (``inputs``, ``clients``) are checked at load against the other modules' outputs and
+Connections (``inputs``, ``clients``) are checked at load against the other modules' outputs and
 services (see :mod:`tactile_mw.wiring`); what an entry does not name keeps the module's
 ``default_connections``. They reach each process in its config, as ``tmw run --set inputs.X=M/P`` would.
+A node outside the application (a bench's driver, a bridge) whose ports a module reads is listed under
+``external: [NAME]``.
 """
 
 from __future__ import annotations
