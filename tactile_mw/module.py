@@ -379,32 +379,27 @@ class Module(Generic[ConfigT]):
 
     # -- declarations ---------------------------------------------------------------------------------
     @classmethod
-    def port_declarations(cls) -> Iterator[Input[Any] | Output[Any]]:
+    def _declared(cls, *kinds: type) -> Iterator[Any]:
+        """The class attributes of these declaration types, the subclass's first, each name once."""
         seen: set[str] = set()
         for klass in cls.__mro__:
             for attr, value in vars(klass).items():
-                if isinstance(value, Input | Output) and attr not in seen:
+                if isinstance(value, kinds) and attr not in seen:
                     seen.add(attr)
                     yield value
+
+    @classmethod
+    def port_declarations(cls) -> Iterator[Input[Any] | Output[Any]]:
+        return cls._declared(Input, Output)
 
     @classmethod
     def connection_declarations(cls) -> Iterator[Connection]:
         """The inputs and RPC clients: what the application connects to its peers' outputs and services."""
-        seen: set[str] = set()
-        for klass in cls.__mro__:
-            for attr, value in vars(klass).items():
-                if isinstance(value, Input | Client) and attr not in seen:
-                    seen.add(attr)
-                    yield value
+        return cls._declared(Input, Client)
 
     @classmethod
     def service_declarations(cls) -> Iterator[Service[Any, Any]]:
-        seen: set[str] = set()
-        for klass in cls.__mro__:
-            for attr, value in vars(klass).items():
-                if isinstance(value, Service) and attr not in seen:
-                    seen.add(attr)
-                    yield value
+        return cls._declared(Service)
 
     @classmethod
     def check_connections(cls, config: ModuleConfig, where: str = "") -> None:
