@@ -457,9 +457,10 @@ class Controller(Module[ControllerConfig]):
         node = self.node
         if node is None:
             return False
-        if not self.peers:
+        session = getattr(node, "session", None)
+        if not self.peers or session is None:  # in memory (tests): no discovery, the peers are on the bus
             return True
-        alive = list_alive(node.session, node.namespace, timeout=1.0)
+        alive = list_alive(session, node.namespace, timeout=1.0)
         return all(peer in alive for peer in self.peers)
 
     # -- what the world and the robot say -------------------------------------------------------------

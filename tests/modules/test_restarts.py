@@ -167,7 +167,6 @@ def test_controller_restarted_resumes_at_its_last_step_and_takes_the_decision_it
     agent = MockRuntime(build_module(ActionGeneration, {}), bus)
     robot_arm = MockRuntime(build_module(MotorCommand, {"backend": {"id": "kinematic"}}), bus)
     config = {
-        "peers": [],
         "ground_truth": False,
         "plot": False,
         "stall_s": 0,
@@ -210,7 +209,6 @@ def test_controller_restarted_after_it_ended_ends_again_the_same_way(tmp_path: P
     MockRuntime(build_module(MotorCommand, {"backend": {"id": "kinematic"}}), bus)
     out = tmp_path / "out"
     config = {
-        "peers": [],
         "ground_truth": False,
         "plot": False,
         "stall_s": 0,
