@@ -35,9 +35,9 @@ from tactile_mw.backends import Backend, BackendParams, BackendRegistry
 from tactile_mw.config import format_validation_error
 from tactile_mw.errors import ConformanceError, ModuleError, RpcNoServer, TmwError
 from tactile_mw.messages import M, Message, decode, encode
-from tactile_mw.module import Command, CommandReply, Module, ModuleConfig
+from tactile_mw.module import Command, CommandReply, Input, Module, ModuleConfig, Output
 from tactile_mw.module import modules as module_registry
-from tactile_mw.names import check_module_name, check_port_name, resolve_port
+from tactile_mw.names import check_module_name, check_port_name, connection_port, resolve_port
 from tactile_mw.node import Closable
 from tactile_mw.ports import DEFAULT, Buffering, Publisher, QoS, Subscriber
 from tactile_mw.rpc import Executor, Rep, Req
@@ -297,6 +297,7 @@ def check_backend(
     *,
     params: dict[str, Any] | None = None,
     open_it: bool = True,
+    prepare: Callable[[Any], None] | None = None,
 ) -> None:
     """Check a backend class (or its name in ``registry``) against the contract of its kind.
 
@@ -304,7 +305,8 @@ def check_backend(
     a registry) and leaves no abstract method unimplemented; the methods it overrides take what the base's
     take; its ``Params`` model forbids unknown fields and validates with ``params`` (default: none given).
     Lifecycle (unless ``open_it=False``, for a machine without the device or its SDK): it opens on an
-    in-memory node, reports a JSON ``status``, closes, and every thread it started has ended.
+    in-memory node, reports a JSON ``status``, closes, and every thread it started has ended. ``prepare``
+    is given the backend before ``open``, to hand it what its module would (e.g. a robot's world client).
     """
     if isinstance(target, str):
         if registry is None:
@@ -334,7 +336,7 @@ def check_backend(
     if problems or backend_params is None:
         raise ConformanceError(_report(where, problems))
     if open_it:
-        _raise_if(where, _backend_lifecycle_problems(cls, backend_params))
+        _raise_if(where, _backend_lifecycle_problems(cls, backend_params, prepare))
 
 
 def _load_module_class(target: type[Module[Any]] | str) -> type[Module[Any]]:
@@ -400,8 +402,7 @@ def _port_problems(cls: type[Module[Any]]) -> list[str]:
             problems.append(f"port {decl.attr}: {decl.msg_type!r} is not a Message type")
             continue
         try:
-            port = resolve_port(decl.declared, check_module_name(cls.default_name), {})
-            check_port_name(port)
+            port = _declared_port(cls, decl)
             decl.msg_type.schema_id()
         except TmwError as exc:
             problems.append(f"port {decl.attr}: {exc}")
@@ -409,10 +410,20 @@ def _port_problems(cls: type[Module[Any]]) -> list[str]:
         handler = getattr(decl, "handler", None)
         if handler is not None and not callable(getattr(cls, handler, None)):
             problems.append(f"input {decl.attr} names no method {handler}")
+        if port is None:
+            continue  # an input the application connects
         other = resolved.setdefault((decl.direction, port), decl.attr)
         if other != decl.attr:
             problems.append(f"ports {other} and {decl.attr} are both {decl.direction} on {port}")
     return problems
+
+
+def _declared_port(cls: type[Module[Any]], decl: Input[Any] | Output[Any]) -> str | None:
+    """An output's port under the module's default name; an input's default connection, if it has one."""
+    if isinstance(decl, Input):
+        address = cls.default_connections.get(decl.attr)
+        return None if address is None else connection_port(address, f"default_connections.{decl.attr}")
+    return check_port_name(resolve_port(decl.declared, check_module_name(cls.default_name)))
 
 
 def _json_problems(what: str, produce: Callable[[], Any]) -> list[str]:
@@ -484,17 +495,23 @@ def _command_problems(runtime: MockRuntime, cls: type[Module[Any]]) -> list[str]
     return problems
 
 
-def _backend_lifecycle_problems(cls: type[Backend], params: BackendParams) -> list[str]:
+def _backend_lifecycle_problems(
+    cls: type[Backend], params: BackendParams, prepare: Callable[[Any], None] | None
+) -> list[str]:
     with _ThreadWatch() as threads:
-        problems = _backend_lifecycle(cls, params)
+        problems = _backend_lifecycle(cls, params, prepare)
     return problems + threads.problems
 
 
-def _backend_lifecycle(cls: type[Backend], params: BackendParams) -> list[str]:
+def _backend_lifecycle(
+    cls: type[Backend], params: BackendParams, prepare: Callable[[Any], None] | None
+) -> list[str]:
     node = MockNode(f"check_{cls.__name__.lower()}")
     scheduled: list[Callable[[], None]] = []
     try:
         backend = cls(params)
+        if prepare is not None:
+            prepare(backend)
         backend.open(node, scheduled.append)
     except Exception as exc:  # noqa: BLE001 - the checker reports whatever the backend raises
         node.close()

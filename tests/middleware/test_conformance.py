@@ -45,7 +45,8 @@ def test_declaration_problems_are_listed_together() -> None:
         runtime_params = ("gain",)
         out = Output(Tick, "ticks")
         also_out = Output(Tick, "ticks")
-        ticks = Input(Tick, "/ticker/ticks", handler="on_tik")
+        default_connections = {"ticks": "ticker/ticks"}
+        ticks = Input(Tick, handler="on_tik")
 
         @rpc_command("status", "my own status")
         def my_status(self) -> str:
@@ -81,7 +82,8 @@ def test_a_module_whose_on_stop_fails_or_that_leaves_a_thread_running_does_not_c
 
     class Leaky(Module[ModuleConfig]):
         default_name = "leaky"
-        ticks = Input(Tick, "/ticker/ticks", handler="on_tick")
+        default_connections = {"ticks": "ticker/ticks"}
+        ticks = Input(Tick, handler="on_tick")
 
         def on_start(self) -> None:
             threading.Thread(target=released.wait, args=(10.0,), name="leaky-worker", daemon=True).start()

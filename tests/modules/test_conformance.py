@@ -28,7 +28,6 @@ from tests.conftest import wait_until
 from tests.hardware.board_emulator import BoardEmulator, TapPlayer
 from tests.hardware.conftest import TIME_SCALE, quick_params
 from tests.hardware.grbl_emulator import GrblEmulator
-from tests.yarp.lab import yarp_unavailable_reason
 
 BACKEND_REGISTRIES: dict[str, BackendRegistry[Any]] = {"sensor": sensor_backends, "robot": robot_backends}
 
@@ -83,9 +82,12 @@ def test_every_registered_backend_conforms(kind: str, name: str, request: pytest
         ("sensor", "serial"): _board,
         ("robot", "grbl"): _grbl_machine,
     }
-    if name == "yarp" and yarp_unavailable_reason() is not None:
-        check_backend(name, registry, open_it=False)  # opened against a YARP name server in tests/yarp
+    if name == "yarp":
+        # Opening it needs a YARP name server: tests/yarp/test_backend_conformance.py opens it for real.
+        check_backend(name, registry, open_it=False)
         return
+    # What a module hands its backend before opening it: motor_command gives the sim robot its world client.
+    prepare = (lambda robot: robot.connect_world(object())) if (kind, name) == ("robot", "sim") else None
     rig = rigs.get((kind, name), lambda: contextlib.nullcontext(None))
     with rig() as params:
-        check_backend(name, registry, params=params)
+        check_backend(name, registry, params=params, prepare=prepare)
