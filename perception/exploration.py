@@ -20,44 +20,32 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from perception.bayes import Decision, DecisionVariable, Perceiver, check_threshold
+from perception.bayes import Decision, Perceiver
 from perception.dataset import TactileDataset
+from perception.episode import DEFAULT_MAX_TAPS, PerceptionEpisode, PerceptionSettings, fixation_target_mm
 from perception.infogain import InformationGainPolicy
 from perception.model import MeasurementModel
-from perception.policies import Mode, circular_error_deg, reposition
+from perception.policies import circular_error_deg
 from perception.strategies import Strategy, StrategyConfig
 from perception.world import DatasetTapSource, TapSource, World
 from tactile_mw.errors import ConfigError, DataError
 
 FloatArray = npt.NDArray[np.float64]
-DEFAULT_MAX_TAPS = 20
-
-
-@dataclass(frozen=True)
-class PerceptionSettings:
-    """How one perception runs: threshold, passive or active, fixation target, tap cap, decision variable."""
-
-    threshold: float
-    mode: Mode = "active"
-    target_position_mm: float = 9.4
-    max_taps: int = DEFAULT_MAX_TAPS
-    decide_on: DecisionVariable = "angle"
-
-    def __post_init__(self) -> None:
-        check_threshold(self.threshold)
-        if self.mode not in ("passive", "active"):
-            raise ConfigError(f"mode: must be 'passive' or 'active', got {self.mode!r}")
-        if isinstance(self.max_taps, bool) or not isinstance(self.max_taps, int) or self.max_taps < 1:
-            raise ConfigError(f"max_taps: must be a positive integer, got {self.max_taps!r}")
-        if self.decide_on not in ("angle", "position"):
-            raise ConfigError(f"decide_on: must be 'angle' or 'position', got {self.decide_on!r}")
-
-
-def fixation_target_mm(model: MeasurementModel, edge_offset_mm: float) -> float:
-    """The fixation point: the position class whose centre is nearest the edge-under-the-centre offset
-    (9.4 mm, the thesis's 9 mm class, for the default data)."""
-    centres = model.position_centres_mm
-    return float(centres[int(np.argmin(np.abs(centres - edge_offset_mm)))])
+__all__ = [
+    "DEFAULT_MAX_TAPS",
+    "ContourFollower",
+    "ContourStep",
+    "DatasetTrial",
+    "PerceptionSettings",
+    "TapEvent",
+    "WorldPerception",
+    "check_same_classes",
+    "discrimination_trial",
+    "fixation_target_mm",
+    "perceive_episode",
+    "perceive_in_world",
+    "score",
+]
 
 
 def check_same_classes(model: MeasurementModel, test: TactileDataset) -> None:
@@ -103,28 +91,22 @@ def discrimination_trial(
     active repositioning moves it across position classes without changing the angle, clamped to the range:
     to the fixation class (eq. 3.12), or where the information-gain ``policy`` chooses.
     """
-    model = perceiver.model
+    episode = PerceptionEpisode(perceiver.model, settings, policy=policy, perceiver=perceiver)
     source = DatasetTapSource(test)
     tpp = test.taps_per_position
-    width = model.position_width_mm
+    width = perceiver.model.position_width_mm
     angle_index, position = start_angle_index, start_position_index
     positions = []
-    perceiver.reset()
+    episode.begin()
     while True:
         positions.append(position)
         choice = int(source.choose(rng.random()))
-        perceiver.update(test.taps[angle_index, position * tpp + choice])
-        decision = perceiver.decision(settings.threshold)
-        capped = not decision.crossed and perceiver.taps >= settings.max_taps
-        if decision.crossed or capped:
+        outcome = episode.tap(test.taps[angle_index, position * tpp + choice])
+        if outcome.decided:
             break
-        if policy is not None and settings.mode == "active":
-            move = policy.move(perceiver)
-        else:
-            move = reposition(settings.mode, decision.position_mm, settings.target_position_mm)
-        if move != 0.0:
-            position = int(np.clip(position + round(move / width), 0, test.n_positions - 1))
-            perceiver.shift_position(move)
+        if outcome.move_mm != 0.0:
+            position = int(np.clip(position + round(outcome.move_mm / width), 0, test.n_positions - 1))
+    decision, capped = outcome.decision, outcome.capped
     true_angle = float(test.angles_deg[angle_index])
     return DatasetTrial(
         decision=decision,
@@ -192,34 +174,34 @@ def perceive_in_world(
     reset to ``prior``, and the decision returned is the one :meth:`Strategy.finish_step` makes of the
     deciding tap's (SMC2's weighted posterior); the last :class:`TapEvent` keeps the perceiver's own.
     """
-    if strategy is not None and prior is not None:
-        raise ConfigError("prior: a strategy chooses the prior; give one or the other")
+    episode = PerceptionEpisode(
+        perceiver.model, settings, strategy=strategy, policy=policy, perceiver=perceiver
+    )
+    return perceive_episode(episode, world, source, pose, rng=rng, prior=prior)
+
+
+def perceive_episode(
+    episode: PerceptionEpisode,
+    world: World,
+    source: TapSource,
+    pose: npt.ArrayLike,
+    *,
+    rng: np.random.Generator,
+    prior: npt.ArrayLike | None = None,
+) -> WorldPerception:
+    """:func:`perceive_in_world` with an episode that already holds the perceiver, strategy and policy."""
+    episode.begin(prior)
     current = np.asarray(pose, dtype=np.float64)
-    if strategy is None:
-        perceiver.reset(prior)
-    else:
-        strategy.start_step(perceiver)
     events = []
     while True:
         angle, offset = world.true_edge(current)
-        perceiver.update(source.tap(angle, offset, rng))
-        decision = perceiver.decision(settings.threshold)
-        capped = not decision.crossed and perceiver.taps >= settings.max_taps
-        done = decision.crossed or capped
-        if done:
-            move = 0.0
-        elif policy is not None and settings.mode == "active":
-            move = policy.move(perceiver)
-        else:
-            move = reposition(settings.mode, decision.position_mm, settings.target_position_mm)
-        events.append(TapEvent((float(current[0]), float(current[1])), angle, offset, decision, move))
-        if done:
-            if strategy is not None:
-                decision = strategy.finish_step(perceiver, decision)
-            return WorldPerception(decision, capped, tuple(events))
-        if move != 0.0:
-            current = world.move(current, move, decision.angle_deg)[0]
-            perceiver.shift_position(move)
+        outcome = episode.tap(source.tap(angle, offset, rng))
+        pose_now = (float(current[0]), float(current[1]))
+        events.append(TapEvent(pose_now, angle, offset, outcome.perceived, outcome.move_mm))
+        if outcome.decided:
+            return WorldPerception(outcome.decision, outcome.capped, tuple(events))
+        if outcome.move_mm != 0.0:
+            current = world.move(current, outcome.move_mm, outcome.perceived.angle_deg)[0]
 
 
 @dataclass(frozen=True)
@@ -271,22 +253,23 @@ class ContourFollower:
         self.source = source
         self.settings = settings
         self.step_mm = float(step_mm)
-        self.perceiver = Perceiver(model, decide_on=settings.decide_on)
-        self.strategy = Strategy(model, strategy, decide_on=settings.decide_on)
-        self.policy = policy
+        self.episode = PerceptionEpisode(
+            model, settings, strategy=strategy or StrategyConfig(), policy=policy
+        )
+
+    @property
+    def perceiver(self) -> Perceiver:
+        return self.episode.perceiver
+
+    @property
+    def strategy(self) -> Strategy:
+        if self.episode.strategy is None:  # the constructor always gives one
+            raise RuntimeError("ContourFollower: no strategy")
+        return self.episode.strategy
 
     def step(self, pose: npt.ArrayLike, rng: np.random.Generator) -> tuple[ContourStep, FloatArray]:
         """One exploration step from ``pose``: returns its outcome and the next step's start pose."""
-        perception = perceive_in_world(
-            self.perceiver,
-            self.world,
-            self.source,
-            pose,
-            rng=rng,
-            settings=self.settings,
-            strategy=self.strategy,
-            policy=self.policy,
-        )
+        perception = perceive_episode(self.episode, self.world, self.source, pose, rng=rng)
         # A world whose moves land at random offsets draws after the step's taps, as the engine does.
         landing = np.array([rng.random()]) if self.world.draws_landing else None
         direction = perception.decision.angle_deg + 90.0

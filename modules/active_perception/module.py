@@ -23,10 +23,9 @@ from modules.messages import Belief, Decision, Tap
 from perception.bayes import Perceiver
 from perception.dataset import load_dataset
 from perception.defaults import default_dataset_paths
-from perception.exploration import DEFAULT_MAX_TAPS, fixation_target_mm
+from perception.episode import DEFAULT_MAX_TAPS, PerceptionEpisode, PerceptionSettings, fixation_target_mm
 from perception.infogain import InformationGainPolicy
 from perception.model import MeasurementModel
-from perception.policies import reposition
 from perception.strategies import Strategy, StrategyConfig
 from tactile_mw.module import Input, Module, ModuleConfig, Output, rpc_command
 from tactile_mw.ports import COMMAND, Fifo
@@ -77,7 +76,6 @@ class ActivePerception(Module[ActivePerceptionConfig]):
             if self.config.target_mm is not None
             else fixation_target_mm(self.model, train.edge_offset_mm)
         )
-        self.perceiver = Perceiver(self.model, decide_on=self.config.decide_on)
         self.strategy = Strategy(
             self.model,
             StrategyConfig(
@@ -85,72 +83,77 @@ class ActivePerception(Module[ActivePerceptionConfig]):
             ),
             decide_on=self.config.decide_on,
         )
-        self.strategy.start_step(self.perceiver)
-        self.policy = InformationGainPolicy(self.model) if self.config.repositioning == "infogain" else None
+        self.episode = PerceptionEpisode(
+            self.model,
+            self._settings(),
+            strategy=self.strategy,
+            policy=InformationGainPolicy(self.model) if self.config.repositioning == "infogain" else None,
+        )
+        self.episode.begin()
         saved: dict[str, Any] = self.restored_state() or {}
         self.step = int(saved.get("step", 0))
         self.decisions = int(saved.get("decisions", 0))
 
+    def _settings(self) -> PerceptionSettings:
+        return PerceptionSettings(
+            threshold=self.config.threshold,
+            mode=self.config.mode,
+            target_position_mm=self.target_mm,
+            max_taps=self.config.max_taps,
+            decide_on=self.config.decide_on,
+        )
+
+    @property
+    def perceiver(self) -> Perceiver:
+        return self.episode.perceiver
+
+    def on_set(self, param: str, value: Any) -> None:
+        self.episode.settings = self._settings()
+
     @rpc_command("reset", "forget the evidence of the current step")
     def reset(self) -> int:
-        self.strategy.start_step(self.perceiver)
+        self.episode.begin()
         return self.step
 
     @rpc_command("restart", "a new exploration: forget the current step and the strategy's experience")
     def restart(self) -> int:
-        self.strategy.restart()
-        self.strategy.start_step(self.perceiver)
+        self.episode.restart()
         return self.step
 
     def on_tap(self, tap: Tap) -> None:
-        self.perceiver.update(tap.taxels)
+        outcome = self.episode.tap(tap.taxels)
         self.belief.publish(
             Belief(
                 step=self.step,
-                taps=self.perceiver.taps,
-                angle_marginal=self.perceiver.angle_marginal,
-                position_marginal=self.perceiver.position_marginal,
+                taps=outcome.taps,
+                angle_marginal=outcome.angle_marginal,
+                position_marginal=outcome.position_marginal,
             )
         )
-        # The same steps, in the same order, as perception.exploration.perceive_in_world.
-        outcome = self.perceiver.decision(self.config.threshold)
-        capped = not outcome.crossed and self.perceiver.taps >= self.config.max_taps
-        done = outcome.crossed or capped
-        if done:
-            move = 0.0
-        elif self.policy is not None and self.config.mode == "active":
-            move = self.policy.move(self.perceiver)
-        else:
-            move = reposition(self.config.mode, outcome.position_mm, self.target_mm)
-        common: dict[str, Any] = {
+        decision = outcome.decision
+        fields: dict[str, Any] = {
             "step": self.step,
             "taps": outcome.taps,
-            "angle_deg": outcome.angle_deg,
-            "position_mm": outcome.position_mm,
-            "angle_belief": min(float(self.perceiver.angle_marginal.max()), 1.0),
-            "position_belief": min(float(self.perceiver.position_marginal.max()), 1.0),
+            "angle_deg": decision.angle_deg,
+            "position_mm": decision.position_mm,
+            "angle_belief": min(float(outcome.angle_marginal.max()), 1.0),
+            "position_belief": min(float(outcome.position_marginal.max()), 1.0),
             "command_id": tap.command_id,
         }
-        if done:
-            # The strategy may decide otherwise (SMC2's weighted posterior), and learns for the next step.
-            final = self.strategy.finish_step(self.perceiver, outcome)
-            common.update(angle_deg=final.angle_deg, position_mm=final.position_mm)
-            self.decisions += 1
-            self.step += 1
-            # Saved before it goes out: a restarted process never numbers a step twice.
-            self.save_state({"step": self.step, "decisions": self.decisions})
-            self.decision.publish(Decision(kind="decided", **common))
-            self.strategy.start_step(self.perceiver)
+        if not outcome.decided:
+            self.decision.publish(Decision(kind=outcome.kind, move_mm=outcome.move_mm, **fields))
             return
-        kind = "reposition" if self.config.mode == "active" else "tap_again"
-        self.decision.publish(Decision(kind=kind, move_mm=move, **common))
-        if move != 0.0:
-            self.perceiver.shift_position(move)
+        self.decisions += 1
+        self.step += 1
+        # Saved before it goes out: a restarted process never numbers a step twice.
+        self.save_state({"step": self.step, "decisions": self.decisions})
+        self.decision.publish(Decision(kind="decided", **fields))
+        self.episode.begin()
 
     def status(self) -> dict[str, Any]:
         return {
             "step": self.step,
-            "taps_this_step": self.perceiver.taps,
+            "taps_this_step": self.episode.taps,
             "decisions": self.decisions,
             "model_mb": round(self.model.nbytes / 1e6, 2),
             "strategy": self.strategy.config.describe(),
