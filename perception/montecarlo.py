@@ -112,58 +112,101 @@ def simulate_trajectories(
     if mode not in ("passive", "active"):
         raise ConfigError(f"mode: must be 'passive' or 'active', got {mode!r}")
     n_trials, max_taps = uniforms.shape
-    n_angles, n_positions = model.class_shape
-    tpp = test.taps_per_position
-    centres = model.position_centres_mm
-    width = model.position_width_mm
-    source = DatasetTapSource(test)
-    belief = np.full((n_trials, max_taps), np.nan)
-    angle_map = np.full((n_trials, max_taps), -1, dtype=np.int64)
-    position_map = np.full((n_trials, max_taps), -1, dtype=np.int64)
-    true_position = np.full((n_trials, max_taps), -1, dtype=np.int64)
-    last_tap = np.full(n_trials, max_taps - 1, dtype=np.int64)
-    flat = initial_log_belief(model)
+    out = Trajectories(
+        belief=np.full((n_trials, max_taps), np.nan),
+        angle_index=np.full((n_trials, max_taps), -1, dtype=np.int64),
+        position_index=np.full((n_trials, max_taps), -1, dtype=np.int64),
+        true_position=np.full((n_trials, max_taps), -1, dtype=np.int64),
+        true_angle=start_angle.copy(),
+        last_tap=np.full(n_trials, max_taps - 1, dtype=np.int64),
+    )
+    chunk = _TrajectoryChunk(
+        model, table, test, uniforms, mode, target_position_mm, decide_on, stop_threshold, policy, out
+    )
     for start in range(0, n_trials, CHUNK):
-        # Live trials are kept in compact arrays; a trial that stops is dropped from them.
         trial = np.arange(start, min(start + CHUNK, n_trials))
-        angle = start_angle[trial]
-        position = start_position[trial].copy()
-        log_belief = np.repeat(flat, trial.size, axis=0)
+        chunk.run(trial, start_angle[trial], start_position[trial].copy())
+        if progress is not None:
+            progress(trial.size)
+    return out
+
+
+class _TrajectoryChunk:
+    """:func:`simulate_trajectories` for one chunk of trials, recording into its :class:`Trajectories`."""
+
+    def __init__(
+        self,
+        model: MeasurementModel,
+        table: npt.NDArray[np.float32],
+        test: TactileDataset,
+        uniforms: FloatArray,
+        mode: Mode,
+        target_position_mm: float,
+        decide_on: bayes.DecisionVariable,
+        stop_threshold: float,
+        policy: InformationGainPolicy | None,
+        out: Trajectories,
+    ) -> None:
+        self.model, self.table, self.test, self.uniforms = model, table, test, uniforms
+        self.mode, self.target_position_mm, self.decide_on = mode, target_position_mm, decide_on
+        self.stop_threshold, self.policy, self.out = stop_threshold, policy, out
+        self.source = DatasetTapSource(test)
+        self.flat = initial_log_belief(model)
+
+    def run(self, trial: IntArray, angle: IntArray, position: IntArray) -> None:
+        """Live trials are kept in compact arrays; a trial that stops is dropped from them."""
+        n_angles, n_positions = self.model.class_shape
+        tpp = self.test.taps_per_position
+        max_taps = self.uniforms.shape[1]
+        out = self.out
+        log_belief = np.repeat(self.flat, trial.size, axis=0)
         for tap in range(max_taps):
-            choice = source.choose(uniforms[trial, tap])
-            log_lik = table[angle, position * tpp + choice].reshape(-1, n_angles, n_positions)
+            choice = self.source.choose(self.uniforms[trial, tap])
+            log_lik = self.table[angle, position * tpp + choice].reshape(-1, n_angles, n_positions)
             log_belief, weights, total = bayes.update(log_belief, log_lik)
             angle_marginal, position_marginal = bayes.marginals(weights, total)
-            _, a_map, p_map, confidence = bayes.decide(angle_marginal, position_marginal, 1.0, decide_on)
-            belief[trial, tap] = confidence
-            angle_map[trial, tap] = a_map
-            position_map[trial, tap] = p_map
-            true_position[trial, tap] = position
-            stop = confidence > stop_threshold
+            _, a_map, p_map, confidence = bayes.decide(angle_marginal, position_marginal, 1.0, self.decide_on)
+            out.belief[trial, tap] = confidence
+            out.angle_index[trial, tap] = a_map
+            out.position_index[trial, tap] = p_map
+            out.true_position[trial, tap] = position
+            stop = confidence > self.stop_threshold
             if stop.any():
-                last_tap[trial[stop]] = tap
+                out.last_tap[trial[stop]] = tap
                 keep = ~stop
                 trial, angle, position = trial[keep], angle[keep], position[keep]
                 log_belief, weights, total, p_map = log_belief[keep], weights[keep], total[keep], p_map[keep]
                 if trial.size == 0:
-                    break
-            if mode == "active" and tap < max_taps - 1:
-                if policy is None:
-                    move = target_position_mm - centres[p_map]
-                else:
-                    move = policy.moves(log_belief, weights, total, p_map)
-                moving = move != 0.0
-                if moving.any():
-                    shift = bayes.whole_shift(move[moving] / width)
-                    if moving.all():
-                        log_belief = bayes.move_belief(log_belief, shift, weights)
-                    else:
-                        log_belief[moving] = bayes.move_belief(log_belief[moving], shift, weights[moving])
-                    step = np.rint(move[moving] / width).astype(np.int64)
-                    position[moving] = np.clip(position[moving] + step, 0, n_positions - 1)
-        if progress is not None:
-            progress(min(start + CHUNK, n_trials) - start)
-    return Trajectories(belief, angle_map, position_map, true_position, start_angle.copy(), last_tap)
+                    return
+            if self.mode == "active" and tap < max_taps - 1:
+                log_belief = self._reposition(log_belief, weights, total, p_map, position)
+
+    def _reposition(
+        self,
+        log_belief: FloatArray,
+        weights: FloatArray,
+        total: FloatArray,
+        p_map: IntArray,
+        position: IntArray,
+    ) -> FloatArray:
+        """Active trials move to the fixation class (eq. 3.12), or where the policy chooses; ``position``
+        (the true classes) moves in place, the moved beliefs are returned."""
+        width = self.model.position_width_mm
+        if self.policy is None:
+            move = self.target_position_mm - self.model.position_centres_mm[p_map]
+        else:
+            move = self.policy.moves(log_belief, weights, total, p_map)
+        moving = move != 0.0
+        if not moving.any():
+            return log_belief
+        shift = bayes.whole_shift(move[moving] / width)
+        if moving.all():
+            log_belief = bayes.move_belief(log_belief, shift, weights)
+        else:
+            log_belief[moving] = bayes.move_belief(log_belief[moving], shift, weights[moving])
+        step = np.rint(move[moving] / width).astype(np.int64)
+        position[moving] = np.clip(position[moving] + step, 0, self.model.n_positions - 1)
+        return log_belief
 
 
 def decisions_at(
@@ -337,141 +380,249 @@ def simulate_contours(
         raise ConfigError(
             f"uniforms: need at least {needed} columns (n_steps * max_taps, and one per step for landings)"
         )
-    n_angles, n_positions = model.class_shape
-    tpp = test.taps_per_position
-    centres = model.position_centres_mm
-    width = model.position_width_mm
-    source = DatasetTapSource(test)
-    flat = initial_log_belief(model)
-    starts = _points(start_poses)
-    thresholds = np.asarray(thresholds, dtype=np.float64)
-    active = np.asarray(active, dtype=bool)
-    shape = (n_runs, n_steps)
-    out_angle = np.zeros(shape, dtype=np.int64)
-    out_position = np.zeros(shape, dtype=np.int64)
-    out_true_angle = np.zeros(shape)
-    out_true_offset = np.zeros(shape)
-    out_taps = np.zeros(shape, dtype=np.int64)
-    out_capped = np.zeros(shape, dtype=bool)
-    out_pose = np.zeros((*shape, 2))
     if strategies is not None and strategies.size != n_runs:
         raise ConfigError("strategies: need one strategy per run")
-    out_alpha = np.zeros(shape) if strategies is not None else None
-    out_delta = np.zeros(shape, dtype=np.int64) if strategies is not None else None
+    simulation = _ContourSimulation(
+        model,
+        table,
+        test,
+        worlds,
+        _points(start_poses),
+        uniforms=uniforms,
+        rows_of=rows_of,
+        thresholds=np.asarray(thresholds, dtype=np.float64),
+        active=np.asarray(active, dtype=bool),
+        n_steps=n_steps,
+        step_mm=step_mm,
+        target_position_mm=target_position_mm,
+        max_taps=max_taps,
+        strategies=strategies,
+    )
+    simulation.begin(min(batch_size, n_runs))
+    while simulation.run.size:
+        simulation.advance(progress)
+    return simulation.out.batch()
 
-    # Slots of the batch; ``run[i]`` is the run in slot i.
-    pending = 0
-    run = np.arange(min(batch_size, n_runs))
-    pending = run.size
-    pose = starts[run].copy()
-    log_belief = np.repeat(flat, run.size, axis=0)
-    step = np.zeros(run.size, dtype=np.int64)
-    taps_in_step = np.zeros(run.size, dtype=np.int64)
-    taps_in_run = np.zeros(run.size, dtype=np.int64)
-    state = StrategyBatch(model, run.size) if strategies is not None else None
-    if state is not None and strategies is not None:
-        state.assign(np.arange(run.size), strategies, run)
-    while run.size:
-        threshold, is_active = thresholds[run], active[run]
-        true_angle, true_offset = worlds.true_edges(pose, run)
-        angle_index, position_index = source.locate(true_angle, true_offset)
-        choice = source.choose(uniforms[rows_of[run], taps_in_run])
-        log_lik = table[angle_index, position_index * tpp + choice].reshape(-1, n_angles, n_positions)
-        log_belief, weights, total = bayes.update(log_belief, log_lik)
+
+@dataclass(frozen=True)
+class _ContourOutputs:
+    """The arrays of a :class:`ContourBatch` being filled, (runs, steps) each."""
+
+    angle_index: IntArray
+    position_index: IntArray
+    true_angle_deg: FloatArray
+    true_offset_mm: FloatArray
+    taps: IntArray
+    capped: BoolArray
+    decision_pose: FloatArray
+    alpha: FloatArray | None
+    delta_classes: IntArray | None
+
+    @classmethod
+    def empty(cls, n_runs: int, n_steps: int, with_strategies: bool) -> _ContourOutputs:
+        shape = (n_runs, n_steps)
+        return cls(
+            np.zeros(shape, dtype=np.int64),
+            np.zeros(shape, dtype=np.int64),
+            np.zeros(shape),
+            np.zeros(shape),
+            np.zeros(shape, dtype=np.int64),
+            np.zeros(shape, dtype=bool),
+            np.zeros((*shape, 2)),
+            np.zeros(shape) if with_strategies else None,
+            np.zeros(shape, dtype=np.int64) if with_strategies else None,
+        )
+
+    def batch(self) -> ContourBatch:
+        return ContourBatch(
+            self.angle_index,
+            self.position_index,
+            self.true_angle_deg,
+            self.true_offset_mm,
+            self.taps,
+            self.capped,
+            self.decision_pose,
+            self.alpha,
+            self.delta_classes,
+        )
+
+
+@dataclass
+class _TapResult:
+    """One tap of every slot of the batch: the truth, the working belief and the decision."""
+
+    true_angle: FloatArray
+    true_offset: FloatArray
+    weights: FloatArray
+    total: FloatArray
+    angle_marginal: FloatArray
+    crossed: BoolArray
+    angle_index: IntArray
+    position_index: IntArray
+    confidence: FloatArray
+
+
+class _ContourSimulation:
+    """The batch of :func:`simulate_contours`: slots of runs advancing together, refilled as runs end.
+
+    ``run[i]`` is the run in slot i; each slot holds its pose, log belief, step and tap counts.
+    """
+
+    def __init__(
+        self,
+        model: MeasurementModel,
+        table: npt.NDArray[np.float32],
+        test: TactileDataset,
+        worlds: LineBundle | SharedWorld,
+        starts: FloatArray,
+        *,
+        uniforms: FloatArray,
+        rows_of: IntArray,
+        thresholds: FloatArray,
+        active: BoolArray,
+        n_steps: int,
+        step_mm: float,
+        target_position_mm: float,
+        max_taps: int,
+        strategies: RunStrategies | None,
+    ) -> None:
+        self.model, self.table, self.test, self.worlds, self.starts = model, table, test, worlds, starts
+        self.uniforms, self.rows_of, self.thresholds, self.active = uniforms, rows_of, thresholds, active
+        self.n_steps, self.step_mm, self.max_taps = n_steps, step_mm, max_taps
+        self.target_position_mm = target_position_mm
+        self.strategies = strategies
+        self.source = DatasetTapSource(test)
+        self.flat = initial_log_belief(model)
+        self.out = _ContourOutputs.empty(starts.shape[0], n_steps, strategies is not None)
+        self.state: StrategyBatch | None = None
+
+    def begin(self, size: int) -> None:
+        """Fill the first ``size`` slots with the first runs."""
+        self.run = np.arange(size)
+        self.pending = size
+        self.pose = self.starts[self.run].copy()
+        self.log_belief = np.repeat(self.flat, size, axis=0)
+        self.step = np.zeros(size, dtype=np.int64)
+        self.taps_in_step = np.zeros(size, dtype=np.int64)
+        self.taps_in_run = np.zeros(size, dtype=np.int64)
+        if self.strategies is not None:
+            self.state = StrategyBatch(self.model, size)
+            self.state.assign(np.arange(size), self.strategies, self.run)
+
+    def advance(self, progress: Callable[[int], None] | None) -> None:
+        """One tap in every slot: decide, record the steps that decided, reposition the others."""
+        tap = self._tap()
+        self.taps_in_step += 1
+        self.taps_in_run += 1
+        finished = tap.crossed | (self.taps_in_step >= self.max_taps)
+        if finished.any():
+            self._finish_steps(finished, tap)
+        self._reposition(self.active[self.run] & ~finished, tap)
+        over = np.flatnonzero(self.step >= self.n_steps)
+        if over.size:
+            if progress is not None:
+                progress(int(over.size))
+            self._release(over)
+
+    def _tap(self) -> _TapResult:
+        n_angles, n_positions = self.model.class_shape
+        run, state = self.run, self.state
+        true_angle, true_offset = self.worlds.true_edges(self.pose, run)
+        angle_index, position_index = self.source.locate(true_angle, true_offset)
+        choice = self.source.choose(self.uniforms[self.rows_of[run], self.taps_in_run])
+        rows = angle_index, position_index * self.test.taps_per_position + choice
+        log_lik = self.table[rows].reshape(-1, n_angles, n_positions)
+        self.log_belief, weights, total = bayes.update(self.log_belief, log_lik)
         if state is not None:
             shadowed = np.flatnonzero(state.needs_evidence(np.arange(run.size)))
             if shadowed.size:
                 state.update_evidence(shadowed, log_lik[shadowed])
         angle_marginal, position_marginal = bayes.marginals(weights, total)
-        crossed, a_map, p_map, confidence = bayes.decide(angle_marginal, position_marginal, threshold)
-        taps_in_step += 1
-        taps_in_run += 1
-        finished = crossed | (taps_in_step >= max_taps)
+        crossed, a_map, p_map, confidence = bayes.decide(
+            angle_marginal, position_marginal, self.thresholds[run]
+        )
+        return _TapResult(
+            true_angle, true_offset, weights, total, angle_marginal, crossed, a_map, p_map, confidence
+        )
 
-        # Steps that decided: record, move along the perceived edge, start the next step from a flat prior.
-        if finished.any():
-            done, k = run[finished], step[finished]
-            slots = np.flatnonzero(finished)
-            decided_angle, decided_position = a_map[finished], p_map[finished]
-            if state is not None and out_alpha is not None and out_delta is not None:
-                decided_angle, decided_position, _ = state.finish(
-                    slots,
-                    log_belief[finished],
-                    total[finished],
-                    angle_marginal[finished],
-                    decided_angle,
-                    decided_position,
-                    confidence[finished],
-                )
-                out_alpha[done, k] = state.alpha_of(slots)
-                out_delta[done, k] = state.delta_of(slots)
-            out_angle[done, k] = decided_angle
-            out_position[done, k] = decided_position
-            out_true_angle[done, k] = true_angle[finished]
-            out_true_offset[done, k] = true_offset[finished]
-            out_taps[done, k] = taps_in_step[finished]
-            out_capped[done, k] = ~crossed[finished]
-            out_pose[done, k] = pose[finished]
-            direction = model.angles_deg[decided_angle] + 90.0
-            landing = None
-            if worlds.draws_landing:
-                # The landing offset takes the run's next variate, as the stepwise follower's rng.random().
-                landing = uniforms[rows_of[done], taps_in_run[finished]]
-                taps_in_run[finished] += 1
-            pose[finished] = worlds.advance(
-                pose[finished], done, np.full(done.size, step_mm), direction, landing
+    def _finish_steps(self, finished: BoolArray, tap: _TapResult) -> None:
+        """Record the steps that decided, move along the perceived edge, start the next step (flat prior,
+        or the strategy's weighted prior)."""
+        out, state = self.out, self.state
+        done, k = self.run[finished], self.step[finished]
+        slots = np.flatnonzero(finished)
+        decided_angle, decided_position = tap.angle_index[finished], tap.position_index[finished]
+        if state is not None and out.alpha is not None and out.delta_classes is not None:
+            decided_angle, decided_position, _ = state.finish(
+                slots,
+                self.log_belief[finished],
+                tap.total[finished],
+                tap.angle_marginal[finished],
+                decided_angle,
+                decided_position,
+                tap.confidence[finished],
             )
-            log_belief[finished] = flat
-            if state is not None:
-                weighted, priors = state.weighted_priors(slots)
-                if weighted.any():
-                    log_belief[slots[weighted]] = bayes.normalise(priors)
-            taps_in_step[finished] = 0
-            step[finished] += 1
-        # Steps still perceiving: active ones reposition along the perceived edge normal.
-        move = np.where(is_active & ~finished, target_position_mm - centres[p_map], 0.0)
+            out.alpha[done, k] = state.alpha_of(slots)
+            out.delta_classes[done, k] = state.delta_of(slots)
+        out.angle_index[done, k] = decided_angle
+        out.position_index[done, k] = decided_position
+        out.true_angle_deg[done, k] = tap.true_angle[finished]
+        out.true_offset_mm[done, k] = tap.true_offset[finished]
+        out.taps[done, k] = self.taps_in_step[finished]
+        out.capped[done, k] = ~tap.crossed[finished]
+        out.decision_pose[done, k] = self.pose[finished]
+        direction = self.model.angles_deg[decided_angle] + 90.0
+        landing = None
+        if self.worlds.draws_landing:
+            # The landing offset takes the run's next variate, as the stepwise follower's rng.random().
+            landing = self.uniforms[self.rows_of[done], self.taps_in_run[finished]]
+            self.taps_in_run[finished] += 1
+        distance = np.full(done.size, self.step_mm)
+        self.pose[finished] = self.worlds.advance(self.pose[finished], done, distance, direction, landing)
+        self.log_belief[finished] = self.flat
+        if state is not None:
+            weighted, priors = state.weighted_priors(slots)
+            if weighted.any():
+                self.log_belief[slots[weighted]] = bayes.normalise(priors)
+        self.taps_in_step[finished] = 0
+        self.step[finished] += 1
+
+    def _reposition(self, perceiving_active: BoolArray, tap: _TapResult) -> None:
+        """Steps still perceiving: active ones reposition along the perceived edge normal (eq. 3.12)."""
+        centres = self.model.position_centres_mm
+        move = np.where(perceiving_active, self.target_position_mm - centres[tap.position_index], 0.0)
         moving = move != 0.0
-        if moving.any():
-            shift = bayes.whole_shift(move[moving] / width)
-            log_belief[moving] = bayes.move_belief(log_belief[moving], shift, weights[moving])
-            if state is not None:
-                movers = np.flatnonzero(moving)
-                shadowed_movers = state.needs_evidence(movers)
-                if shadowed_movers.any():
-                    state.move_evidence(movers[shadowed_movers], shift[shadowed_movers])
-            direction = model.angles_deg[a_map[moving]]
-            pose[moving] = worlds.move(pose[moving], run[moving], move[moving], direction)
-        # Runs done with all their steps give their slots to pending runs, or the batch shrinks.
-        over = np.flatnonzero(step >= n_steps)
-        if over.size:
-            if progress is not None:
-                progress(int(over.size))
-            fresh = np.arange(pending, min(pending + over.size, n_runs))
-            pending += fresh.size
-            refill, drop = over[: fresh.size], over[fresh.size :]
-            run[refill] = fresh
-            pose[refill] = starts[fresh]
-            log_belief[refill] = flat
-            step[refill] = 0
-            taps_in_step[refill] = 0
-            taps_in_run[refill] = 0
-            if state is not None and strategies is not None:
-                state.assign(refill, strategies, fresh)
-            if drop.size:
-                keep = np.ones(run.size, dtype=bool)
-                keep[drop] = False
-                run, pose, log_belief, step = run[keep], pose[keep], log_belief[keep], step[keep]
-                taps_in_step, taps_in_run = taps_in_step[keep], taps_in_run[keep]
-                if state is not None:
-                    state.keep(keep)
-    return ContourBatch(
-        out_angle,
-        out_position,
-        out_true_angle,
-        out_true_offset,
-        out_taps,
-        out_capped,
-        out_pose,
-        out_alpha,
-        out_delta,
-    )
+        if not moving.any():
+            return
+        shift = bayes.whole_shift(move[moving] / self.model.position_width_mm)
+        self.log_belief[moving] = bayes.move_belief(self.log_belief[moving], shift, tap.weights[moving])
+        if self.state is not None:
+            movers = np.flatnonzero(moving)
+            shadowed_movers = self.state.needs_evidence(movers)
+            if shadowed_movers.any():
+                self.state.move_evidence(movers[shadowed_movers], shift[shadowed_movers])
+        direction = self.model.angles_deg[tap.angle_index[moving]]
+        self.pose[moving] = self.worlds.move(self.pose[moving], self.run[moving], move[moving], direction)
+
+    def _release(self, over: IntArray) -> None:
+        """Runs done with all their steps give their slots to pending runs, or the batch shrinks."""
+        n_runs = self.starts.shape[0]
+        fresh = np.arange(self.pending, min(self.pending + over.size, n_runs))
+        self.pending += fresh.size
+        refill, drop = over[: fresh.size], over[fresh.size :]
+        self.run[refill] = fresh
+        self.pose[refill] = self.starts[fresh]
+        self.log_belief[refill] = self.flat
+        self.step[refill] = 0
+        self.taps_in_step[refill] = 0
+        self.taps_in_run[refill] = 0
+        if self.state is not None and self.strategies is not None:
+            self.state.assign(refill, self.strategies, fresh)
+        if drop.size:
+            keep = np.ones(self.run.size, dtype=bool)
+            keep[drop] = False
+            self.run, self.pose, self.log_belief = self.run[keep], self.pose[keep], self.log_belief[keep]
+            self.step, self.taps_in_step = self.step[keep], self.taps_in_step[keep]
+            self.taps_in_run = self.taps_in_run[keep]
+            if self.state is not None:
+                self.state.keep(keep)

@@ -1,4 +1,4 @@
-"""Repositioning (thesis eqs. 3.11-3.13) and exploration moves (Algorithm 2), as plain functions.
+"""Repositioning (thesis eqs. 3.11-3.13) and the circular angle error, as plain functions.
 
 Passive perception never moves between taps; active perception moves the fingertip by
 ``x_target - x_l`` (eq. 3.12), where x_l is the position MAP (eq. 3.11) and x_target the fixation
@@ -35,18 +35,6 @@ def reposition(mode: Mode, map_position_mm: float, target_position_mm: float) ->
     if mode == "active":
         return active_move(map_position_mm, target_position_mm)
     raise ConfigError(f"mode: must be 'passive' or 'active', got {mode!r}")
-
-
-def edge_normal(angle_deg: float) -> tuple[float, float]:
-    """Unit vector of an edge angle: the edge's outward normal, from the object into the air."""
-    theta = np.deg2rad(angle_deg)
-    return float(np.cos(theta)), float(np.sin(theta))
-
-
-def exploration_direction(angle_deg: float) -> tuple[float, float]:
-    """Algorithm 2's move along the edge: the perceived angle + 90 degrees (counter-clockwise around an
-    object whose outward normal is the angle)."""
-    return edge_normal(angle_deg + 90.0)
 
 
 def circular_error_deg(a_deg: float | np.ndarray, b_deg: float | np.ndarray) -> np.ndarray:

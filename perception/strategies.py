@@ -466,7 +466,27 @@ class StrategyBatch:
         own_angle = np.asarray(angle_marginal[rows], dtype=np.float64)
         own_angle = own_angle / own_angle.sum(axis=1, keepdims=True)
         final, final_angle = posterior, own_angle.copy()
-        # What this step perceived: the perceiver's angle belief, or adaptive SMC1's flat-started shadow.
+        perceived, shadowed = self._perceived_angle(s, own_angle)
+        mixing = np.flatnonzero(self._mixes(s))
+        if mixing.size:
+            decided = self._weighted_posterior(s[mixing], posterior[mixing])
+            mixed, angle, (a_map, p_map, confidence) = decided
+            angle_index[rows[mixing]] = a_map
+            position_index[rows[mixing]] = p_map
+            belief[rows[mixing]] = confidence
+            final = posterior.copy()
+            final[mixing] = mixed
+            final_angle[mixing] = angle
+        self._assess(s, perceived)
+        self._learn_delta(s, perceived)
+        self._predict(s, final, final_angle)
+        if shadowed.size:
+            self._reset_evidence(s[shadowed])
+        return angle_index, position_index, belief
+
+    def _perceived_angle(self, s: IntArray, own_angle: FloatArray) -> tuple[FloatArray, IntArray]:
+        """What this step perceived: the perceiver's angle belief, or adaptive SMC1's flat-started shadow
+        (rows of ``s`` with a shadow are returned too)."""
         perceived = own_angle.copy()
         shadowed = np.flatnonzero(self._needs_evidence(s))
         if shadowed.size:
@@ -474,65 +494,60 @@ class StrategyBatch:
             evidence_angle, _ = bayes.marginals(self.evidence_weights[slot], self.evidence_total[slot])
             evidence_angle = np.asarray(evidence_angle, dtype=np.float64)
             perceived[shadowed] = evidence_angle / evidence_angle.sum(axis=1, keepdims=True)
+        return perceived, shadowed
 
-        # Eqs. 5.4-5.8 (6.17): SMC2 decides on the weighted posterior.
-        mixing = np.flatnonzero(self._mixes(s))
-        if mixing.size:
-            mixed = bayes.normalise(
-                bayes.mix_log_belief_batch(
-                    self.prediction[s[mixing]], posterior[mixing], self.alpha[s[mixing]]
-                )
-            )
-            angle, position = bayes.marginals(bayes.probabilities(mixed))
-            _, a_map, p_map, confidence = bayes.decide(angle, position, 1.0, self.decide_on)
-            angle_index[rows[mixing]] = a_map
-            position_index[rows[mixing]] = p_map
-            belief[rows[mixing]] = confidence
-            final = posterior.copy()
-            final[mixing] = mixed
-            angle64 = np.asarray(angle, dtype=np.float64)
-            final_angle[mixing] = angle64 / angle64.sum(axis=1, keepdims=True)
+    def _weighted_posterior(
+        self, s: IntArray, posterior: FloatArray
+    ) -> tuple[FloatArray, FloatArray, tuple[IntArray, IntArray, FloatArray]]:
+        """Eqs. 5.4-5.8 (6.17): SMC2's weighted posterior, its normalised angle marginal and its decision."""
+        mixed = bayes.normalise(bayes.mix_log_belief_batch(self.prediction[s], posterior, self.alpha[s]))
+        angle, position = bayes.marginals(bayes.probabilities(mixed))
+        _, a_map, p_map, confidence = bayes.decide(angle, position, 1.0, self.decide_on)
+        angle64 = np.asarray(angle, dtype=np.float64)
+        return mixed, angle64 / angle64.sum(axis=1, keepdims=True), (a_map, p_map, confidence)
 
-        # Eqs. 6.11-6.15: how much this step's perception believed what the forward model predicted.
+    def _assess(self, s: IntArray, perceived: FloatArray) -> None:
+        """Eqs. 6.11-6.15: how much this step's perception believed what the forward model predicted."""
         assessed = np.flatnonzero(self.has_prediction[s])
         self.last_assessment[s] = np.nan
-        if assessed.size:
-            slot = s[assessed]
-            score = perceived[assessed, self.predicted_angle[slot]]
-            self.last_assessment[slot] = score
-            learn = self.adaptive_alpha[slot]
-            if learn.any():
-                learning = slot[learn]
-                self.assessments[learning] += 1
-                self.alpha[learning] = running_confidence(
-                    self.alpha[learning], self.assessments[learning], score[learn]
-                )
+        if not assessed.size:
+            return
+        slot = s[assessed]
+        score = perceived[assessed, self.predicted_angle[slot]]
+        self.last_assessment[slot] = score
+        learn = self.adaptive_alpha[slot]
+        if learn.any():
+            learning = slot[learn]
+            self.assessments[learning] += 1
+            self.alpha[learning] = running_confidence(
+                self.alpha[learning], self.assessments[learning], score[learn]
+            )
 
-        # Eqs. 6.1-6.9: the shift the forward model learns from the previous belief and this perception.
+    def _learn_delta(self, s: IntArray, perceived: FloatArray) -> None:
+        """Eqs. 6.1-6.9: the shift the forward model learns from the previous belief and this perception."""
         self.last_reward[s] = np.nan
         learning_delta = np.flatnonzero(self.adaptive_delta[s] & self.has_previous[s])
-        if learning_delta.size:
-            slot = s[learning_delta]
-            losses = information_loss(self.previous_angle[slot], perceived[learning_delta])
-            event, reward = pig_event(losses)
-            sums, shift_belief = self.transition_sums[slot], self.shift_belief[slot]
-            current = self.delta[slot] % self.n_angles
-            _, best = dbn_step(sums, shift_belief, self.last_event[slot], event, reward, current)
-            self.transition_sums[slot], self.shift_belief[slot] = sums, shift_belief
-            self.last_event[slot] = event
-            self.last_reward[slot] = reward
-            self.delta[slot] = signed_shift(best, self.n_angles)
+        if not learning_delta.size:
+            return
+        slot = s[learning_delta]
+        losses = information_loss(self.previous_angle[slot], perceived[learning_delta])
+        event, reward = pig_event(losses)
+        sums, shift_belief = self.transition_sums[slot], self.shift_belief[slot]
+        current = self.delta[slot] % self.n_angles
+        _, best = dbn_step(sums, shift_belief, self.last_event[slot], event, reward, current)
+        self.transition_sums[slot], self.shift_belief[slot] = sums, shift_belief
+        self.last_event[slot] = event
+        self.last_reward[slot] = reward
+        self.delta[slot] = signed_shift(best, self.n_angles)
 
-        # Eq. 5.1 (6.10): the prediction for the next step.
+    def _predict(self, s: IntArray, final: FloatArray, final_angle: FloatArray) -> None:
+        """Eq. 5.1 (6.10): the prediction for the next step."""
         self.previous_angle[s] = final_angle
         self.has_previous[s] = True
         self.prediction[s] = bayes.shift_angles(final, self.delta[s])
         source = (np.arange(self.n_angles)[None, :] - self.delta[s][:, None]) % self.n_angles
         self.predicted_angle[s] = np.take_along_axis(final_angle, source, axis=1).argmax(axis=1)
         self.has_prediction[s] = True
-        if shadowed.size:
-            self._reset_evidence(s[shadowed])
-        return angle_index, position_index, belief
 
 
 # --- the stepwise strategy ---------------------------------------------------------------------------------

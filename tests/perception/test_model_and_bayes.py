@@ -17,7 +17,6 @@ from perception.model import MeasurementModel, bin_lookup
 from perception.policies import (
     active_move,
     circular_error_deg,
-    exploration_direction,
     passive_move,
     reposition,
 )
@@ -225,5 +224,4 @@ def test_policies() -> None:
     assert reposition("passive", 12.4, 9.4) == 0.0
     with pytest.raises(ConfigError, match="mode"):
         reposition("sideways", 0.0, 0.0)  # type: ignore[arg-type]
-    np.testing.assert_allclose(exploration_direction(0.0), (0.0, 1.0), atol=1e-12)
     np.testing.assert_allclose(circular_error_deg([355.0, 10.0, 90.0], [5.0, 350.0, 270.0]), [10, 20, 180])
