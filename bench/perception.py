@@ -227,14 +227,14 @@ def main() -> None:
             start = time.perf_counter()
             results = run_experiments(names, train_path, test_path, trials=10_000, seed=0, out=Path(folder))
             runs[label] = time.perf_counter() - start
-        per_experiment.update({result["experiment"]: result["elapsed_s"] for result in results})
+        per_experiment.update({result.experiment: result.elapsed_s for result in results})
         target = TARGETS_S.get(label)
         print(
             f"tmw experiment {label}, 10,000 trials: {runs[label]:.1f} s"
             + (f" (target <= {target:g} s)" if target else "")
         )
         for result in results:
-            print(f"  {result['experiment']}: {result['elapsed_s']:.1f} s")
+            print(f"  {result.experiment}: {result.elapsed_s:.1f} s")
     all_s = runs["chapters 3-4"]
 
     RESULTS.parent.mkdir(parents=True, exist_ok=True)

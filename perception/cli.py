@@ -182,16 +182,16 @@ def _context(train: Path | None, test: Path | None) -> experiments.Context:
     )
 
 
-def write_results(result: dict[str, Any], out: Path) -> list[Path]:
+def write_results(result: experiments.ExperimentResult, out: Path) -> list[Path]:
     """``<experiment>.json``, its PNG figures and ``<experiment>.md`` in ``out``."""
     from perception.plotting import plot_experiment
     from perception.reporting import experiment_report
 
     out.mkdir(parents=True, exist_ok=True)
-    json_path = experiments.results_path(out, result["experiment"])
-    json_path.write_text(json.dumps(result, indent=1))
+    json_path = experiments.results_path(out, result.experiment)
+    json_path.write_text(json.dumps(result.to_json(), indent=1))
     figures = plot_experiment(result, out)
-    report = out / f"{result['experiment']}.md"
+    report = out / f"{result.experiment}.md"
     report.write_text(experiment_report(result, figures))
     return [json_path, *figures, report]
 
@@ -229,7 +229,7 @@ def run_experiments(
     strategy: StrategyConfig | None = None,
     strategy_object: str = "class-circle",
     landing: str = "random",
-) -> list[dict[str, Any]]:
+) -> list[experiments.ExperimentResult]:
     """Run experiments by name and write their results; a plain function the commands share."""
     options = experiments.ExperimentOptions(
         trials=trials,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +17,21 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from perception.dataset import TactileDataset
+from perception.experiments.results import (
+    ActiveDiscriminationResult,
+    AdaptiveResult,
+    ContourFollowingResult,
+    Curves,
+    EdgeDetectionResult,
+    ExperimentResult,
+    InfogainResult,
+    PassiveDiscriminationResult,
+    StrategyObjectFields,
+    SweepResult,
+    ThresholdLabel,
+    ThresholdRecord,
+    Variant,
+)
 from perception.sensor import ICUB_TAXEL_XZ_MM
 
 PASSIVE_COLOUR = "#d62728"  # the thesis draws passive perception in red, dashed
@@ -118,20 +133,20 @@ def _mode_style(mode: str) -> dict[str, Any]:
     return {"color": ACTIVE_COLOUR, "linestyle": "-", "marker": "o", "markersize": 3, "label": "active"}
 
 
-def _series(records: list[dict[str, float]], key: str) -> np.ndarray:
-    return np.asarray([record[key] for record in records])
+def _series(records: Sequence[ThresholdRecord], key: str) -> np.ndarray:
+    return np.asarray([record.value(key) for record in records])
 
 
-def plot_passive_discrimination(result: dict, out: Path) -> list[Path]:
+def plot_passive_discrimination(result: PassiveDiscriminationResult, out: Path) -> list[Path]:
     """Fig. 3.12: angle error of every class (top) and by position class (bottom)."""
-    positions = np.asarray(result["position_centres_mm"])
-    angles = np.asarray(result["angles_deg"])
-    class_map = result["class_map"]["passive"]
-    by_position = result["by_position"]["passive"]
-    thresholds = result["config"]["thresholds"]
+    positions = np.asarray(result.position_centres_mm)
+    angles = np.asarray(result.angles_deg)
+    class_map = result.class_map["passive"]
+    by_position = result.by_position["passive"]
+    thresholds = result.config["thresholds"]
     figure, (top, bottom) = plt.subplots(2, 1, figsize=(7.5, 8), gridspec_kw={"height_ratios": [3, 2]})
     image = top.imshow(
-        np.asarray(class_map["angle_error_deg"]),
+        np.asarray(class_map.angle_error_deg),
         aspect="auto",
         origin="lower",
         cmap="Reds",
@@ -141,19 +156,17 @@ def plot_passive_discrimination(result: dict, out: Path) -> list[Path]:
     figure.colorbar(image, ax=top, label="angle error (deg)")
     top.set_ylabel("angle class (deg)")
     top.set_xlabel("position class (mm)")
-    top.set_title(f"passive perception, threshold {class_map['threshold']:g}: angle error per class")
+    top.set_title(f"passive perception, threshold {class_map.threshold:g}: angle error per class")
     cmap = plt.get_cmap("Greys")
-    for index, errors in enumerate(by_position["angle_error_deg"]):
+    for index, errors in enumerate(by_position.angle_error_deg):
         shade = cmap(0.25 + 0.6 * index / max(len(thresholds) - 1, 1))
         bottom.plot(positions, errors, color=shade, linewidth=0.8)
-    bottom.plot(
-        positions, by_position["best_angle_error_deg"], color=PASSIVE_COLOUR, linewidth=2, label="best"
-    )
-    best = by_position["best_position_mm"]
+    bottom.plot(positions, by_position.best_angle_error_deg, color=PASSIVE_COLOUR, linewidth=2, label="best")
+    best = by_position.best_position_mm
     bottom.axvline(best, color="k", linestyle=":", linewidth=1)
     bottom.annotate(
-        f"best: {by_position['best_position_error_deg']:.1f} deg at {best:g} mm",
-        (best, by_position["best_position_error_deg"]),
+        f"best: {by_position.best_position_error_deg:.1f} deg at {best:g} mm",
+        (best, by_position.best_position_error_deg),
         textcoords="offset points",
         xytext=(8, 30),
         fontsize=8,
@@ -166,7 +179,7 @@ def plot_passive_discrimination(result: dict, out: Path) -> list[Path]:
     return [save(figure, out / "fig-3.12-passive-by-position.png")]
 
 
-def _against_threshold(axes: Sequence[Axes], modes: dict, keys: Sequence[tuple[str, str]]) -> None:
+def _against_threshold(axes: Sequence[Axes], modes: Curves, keys: Sequence[tuple[str, str]]) -> None:
     for ax, (key, label) in zip(axes, keys, strict=True):
         for mode, records in modes.items():
             ax.plot(_series(records, "threshold"), _series(records, key), **_mode_style(mode))
@@ -176,7 +189,7 @@ def _against_threshold(axes: Sequence[Axes], modes: dict, keys: Sequence[tuple[s
     axes[0].legend(fontsize=8)
 
 
-def _against_reaction_time(axes: Sequence[Axes], modes: dict, keys: Sequence[tuple[str, str]]) -> None:
+def _against_reaction_time(axes: Sequence[Axes], modes: Curves, keys: Sequence[tuple[str, str]]) -> None:
     for ax, (key, label) in zip(axes, keys, strict=True):
         for mode, records in modes.items():
             ax.plot(_series(records, "reaction_time_taps"), _series(records, key), **_mode_style(mode))
@@ -190,7 +203,10 @@ ERRORS = (("angle_error_deg", "angle error (deg)"), ("position_error_mm", "posit
 
 
 def _error_grid(
-    axes: Any, records: list[dict[str, float]], style: dict[str, Any], top: Sequence[tuple[str, str]] = ERRORS
+    axes: Any,
+    records: Sequence[ThresholdRecord],
+    style: dict[str, Any],
+    top: Sequence[tuple[str, str]] = ERRORS,
 ) -> None:
     """One curve on a grid of panels: each figure of ``top`` against the belief threshold (first row),
     each error against the reaction time (second row)."""
@@ -204,9 +220,9 @@ def _error_grid(
         axes[1, column].set_ylabel(label)
 
 
-def plot_active_discrimination(result: dict, out: Path) -> list[Path]:
+def plot_active_discrimination(result: ActiveDiscriminationResult, out: Path) -> list[Path]:
     """Fig. 3.14 (errors and reaction time against threshold) and Fig. 3.15 (errors against reaction time)."""
-    modes = result["modes"]
+    modes = result.modes
     figure, axes = plt.subplots(1, 3, figsize=(12, 3.6))
     _against_threshold(axes, modes, (*ERRORS, ("reaction_time_taps", "reaction time (taps)")))
     figure.suptitle("passive vs active perception against belief threshold (thesis Fig. 3.14)", fontsize=10)
@@ -219,16 +235,17 @@ def plot_active_discrimination(result: dict, out: Path) -> list[Path]:
     return [first, save(figure, out / "fig-3.15-against-reaction-time.png")]
 
 
-def plot_edge_detection(result: dict, out: Path) -> list[Path]:
+def plot_edge_detection(result: EdgeDetectionResult, out: Path) -> list[Path]:
     """Fig. 4.2 (low threshold) and 4.3 (high threshold): the fingertip's position, tap by tap."""
     paths = []
-    edge_low, edge_high = result["edge_region_mm"]
-    positions = np.asarray(result["position_centres_mm"])
+    edge_low, edge_high = result.edge_region_mm
+    positions = np.asarray(result.position_centres_mm)
     span = (positions[0] - 0.5, positions[-1] + 0.5)
-    for label, figure_number in (("low", "4.2"), ("high", "4.3")):
+    figures: tuple[tuple[ThresholdLabel, str], ...] = (("low", "4.2"), ("high", "4.3"))
+    for label, figure_number in figures:
         figure, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
         for ax, mode in zip(axes, ("passive", "active"), strict=True):
-            example = result["examples"][f"{mode}-{label}"]
+            example = result.example(mode, label)
             ax.axhspan(span[0], edge_low - 0.5, color="#8c6d31", alpha=0.12)
             ax.axhspan(edge_low - 0.5, edge_high + 0.5, color="#1f77b4", alpha=0.15)
             ax.axhspan(edge_high + 0.5, span[1], color="#cccccc", alpha=0.25)
@@ -241,20 +258,20 @@ def plot_edge_detection(result: dict, out: Path) -> list[Path]:
                     0.98, y, name, transform=ax.get_yaxis_transform(), ha="right", va="center", fontsize=8
                 )
             style = _mode_style(mode)
-            for path in example["paths_mm"]:
+            for path in example.paths_mm:
                 taps = np.arange(1, len(path) + 1)
                 ax.plot(
                     taps, path, color=style["color"], alpha=0.5, linewidth=0.8, marker="o", markersize=2.5
                 )
                 ax.plot(taps[-1], path[-1], color="k", marker="x", markersize=4)
             ax.set_title(
-                f"{mode}, threshold {example['threshold']:g}: edge reached in "
-                f"{100 * example['edge_reached_fraction']:.0f}%, {example['reaction_time_taps']:.1f} taps",
+                f"{mode}, threshold {example.threshold:g}: edge reached in "
+                f"{100 * example.edge_reached_fraction:.0f}%, {example.reaction_time_taps:.1f} taps",
                 fontsize=9,
             )
             ax.set_xlabel("tap")
             ax.set_ylim(*span)
-            longest = max((len(path) for path in example["paths_mm"]), default=1)
+            longest = max((len(path) for path in example.paths_mm), default=1)
             ax.set_xlim(0.5, max(longest, 3) + 0.5)
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         axes[0].set_ylabel("position (mm)")
@@ -266,7 +283,7 @@ def plot_edge_detection(result: dict, out: Path) -> list[Path]:
     figure, axes = plt.subplots(1, 3, figsize=(12, 3.6))
     _against_threshold(
         axes,
-        result["modes"],
+        result.modes,
         (
             ("edge_reached_fraction", "edge reached (fraction)"),
             ("position_error_mm", "position error (mm)"),
@@ -292,30 +309,31 @@ def _band(outline: np.ndarray, shape: str, distance: float) -> np.ndarray:
     return outline + distance * normal
 
 
-def plot_contour_following(result: dict, out: Path) -> list[Path]:
+def plot_contour_following(result: ContourFollowingResult, out: Path) -> list[Path]:
     """Fig. 4.7 (line), 4.8 (circle): traced paths; Fig. 4.9: errors against threshold and reaction time."""
     written = []
     for name, figure_number in (("line", "4.7"), ("circle", "4.8")):
-        example = result["paths"][name]
-        outline = np.asarray(example["outline"])
+        example = result.paths[name]
+        outline = np.asarray(example.outline)
         figure, axes = plt.subplots(2, 2, figsize=(10, 9))
         for row, mode in enumerate(("passive", "active")):
-            for column, label in enumerate(("low", "high")):
+            labels: tuple[ThresholdLabel, ...] = ("low", "high")
+            for column, label in enumerate(labels):
                 ax = axes[row, column]
-                panel = example["panels"][f"{mode}-{label}"]
+                panel = example.panel(mode, label)
                 colour = PASSIVE_COLOUR if mode == "passive" else ACTIVE_COLOUR
                 ax.plot(outline[:, 0], outline[:, 1], "k:", linewidth=1.2)
-                for limit in example["band_mm"]:
-                    band = _band(outline, example["shape"], limit)
+                for limit in example.band_mm:
+                    band = _band(outline, example.shape, limit)
                     ax.plot(band[:, 0], band[:, 1], "k-", linewidth=0.6, alpha=0.6)
-                taps = np.asarray([pose for step in panel["taps"] for pose in step])
-                decisions = np.asarray(panel["decisions"])
+                taps = np.asarray([pose for step in panel.taps for pose in step])
+                decisions = np.asarray(panel.decisions)
                 ax.plot(decisions[:, 0], decisions[:, 1], color=colour, linewidth=0.8, alpha=0.7)
                 ax.scatter(taps[:, 0], taps[:, 1], s=14, facecolors="none", edgecolors=colour, linewidths=0.6)
                 ax.scatter(decisions[:1, 0], decisions[:1, 1], s=40, color="k", marker="^", zorder=3)
                 ax.set_title(
-                    f"{mode}, threshold {panel['threshold']:g}: {panel['angle_error_deg']:.1f} deg, "
-                    f"{panel['reaction_time_taps']:.1f} taps/step",
+                    f"{mode}, threshold {panel.threshold:g}: {panel.angle_error_deg:.1f} deg, "
+                    f"{panel.reaction_time_taps:.1f} taps/step",
                     fontsize=9,
                 )
                 ax.set_aspect("equal")
@@ -325,9 +343,9 @@ def plot_contour_following(result: dict, out: Path) -> list[Path]:
                     ax.set_ylim(taps[:, 1].min() - pad, taps[:, 1].max() + pad)
                 ax.set_xlabel("x (mm)")
                 ax.set_ylabel("y (mm)")
-        title = "line" if name == "line" else f"circle of {result['circle_radius_mm']:g} mm radius"
-        if name == "line" and example.get("line_angle_deg") is not None:
-            title += f" (edge angle {example['line_angle_deg']:g} deg)"
+        title = "line" if name == "line" else f"circle of {result.circle_radius_mm:g} mm radius"
+        if name == "line" and example.line_angle_deg is not None:
+            title += f" (edge angle {example.line_angle_deg:g} deg)"
         figure.suptitle(
             f"contour following of a {title} (thesis Fig. {figure_number}); triangle: start", fontsize=10
         )
@@ -335,7 +353,7 @@ def plot_contour_following(result: dict, out: Path) -> list[Path]:
         written.append(save(figure, out / f"fig-{figure_number}-contour-{name}.png"))
     figure, axes = plt.subplots(2, 2, figsize=(10, 7.5))
     for name, marker in (("circle", "o"), ("line", "s")):
-        modes = result["objects"][name]["modes"]
+        modes = result.objects[name].modes
         for mode, records in modes.items():
             _error_grid(axes, records, {**_mode_style(mode), "marker": marker, "label": f"{mode}, {name}"})
     for ax in axes.ravel():
@@ -353,7 +371,7 @@ def plot_contour_following(result: dict, out: Path) -> list[Path]:
 STRATEGY_FIGURES = {"smc1": ("5.5", "weighted prior (SMC1)"), "smc2": ("5.6", "weighted posterior (SMC2)")}
 ADAPTIVE_FIGURES = {"smc1": ("6.2", "6.3"), "smc2": ("6.4", "6.5")}
 # The thesis's colours for chapter 6: chapter 4 blue, the ideal known forward model purple, adaptive green.
-VARIANT_STYLES = {
+VARIANT_STYLES: dict[Variant, dict[str, str]] = {
     "non-adaptive": {"color": "#1f77b4", "label": "non-adaptive (alpha 0: chapter 4)"},
     "ideal": {"color": "#7b3294", "label": "ideal (known Delta, best alpha)"},
     "adaptive": {"color": ACTIVE_COLOUR, "label": "adaptive (PIG + DBN, alpha_t)"},
@@ -366,26 +384,25 @@ def _alpha_colour(alpha: float) -> Any:
     return plt.get_cmap("Greens")(0.25 + 0.75 * alpha)
 
 
-def _object_name(result: dict) -> str:
+def _object_name(result: StrategyObjectFields) -> str:
     """The chapter 5-6 object of ``result``, for titles."""
-    if result.get("object") == "class-circle":
-        return f"class-built circle ({result.get('landing')} landing)"
+    if result.object == "class-circle":
+        return f"class-built circle ({result.landing} landing)"
     return "geometric circle"
 
 
-def plot_strategy_sweep(result: dict, out: Path) -> list[Path]:
+def plot_strategy_sweep(result: SweepResult, out: Path) -> list[Path]:
     """Fig. 5.5 / 5.6: errors and reaction time against threshold, errors against reaction time, one curve
     per alpha; and the best angle error each alpha reaches."""
-    number, title = STRATEGY_FIGURES[result["strategy"]]
-    records = result["modes"]["active"]
+    number, title = STRATEGY_FIGURES[result.strategy]
     figure, axes = plt.subplots(2, 3, figsize=(13, 7.5))
-    for alpha in result["alphas"]:
-        curve = [record for record in records if record["alpha"] == alpha]
+    for alpha in result.alphas:
+        curve = result.curve(alpha)
         style = {"color": _alpha_colour(alpha), "marker": "o", "markersize": 2.5, "linewidth": 1.1}
         _error_grid(axes, curve, {**style, "label": f"alpha {alpha:g}"}, (*ERRORS, REACTION))
-    best = [min(r["angle_error_deg"] for r in records if r["alpha"] == alpha) for alpha in result["alphas"]]
-    colours = [_alpha_colour(alpha) for alpha in result["alphas"]]
-    axes[1, 2].bar([f"{alpha:g}" for alpha in result["alphas"]], best, color=colours, edgecolor="k")
+    best = [min(r.angle_error_deg for r in result.curve(alpha)) for alpha in result.alphas]
+    colours = [_alpha_colour(alpha) for alpha in result.alphas]
+    axes[1, 2].bar([f"{alpha:g}" for alpha in result.alphas], best, color=colours, edgecolor="k")
     axes[1, 2].set_xlabel("confidence factor alpha")
     axes[1, 2].set_ylabel("best angle error over thresholds (deg)")
     for ax in axes.ravel():
@@ -399,21 +416,20 @@ def plot_strategy_sweep(result: dict, out: Path) -> list[Path]:
         fontsize=10,
     )
     figure.tight_layout()
-    return [save(figure, out / f"fig-{number}-{result['strategy']}.png")]
+    return [save(figure, out / f"fig-{number}-{result.strategy}.png")]
 
 
-def plot_adaptive(result: dict, out: Path) -> list[Path]:
+def plot_adaptive(result: AdaptiveResult, out: Path) -> list[Path]:
     """Fig. 6.2 / 6.4 (adaptive against non-adaptive and ideal) and 6.3 / 6.5 (the forward model's error
     and alpha_t along the exploration, one curve per threshold)."""
     written = []
     for strategy, (comparison, along_number) in ADAPTIVE_FIGURES.items():
-        records = result["modes"][strategy]
         figure, axes = plt.subplots(2, 2, figsize=(10, 7.5))
         for variant, style in VARIANT_STYLES.items():
-            curve = [record for record in records if record["variant"] == variant]
+            curve = result.curve(strategy, variant)
             label = style["label"]
             if variant == "ideal":
-                label += f" = {curve[0]['alpha']:g}"
+                label += f" = {curve[0].alpha:g}"
             _error_grid(
                 axes, curve, {"color": style["color"], "marker": "o", "markersize": 2.5, "label": label}
             )
@@ -428,15 +444,15 @@ def plot_adaptive(result: dict, out: Path) -> list[Path]:
         figure.tight_layout()
         written.append(save(figure, out / f"fig-{comparison}-adaptive-{strategy}.png"))
 
-        along = result["along_exploration"][strategy]
-        thresholds = along["thresholds"]
+        along = result.along_exploration[strategy]
+        thresholds = along.thresholds
         figure, axes = plt.subplots(1, 2, figsize=(11, 4))
         cmap = plt.get_cmap("viridis")
         for index, threshold in enumerate(thresholds):
             colour = cmap(index / max(len(thresholds) - 1, 1))
-            steps = np.arange(1, len(along["alpha"][index]) + 1)
-            axes[0].plot(steps, along["forward_model_error_deg"][index], color=colour, linewidth=1)
-            axes[1].plot(steps, along["alpha"][index], color=colour, linewidth=1, label=f"{threshold:g}")
+            steps = np.arange(1, len(along.alpha[index]) + 1)
+            axes[0].plot(steps, along.forward_model_error_deg[index], color=colour, linewidth=1)
+            axes[1].plot(steps, along.alpha[index], color=colour, linewidth=1, label=f"{threshold:g}")
         axes[0].set_ylabel("forward model error |Delta - true| (deg)")
         axes[1].set_ylabel("confidence factor alpha_t")
         axes[1].set_ylim(0, 1)
@@ -449,14 +465,14 @@ def plot_adaptive(result: dict, out: Path) -> list[Path]:
         colourbar.set_label("belief threshold")
         figure.suptitle(
             f"adaptive {strategy.upper()}: the learnt forward model and alpha_t along the exploration, mean "
-            f"over {result['runs']} runs (thesis Fig. {along_number})",
+            f"over {result.runs} runs (thesis Fig. {along_number})",
             fontsize=10,
         )
         written.append(save(figure, out / f"fig-{along_number}-adaptive-{strategy}-along.png"))
     return written
 
 
-def plot_infogain(result: dict, out: Path) -> list[Path]:
+def plot_infogain(result: InfogainResult, out: Path) -> list[Path]:
     """Fixation (eq. 3.12) against information-gain repositioning: errors and reaction time against
     threshold, errors against reaction time (the layout of Fig. 3.14-3.15)."""
     styles = {
@@ -469,18 +485,18 @@ def plot_infogain(result: dict, out: Path) -> list[Path]:
         "infogain": {"color": "#ff7f0e", "marker": "s", "markersize": 3, "label": "information gain"},
     }
     figure, axes = plt.subplots(2, 3, figsize=(13, 7))
-    for mode, records in result["modes"].items():
+    for mode, records in result.modes.items():
         _error_grid(axes, records, styles[mode], (*ERRORS, REACTION))
-    positions = result["tap_positions"]
+    positions = result.tap_positions
     names = list(positions)
     axes[1, 2].bar(
         [styles[name]["label"] for name in names],
-        [positions[name]["mean_tap_position_mm"] for name in names],
-        yerr=[positions[name]["tap_position_sd_mm"] for name in names],
+        [positions[name].mean_tap_position_mm for name in names],
+        yerr=[positions[name].tap_position_sd_mm for name in names],
         color=[styles[name]["color"] for name in names],
         capsize=4,
     )
-    axes[1, 2].axhline(result["fixation_mm"], color="k", linestyle=":", linewidth=1)
+    axes[1, 2].axhline(result.fixation_mm, color="k", linestyle=":", linewidth=1)
     axes[1, 2].set_ylabel("position of the taps after a move (mm, mean and sd)")
     axes[1, 2].tick_params(axis="x", labelsize=7)
     for ax in axes.ravel():
@@ -495,7 +511,7 @@ def plot_infogain(result: dict, out: Path) -> list[Path]:
     return [save(figure, out / "infogain-against-fixation.png")]
 
 
-EXPERIMENT_PLOTS = {
+EXPERIMENT_PLOTS: dict[str, Callable[[Any, Path], list[Path]]] = {
     "passive-discrimination": plot_passive_discrimination,
     "active-discrimination": plot_active_discrimination,
     "edge-detection": plot_edge_detection,
@@ -507,5 +523,6 @@ EXPERIMENT_PLOTS = {
 }
 
 
-def plot_experiment(result: dict, out: Path) -> list[Path]:
-    return EXPERIMENT_PLOTS[result["experiment"]](result, out)
+def plot_experiment(result: ExperimentResult, out: Path) -> list[Path]:
+    """The figures of ``result`` (its model is the one its experiment returns)."""
+    return EXPERIMENT_PLOTS[result.experiment](result, out)

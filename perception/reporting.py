@@ -5,6 +5,15 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from perception.experiments.results import (
+    AdaptiveResult,
+    ContourFollowingResult,
+    ExperimentResult,
+    StrategyObjectFields,
+    SweepResult,
+    ThresholdRecord,
+)
+
 TITLES = {
     "passive-discrimination": "Passive discrimination over every class (thesis Fig. 3.12)",
     "active-discrimination": "Passive vs active discrimination (thesis Fig. 3.14, 3.15)",
@@ -29,8 +38,8 @@ def _format(value: Any) -> str:
     return str(value)
 
 
-def _headline_rows(result: dict[str, Any]) -> list[tuple[str, str, str]]:
-    ours, thesis = result["ours"], result["thesis"]
+def _headline_rows(result: ExperimentResult) -> list[tuple[str, str, str]]:
+    ours, thesis = result.headline(), result.thesis
     rows = []
     for group in dict.fromkeys([*thesis, *ours]):
         ours_value, thesis_value = ours.get(group, "-"), thesis.get(group, "-")
@@ -43,7 +52,7 @@ def _headline_rows(result: dict[str, Any]) -> list[tuple[str, str, str]]:
     return rows
 
 
-def _threshold_table(modes: dict[str, list[dict[str, float]]], extra: tuple[str, ...] = ()) -> list[str]:
+def _threshold_table(modes: dict[str, list[ThresholdRecord]], extra: tuple[str, ...] = ()) -> list[str]:
     columns = ("angle_error_deg", "position_error_mm", "reaction_time_taps", "capped_fraction", *extra)
     lines = [
         "| mode | threshold | " + " | ".join(column.replace("_", " ") for column in columns) + " |",
@@ -51,14 +60,18 @@ def _threshold_table(modes: dict[str, list[dict[str, float]]], extra: tuple[str,
     ]
     for mode, records in modes.items():
         for record in records:
-            if not any(abs(record["threshold"] - shown) < 1e-9 for shown in SHOWN_THRESHOLDS):
+            if not _shown(record):
                 continue
-            cells = " | ".join(_format(record.get(column, float("nan"))) for column in columns)
-            lines.append(f"| {mode} | {record['threshold']:g} | {cells} |")
+            cells = " | ".join(_format(record.value(column)) for column in columns)
+            lines.append(f"| {mode} | {record.threshold:g} | {cells} |")
     return lines
 
 
-def _strategy_table(records: list[dict[str, Any]], group: str, shown: tuple[Any, ...]) -> list[str]:
+def _shown(record: ThresholdRecord) -> bool:
+    return any(abs(record.threshold - shown) < 1e-9 for shown in SHOWN_THRESHOLDS)
+
+
+def _strategy_table(records: list[ThresholdRecord], group: str, shown: tuple[Any, ...]) -> list[str]:
     """One row per (``group`` value in ``shown``, shown threshold): the chapter 5-6 experiments."""
     columns = ("angle_error_deg", "position_error_mm", "reaction_time_taps", "on_edge_fraction")
     lines = [
@@ -67,28 +80,25 @@ def _strategy_table(records: list[dict[str, Any]], group: str, shown: tuple[Any,
     ]
     for value in shown:
         for record in records:
-            if record[group] != value or not any(
-                abs(record["threshold"] - t) < 1e-9 for t in SHOWN_THRESHOLDS
-            ):
+            if getattr(record, group) != value or not _shown(record):
                 continue
-            cells = " | ".join(_format(record.get(column, float("nan"))) for column in columns)
-            lines.append(f"| {_format(value)} | {record['threshold']:g} | {cells} |")
+            cells = " | ".join(_format(record.value(column)) for column in columns)
+            lines.append(f"| {_format(value)} | {record.threshold:g} | {cells} |")
     return lines
 
 
-def experiment_report(result: dict[str, Any], figures: list[Path]) -> str:
+def experiment_report(result: ExperimentResult, figures: list[Path]) -> str:
     """The markdown report of one experiment."""
-    name = result["experiment"]
-    config = result["config"]
+    config = result.config
     datasets = config.get("datasets", {})
     lines = [
-        f"# {TITLES.get(name, name)}",
+        f"# {TITLES.get(result.experiment, result.experiment)}",
         "",
         f"{config['trials']} trials per threshold, seed {config['seed']}, tap cap {config['max_taps']}, "
         f"fixation target {config['target_position_mm']:g} mm, "
         f"histogram floor {config['histogram_floor']:g}; "
         f"train `{datasets.get('train', '?')}`, test `{datasets.get('test', '?')}`; "
-        f"{result['elapsed_s']:.1f} s.",
+        f"{result.elapsed_s:.1f} s.",
         "",
         "Our figures come from synthetic data (`perception.sensor`), the thesis's from a real iCub "
         "fingertip: compare shapes, not digits.",
@@ -98,76 +108,85 @@ def experiment_report(result: dict[str, Any], figures: list[Path]) -> str:
         *(f"| {key} | {ours} | {thesis} |" for key, ours, thesis in _headline_rows(result)),
         "",
     ]
-    if name in ("smc1", "smc2"):
-        lines += [
-            f"{_object_description(result)}, {result['runs']} runs of "
-            f"{config['contour_steps']} steps per (alpha, threshold). "
-            f"Known forward model: Delta = {result['delta_classes']} angle class per step.",
-            "",
-            "## Against threshold",
-            "",
-            *_strategy_table(result["modes"]["active"], "alpha", SHOWN_ALPHAS),
-            "",
-        ]
-    elif name == "adaptive":
-        lines += [f"{_object_description(result)}.", ""]
-        for strategy, records in result["modes"].items():
-            along = result["along_exploration"][strategy]
-            correct = along["delta_correct_at_end"]
-            working = along["working_thresholds"]
-            late = result["ours"][strategy]["delta_correct_late"]
-            lines += [
-                f"## {strategy} ({result['runs']} runs per threshold)",
-                "",
-                *_strategy_table(records, "variant", ("non-adaptive", "ideal", "adaptive")),
-                "",
-                f"Delta right after the last step in {100 * sum(correct) / len(correct):.0f}% "
-                "of runs (mean over thresholds); right in "
-                f"{100 * late:.0f}% of the last {100 * result['late_fraction']:.0f}% of steps at the "
-                f"thresholds where chapter 4's perception errs by less than one angle class "
-                f"({', '.join(f'{t:g}' for t in working) or 'none'}).",
-                "",
-            ]
-    elif name == "contour-following":
-        for object_name, data in result["objects"].items():
-            lines += [f"## {object_name} ({data['runs']} runs)", ""]
-            lines += _threshold_table(data["modes"], ("on_edge_fraction", "offset_error_mm"))
+    if isinstance(result, SweepResult):
+        lines += _sweep_sections(result)
+    elif isinstance(result, AdaptiveResult):
+        lines += _adaptive_sections(result)
+    elif isinstance(result, ContourFollowingResult):
+        for object_name, data in result.objects.items():
+            lines += [f"## {object_name} ({data.runs} runs)", ""]
+            lines += _threshold_table(data.modes, ("on_edge_fraction", "offset_error_mm"))
             lines.append("")
     else:
-        extra = ("edge_reached_fraction",) if name == "edge-detection" else ()
-        lines += ["## Against threshold", "", *_threshold_table(result["modes"], extra), ""]
+        extra = ("edge_reached_fraction",) if result.experiment == "edge-detection" else ()
+        lines += ["## Against threshold", "", *_threshold_table(result.modes, extra), ""]
     lines += ["## Figures", "", *(f"![{path.stem}]({path.name})" for path in figures), ""]
     return "\n".join(lines)
 
 
-def _object_description(result: dict[str, Any]) -> str:
+def _sweep_sections(result: SweepResult) -> list[str]:
+    return [
+        f"{_object_description(result)}, {result.runs} runs of "
+        f"{result.config['contour_steps']} steps per (alpha, threshold). "
+        f"Known forward model: Delta = {result.delta_classes} angle class per step.",
+        "",
+        "## Against threshold",
+        "",
+        *_strategy_table(result.modes["active"], "alpha", SHOWN_ALPHAS),
+        "",
+    ]
+
+
+def _adaptive_sections(result: AdaptiveResult) -> list[str]:
+    lines = [f"{_object_description(result)}.", ""]
+    for strategy, records in result.modes.items():
+        along = result.along_exploration[strategy]
+        correct = along.delta_correct_at_end
+        working = along.working_thresholds
+        late = result.ours[strategy].delta_correct_late
+        lines += [
+            f"## {strategy} ({result.runs} runs per threshold)",
+            "",
+            *_strategy_table(records, "variant", ("non-adaptive", "ideal", "adaptive")),
+            "",
+            f"Delta right after the last step in {100 * sum(correct) / len(correct):.0f}% "
+            "of runs (mean over thresholds); right in "
+            f"{100 * late:.0f}% of the last {100 * result.late_fraction:.0f}% of steps at the "
+            f"thresholds where chapter 4's perception errs by less than one angle class "
+            f"({', '.join(f'{t:g}' for t in working) or 'none'}).",
+            "",
+        ]
+    return lines
+
+
+def _object_description(result: StrategyObjectFields) -> str:
     """The chapter 5-6 object in words."""
-    if result["object"] == "class-circle":
+    if result.object == "class-circle":
         landing = {
             "random": "each step lands at a random offset",
             "carried": "each step carries its offset over",
-        }[result["landing"]]
+        }[result.landing or "random"]
         return f"Class-built circle (the dataset's angle classes in turn, one class per step; {landing})"
     return (
-        f"Geometric circle of {result['circle_radius_mm']:g} mm (contour-following's circle runs, so alpha 0 "
+        f"Geometric circle of {result.circle_radius_mm:g} mm (contour-following's circle runs, so alpha 0 "
         "is its active curve)"
     )
 
 
-def summary_report(results: list[dict[str, Any]]) -> str:
+def summary_report(results: list[ExperimentResult]) -> str:
     """One page with every experiment's headline table (for ``tmw experiment all``)."""
     lines = ["# Experiments: ours beside the thesis", ""]
     for result in results:
         lines += [
-            f"## {TITLES.get(result['experiment'], result['experiment'])}",
+            f"## {TITLES.get(result.experiment, result.experiment)}",
             "",
             "| quantity | ours | thesis |",
             "| --- | --- | --- |",
             *(f"| {key} | {ours} | {thesis} |" for key, ours, thesis in _headline_rows(result)),
             "",
-            f"Details: [{result['experiment']}.md]({result['experiment']}.md)",
+            f"Details: [{result.experiment}.md]({result.experiment}.md)",
             "",
         ]
-    total = sum(result["elapsed_s"] for result in results)
+    total = sum(result.elapsed_s for result in results)
     lines.append(f"Total experiment time {total:.1f} s.")
     return "\n".join(lines) + "\n"

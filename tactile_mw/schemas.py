@@ -143,22 +143,48 @@ def _resolve(schema: Mapping[str, Any], defs: Mapping[str, Any], depth: int = 0)
         alternatives = out.pop(keyword, None)
         if alternatives is None:
             continue
-        kept = [a for a in alternatives if a != _NULL]
-        if len(kept) < len(alternatives):
-            text = out.get("description")
-            out["description"] = f"{text} (null when not set)" if text else "null when not set"
-        if keyword == "oneOf" and all(isinstance(a.get("const"), (int, float)) for a in kept):
-            out[keyword] = kept  # the parser's enum form: number constants with titles
+        out, finished = _resolve_union(out, keyword, alternatives, defs, depth)
+        if finished:
             return out
-        resolved = [_resolve(a, defs, depth + 1) for a in kept]
-        if not resolved:
-            raise _Unrepresentable("only null")
-        if len({json.dumps(r, sort_keys=True) for r in resolved}) == 1:
-            out = {**resolved[0], **out}
-        elif {r.get("type") for r in resolved} <= {"integer", "number"}:
-            out = {"type": "number", **out}
-        else:
-            raise _Unrepresentable("a union of types")
+    kind = _single_type(out)
+    if kind == "object":
+        properties = out.get("properties")
+        if not isinstance(properties, dict) or not properties:
+            raise _Unrepresentable("an object without fixed properties")
+        out["properties"] = {k: _resolve(v, defs, depth + 1) for k, v in properties.items()}
+        out.pop("additionalProperties", None)
+    elif kind == "array":
+        out["items"] = _resolve_items(out, defs, depth)
+    elif kind not in _SCALAR_TYPES:
+        raise _Unrepresentable(f"type {kind!r}")
+    if out.get("contentEncoding") not in (None, "base64") or (kind != "string" and "contentEncoding" in out):
+        raise _Unrepresentable("content encoding")
+    return out
+
+
+def _resolve_union(
+    out: dict[str, Any], keyword: str, alternatives: list[Any], defs: Mapping[str, Any], depth: int
+) -> tuple[dict[str, Any], bool]:
+    """An ``anyOf``/``oneOf`` folded into ``out``; True when ``out`` is final (the parser's enum form)."""
+    kept = [a for a in alternatives if a != _NULL]
+    if len(kept) < len(alternatives):
+        text = out.get("description")
+        out["description"] = f"{text} (null when not set)" if text else "null when not set"
+    if keyword == "oneOf" and all(isinstance(a.get("const"), (int, float)) for a in kept):
+        out[keyword] = kept  # the parser's enum form: number constants with titles
+        return out, True
+    resolved = [_resolve(a, defs, depth + 1) for a in kept]
+    if not resolved:
+        raise _Unrepresentable("only null")
+    if len({json.dumps(r, sort_keys=True) for r in resolved}) == 1:
+        return {**resolved[0], **out}, False
+    if {r.get("type") for r in resolved} <= {"integer", "number"}:
+        return {"type": "number", **out}, False
+    raise _Unrepresentable("a union of types")
+
+
+def _single_type(out: dict[str, Any]) -> Any:
+    """The one JSON type of ``out`` (null dropped, inferred from ``enum`` or ``const``), set in ``out``."""
     kind = out.get("type")
     if isinstance(kind, list):
         kinds = [k for k in kind if k != "null"]
@@ -167,31 +193,23 @@ def _resolve(schema: Mapping[str, Any], defs: Mapping[str, Any], depth: int = 0)
         out["type"] = kind = kinds[0]
     if kind is None:
         if "enum" in out:
-            values = out["enum"]
-            out["type"] = kind = _type_of_values(values)
+            out["type"] = kind = _type_of_values(out["enum"])
         elif "const" in out:
             out["type"] = kind = _type_of_values([out["const"]])
         else:
             raise _Unrepresentable("no type")
-    if kind == "object":
-        properties = out.get("properties")
-        if not isinstance(properties, dict) or not properties:
-            raise _Unrepresentable("an object without fixed properties")
-        out["properties"] = {k: _resolve(v, defs, depth + 1) for k, v in properties.items()}
-        out.pop("additionalProperties", None)
-    elif kind == "array":
-        items = out.get("items")
-        if "prefixItems" in out or not isinstance(items, dict):
-            raise _Unrepresentable("an array without one item type")
-        items = _resolve(items, defs, depth + 1)
-        if items.get("type") not in _ITEM_TYPES:
-            raise _Unrepresentable("an array of arrays")
-        out["items"] = items
-    elif kind not in _SCALAR_TYPES:
-        raise _Unrepresentable(f"type {kind!r}")
-    if out.get("contentEncoding") not in (None, "base64") or (kind != "string" and "contentEncoding" in out):
-        raise _Unrepresentable("content encoding")
-    return out
+    return kind
+
+
+def _resolve_items(out: dict[str, Any], defs: Mapping[str, Any], depth: int) -> dict[str, Any]:
+    """An array's one item type, resolved; arrays of arrays and tuples cannot be described."""
+    items = out.get("items")
+    if "prefixItems" in out or not isinstance(items, dict):
+        raise _Unrepresentable("an array without one item type")
+    items = _resolve(items, defs, depth + 1)
+    if items.get("type") not in _ITEM_TYPES:
+        raise _Unrepresentable("an array of arrays")
+    return items
 
 
 def _type_of_values(values: list[Any]) -> str:

@@ -306,33 +306,11 @@ class GrblLink:
     def _dispatch(self, line: str) -> None:
         with self._cond:
             if line == "ok" or line.startswith("error:"):
-                if self._in_flight:
-                    _, sent = self._in_flight.popleft()
-                else:
-                    sent = ""
-                    self.unexpected_acks += 1
-                if line != "ok":
-                    try:
-                        code = int(line.split(":", 1)[1])
-                    except ValueError:
-                        code = 0
-                    self.errors.append((sent, code))
-                    log.warning("grbl: %r answered %s", sent, describe_error(code))
-                self.acks += 1
+                self._on_ack(line)
             elif line.startswith("<"):
-                status, self._wco = parse_status(line, self._wco)
-                if status is not None:
-                    self._status = status
-                    self._status_seq += 1
-                    if status.state == "Alarm" and self.alarm is None:
-                        self.alarm = 0  # locked (e.g. homing required) without an ALARM line seen
+                self._on_status(line)
             elif line.startswith("ALARM:"):
-                try:
-                    self.alarm = int(line.split(":", 1)[1])
-                except ValueError:
-                    self.alarm = 0
-                self._in_flight.clear()  # an alarm resets GRBL: what was buffered is gone
-                log.warning("grbl: %s", describe_alarm(self.alarm))
+                self._on_alarm(line)
             elif (banner := _BANNER.match(line)) is not None:
                 self.version = banner.group(1)
                 self.banners += 1
@@ -349,6 +327,40 @@ class GrblLink:
                 self.messages.append(line)
                 log.debug("grbl: unexpected line %r", line)
             self._cond.notify_all()
+
+    def _on_ack(self, line: str) -> None:
+        """``ok`` or ``error:N``: the oldest line in flight is done (called holding ``_cond``)."""
+        if self._in_flight:
+            _, sent = self._in_flight.popleft()
+        else:
+            sent = ""
+            self.unexpected_acks += 1
+        if line != "ok":
+            try:
+                code = int(line.split(":", 1)[1])
+            except ValueError:
+                code = 0
+            self.errors.append((sent, code))
+            log.warning("grbl: %r answered %s", sent, describe_error(code))
+        self.acks += 1
+
+    def _on_status(self, line: str) -> None:
+        """A ``<...>`` status report (called holding ``_cond``)."""
+        status, self._wco = parse_status(line, self._wco)
+        if status is not None:
+            self._status = status
+            self._status_seq += 1
+            if status.state == "Alarm" and self.alarm is None:
+                self.alarm = 0  # locked (e.g. homing required) without an ALARM line seen
+
+    def _on_alarm(self, line: str) -> None:
+        """``ALARM:N`` (called holding ``_cond``)."""
+        try:
+            self.alarm = int(line.split(":", 1)[1])
+        except ValueError:
+            self.alarm = 0
+        self._in_flight.clear()  # an alarm resets GRBL: what was buffered is gone
+        log.warning("grbl: %s", describe_alarm(self.alarm))
 
     # -- writing ------------------------------------------------------------------------------------
     def realtime(self, command: bytes) -> None:

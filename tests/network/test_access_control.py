@@ -173,6 +173,9 @@ def attempts(ns: str, user: str) -> tuple[list[list[str]], list[list[str]], dict
     return puts, queries, expected
 
 
+USERS = (CONTROLLER, ROBOT, "guest", "mixed")
+
+
 def test_every_user_x_every_port_and_command_x_exact_wildcard_and_query_keys(
     lab: Lab, tmp_path: Path, certs: Path
 ) -> None:
@@ -185,7 +188,17 @@ def test_every_user_x_every_port_and_command_x_exact_wildcard_and_query_keys(
         host, path = profiles[user]
         return Probe(lab.python(host, "tests.network.acl_probe", str(path), log=f"{role}.log"), role)
 
-    # The owners' listeners: every exact port key (robot machine) and every RPC key, each on its owner's.
+    robot_side, controller_side = _serve_owners(probe, ns)
+    attackers = {user: probe(user, f"{user}-attacker") for user in USERS}
+    expected, answered = _attack(attackers, ns)
+    _check_what_passed(robot_side, controller_side, ns, expected, answered)
+    _check_announcing_and_serving(robot_side, controller_side, ns)
+    _check_reading(attackers)
+
+
+def _serve_owners(probe: Any, ns: str) -> tuple[Probe, Probe]:
+    """The owners' listeners: every exact port key (robot machine) and every RPC key, each on its owner's;
+    returned once both answer a query they may make (the router has their declarations)."""
     robot_side = probe(ROBOT, "robot-listener")
     controller_side = probe(CONTROLLER, "controller-listener")
     robot_side.ask(
@@ -197,7 +210,6 @@ def test_every_user_x_every_port_and_command_x_exact_wildcard_and_query_keys(
     controller_side.ask(
         op="serve", queryables=[f"{ns}/{m}/rpc/*" for m, owner in OWNER.items() if owner == CONTROLLER]
     )
-    # Both sides answer a query they may make: the router has their declarations.
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline:
         answers = controller_side.ask(
@@ -206,14 +218,14 @@ def test_every_user_x_every_port_and_command_x_exact_wildcard_and_query_keys(
             timeout=1.0,
         )["answers"]
         if all(answers.values()):
-            break
-    else:
-        raise AssertionError(f"the listeners never answered: {answers}")
+            return robot_side, controller_side
+    raise AssertionError(f"the listeners never answered: {answers}")
 
+
+def _attack(attackers: dict[str, Probe], ns: str) -> tuple[dict[str, bool], dict[str, list[str]]]:
+    """Every user's puts and queries at once; returns what each case should do and the answers got."""
     expected: dict[str, bool] = {}
     answered: dict[str, list[str]] = {}
-    users = (CONTROLLER, ROBOT, "guest", "mixed")
-    attackers = {user: probe(user, f"{user}-attacker") for user in users}
     for user, attacker in attackers.items():
         puts, queries, wanted = attempts(ns, user)
         expected.update(wanted)
@@ -230,8 +242,17 @@ def test_every_user_x_every_port_and_command_x_exact_wildcard_and_query_keys(
         answered.update(
             {q: [r for r in rs if not r.startswith(f"{own}/")] for q, rs in result["answers"].items()}
         )
+    return expected, answered
 
-    # What the listeners saw: a put passed if its id arrived anywhere; a query if a listener served it.
+
+def _check_what_passed(
+    robot_side: Probe,
+    controller_side: Probe,
+    ns: str,
+    expected: dict[str, bool],
+    answered: dict[str, list[str]],
+) -> None:
+    """What the listeners saw: a put passed if its id arrived anywhere; a query if a listener served it."""
     sentinel = f"{ns}/tactile_sensor/taps"
     robot_side.ask(op="put", key=sentinel, id="sentinel")
     deadline = time.monotonic() + 20
@@ -257,20 +278,25 @@ def test_every_user_x_every_port_and_command_x_exact_wildcard_and_query_keys(
         outcomes = {allowed for what, allowed in expected.items() if what.startswith(f"{user}:")}
         assert outcomes == {True, False}
 
+
+def _check_announcing_and_serving(robot_side: Probe, controller_side: Probe, ns: str) -> None:
     # Announcing: a user's tokens are seen only for its own modules (and recorders); none for the others.
-    for user in users:
+    for user in USERS:
         tokens = robot_side.ask(op="liveliness", pattern=f"{ns}_{user}/_alive/**")["tokens"]
         mine = {f"{ns}_{user}/_alive/{m}" for m, owner in OWNER.items() if owner == user}
         if user in (CONTROLLER, ROBOT):
             mine.add(f"{ns}_{user}/_alive/recorder_X")
         assert set(tokens) == mine, (user, tokens)
     # Serving: the operator's queries reach an impostor's queryable only for modules the user owns.
-    for user in users:
+    for user in USERS:
         queries = [[f"impostor:{user}:{m}", f"{ns}_{user}/{m}/rpc/status"] for m in OWNER]
         answers = controller_side.ask(op="query", queries=queries, timeout=2.0)["answers"]
         for m, owner in OWNER.items():
             assert bool(answers[f"impostor:{user}:{m}"]) == (owner == user), (user, m, answers)
-    # Reading: every policy user's '**' subscriber got the sentinel; a guest or a mixed identity nothing.
+
+
+def _check_reading(attackers: dict[str, Probe]) -> None:
+    """Every policy user's '**' subscriber got the sentinel; a guest or a mixed identity nothing."""
     for user, attacker in attackers.items():
         deadline = time.monotonic() + 10
         seen = attacker.ask(op="report")["seen_by_wildcard"]

@@ -27,8 +27,8 @@ def test_same_seed_same_results_other_seed_other_results(context: experiments.Co
     first = experiments.run("active-discrimination", context, options)
     again = experiments.run("active-discrimination", context, options)
     other = experiments.run("active-discrimination", context, replace(options, seed=6))
-    assert first["modes"] == again["modes"]
-    assert first["modes"] != other["modes"]
+    assert first.modes == again.modes
+    assert first.modes != other.modes
 
 
 def test_contour_run_is_reproducible_by_seed(context: experiments.Context) -> None:
