@@ -331,6 +331,22 @@ class ContourBatch:
     delta_classes: IntArray | None = None
     """With strategies: the forward model's shift after each step, angle classes (signed)."""
 
+    @classmethod
+    def empty(cls, n_runs: int, n_steps: int, with_strategies: bool) -> ContourBatch:
+        """Zeroed arrays for :func:`simulate_contours` to fill in place."""
+        shape = (n_runs, n_steps)
+        return cls(
+            np.zeros(shape, dtype=np.int64),
+            np.zeros(shape, dtype=np.int64),
+            np.zeros(shape),
+            np.zeros(shape),
+            np.zeros(shape, dtype=np.int64),
+            np.zeros(shape, dtype=bool),
+            np.zeros((*shape, 2)),
+            np.zeros(shape) if with_strategies else None,
+            np.zeros(shape, dtype=np.int64) if with_strategies else None,
+        )
+
     def angle_error_deg(self, model: MeasurementModel) -> FloatArray:
         return np.asarray(circular_error_deg(model.angles_deg[self.angle_index], self.true_angle_deg))
 
@@ -401,50 +417,7 @@ def simulate_contours(
     simulation.begin(min(batch_size, n_runs))
     while simulation.run.size:
         simulation.advance(progress)
-    return simulation.out.batch()
-
-
-@dataclass(frozen=True)
-class _ContourOutputs:
-    """The arrays of a :class:`ContourBatch` being filled, (runs, steps) each."""
-
-    angle_index: IntArray
-    position_index: IntArray
-    true_angle_deg: FloatArray
-    true_offset_mm: FloatArray
-    taps: IntArray
-    capped: BoolArray
-    decision_pose: FloatArray
-    alpha: FloatArray | None
-    delta_classes: IntArray | None
-
-    @classmethod
-    def empty(cls, n_runs: int, n_steps: int, with_strategies: bool) -> _ContourOutputs:
-        shape = (n_runs, n_steps)
-        return cls(
-            np.zeros(shape, dtype=np.int64),
-            np.zeros(shape, dtype=np.int64),
-            np.zeros(shape),
-            np.zeros(shape),
-            np.zeros(shape, dtype=np.int64),
-            np.zeros(shape, dtype=bool),
-            np.zeros((*shape, 2)),
-            np.zeros(shape) if with_strategies else None,
-            np.zeros(shape, dtype=np.int64) if with_strategies else None,
-        )
-
-    def batch(self) -> ContourBatch:
-        return ContourBatch(
-            self.angle_index,
-            self.position_index,
-            self.true_angle_deg,
-            self.true_offset_mm,
-            self.taps,
-            self.capped,
-            self.decision_pose,
-            self.alpha,
-            self.delta_classes,
-        )
+    return simulation.out
 
 
 @dataclass
@@ -493,7 +466,7 @@ class _ContourSimulation:
         self.strategies = strategies
         self.source = DatasetTapSource(test)
         self.flat = initial_log_belief(model)
-        self.out = _ContourOutputs.empty(starts.shape[0], n_steps, strategies is not None)
+        self.out = ContourBatch.empty(starts.shape[0], n_steps, strategies is not None)
         self.state: StrategyBatch | None = None
 
     def begin(self, size: int) -> None:

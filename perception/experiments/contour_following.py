@@ -14,6 +14,7 @@ from perception.experiments.contours import (
     contour_step_mm,
     object_strategy,
     run_rows,
+    simulate_runs,
 )
 from perception.experiments.options import ExperimentOptions
 from perception.experiments.results import (
@@ -27,9 +28,8 @@ from perception.experiments.results import (
     panel_key,
 )
 from perception.exploration import ContourFollower
-from perception.montecarlo import simulate_contours
 from perception.policies import MODES
-from perception.strategies import RunStrategies, StrategyConfig
+from perception.strategies import StrategyConfig
 from perception.world import DatasetTapSource, Line, World
 
 NAME = "contour-following"
@@ -85,27 +85,15 @@ def _object_curves(
     """Every (mode, threshold) on one object's runs, side by side in one batch."""
     n_runs = runs.n_runs
     configs = [(mode, float(t)) for mode in MODES for t in options.thresholds]
-    # Every (mode, threshold) pair repeats the same runs: index the shared draws rather than copy them.
-    run_of = np.tile(np.arange(n_runs), len(configs))
-    progress.start(f"contour following: {runs.name}", run_of.size)
-    batch = simulate_contours(
-        ctx.model,
-        ctx.table,
-        ctx.test,
-        runs.bundle(ctx, run_of),
-        runs.starts[run_of],
-        uniforms=runs.uniforms,
-        uniform_rows=run_of,
-        thresholds=np.repeat([t for _, t in configs], n_runs),
-        active=np.repeat([mode == "active" for mode, _ in configs], n_runs),
-        n_steps=options.contour_steps,
-        step_mm=contour_step_mm(ctx, options),
-        target_position_mm=ctx.target_mm,
-        max_taps=options.max_taps,
-        strategies=None
-        if strategy.strategy == "none"
-        else RunStrategies.from_configs([strategy] * run_of.size),
-        progress=progress.advance,
+    progress.start(f"contour following: {runs.name}", n_runs * len(configs))
+    batch = simulate_runs(
+        ctx,
+        options,
+        runs,
+        thresholds=[t for _, t in configs],
+        active=[mode == "active" for mode, _ in configs],
+        strategies=None if strategy.strategy == "none" else [strategy] * len(configs),
+        progress=progress,
     )
     scores = ContourScores.of(ctx, batch)
     modes: dict[str, list[ThresholdRecord]] = {mode: [] for mode in MODES}

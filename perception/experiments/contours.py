@@ -157,6 +157,42 @@ def strategy_delta_classes(ctx: Context, options: ExperimentOptions) -> int:
     return known_delta_classes(ctx, options, options.strategy_object)
 
 
+def simulate_runs(
+    ctx: Context,
+    options: ExperimentOptions,
+    runs: ContourRuns,
+    *,
+    thresholds: list[float],
+    active: list[bool],
+    strategies: list[StrategyConfig] | None,
+    progress: Progress,
+) -> ContourBatch:
+    """Contour following on ``runs`` once per configuration (its threshold, mode and, unless None, strategy),
+    side by side; configuration i's runs are the batch's rows :func:`run_rows` (i, runs.n_runs). Every
+    configuration repeats the same runs: the shared draws are indexed rather than copied."""
+    n_runs = runs.n_runs
+    run_of = np.tile(np.arange(n_runs), len(thresholds))
+    return simulate_contours(
+        ctx.model,
+        ctx.table,
+        ctx.test,
+        runs.bundle(ctx, run_of),
+        runs.starts[run_of],
+        uniforms=runs.uniforms,
+        uniform_rows=run_of,
+        thresholds=np.repeat(thresholds, n_runs),
+        active=np.repeat(active, n_runs),
+        n_steps=options.contour_steps,
+        step_mm=contour_step_mm(ctx, options),
+        target_position_mm=ctx.target_mm,
+        max_taps=options.max_taps,
+        strategies=None
+        if strategies is None
+        else RunStrategies.from_configs([config for config in strategies for _ in range(n_runs)]),
+        progress=progress.advance,
+    )
+
+
 def circle_strategies(
     ctx: Context,
     options: ExperimentOptions,
@@ -167,27 +203,17 @@ def circle_strategies(
     """Active contour following on the runs of the chapter 5-6 object (common random numbers) once per
     (strategy, threshold) in ``configs``; returns the batch and the runs per config."""
     runs = contour_runs(ctx, options, options.strategy_object)
-    n_runs = runs.n_runs
-    run_of = np.tile(np.arange(n_runs), len(configs))
-    progress.start(description, run_of.size)
-    batch = simulate_contours(
-        ctx.model,
-        ctx.table,
-        ctx.test,
-        runs.bundle(ctx, run_of),
-        runs.starts[run_of],
-        uniforms=runs.uniforms,
-        uniform_rows=run_of,
-        thresholds=np.repeat([threshold for _, threshold in configs], n_runs),
-        active=np.ones(run_of.size, dtype=bool),
-        n_steps=options.contour_steps,
-        step_mm=contour_step_mm(ctx, options),
-        target_position_mm=ctx.target_mm,
-        max_taps=options.max_taps,
-        strategies=RunStrategies.from_configs([config for config, _ in configs for _ in range(n_runs)]),
-        progress=progress.advance,
+    progress.start(description, runs.n_runs * len(configs))
+    batch = simulate_runs(
+        ctx,
+        options,
+        runs,
+        thresholds=[threshold for _, threshold in configs],
+        active=[True] * len(configs),
+        strategies=[config for config, _ in configs],
+        progress=progress,
     )
-    return batch, n_runs
+    return batch, runs.n_runs
 
 
 def strategy_sweep(
