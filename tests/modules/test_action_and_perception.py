@@ -11,7 +11,7 @@ from modules.messages import Decision, RobotReply, RobotRequest, StepControl, Ta
 from modules.sim_world import SimWorld
 from perception.defaults import load_default_datasets
 from tactile_mw.errors import ConfigError
-from tactile_mw.module import build_module
+from tactile_mw.module import Command, build_module
 from tactile_mw.testing import MockRuntime
 
 
@@ -98,6 +98,23 @@ def test_passive_perception_taps_again_in_place(datasets) -> None:  # type: igno
     runtime.feed("taps", Tap(taxels=test.taps[5, 40], x_mm=0, y_mm=0, contact=True, max_pressure=1))
     (only,) = runtime.outputs("decision")
     assert only.kind == "tap_again" and only.move_mm == 0.0
+
+
+def test_runtime_set_reaches_the_perception_between_taps(datasets) -> None:  # type: ignore[no-untyped-def]
+    _, test = datasets
+    runtime = MockRuntime(build_module(ActivePerception, {"threshold": 0.999999}))
+    module = runtime.module
+
+    def tap(i: int) -> Tap:
+        return Tap(taxels=test.taps[5, 40 + i], x_mm=0, y_mm=0, command_id=i, contact=True, max_pressure=1)
+
+    runtime.feed("taps", tap(1))
+    reply = module._on_command(Command(command="set", args=["threshold", "0"]))
+    assert reply.ok, reply.text
+    runtime.feed("taps", tap(2))
+    first, second = runtime.outputs("decision")
+    assert first.kind == "reposition" and second.kind == "decided" and second.taps == 2
+    assert module.status()["decisions"] == 1 and module.perceiver.taps == 0
 
 
 def test_world_moves_like_the_library_and_taps_from_its_seed(datasets) -> None:  # type: ignore[no-untyped-def]
