@@ -5,7 +5,9 @@ when the chosen marginal crosses the belief threshold (eq. 3.10) or the tap budg
 ``reposition`` (active: move by ``x_target - x_map`` along the perceived normal, eq. 3.12) or
 ``tap_again`` (passive). When it asks for a move it shifts its own belief by that move, the prediction step
 that keeps the prior consistent with where the fingertip will be. The model is trained at start from the
-configured training set (default: the synthetic one, generated on first use).
+configured training set (default: the synthetic one, generated on first use). The per-tap protocol is
+:class:`perception.episode.PerceptionEpisode`'s, the one the in-process loops drive; this module turns its
+outcomes into messages.
 
 A restarted process goes on at the step it was at (checkpointed after each decision), so steps are numbered
 without repeats across a crash. The evidence of the step under way and a strategy's experience (SMC1/SMC2)
