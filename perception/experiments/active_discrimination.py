@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from perception.bayes import DecisionVariable
-from perception.experiments.context import Context, Progress, Silent, best, summarise
+from perception.experiments.context import Context, Progress, Silent, best_errors, summarise
 from perception.experiments.options import ExperimentOptions, experiment_stream
 from perception.experiments.results import ActiveDiscriminationResult, ActiveOurs, ThresholdRecord
 from perception.exploration import check_same_classes
@@ -55,13 +55,7 @@ def active_discrimination(
     }
     return ActiveDiscriminationResult(
         modes=modes,
-        ours=ActiveOurs(
-            passive_angle_error_deg=best(modes["passive"]).angle_error_deg,
-            active_angle_error_deg=best(modes["active"]).angle_error_deg,
-            passive_position_error_mm=best(modes["passive"], "position_error_mm").position_error_mm,
-            active_position_error_mm=best(modes["active"], "position_error_mm").position_error_mm,
-            taps_to_minimum_error=taps_to_minimum(modes["active"]),
-        ),
+        ours=ActiveOurs(**best_errors(modes), taps_to_minimum_error=taps_to_minimum(modes["active"])),
     )
 
 

@@ -134,3 +134,13 @@ def summarise(decisions: Decisions, on_edge: npt.NDArray[np.bool_] | None = None
 def best(records: list[ThresholdRecord], key: str = "angle_error_deg") -> ThresholdRecord:
     """The record with the lowest ``key`` (the first of equals)."""
     return min(records, key=lambda record: record.value(key))
+
+
+def best_errors(modes: dict[str, list[ThresholdRecord]]) -> dict[str, float]:
+    """The lowest angle and position errors over the thresholds of the passive and active curves (the
+    fields of :class:`perception.experiments.results.PassiveAgainstActive`)."""
+    return {
+        f"{mode}_{key}": best(modes[mode], key).value(key)
+        for mode in ("passive", "active")
+        for key in ("angle_error_deg", "position_error_mm")
+    }

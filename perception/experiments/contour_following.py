@@ -6,7 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 from perception.episode import PerceptionSettings
-from perception.experiments.context import Context, Progress, Silent, best
+from perception.experiments.context import Context, Progress, Silent, best, best_errors
 from perception.experiments.contours import (
     ContourRuns,
     ContourScores,
@@ -62,7 +62,9 @@ def contour_following(
             step_mm=step_mm,
             strategy=strategy,
         )
-    combined = {mode: _mean_records([objects[name].modes[mode] for name in OBJECTS]) for mode in MODES}
+    combined: dict[str, list[ThresholdRecord]] = {
+        mode: _mean_records([objects[name].modes[mode] for name in OBJECTS]) for mode in MODES
+    }
     return ContourFollowingResult(
         modes=combined,
         objects=objects,
@@ -70,11 +72,7 @@ def contour_following(
         step_mm=step_mm,
         circle_radius_mm=options.circle_radius_mm,
         ours=ContourOurs(
-            passive_angle_error_deg=best(combined["passive"]).angle_error_deg,
-            active_angle_error_deg=best(combined["active"]).angle_error_deg,
-            passive_position_error_mm=best(combined["passive"], "position_error_mm").position_error_mm,
-            active_position_error_mm=best(combined["active"], "position_error_mm").position_error_mm,
-            active_best_angle_taps=best(combined["active"]).reaction_time_taps,
+            **best_errors(combined), active_best_angle_taps=best(combined["active"]).reaction_time_taps
         ),
     )
 

@@ -107,11 +107,16 @@ class PassiveDiscriminationResult(ExperimentResult):
 
 
 # --- active discrimination ---------------------------------------------------------------------------------
-class ActiveOurs(ResultModel):
+class PassiveAgainstActive(ResultModel):
+    """The best errors of passive and active perception over the thresholds."""
+
     passive_angle_error_deg: float
     active_angle_error_deg: float
     passive_position_error_mm: float
     active_position_error_mm: float
+
+
+class ActiveOurs(PassiveAgainstActive):
     taps_to_minimum_error: float
 
 
@@ -176,11 +181,7 @@ class ContourObject(ResultModel):
     runs: int
 
 
-class ContourOurs(ResultModel):
-    passive_angle_error_deg: float
-    active_angle_error_deg: float
-    passive_position_error_mm: float
-    active_position_error_mm: float
+class ContourOurs(PassiveAgainstActive):
     active_best_angle_taps: float
 
 
