@@ -46,6 +46,7 @@ import sys
 import tempfile
 import threading
 import time
+import uuid
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,6 +58,7 @@ from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator
 from tactile_mw.config import apply_overrides, did_you_mean, parse_override, read_yaml, validate_model
 from tactile_mw.discovery import NodeWatcher
 from tactile_mw.errors import ConfigError, LaunchError, NetworkError, RegistryError
+from tactile_mw.executors import FILES_MARK, STATE_MARK, LocalExecutor, ProcessHandle, RemoteExecutor
 from tactile_mw.module import modules as module_types
 from tactile_mw.names import check_module_name
 from tactile_mw.network import DEFAULT_ROUTER, NetworkConfig, load_network, with_files_from
@@ -71,6 +73,8 @@ HELPER_START_TIMEOUT_S = 30.0
 #: The recorder of ``--record`` is restarted this many times into new parts before the application fails.
 RECORDER_MAX_RESTARTS = 3
 WORKDIR_PREFIX = "tmw-launch-"
+#: The file in a launcher's temporary folder that describes its launch, for ``tmw list``.
+LAUNCH_FILE = "launch.json"
 #: The environment variable naming the JSON file that describes the launch to every process it starts.
 Policy = Literal["never", "on-failure"]
 
@@ -139,6 +143,14 @@ class Application(_Strict):
             raise ConfigError(f"host {host!r} is not in the application's hosts ({', '.join(self.hosts)})")
         data = dict(self.network)
         data.update(self.hosts[host].network)
+        if "connect" not in data and self.router is not None:
+            data["connect"] = self.router.listen
+        return load_network(data)
+
+    def launcher_network(self) -> NetworkConfig:
+        """The network of a launcher that runs the whole application from a machine outside its hosts:
+        the application's, dialling the router."""
+        data = dict(self.network)
         if "connect" not in data and self.router is not None:
             data["connect"] = self.router.listen
         return load_network(data)
@@ -318,7 +330,7 @@ class SupervisedProcess:
     """One process the launcher starts and watches, as its summary shows it."""
 
     name: str
-    proc: subprocess.Popen[str] | None = field(default=None, kw_only=True)
+    proc: ProcessHandle | None = field(default=None, kw_only=True)
     restarts: int = field(default=0, kw_only=True)
     exit_code: int | None = field(default=None, kw_only=True)
     state: str = field(default="pending", kw_only=True)
@@ -451,6 +463,65 @@ def _running(pid: int) -> bool:
     return state != "Z"
 
 
+def new_launch_id() -> str:
+    return uuid.uuid4().hex[:6]
+
+
+def running_launches(root: Path | None = None) -> list[dict[str, Any]]:
+    """The launches of this user running on this machine, as each describes itself (oldest first)."""
+    root = Path(root) if root is not None else Path(tempfile.gettempdir())
+    launches = []
+    for path in root.glob(f"{WORKDIR_PREFIX}*/{LAUNCH_FILE}"):
+        match = _WORKDIR_NAME.match(path.parent.name)
+        if match is None or not _running(int(match.group(1))):
+            continue
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(data, dict):
+            launches.append(data)
+    return sorted(launches, key=lambda d: float(d.get("started", 0)))
+
+
+def free_endpoint(endpoint: str) -> str:
+    """``endpoint`` with a port no one listens on now, chosen by the system (bind to port 0)."""
+    proto, _, address = endpoint.partition("/")
+    host, _, _ = address.rpartition(":")
+    bare = host.strip("[]")
+    family = socket.AF_INET6 if ":" in bare else socket.AF_INET
+    with socket.socket(family, socket.SOCK_STREAM) as sock:
+        sock.bind((bare, 0))
+        port = sock.getsockname()[1]
+    return f"{proto}/{host}:{port}"
+
+
+def isolate(app: Application, launch_id: str, overrides: Iterable[str], *, everywhere: bool) -> list[str]:
+    """Give a launch its own router port and namespace unless ``--set`` chose them; what was changed.
+
+    A launch of one machine starts its own router: when the application's endpoint is taken (another
+    launch runs), it listens on a free port instead. A launch across hosts shares the hub its daemons use,
+    so its namespace gets the launch's id (``contour-3fa2c1``).
+    """
+    told_router = any(parse_override(t)[0][:2] == ["router", "listen"] for t in overrides)
+    told_namespace = any(parse_override(t)[0][:2] == ["network", "namespace"] for t in overrides)
+    notes = []
+    router = app.router
+    if not told_router and not everywhere and router is not None and router.host == LOCAL:
+        taken = [e for e in router.listen if e.partition("/")[0] in ("tcp", "tls") and _port_open(e)]
+        if taken:
+            router.listen = [free_endpoint(e) if e in taken else e for e in router.listen]
+            notes.append(
+                f"{', '.join(taken)} is taken (another launch?): this launch's router listens on "
+                f"{', '.join(router.listen)}"
+            )
+    if not told_namespace and everywhere:
+        namespace = f"{load_network(app.network).namespace}-{launch_id}"
+        app.network = {**app.network, "namespace": namespace}
+        notes.append(f"namespace {namespace} (its own on the shared hub)")
+    return notes
+
+
 class Launcher:
     """Runs one host's share of an application. ``run()`` returns the application's exit code."""
 
@@ -465,15 +536,31 @@ class Launcher:
         app_file: Path | None = None,
         overrides: Iterable[str] = (),
         log_dir: Path | None = None,
+        everywhere: bool = False,
+        network: NetworkConfig | None = None,
+        launch_id: str | None = None,
     ) -> None:
-        if host not in app.hosts:
+        if host not in app.hosts and not everywhere:
             raise ConfigError(f"--host {host!r} is not in the application's hosts ({', '.join(app.hosts)})")
         self.app = app
         self.host = host
-        self.network = app.host_network(host)
+        self.launch_id = launch_id or new_launch_id()
+        # With ``everywhere`` the launcher runs the whole application: the modules of its own host here, the
+        # others through their hosts' daemons (tmw daemon), on its own session's network.
+        others = {e.host for e in app.modules.values() if e.host != host}
+        self.remote_hosts = sorted(others) if everywhere else []
+        if everywhere:
+            own = network if network is not None else app.launcher_network()
+            self.network = own.model_copy(update={"namespace": app.launcher_network().namespace})
+        else:
+            self.network = app.host_network(host)
         self.python = python
+        self._local = LocalExecutor(python)
+        self._remote: RemoteExecutor | None = None
         self.output = output or sys.stdout
-        self.processes = {n: ModuleProcess(n, e) for n, e in app.modules.items() if e.host == host}
+        self.processes = {
+            n: ModuleProcess(n, e) for n, e in app.modules.items() if e.host == host or everywhere
+        }
         self._events: queue.SimpleQueue[tuple[str, Any]] = queue.SimpleQueue()
         self._workdir: Path | None = None
         router = app.router
@@ -485,9 +572,7 @@ class Launcher:
         self.module_states: ModuleStates | None = None
         self.record = record
         self._recorder = HelperProcess("recorder", "on-failure", RECORDER_MAX_RESTARTS) if record else None
-        self._helper_exits: queue.SimpleQueue[tuple[HelperProcess, subprocess.Popen[str], int]] = (
-            queue.SimpleQueue()
-        )
+        self._helper_exits: queue.SimpleQueue[tuple[HelperProcess, ProcessHandle, int]] = queue.SimpleQueue()
         self._watcher: NodeWatcher | None = None
         self._tending = False
         self._stopping = False
@@ -498,6 +583,20 @@ class Launcher:
         helpers = [h.name for h in (self._router, self._recorder) if h is not None]
         self._width = max((len(n) for n in [*self.processes, *helpers]), default=6)
         self.failure: str | None = None
+
+    def description(self) -> dict[str, Any]:
+        """What ``tmw list`` shows of this launch (``launch.json`` in its temporary folder)."""
+        router = self.app.router
+        return {
+            "id": self.launch_id,
+            "application": self.app.name,
+            "pid": os.getpid(),
+            "namespace": self.network.namespace,
+            "connect": self.network.connect,
+            "router": router.listen if router is not None else None,
+            "hosts": sorted({mp.entry.host for mp in self.processes.values()}),
+            "started": time.time(),
+        }
 
     # -- output -------------------------------------------------------------------------------------
     def say(self, text: str) -> None:
@@ -535,19 +634,19 @@ class Launcher:
             raise LaunchError("the launcher's temporary folder is made by run()")
         return self._workdir
 
-    def _spawn(self, args: list[str]) -> subprocess.Popen[str]:
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        return subprocess.Popen(
-            [self.python, "-m", "tactile_mw.cli.main", *args, "--parent-pid", str(os.getpid())],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            text=True,
-            env=env,
-            start_new_session=True,  # Ctrl-C in the terminal reaches the launcher only; it stops children
-        )
+    def _spawn(self, args: list[str], host: str | None = None) -> ProcessHandle:
+        """Start ``tmw ARGS`` on ``host`` (this one by default): here, or through that host's daemon."""
+        if host is None or host not in self.remote_hosts:
+            return self._local.spawn(args)
+        if self._remote is None:
+            raise LaunchError(f"host {host}'s daemon is reached once the launcher's session is open")
+        return self._remote.spawn(host, args)
 
-    def _adopt(self, helper: HelperProcess, proc: subprocess.Popen[str]) -> None:
+    def network_of(self, host: str) -> NetworkConfig:
+        """The network a process on ``host`` gets: its host's, or the launcher's own for this host."""
+        return self.app.host_network(host) if host in self.app.hosts else self.network
+
+    def _adopt(self, helper: HelperProcess, proc: ProcessHandle) -> None:
         """Show a helper's lines and report its exit to the supervisor (``_tend_helpers``)."""
         helper.proc = proc
         helper.state = "running"
@@ -565,6 +664,15 @@ class Launcher:
 
     def _start_router(self) -> None:
         router = self.app.router
+        if (
+            router is not None
+            and router.host in self.remote_hosts
+            and not any(_port_open(e) for e in router.listen)
+        ):
+            raise LaunchError(
+                f"the router on host {router.host} is not listening at {', '.join(router.listen)}: start the "
+                f"hub there first (tmw router --listen ...), the one its daemons connect to"
+            )
         if router is None or self._router is None:
             return
         if any(_port_open(e) for e in router.listen):
@@ -576,7 +684,7 @@ class Launcher:
             return
         self._spawn_router(router)
 
-    def _spawn_router(self, router: RouterEntry) -> subprocess.Popen[str]:
+    def _spawn_router(self, router: RouterEntry) -> ProcessHandle:
         if self._router is None:
             raise LaunchError("this launcher does not run the router")
         args = ["router", *[a for e in router.listen for a in ("--listen", e)], "--log-level", "warning"]
@@ -615,7 +723,7 @@ class Launcher:
         )
         return True
 
-    def _spawn_recorder(self, part: int) -> tuple[str, subprocess.Popen[str], Path]:
+    def _spawn_recorder(self, part: int) -> tuple[str, ProcessHandle, Path]:
         if self.record is None or self._recorder is None:
             raise LaunchError("this launcher does not record")
         name = f"recorder_{self.host}"
@@ -754,7 +862,7 @@ class Launcher:
         config_path = self.workdir / f"{mp.name}.yaml"
         network_path = self.workdir / f"{mp.name}.network.yaml"
         config_path.write_text(yaml.safe_dump(config))
-        network_path.write_text(yaml.safe_dump(self.network.model_dump(mode="json")))
+        network_path.write_text(yaml.safe_dump(self.network_of(mp.entry.host).model_dump(mode="json")))
         mp.proc = self._spawn(
             [
                 "run",
@@ -768,7 +876,8 @@ class Launcher:
                 "--application",
                 str(self.workdir / "application.json"),
                 *self._module_states().run_args(mp),
-            ]
+            ],
+            host=mp.entry.host,
         )
         mp.state = "starting"
         mp.exit_code = None
@@ -792,7 +901,8 @@ class Launcher:
         if not alive:
             raise LaunchError(f"module {mp.name} did not come alive within {mp.entry.start_timeout_s:g} s")
         mp.state = "running"
-        self.say(f"{mp.name} alive (pid {proc.pid})")
+        where = f" on {mp.entry.host}" if mp.entry.host in self.remote_hosts else ""
+        self.say(f"{mp.name} alive{where} (pid {proc.pid})")
 
     def stop_all(self) -> None:
         """SIGINT every module in reverse start order, wait, then SIGKILL what is left; then the router."""
@@ -848,6 +958,7 @@ class Launcher:
             (self._workdir / "application.json").write_text(
                 json.dumps(self._recording_metadata(), default=str)
             )
+            (self._workdir / LAUNCH_FILE).write_text(json.dumps(self.description()))
             self.module_states = ModuleStates(fallback=self._workdir / "state")
             return self._run()
         finally:
@@ -870,6 +981,15 @@ class Launcher:
         with self._open_node() as node:
             watcher = self._watcher = NodeWatcher(node.session, self.network.namespace)
             try:
+                if self.remote_hosts:
+                    self._remote = RemoteExecutor(
+                        node.session,
+                        self.launch_id,
+                        self.remote_hosts,
+                        {FILES_MARK: self.workdir, STATE_MARK: self._module_states().root},
+                    )
+                    self._remote.wait_for_daemons()
+                    self.say(f"daemons of {', '.join(self.remote_hosts)} found")
                 if self.record is not None:
                     self._start_recorder(watcher)
                 for mp in self.processes.values():
@@ -883,6 +1003,9 @@ class Launcher:
                 self.say(f"error: {exc}")
                 return 1
             finally:
+                if self._remote is not None:
+                    self.stop_all()  # while the session still reaches the daemons
+                    self._remote.close()
                 self._watcher = None
                 watcher.close()
 

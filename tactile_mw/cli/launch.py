@@ -5,13 +5,21 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
-from tactile_mw.cli.common import setup_logging, user_errors
+from tactile_mw.cli.common import network_from, setup_logging, user_errors
 from tactile_mw.cli.run import Sets
-from tactile_mw.launcher import LOCAL, Launcher, check_application, load_application
+from tactile_mw.launcher import (
+    LOCAL,
+    Application,
+    Launcher,
+    check_application,
+    isolate,
+    load_application,
+    new_launch_id,
+)
 
 
 def launch_command(
@@ -19,7 +27,10 @@ def launch_command(
         Path, typer.Argument(help="application YAML (see configs/)", exists=True, dir_okay=False)
     ],
     sets: Sets = None,
-    host: Annotated[str, typer.Option("--host", help="start only the modules placed on this host")] = LOCAL,
+    host: Annotated[
+        str | None,
+        typer.Option("--host", help="start only the modules placed on this host (one launcher per host)"),
+    ] = None,
     out: Annotated[
         Path | None, typer.Option("--out", help="output folder, passed to the app as ${out}")
     ] = None,
@@ -27,6 +38,21 @@ def launch_command(
         Path | None, typer.Option("--record", help="record every port of the run into this .mcap file")
     ] = None,
     log_level: Annotated[str, typer.Option("--log-level", help="the launcher's own log level")] = "warning",
+    network_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--network",
+            help="this machine's profile, to reach the hub and the daemons of a multi-host launch",
+            exists=True,
+            dir_okay=False,
+        ),
+    ] = None,
+    shared: Annotated[
+        bool,
+        typer.Option(
+            "--shared", help="use the application's router and namespace as they are, even when taken"
+        ),
+    ] = False,
     check: Annotated[
         bool,
         typer.Option(
@@ -34,13 +60,16 @@ def launch_command(
         ),
     ] = False,
 ) -> None:
-    """Start every module of an application as its own process; Ctrl-C stops them all."""
+    """Start every module of an application as its own process; Ctrl-C stops them all.
+
+    Modules placed on other hosts (``host:``) start through those hosts' daemons (``tmw daemon``).
+    """
     setup_logging(log_level)
     params = {"out": str(out.resolve())} if out is not None else None
     if check:
         with user_errors():
-            app = load_application(app_file, sets or [], params, host=host)
-            Launcher(app, host)  # the host and its network, as a launch would check them
+            app = load_application(app_file, sets or [], params, host=host or LOCAL)
+            make_launcher(app, host)  # the host and its network, as a launch would check them
             summary = check_application(app)
         typer.echo(f"OK: {app_file}: {summary[0]}")
         for line in summary[1:]:
@@ -48,21 +77,43 @@ def launch_command(
         raise typer.Exit(code=0)
     started = time.time()
     with user_errors():
-        app = load_application(app_file, sets or [], params, host=host)
-        launcher = Launcher(
+        app = load_application(app_file, sets or [], params, host=host or LOCAL)
+        launch_id = new_launch_id()
+        everywhere = spans_hosts(app, host)
+        notes = []
+        if host is None and not shared:
+            notes = isolate(app, launch_id, sets or [], everywhere=everywhere)
+        launcher = make_launcher(
             app,
             host,
             record=record,
             app_file=app_file,
             overrides=sets or [],
             log_dir=out.resolve() / "logs" if out is not None else None,
+            network=network_from(network_file) if network_file is not None else None,
+            launch_id=launch_id,
         )
+        if host is None:
+            router = f", router {', '.join(app.router.listen)}" if app.router is not None else ""
+            launcher.say(f"launch {launch_id}: namespace {launcher.network.namespace}{router}")
+        for note in notes:
+            launcher.say(note)
         code = launcher.run()
     results = Path(str(app.params.get("out", ""))) / "results.json"
     if "out" in app.params and results.is_file() and results.stat().st_mtime >= started:
         for line in results_summary(results):
             typer.echo(line)
     raise typer.Exit(code=code)
+
+
+def spans_hosts(app: Application, host: str | None) -> bool:
+    """Whether a launch without ``--host`` runs modules on other hosts (through their daemons)."""
+    return host is None and any(entry.host != LOCAL for entry in app.modules.values())
+
+
+def make_launcher(app: Application, host: str | None, **options: Any) -> Launcher:
+    """The launcher of ``tmw launch``: one host's share with ``--host``, else the whole application."""
+    return Launcher(app, host or LOCAL, everywhere=spans_hosts(app, host), **options)
 
 
 #: The headline figures of a run's results, in the order shown at the end of a launch.

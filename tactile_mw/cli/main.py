@@ -19,6 +19,7 @@ from tactile_mw.bridge.cli import bridge_app
 from tactile_mw.cli import measure, tools
 from tactile_mw.cli.certs import certs_app
 from tactile_mw.cli.common import OneLineValueErrors
+from tactile_mw.cli.daemon import daemon_command
 from tactile_mw.cli.foxglove import foxglove_command
 from tactile_mw.cli.launch import launch_command, sweep_command
 from tactile_mw.cli.record import play_command, record_command, recording_app
@@ -76,6 +77,7 @@ app.command("run")(run_command)
 app.command("router")(router_command)
 app.command("launch")(launch_command)
 app.command("sweep")(sweep_command)
+app.command("daemon")(daemon_command)
 app.command("list")(tools.list_command)
 app.command("echo")(tools.echo_command)
 app.command("hz")(measure.hz_command)

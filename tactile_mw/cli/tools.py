@@ -38,7 +38,10 @@ from tactile_mw.errors import (
     RegistryError,
     RpcError,
     RpcNoServer,
+    TmwError,
 )
+from tactile_mw.executors import DAEMON_NAMESPACE
+from tactile_mw.launcher import running_launches
 from tactile_mw.messages import Frame, Message, bind, decode_frame, from_jsonable, message_type
 from tactile_mw.module import Command, CommandReply, modules
 from tactile_mw.names import check_port_name
@@ -62,10 +65,55 @@ def _print_modules(alive: dict[str, NodeInfo], namespace: str | None = None) -> 
             typer.echo(f"  {port.direction:<4} {port.port:<40} {port.schema}")
 
 
+def launches_alive(network: NetworkConfig, timeout: float) -> list[dict[str, Any]]:
+    """Every launch running: this machine's (each on its own router), and those announced on the tool's
+    router by launchers elsewhere (``launch_<id>`` in namespace ``_tmw``); each with its live modules."""
+    launches = running_launches()
+    known = {launch["id"] for launch in launches}
+    with tool_node(network) as node:
+        everywhere = list_all_alive(node.session, timeout=timeout)
+    for name in everywhere.get(DAEMON_NAMESPACE, {}):
+        launch_id = name.removeprefix("launch_")
+        if name.startswith("launch_") and launch_id not in known:
+            found = [ns for ns in everywhere if ns.endswith(f"-{launch_id}")]
+            launches.append({"id": launch_id, "namespace": found[0] if found else None})
+    for launch in launches:
+        namespace = launch.get("namespace")
+        if not namespace:
+            launch["modules"] = []
+            continue
+        if namespace in everywhere and launch.get("connect") in (None, network.connect):
+            launch["modules"] = sorted(everywhere[namespace])
+            continue
+        try:
+            reach = network.with_overrides(connect=launch["connect"], namespace=namespace)
+            with tool_node(reach) as node:
+                launch["modules"] = sorted(list_alive(node.session, namespace, timeout=timeout))
+        except TmwError as exc:
+            launch["modules"] = []
+            launch["error"] = str(exc)
+    return launches
+
+
+def _print_launches(launches: list[dict[str, Any]]) -> None:
+    for launch in launches:
+        what = launch.get("application", "?")
+        where = f", router {', '.join(launch['router'])}" if launch.get("router") else ""
+        pid = f", pid {launch['pid']}" if "pid" in launch else ""
+        typer.echo(f"launch {launch['id']}: {what}, namespace {launch.get('namespace')}{where}{pid}")
+        typer.echo(f"  modules: {', '.join(launch['modules']) or '-'}")
+
+
 @network_options
 def list_command(
     as_json: JsonFlag = False,
     timeout: ToolTimeout = 2.0,
+    launches: Annotated[
+        bool,
+        typer.Option(
+            "--launches", help="list the launches running (this machine's and those on this router)"
+        ),
+    ] = False,
     *,
     network: NetworkConfig,
     namespace_given: bool,
@@ -73,7 +121,18 @@ def list_command(
     """List the modules alive and their ports, with message types: in every namespace, or in --namespace.
 
     With --json: {module: [ports]} for one namespace, {namespace: {module: [ports]}} for every namespace.
+    With --launches: every launch running, each with its id, application, namespace, router and modules.
     """
+    if launches:
+        with user_errors():
+            found = launches_alive(network, timeout)
+        if as_json:
+            typer.echo(json.dumps(found, indent=2))
+        elif not found:
+            typer.echo("no launches running (on this machine, or announced on this router)")
+        else:
+            _print_launches(found)
+        return
     if namespace_given:
         with user_errors(), tool_node(network) as node:
             alive = list_alive(node.session, node.namespace, timeout=timeout)
@@ -107,6 +166,9 @@ def list_command(
         return
     if not everywhere:
         typer.echo("no modules alive in any namespace (is the application running, and on this router?)")
+        others = [launch for launch in running_launches() if launch.get("connect") != network.connect]
+        if others:
+            typer.echo(f"{len(others)} launch(es) run on other routers: `tmw list --launches` shows them")
         return
     for ns, alive in everywhere.items():
         _print_modules(alive, ns)

@@ -397,7 +397,7 @@ def test_a_router_already_listening_is_used_and_not_supervised(  # type: ignore[
     tmp_path: Path, launched, router: str
 ) -> None:
     path, _ = write_app(tmp_path, router={"listen": [router]})
-    app = launched(str(path), "--set", "params.ticks=5")
+    app = launched(str(path), "--set", "params.ticks=5", "--shared")  # else it starts its own elsewhere
     assert app.proc.wait(timeout=60) == 0
     app.wait_line(
         rf"using the router already listening on {re.escape(router)} "
