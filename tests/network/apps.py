@@ -23,15 +23,30 @@ PLACEMENT = {
     "action_generation": "A",
     "controller": "A",
 }
+# Over three machines: the world and the robot's drivers, the perception and decisions, the controller.
+PLACEMENT3 = {
+    "sim_world": "B",
+    "motor_command": "B",
+    "tactile_sensor": "C",
+    "active_perception": "C",
+    "action_generation": "A",
+    "controller": "A",
+}
 
 
-def split_app(folder: Path, networks: dict[str, dict[str, Any]], router: dict[str, Any] | None) -> Path:
-    """contour_following.yaml with hosts A and B, each host's network a profile's settings."""
+def split_app(
+    folder: Path,
+    networks: dict[str, dict[str, Any]],
+    router: dict[str, Any] | None,
+    placement: dict[str, str] = PLACEMENT,
+) -> Path:
+    """contour_following.yaml with hosts A and B (or those of ``placement``), each host's network a
+    profile's settings."""
     app = read_yaml(APP)
     app["router"] = router
     app["hosts"] = {host: {"network": network} for host, network in networks.items()}
     for name, entry in app["modules"].items():
-        entry["host"] = PLACEMENT[name]
+        entry["host"] = placement[name]
     path = folder / "split.yaml"
     path.write_text(yaml.safe_dump(app))
     return path

@@ -1,7 +1,9 @@
 """A lab of two "machines" on this one: network namespaces joined by a veth pair, made and removed by tests.
 
 Host ``A`` (the hub and controller machine) is ``10.77.0.1``, host ``B`` (the robot machine) is
-``10.77.0.2``: the addresses the profiles in ``configs/network/`` name, so tests use them as shipped. Each
+``10.77.0.2``: the addresses the profiles in ``configs/network/`` name, so tests use them as shipped. A lab
+of three (``Lab(..., hosts=("A", "B", "C"))``, C at ``10.77.0.3``) joins them on a bridge in a fourth
+namespace, the switch. Each
 namespace has its own network stack, so fixed ports cannot collide with this machine's or another test's.
 Every process is started with ``ip netns exec`` and ended by its PID; the namespaces are deleted in
 ``close()``, which the fixture calls in ``finally``.
@@ -24,6 +26,7 @@ from pathlib import Path
 from tests.conftest import REPO
 
 ADDRESSES = {"A": "10.77.0.1", "B": "10.77.0.2"}
+THIRD = {"C": "10.77.0.3"}
 PREFIX = 24
 STOP_S = 10.0
 REFUSED = "is up but did not accept this session"
@@ -59,9 +62,10 @@ def netns_unavailable_reason() -> str | None:
 class Lab:
     """Two namespaces ``tmw<id>a``/``tmw<id>b`` with ``eth0`` each on a veth pair; processes in them."""
 
-    def __init__(self, workdir: Path) -> None:
+    def __init__(self, workdir: Path, hosts: tuple[str, ...] = tuple(ADDRESSES)) -> None:
         self.id = uuid.uuid4().hex[:8]
-        self.netns = {host: f"tmw{self.id}{host.lower()}" for host in ADDRESSES}
+        self.addresses = {host: {**ADDRESSES, **THIRD}[host] for host in hosts}
+        self.netns = {host: f"tmw{self.id}{host.lower()}" for host in hosts}
         self.workdir = workdir
         self.started: list[tuple[subprocess.Popen[str], Path]] = []
         self._made: list[str] = []
@@ -72,17 +76,62 @@ class Lab:
             _check(_ip("netns", "add", ns), f"netns add {ns}")
             self._made.append(ns)
             _check(_ip("-n", ns, "link", "set", "lo", "up"), f"-n {ns} link set lo up")
-        a, b = self.netns["A"], self.netns["B"]
-        _check(
-            _ip(
-                "link", "add", "name", "eth0", "netns", a, "type", "veth", "peer", "name", "eth0", "netns", b
-            ),
-            "link add veth",
-        )
-        for host, address in ADDRESSES.items():
+        if len(self.netns) == 2:
+            a, b = self.netns["A"], self.netns["B"]
+            _check(
+                _ip(
+                    "link",
+                    "add",
+                    "name",
+                    "eth0",
+                    "netns",
+                    a,
+                    "type",
+                    "veth",
+                    "peer",
+                    "name",
+                    "eth0",
+                    "netns",
+                    b,
+                ),
+                "link add veth",
+            )
+        else:
+            self._switch()
+        for host, address in self.addresses.items():
             ns = self.netns[host]
             _check(_ip("-n", ns, "addr", "add", f"{address}/{PREFIX}", "dev", "eth0"), f"-n {ns} addr add")
             _check(_ip("-n", ns, "link", "set", "eth0", "up"), f"-n {ns} link set eth0 up")
+
+    def _switch(self) -> None:
+        """A bridge in namespace ``tmw<id>s`` with a veth pair to each host's ``eth0``."""
+        switch = f"tmw{self.id}s"
+        _check(_ip("netns", "add", switch), f"netns add {switch}")
+        self._made.append(switch)
+        _check(_ip("-n", switch, "link", "add", "br0", "type", "bridge"), "link add br0")
+        _check(_ip("-n", switch, "link", "set", "br0", "up"), "link set br0 up")
+        for host, ns in self.netns.items():
+            port = f"p{host.lower()}"
+            _check(
+                _ip(
+                    "link",
+                    "add",
+                    "name",
+                    "eth0",
+                    "netns",
+                    ns,
+                    "type",
+                    "veth",
+                    "peer",
+                    "name",
+                    port,
+                    "netns",
+                    switch,
+                ),
+                f"link add veth {host}",
+            )
+            _check(_ip("-n", switch, "link", "set", port, "master", "br0"), f"link set {port} master br0")
+            _check(_ip("-n", switch, "link", "set", port, "up"), f"link set {port} up")
 
     def close(self) -> None:
         """End every process (SIGINT, then SIGKILL), then delete the namespaces."""

@@ -1,0 +1,108 @@
+"""One `tmw launch` on one machine runs an application over three (network namespaces) through the
+daemons of its hosts: the same result as on one host; a launcher whose machine drops off the network has
+its processes stopped by the daemons."""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from tests.conftest import all_gone
+from tests.modules.apps import launch_app
+from tests.network.apps import APP, PLACEMENT3, SETS, split_app
+from tests.network.lab import Lab
+from tests.network.profiles import profile
+
+pytestmark = [pytest.mark.netns, pytest.mark.slow]
+
+HUB = "tcp/10.77.0.1:7447"
+
+
+def start_daemons(lab: Lab, network: Path) -> dict[str, subprocess.Popen[str]]:
+    """`tmw router` (the hub) on A, then `tmw daemon --host H` on every host, each returned once it serves."""
+    lab.router("A", "--network", str(network.parent / "lab-router.yaml"), "--listen", HUB)
+    daemons = {
+        host: lab.tmw(host, "daemon", "--host", host, "--network", str(network), log=f"daemon-{host}.log")
+        for host in lab.netns
+    }
+    for proc in daemons.values():
+        assert lab.wait_log(proc, r"serving launches", timeout=60), lab.log(proc)
+    return daemons
+
+
+def lab_profiles(folder: Path, lease_ms: int | None = None) -> Path:
+    """lab.yaml and lab-router.yaml in ``folder`` (lab.yaml with a shorter lease if asked); lab.yaml's path."""
+    client = profile("lab.yaml")
+    if lease_ms is not None:
+        client["zenoh"] = {"transport/link/tx/lease": lease_ms}
+    (folder / "lab.yaml").write_text(yaml.safe_dump(client))
+    (folder / "lab-router.yaml").write_text(yaml.safe_dump(profile("lab-router.yaml")))
+    return folder / "lab.yaml"
+
+
+def three_host_app(folder: Path) -> Path:
+    lab_profile = profile("lab.yaml")
+    return split_app(
+        folder,
+        {host: lab_profile for host in ("A", "B", "C")},
+        router={"host": "A", "listen": [HUB]},
+        placement=PLACEMENT3,
+    )
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """The same application and parameters on one host (loopback)."""
+    return launch_app(APP, tmp_path_factory.mktemp("single"), *SETS)
+
+
+def test_one_launch_over_three_hosts_matches_one_host(
+    lab3: Lab, tmp_path: Path, reference: dict[str, Any]
+) -> None:
+    network = lab_profiles(tmp_path)
+    daemons = start_daemons(lab3, network)
+    out = tmp_path / "out"
+    args = ["launch", str(three_host_app(tmp_path)), "--out", str(out), "--network", str(network)]
+    launch = lab3.tmw("C", *args, *(a for s in SETS for a in ("--set", s)), log="launch.log")
+    assert launch.wait(timeout=180) == 0, lab3.log(launch)[-4000:]
+    log = lab3.log(launch)
+    assert "daemons of A, B, C found" in log
+    for name, host in PLACEMENT3.items():
+        assert re.search(rf"{name} alive on {host} \(pid \d+\)", log), name
+        assert re.search(rf"^\s*{name} \| ", log, re.MULTILINE), name  # its lines, from its host
+        assert re.search(
+            rf"^\s*tmw \|\s+{name}\s+(stopped|finished)\s+pid \d+ exit code 0", log, re.MULTILINE
+        )
+    assert "killing it" not in log
+    results = json.loads((out / "results.json").read_text())
+    assert results["reason"] == "step budget of 6 spent"
+    for live, ref in zip(results["steps"], reference["steps"], strict=True):
+        assert live == ref, f"step {ref['step']}"  # decisions, taps and poses, every field
+    assert results["total_taps"] == reference["total_taps"]
+    for daemon in daemons.values():
+        assert daemon.poll() is None, lab3.log(daemon)  # the daemons serve on after the launch
+
+
+def test_the_daemons_stop_a_launch_whose_machine_left_the_network(lab3: Lab, tmp_path: Path) -> None:
+    network = lab_profiles(tmp_path, lease_ms=2000)  # the launcher's machine is seen gone after 2 s
+    daemons = start_daemons(lab3, network)
+    app = three_host_app(tmp_path)
+    data = yaml.safe_load(app.read_text())
+    for entry in data["modules"].values():
+        entry["host"] = "A" if entry["host"] == "C" else entry["host"]  # nothing on the launcher's own host
+    app.write_text(yaml.safe_dump(data))
+    args = ["launch", str(app), "--out", str(tmp_path / "out"), "--network", str(network)]
+    launch = lab3.tmw("C", *args, "--set", "params.max_steps=1000", log="launch.log")
+    assert lab3.wait_log(launch, r"all modules alive", timeout=120), lab3.log(launch)[-4000:]
+    pids = [int(p) for p in re.findall(r"alive on \w+ \(pid (\d+)\)", lab3.log(launch))]
+    assert len(pids) == 6
+    lab3.unplug("C")
+    assert all_gone(pids, timeout=30), lab3.log(daemons["A"]) + lab3.log(daemons["B"])
+    for host in ("A", "B"):
+        assert "its launcher is gone" in lab3.log(daemons[host])
