@@ -38,7 +38,7 @@ import zenoh
 from pydantic import Field
 
 from tactile_mw.discovery import NodeWatcher, node_token_key
-from tactile_mw.errors import LaunchError, RpcError
+from tactile_mw.errors import LaunchError, RpcError, RpcNoServer, RpcTimeout
 from tactile_mw.messages import Message
 from tactile_mw.rpc import RpcClient
 
@@ -259,6 +259,13 @@ class RemoteExecutor:
     def _call(self, host: str, request: DaemonRequest) -> DaemonReply:
         try:
             return self._clients[host].call(request)
+        except (RpcNoServer, RpcTimeout):
+            if daemon_node(host) not in self._watcher.alive:
+                raise LaunchError(f"the daemon of host {host} is gone") from None
+            raise LaunchError(
+                f"the daemon of host {host} is alive but nothing answered `{request.command}`: the router's "
+                "access control does not let this login launch (see docs/operations.md, the security model)"
+            ) from None
         except RpcError as exc:
             raise LaunchError(f"the daemon of host {host} refused `{request.command}`: {exc}") from None
 

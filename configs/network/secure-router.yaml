@@ -114,18 +114,45 @@ access_control:
         - "**/_alive/action_generation"
         - "**/_alive/action_generation/**"
     - id: every_command                           # quit, set, start, resume, ... on any module
-      messages: [query]
+      messages: [query]                           # and start, signal, stop on any daemon: who may launch
       flows: [ingress]
       permission: allow
       key_exprs: ["**/rpc/*"]
+    - id: announce_launches                       # tmw launch over several hosts (tmw daemon)
+      messages: [liveliness_token]
+      flows: [ingress]
+      permission: allow
+      key_exprs: ["_tmw/_alive/launch_$*"]
+    # --- the daemons (tmw daemon --host NAME): each machine's login runs its own host's ---
+    # A daemon named after its machine's login: `tmw daemon --host robot` on the robot machine,
+    # `--host controller` on the controller machine; application files place modules on those hosts.
+    - id: robot_daemon
+      messages: [liveliness_token, declare_queryable, put]
+      flows: [ingress]
+      permission: allow
+      key_exprs:
+        - "_tmw/_alive/daemon_robot"
+        - "_tmw/_alive/daemon_robot/**"
+        - "_tmw/daemon_robot/rpc/*"
+        - "_tmw/daemon_robot/events/**"
+    - id: controller_daemon
+      messages: [liveliness_token, declare_queryable, put]
+      flows: [ingress]
+      permission: allow
+      key_exprs:
+        - "_tmw/_alive/daemon_controller"
+        - "_tmw/_alive/daemon_controller/**"
+        - "_tmw/daemon_controller/rpc/*"
+        - "_tmw/daemon_controller/events/**"
   subjects:
     # Login AND certificate name: a robot login with the controller's certificate matches neither.
     - {id: robot, usernames: [robot], cert_common_names: [robot]}
     - {id: controller, usernames: [controller], cert_common_names: [controller]}
   policies:
     - rules: [observe, be_delivered, run_recorders, read_only_commands,
-              robot_publishes, robot_serves, robot_announces, robot_calls]
+              robot_publishes, robot_serves, robot_announces, robot_calls, robot_daemon]
       subjects: [robot]
     - rules: [observe, be_delivered, run_recorders, read_only_commands,
-              controller_publishes, controller_serves, controller_announces, every_command]
+              controller_publishes, controller_serves, controller_announces, every_command,
+              announce_launches, controller_daemon]
       subjects: [controller]

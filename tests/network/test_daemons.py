@@ -15,13 +15,14 @@ import yaml
 
 from tests.conftest import all_gone
 from tests.modules.apps import launch_app
-from tests.network.apps import APP, PLACEMENT3, SETS, split_app
+from tests.network.apps import APP, PLACEMENT, PLACEMENT3, SETS, split_app
 from tests.network.lab import Lab
-from tests.network.profiles import profile
+from tests.network.profiles import make_certs, profile, write_profile
 
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
 
 HUB = "tcp/10.77.0.1:7447"
+TLS_HUB = "tls/10.77.0.1:7447"
 
 
 def start_daemons(lab: Lab, network: Path) -> dict[str, subprocess.Popen[str]]:
@@ -106,3 +107,48 @@ def test_the_daemons_stop_a_launch_whose_machine_left_the_network(lab3: Lab, tmp
     assert all_gone(pids, timeout=30), lab3.log(daemons["A"]) + lab3.log(daemons["B"])
     for host in ("A", "B"):
         assert "its launcher is gone" in lab3.log(daemons[host])
+
+
+def test_under_the_secured_profile_only_a_login_that_may_launch_starts_processes(
+    lab: Lab, tmp_path: Path, reference: dict[str, Any]
+) -> None:
+    certs = make_certs(tmp_path / "certs")
+    router = lab.router(
+        "A", "--network", str(write_profile(tmp_path, "secure-router.yaml", certs)), "--listen", TLS_HUB
+    )
+    controller = write_profile(tmp_path, "secure-controller.yaml", certs)
+    robot = write_profile(tmp_path, "secure-robot.yaml", certs)
+    # Daemons named after their machines' logins, as the list's daemon rules expect.
+    daemons = {
+        "controller": lab.tmw(
+            "A", "daemon", "--host", "controller", "--network", str(controller), log="d-c.log"
+        ),
+        "robot": lab.tmw("B", "daemon", "--host", "robot", "--network", str(robot), log="d-r.log"),
+    }
+    for proc in daemons.values():
+        assert lab.wait_log(proc, r"serving launches", timeout=60), lab.log(proc)
+    app = split_app(
+        tmp_path,
+        {
+            "controller": profile("secure-controller.yaml", certs),
+            "robot": profile("secure-robot.yaml", certs),
+        },
+        router=None,
+        placement={name: "controller" if host == "A" else "robot" for name, host in PLACEMENT.items()},
+    )
+    out = tmp_path / "out"
+    sets = [a for s in SETS for a in ("--set", s)]
+    # The robot's login may not launch: its request is refused by the router, nothing starts.
+    refused = lab.run("B", "launch", str(app), "--out", str(out), "--network", str(robot), *sets, timeout=90)
+    assert refused.returncode == 1, refused.stdout[-3000:]
+    assert "access control does not let this login launch" in refused.stdout
+    assert "started pid" not in lab.log(daemons["robot"]) + lab.log(daemons["controller"])
+    # The controller's may, from its own machine: the whole application, the same run as on one host.
+    launch = lab.tmw(
+        "A", "launch", str(app), "--out", str(out), "--network", str(controller), *sets, log="l.log"
+    )
+    assert launch.wait(timeout=180) == 0, lab.log(launch)[-4000:]
+    results = json.loads((out / "results.json").read_text())
+    for live, ref in zip(results["steps"], reference["steps"], strict=True):
+        assert live == ref, f"step {ref['step']}"
+    assert lab.stop(router) == 0
