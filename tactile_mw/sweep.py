@@ -2,8 +2,15 @@
 
 ``tmw sweep APP --vary params.alpha=0,0.7,1 --vary params.seed=1,2 --out DIR`` launches the application
 once per combination, each run in ``DIR/<name>/`` (its ``${out}``), one after the other, and writes
-``DIR/sweep.json`` (every run's parameters, exit code and the scalar fields of its ``results.json``) and
-``DIR/sweep.md`` (the same as a table). The application must write ``results.json`` into ``${out}``.
+``DIR/sweep.json`` (every run's parameters, exit code, seconds and the scalar fields of its
+``results.json``) and ``DIR/sweep.md`` (the same as a table). The application must write ``results.json``
+into ``${out}``.
+
+With ``--parallel N`` up to N runs go at once. Each launch has its own namespace; runs of one machine get
+a router port each, picked free by the sweep (two launchers starting at the same instant could otherwise
+both find the application's port free). ``--hosts A,B,C`` places every module of run *k* on host
+``hosts[k % len(hosts)]``, started there through its daemon (``tmw daemon``), so the runs spread over the
+machines; ``--network FILE`` is then the launching machine's profile (``tmw launch --network``).
 """
 
 from __future__ import annotations
@@ -13,13 +20,17 @@ import json
 import os
 import subprocess
 import sys
+import threading
+import time
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from tactile_mw.errors import ConfigError
+from tactile_mw.launcher import LOCAL, free_endpoint, load_application
 
 RESULTS = "results.json"
 
@@ -47,21 +58,37 @@ def sweep(
     timeout_s: float = 600,
     on_run: Callable[[str, int], None] | None = None,
     plot: Iterable[str] = (),
+    parallel: int = 1,
+    hosts: Iterable[str] = (),
+    network: Path | None = None,
 ) -> list[dict[str, Any]]:
-    """Launch ``app`` once per combination of ``grid``; returns (and writes) one row per run."""
+    """Launch ``app`` once per combination of ``grid``, up to ``parallel`` at once; returns (and writes)
+    one row per run, in the order of the combinations."""
+    if parallel < 1:
+        raise ConfigError(f"--parallel {parallel}: run at least 1 at a time")
     out.mkdir(parents=True, exist_ok=True)
+    sets = list(sets)
+    hosts = list(hosts)
     keys = [key for key, _ in grid]
-    rows: list[dict[str, Any]] = []
-    for values in itertools.product(*(values for _, values in grid)):
-        combination = dict(zip(keys, values, strict=True))
+    combinations = [dict(zip(keys, v, strict=True)) for v in itertools.product(*(v for _, v in grid))]
+    placement = _placements(app, sets, hosts, len(combinations))
+    told = any(item.replace(" ", "").startswith("router.listen=") for item in sets)
+    ports = _router_ports(app, sets, len(combinations)) if parallel > 1 and not hosts and not told else None
+    report = threading.Lock()
+
+    def one(index: int) -> dict[str, Any]:
+        combination = combinations[index]
         name = run_name(combination)
         run_out = out / name
         run_out.mkdir(parents=True, exist_ok=True)
         args = [sys.executable, "-m", "tactile_mw.cli.main", "launch", str(app), "--out", str(run_out)]
-        for item in sets:
+        if network is not None:
+            args += ["--network", str(network)]
+        for item in [*sets, *placement[index], *(ports[index] if ports else [])]:
             args += ["--set", item]
         for key, value in combination.items():
             args += ["--set", f"{key}={json.dumps(value)}"]
+        started = time.monotonic()
         with (run_out / "launch.log").open("w") as log:
             try:
                 code = subprocess.run(
@@ -75,21 +102,58 @@ def sweep(
             except subprocess.TimeoutExpired:
                 code = -1
         row: dict[str, Any] = {"run": name, **combination, "exit_code": code}
+        row["seconds"] = round(time.monotonic() - started, 1)
         results_file = run_out / RESULTS
         if results_file.is_file():
             results = json.loads(results_file.read_text())
             row.update(
                 {k: v for k, v in results.items() if isinstance(v, str | int | float | bool) or v is None}
             )
-        rows.append(row)
         if on_run is not None:
-            on_run(name, code)
+            with report:
+                on_run(name, code)
+        return row
+
+    with ThreadPoolExecutor(max_workers=parallel) as pool:
+        rows = list(pool.map(one, range(len(combinations))))
     (out / "sweep.json").write_text(json.dumps(rows, indent=2))
     (out / "sweep.md").write_text(markdown_table(rows))
     metrics = list(plot)
     if metrics:
         plot_sweep(rows, keys, metrics, out / "sweep.png")
     return rows
+
+
+def _placements(app: Path, sets: list[str], hosts: list[str], runs: int) -> list[list[str]]:
+    """Per run, the ``--set`` lines that put every module on its host (round robin over ``hosts``)."""
+    if not hosts:
+        return [[] for _ in range(runs)]
+    modules = list(load_application(app, sets).modules)
+    return [[f"modules.{m}.host={hosts[k % len(hosts)]}" for m in modules] for k in range(runs)]
+
+
+def _router_ports(app: Path, sets: list[str], runs: int) -> list[list[str]] | None:
+    """Per run, a ``--set router.listen=...`` with ports of its own, for runs on this one machine."""
+    application = load_application(app, sets)
+    router = application.router
+    on_one_host = all(e.host == LOCAL for e in application.modules.values())
+    if router is None or router.host != LOCAL or not on_one_host:
+        return None
+    picked: set[str] = set()
+    lines = []
+    for _ in range(runs):
+        endpoints = []
+        for endpoint in router.listen:
+            if endpoint.partition("/")[0] not in ("tcp", "tls"):
+                endpoints.append(endpoint)
+                continue
+            chosen = free_endpoint(endpoint)
+            while chosen in picked:  # the system may hand back a port just released
+                chosen = free_endpoint(endpoint)
+            picked.add(chosen)
+            endpoints.append(chosen)
+        lines.append([f"router.listen={json.dumps(endpoints)}"])
+    return lines
 
 
 def plot_sweep(rows: list[dict[str, Any]], keys: list[str], metrics: list[str], path: Path) -> Path:

@@ -151,6 +151,19 @@ def sweep_command(
     plot: Annotated[
         str, typer.Option("--plot", help="comma-separated result fields to plot against the last --vary key")
     ] = "",
+    parallel: Annotated[int, typer.Option("--parallel", help="how many runs go at once", min=1)] = 1,
+    hosts: Annotated[
+        str,
+        typer.Option(
+            "--hosts", help="comma-separated hosts: run k goes wholly on host k mod N, through its daemon"
+        ),
+    ] = "",
+    network_file: Annotated[
+        Path | None,
+        typer.Option(
+            "--network", help="this machine's profile for the launches (tmw launch --network)", exists=True
+        ),
+    ] = None,
 ) -> None:
     """Launch an application once per combination of parameters and tabulate the results."""
     from tactile_mw.sweep import parse_vary, sweep
@@ -165,6 +178,9 @@ def sweep_command(
             timeout_s=timeout_s,
             on_run=lambda name, code: typer.echo(f"{name}: {'done' if code == 0 else f'failed ({code})'}"),
             plot=[m for m in plot.split(",") if m],
+            parallel=parallel,
+            hosts=[h for h in hosts.split(",") if h],
+            network=network_file,
         )
     typer.echo(f"{len(rows)} runs; table in {out / 'sweep.md'}")
     if any(row["exit_code"] != 0 for row in rows):
