@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -15,46 +14,22 @@ import yaml
 
 from tests.conftest import all_gone
 from tests.modules.apps import launch_app
-from tests.network.apps import APP, PLACEMENT, PLACEMENT3, SETS, split_app
+from tests.network.apps import (
+    APP,
+    PLACEMENT,
+    PLACEMENT3,
+    SETS,
+    lab_profiles,
+    split_app,
+    start_daemons,
+    three_host_app,
+)
 from tests.network.lab import Lab
 from tests.network.profiles import make_certs, profile, write_profile
 
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
 
-HUB = "tcp/10.77.0.1:7447"
 TLS_HUB = "tls/10.77.0.1:7447"
-
-
-def start_daemons(lab: Lab, network: Path) -> dict[str, subprocess.Popen[str]]:
-    """`tmw router` (the hub) on A, then `tmw daemon --host H` on every host, each returned once it serves."""
-    lab.router("A", "--network", str(network.parent / "lab-router.yaml"), "--listen", HUB)
-    daemons = {
-        host: lab.tmw(host, "daemon", "--host", host, "--network", str(network), log=f"daemon-{host}.log")
-        for host in lab.netns
-    }
-    for proc in daemons.values():
-        assert lab.wait_log(proc, r"serving launches", timeout=60), lab.log(proc)
-    return daemons
-
-
-def lab_profiles(folder: Path, lease_ms: int | None = None) -> Path:
-    """lab.yaml and lab-router.yaml in ``folder`` (lab.yaml with a shorter lease if asked); lab.yaml's path."""
-    client = profile("lab.yaml")
-    if lease_ms is not None:
-        client["zenoh"] = {"transport/link/tx/lease": lease_ms}
-    (folder / "lab.yaml").write_text(yaml.safe_dump(client))
-    (folder / "lab-router.yaml").write_text(yaml.safe_dump(profile("lab-router.yaml")))
-    return folder / "lab.yaml"
-
-
-def three_host_app(folder: Path) -> Path:
-    lab_profile = profile("lab.yaml")
-    return split_app(
-        folder,
-        {host: lab_profile for host in ("A", "B", "C")},
-        router={"host": "A", "listen": [HUB]},
-        placement=PLACEMENT3,
-    )
 
 
 @pytest.fixture(scope="module")
