@@ -6,7 +6,8 @@ each with its own seed, its modules spread over A, B and C (the placement of ``t
 its own namespace on the shared hub; nothing is configured by hand. Measured:
 
 - completed: every run wrote its results; equal: its steps (decisions, taps, poses) are those of the same
-  seed run alone on one host (loopback, one after the other, before);
+  seed run alone on one host (loopback, one after the other, before); both with the controller's
+  ``stall_s`` at 60 s (see ``STALL_S``); a run that differs has its first differing step in the results;
 - lost: on every command port whose publishers are all still alive at the end (decisions to action
   generation, motor state to tactile sensor, taps to active perception, and moves to motor command, of
   which action generation's are counted), samples published and not received, plus any dropped or
@@ -55,8 +56,19 @@ COMMAND_PORTS = [
 ]
 
 
+#: The controller takes a step with no progress for ``stall_s`` (5 s by default) for a lost message and
+#: retries it, which changes the taps that follow. Sixty processes starting at once on two cores can starve a
+#: first step that long (4-6 of 10 runs at the default, each with ``stalls_recovered: 1`` at step 0), so
+#: solo and concurrent runs alike get a minute: the bench compares the middleware, not the recovery.
+STALL_S = 60.0
+
+
 def sets(seed: int) -> list[str]:
-    return [f"params.seed={seed}", f"params.max_steps={STEPS}"]
+    return [
+        f"params.seed={seed}",
+        f"params.max_steps={STEPS}",
+        f"modules.controller.config.stall_s={STALL_S}",
+    ]
 
 
 def solo_run(out: Path, seed: int) -> dict[str, Any]:
@@ -83,6 +95,16 @@ def cpu_seconds(pid: int) -> float | None:
     except OSError:
         return None
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def resident_mb(pid: int) -> float | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        return None
+    return None
 
 
 def cpu_share(pids: list[int], window_s: float) -> dict[int, float]:
@@ -118,6 +140,18 @@ def audit(statuses: dict[str, Any]) -> dict[str, int]:
                 dropped += port["dropped"]
                 rejected += sum(port["rejected"].values())
     return {"lost": lost, "dropped": dropped, "rejected": rejected, "ports_checked": checked}
+
+
+def differences(results: dict[str, Any], reference: dict[str, Any]) -> dict[str, Any]:
+    """Where a run parted from its solo run: its first differing step's fields, and its recoveries."""
+    first: dict[str, Any] = {}
+    for live, ref in zip(results["steps"], reference["steps"], strict=False):
+        if live != ref:
+            first = {k: [live.get(k), ref.get(k)] for k in sorted({*live, *ref}) if live.get(k) != ref.get(k)}
+            first["step"] = ref.get("step")
+            break
+    keys = ("stalls_recovered", "outages", "gaps", "restarts", "reason")
+    return {"first_step": first, "steps": len(results["steps"]), **{k: results.get(k) for k in keys}}
 
 
 def measure(tmp: Path, runs: int, window_s: float) -> dict[str, Any]:
@@ -191,6 +225,7 @@ def measure(tmp: Path, runs: int, window_s: float) -> dict[str, Any]:
         idle = [pid for seed in seeds for pid in modules[seed]]
         others = [p.pid for p in daemons.values()] + [p.pid for p in launchers.values()]
         shares = cpu_share(idle + others, window_s)
+        memory = [mb for pid in idle if (mb := resident_mb(pid)) is not None]
         codes = {seed: lab.stop(proc, timeout=60) for seed, proc in launchers.items()}
     except NetnsUnavailable as exc:
         return {"skipped": f"network namespaces unavailable here: {exc}"}
@@ -201,7 +236,9 @@ def measure(tmp: Path, runs: int, window_s: float) -> dict[str, Any]:
         results_file = outs[seed] / "results.json"
         results = json.loads(results_file.read_text()) if results_file.is_file() else None
         equal = results is not None and results["steps"] == solo[seed]["steps"]
-        found = audit(statuses.get(namespaces.get(seed, ""), {}))
+        found: dict[str, Any] = audit(statuses.get(namespaces.get(seed, ""), {}))
+        if results is not None and not equal:
+            found["differences"] = differences(results, solo[seed])
         per_run.append(
             {
                 "seed": seed,
@@ -229,6 +266,7 @@ def measure(tmp: Path, runs: int, window_s: float) -> dict[str, Any]:
         "idle_cpu_median": statistics.median(idle_shares) if idle_shares else None,
         "idle_cpu_max": max(idle_shares, default=None),
         "daemon_cpu_median": statistics.median(daemon_shares) if daemon_shares else None,
+        "idle_module_rss_mb_median": round(statistics.median(memory), 1) if memory else None,
         "launcher_cpu_median": statistics.median(launcher_shares) if launcher_shares else None,
         "load_average": os.getloadavg(),
     }
@@ -242,8 +280,9 @@ def main(argv: list[str] | None = None) -> None:
         return
     runs = FULL if full else QUICK
     print(f"scale: {runs} contour-following experiments at once over 3 namespace hosts ({STEPS} steps each)")
+    keep = os.environ.get("TMW_BENCH_SCALE_KEEP")  # a folder to keep the runs' files in, to read after
     with tempfile.TemporaryDirectory(prefix="tmw-bench-scale-") as tmp:
-        found = measure(Path(tmp), runs, IDLE_WINDOW_S)
+        found = measure(Path(keep) if keep else Path(tmp), runs, IDLE_WINDOW_S)
     if "skipped" in found:
         print(f"scale: skipped: {found['skipped']}")
         return
@@ -272,7 +311,8 @@ def main(argv: list[str] | None = None) -> None:
         f"  CPU per idle module over {found['idle_window_s']:g} s ({found['idle_modules']} modules): median "
         f"{_pct(idle)}, max {_pct(found['idle_cpu_max'])} of a core (target < {IDLE_CPU_TARGET:.0%}) "
         f"{_met(met['idle_cpu'])}; daemon {_pct(found['daemon_cpu_median'])}, "
-        f"launcher {_pct(found['launcher_cpu_median'])}"
+        f"launcher {_pct(found['launcher_cpu_median'])}; resident memory per module (median) "
+        f"{found['idle_module_rss_mb_median']} MB"
     )
     ratio = found["wall_s"] / found["solo_sum_s"] if found["solo_sum_s"] else None
     print(

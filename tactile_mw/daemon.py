@@ -25,10 +25,11 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
+
+import zenoh
 
 from tactile_mw.discovery import NodeWatcher
 from tactile_mw.errors import LaunchError
@@ -43,7 +44,7 @@ from tactile_mw.executors import (
     events_key,
     launch_node,
 )
-from tactile_mw.launcher import STOP_GRACE_S, ModuleStates, make_workdir, remove_stale_workdirs
+from tactile_mw.launcher import ModuleStates, make_workdir, remove_stale_workdirs, stop_processes
 from tactile_mw.names import check_module_name
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
@@ -101,7 +102,8 @@ class Daemon:
                 node.rpc_server(daemon_rpc_port(self.host), DaemonRequest, DaemonReply, self._handle)
                 name = daemon_node(self.host)
                 self.say(f"serving launches on host {self.host} as {name} (pid {os.getpid()})")
-                stop.wait()
+                while not stop.wait(1.0):  # a bounded wait: the signal handler sets it
+                    pass
                 self.say("stopping")
             finally:
                 for launch_id in list(self._launches):
@@ -209,10 +211,13 @@ class Daemon:
         node = self._node
         if node is None or proc.stdout is None:
             return
-        for raw in proc.stdout:
-            node.session.put(key, json.dumps({"line": raw.rstrip("\n")}))
+        # Once the daemon's session is closed (it stops) there is nobody to tell: the lines are dropped.
+        with contextlib.suppress(zenoh.ZError):
+            for raw in proc.stdout:
+                node.session.put(key, json.dumps({"line": raw.rstrip("\n")}))
         code = proc.wait()
-        node.session.put(key, json.dumps({"exit": code}))
+        with contextlib.suppress(zenoh.ZError):
+            node.session.put(key, json.dumps({"exit": code}))
         self.say(f"{key.rsplit('/', 2)[-2]} {key.rsplit('/', 1)[-1]}: pid {proc.pid} exited ({code})")
 
     def _signal(self, request: DaemonRequest) -> DaemonReply:
@@ -237,17 +242,7 @@ class Daemon:
             running = [(n, p) for n, p in launch.processes.items() if p.poll() is None]
         if running:
             self.say(f"{launch_id}: stopping {len(running)} process(es): {why}")
-        for _, proc in running:
-            with contextlib.suppress(ProcessLookupError):
-                proc.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + STOP_GRACE_S
-        for name, proc in running:
-            try:
-                proc.wait(timeout=max(0.05, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                self.say(f"{launch_id} {name} did not stop in {STOP_GRACE_S:g} s: killing it")
-                proc.kill()
-                proc.wait(timeout=5)
+        stop_processes(list(running), lambda text: self.say(f"{launch_id} {text}"))
         shutil.rmtree(launch.workdir, ignore_errors=True)
         shutil.rmtree(launch.state, ignore_errors=True)
         with self._lock:

@@ -32,7 +32,7 @@ import sys
 import threading
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO, Any, ClassVar, Protocol
+from typing import Any, ClassVar, Protocol
 
 import zenoh
 from pydantic import Field
@@ -151,14 +151,14 @@ class RemoteProcess:
         self.name = name
         self.pid = pid
         self.returncode: int | None = None
-        self.stdout: IO[str] | _Lines = _Lines()
+        self.stdout = _Lines()
         self._exited = threading.Event()
 
     def _exit(self, code: int) -> None:
         if self._exited.is_set():
             return
         self.returncode = code
-        self.stdout.put(None)  # type: ignore[union-attr]
+        self.stdout.put(None)
         self._exited.set()
 
     def poll(self) -> int | None:
@@ -222,7 +222,7 @@ class RemoteExecutor:
         with self._lock:
             gone = [p for (h, _), p in self._processes.items() if h == host]
         for proc in gone:
-            proc.stdout.put(f"[the daemon of host {host} is gone]")  # type: ignore[union-attr]
+            proc.stdout.put(f"[the daemon of host {host} is gone]")
             proc._exit(-9)
 
     def _on_event(self, sample: zenoh.Sample) -> None:
@@ -242,7 +242,7 @@ class RemoteExecutor:
     @staticmethod
     def _deliver(proc: RemoteProcess, event: dict[str, Any]) -> None:
         if "line" in event:
-            proc.stdout.put(str(event["line"]))  # type: ignore[union-attr]
+            proc.stdout.put(str(event["line"]))
         elif "exit" in event:
             proc._exit(int(event["exit"]))
 

@@ -463,6 +463,23 @@ def _running(pid: int) -> bool:
     return state != "Z"
 
 
+def stop_processes(
+    running: list[tuple[str, ProcessHandle]], say: Callable[[str], None], grace_s: float = STOP_GRACE_S
+) -> None:
+    """SIGINT each process (in the order given), give them all ``grace_s``, then SIGKILL what is left."""
+    for _, proc in running:
+        with contextlib.suppress(ProcessLookupError):
+            proc.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + grace_s
+    for name, proc in running:
+        try:
+            proc.wait(timeout=max(0.05, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            say(f"{name} did not stop in {grace_s:g} s: killing it")
+            proc.kill()
+            proc.wait(timeout=5)
+
+
 def new_launch_id() -> str:
     return uuid.uuid4().hex[:6]
 
@@ -912,17 +929,7 @@ class Launcher:
             for mp in reversed(self.processes.values())
             if mp.proc is not None and mp.proc.poll() is None
         ]
-        for _, proc in running:
-            with contextlib.suppress(ProcessLookupError):
-                proc.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + STOP_GRACE_S
-        for mp, proc in running:
-            try:
-                proc.wait(timeout=max(0.05, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                self.say(f"{mp.name} did not stop in {STOP_GRACE_S:g} s: killing it")
-                proc.kill()
-                proc.wait(timeout=5)
+        stop_processes([(mp.name, proc) for mp, proc in running], self.say)
         for mp in self.processes.values():
             if mp.proc is not None and mp.proc.returncode is not None and mp.state in ("running", "starting"):
                 mp.state = "stopped"

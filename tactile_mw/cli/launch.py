@@ -161,7 +161,10 @@ def sweep_command(
     network_file: Annotated[
         Path | None,
         typer.Option(
-            "--network", help="this machine's profile for the launches (tmw launch --network)", exists=True
+            "--network",
+            help="this machine's profile for the launches (tmw launch --network)",
+            exists=True,
+            dir_okay=False,
         ),
     ] = None,
 ) -> None:

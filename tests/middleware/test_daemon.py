@@ -59,20 +59,6 @@ def daemons(router: str, tmp_path: Path) -> Iterator[DaemonStarter]:
                     proc.wait(timeout=5)
 
 
-@pytest.fixture
-def launched() -> Iterator[Callable[..., LaunchedApp]]:
-    apps: list[LaunchedApp] = []
-
-    def start(*args: str) -> LaunchedApp:
-        app = LaunchedApp(*args)
-        apps.append(app)
-        return app
-
-    yield start
-    for app in apps:
-        app.end()
-
-
 def two_host_app(tmp_path: Path, router: str, ticks: int) -> Path:
     """A ticker on host A that ends the application, and a relay on host B restarted on failure."""
     app = {
@@ -126,6 +112,9 @@ def test_one_launch_starts_each_module_through_its_hosts_daemon(  # type: ignore
     assert app.proc.wait(timeout=60) == 0
     app.wait_line(r"relay\s+stopped\s+pid \d+ exit code 0")
     assert all_gone(pids.values())
+    daemon_a.send_signal(signal.SIGINT)  # a daemon stops on Ctrl-C like any tmw command
+    assert daemon_a.wait(timeout=30) == 0
+    assert "daemon A | stopping" in (tmp_path / "daemon-A.log").read_text()
 
 
 def test_a_module_that_dies_on_its_host_is_restarted_there(  # type: ignore[no-untyped-def]

@@ -52,20 +52,6 @@ def write_app(tmp_path: Path, **changes: object) -> tuple[Path, str]:
     return path, endpoint
 
 
-@pytest.fixture
-def launched():  # type: ignore[no-untyped-def]
-    apps: list[LaunchedApp] = []
-
-    def start(*args: str) -> LaunchedApp:
-        app = LaunchedApp(*args)
-        apps.append(app)
-        return app
-
-    yield start
-    for app in apps:
-        app.end()
-
-
 def test_application_runs_to_its_end_with_prefixed_logs(tmp_path: Path, launched) -> None:  # type: ignore[no-untyped-def]
     path, _ = write_app(tmp_path)
     app = launched(str(path), "--set", "params.ticks=5")

@@ -48,6 +48,12 @@ def _check(result: subprocess.CompletedProcess[str], what: str) -> None:
         raise NetnsUnavailable(f"`ip {what}` failed: {result.stderr.strip() or result.stdout.strip()}")
 
 
+def _veth(ns: str, name: str, peer_ns: str, peer_name: str) -> None:
+    """A veth pair: ``name`` in namespace ``ns``, ``peer_name`` in ``peer_ns``."""
+    args = ("link", "add", "name", name, "netns", ns, "type", "veth", "peer", "name", peer_name)
+    _check(_ip(*args, "netns", peer_ns), f"link add veth {ns}/{name} {peer_ns}/{peer_name}")
+
+
 def netns_unavailable_reason() -> str | None:
     """Why namespaces cannot work here, or None if they may."""
     if sys.platform != "linux":
@@ -77,25 +83,7 @@ class Lab:
             self._made.append(ns)
             _check(_ip("-n", ns, "link", "set", "lo", "up"), f"-n {ns} link set lo up")
         if len(self.netns) == 2:
-            a, b = self.netns["A"], self.netns["B"]
-            _check(
-                _ip(
-                    "link",
-                    "add",
-                    "name",
-                    "eth0",
-                    "netns",
-                    a,
-                    "type",
-                    "veth",
-                    "peer",
-                    "name",
-                    "eth0",
-                    "netns",
-                    b,
-                ),
-                "link add veth",
-            )
+            _veth(self.netns["A"], "eth0", self.netns["B"], "eth0")
         else:
             self._switch()
         for host, address in self.addresses.items():
@@ -112,24 +100,7 @@ class Lab:
         _check(_ip("-n", switch, "link", "set", "br0", "up"), "link set br0 up")
         for host, ns in self.netns.items():
             port = f"p{host.lower()}"
-            _check(
-                _ip(
-                    "link",
-                    "add",
-                    "name",
-                    "eth0",
-                    "netns",
-                    ns,
-                    "type",
-                    "veth",
-                    "peer",
-                    "name",
-                    port,
-                    "netns",
-                    switch,
-                ),
-                f"link add veth {host}",
-            )
+            _veth(ns, "eth0", switch, port)
             _check(_ip("-n", switch, "link", "set", port, "master", "br0"), f"link set {port} master br0")
             _check(_ip("-n", switch, "link", "set", port, "up"), f"link set {port} up")
 
