@@ -70,8 +70,13 @@ def launches_alive(network: NetworkConfig, timeout: float) -> list[dict[str, Any
     router by launchers elsewhere (``launch_<id>`` in namespace ``_tmw``); each with its live modules."""
     launches = running_launches()
     known = {launch["id"] for launch in launches}
-    with tool_node(network) as node:
-        everywhere = list_all_alive(node.session, timeout=timeout)
+    try:
+        with tool_node(network) as node:
+            everywhere = list_all_alive(node.session, timeout=timeout)
+    except NetworkError:
+        if not launches:
+            raise
+        everywhere = {}  # no router at the tool's endpoint: this machine's launches, on their own
     for name in everywhere.get(DAEMON_NAMESPACE, {}):
         launch_id = name.removeprefix("launch_")
         if name.startswith("launch_") and launch_id not in known:
