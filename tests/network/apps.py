@@ -51,7 +51,7 @@ def split_app(
     for name, entry in app["modules"].items():
         entry["host"] = placement[name]
     path = folder / "split.yaml"
-    path.write_text(yaml.safe_dump(app))
+    path.write_text(yaml.safe_dump(app, sort_keys=False))  # the modules start in the file's order
     return path
 
 

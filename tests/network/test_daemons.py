@@ -30,6 +30,9 @@ from tests.network.profiles import make_certs, profile, write_profile
 pytestmark = [pytest.mark.netns, pytest.mark.slow]
 
 TLS_HUB = "tls/10.77.0.1:7447"
+# A first step starved of CPU for the controller's stall_s (5 s) on a loaded machine is retried, which
+# changes the taps after it; the comparison is of the middleware, so both sides get a minute.
+SETS = (*SETS, "modules.controller.config.stall_s=60")
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +75,7 @@ def test_the_daemons_stop_a_launch_whose_machine_left_the_network(lab3: Lab, tmp
     data = yaml.safe_load(app.read_text())
     for entry in data["modules"].values():
         entry["host"] = "A" if entry["host"] == "C" else entry["host"]  # nothing on the launcher's own host
-    app.write_text(yaml.safe_dump(data))
+    app.write_text(yaml.safe_dump(data, sort_keys=False))
     args = ["launch", str(app), "--out", str(tmp_path / "out"), "--network", str(network)]
     launch = lab3.tmw("C", *args, "--set", "params.max_steps=1000", log="launch.log")
     assert lab3.wait_log(launch, r"all modules alive", timeout=120), lab3.log(launch)[-4000:]
