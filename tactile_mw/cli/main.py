@@ -19,6 +19,7 @@ from tactile_mw.bridge.cli import bridge_app
 from tactile_mw.cli import measure, tools
 from tactile_mw.cli.certs import certs_app
 from tactile_mw.cli.common import OneLineValueErrors
+from tactile_mw.cli.daemon import daemon_command
 from tactile_mw.cli.foxglove import foxglove_command
 from tactile_mw.cli.graph import acl_command, graph_command
 from tactile_mw.cli.launch import launch_command, sweep_command
@@ -79,6 +80,7 @@ app.command("launch")(launch_command)
 app.command("graph")(graph_command)
 app.command("acl")(acl_command)
 app.command("sweep")(sweep_command)
+app.command("daemon")(daemon_command)
 app.command("list")(tools.list_command)
 app.command("echo")(tools.echo_command)
 app.command("hz")(measure.hz_command)
