@@ -1,47 +1,43 @@
-"""One side of ``bench.transport``: a ping or a pong, over tactile-mw ports or raw zenoh-python.
+"""One side of ``bench.transport``: a ping or a pong, over tactile-mw ports, raw zenoh-python or YARP.
 
-Started by the benchmark as ``python -m bench._transport_peer ROLE IMPL ENDPOINT``; it is a client of the
-benchmark's router. It answers one JSON line on stdout for each command line on stdin:
+Started by the benchmark as ``python -m bench._transport_peer ROLE IMPL TOPOLOGY LISTEN CONNECT``
+(``-`` for no endpoint). TOPOLOGY ``client``: CONNECT is the benchmark's router; ``peer``: the pong listens
+on LISTEN and the ping, listening on its own, connects to it directly (no router in between). YARP pairs
+ignore both: they find each other through the ``yarpserver`` of their network namespace. One JSON line
+on stdout answers each command line on stdin:
 
 - ping: ``rtt N TIMEOUT_S`` (N round trips, nanoseconds each), ``stream N`` (N one-way messages, as fast as
   the publisher takes them), ``quit``;
-- pong: echoes everything from the ping key to the pong key by itself; ``arm N`` resets the stream counter,
+- pong: echoes everything from the ping to the pong port by itself; ``arm N`` resets the stream counter,
   ``collect TIMEOUT_S`` waits for the N armed messages and reports the receive window, ``quit``.
 
-The first line, ``{"ready": true}``, comes once the ports are declared; a ping also waits for its
-publishers to match and for one echo to come back (which proves the pong's way back is up), so the
-benchmark never starts timing a half-connected pair.
+Every ping builds each message inside the timed round trip, as a user's loop does (a typed message for
+tactile-mw, bytes for zenoh, a Bottle for YARP), and waits for its echo with a blocking read: ``read()`` on
+a Fifo port, ``recv()`` on zenoh's default channel, ``read()`` on a YARP ``BufferedPort<Bottle>``.
+
+The first line, ``{"ready": true}``, comes once the ports are declared; a ping also waits for one echo
+to come back (which proves the pong's way back is up), so the benchmark never times a half-connected pair.
 """
 
 from __future__ import annotations
 
 import json
-import struct
 import sys
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 import zenoh
 
 from bench.transport import (
-    FLOOR_PING_KEY,
-    FLOOR_PONG_KEY,
-    FLOOR_STREAM_KEY,
-    PING_PORT,
-    PONG_PORT,
-    RAW_PING_KEY,
-    RAW_PONG_KEY,
-    RAW_STREAM_KEY,
+    IMAGE_SHAPE,
     RTT_QOS,
     STREAM_BUFFERING,
-    STREAM_PORT,
     STREAM_QOS,
     TAP_SHAPE,
+    BenchImage,
     BenchTap,
     frame_tag,
     tagged_frame,
@@ -50,26 +46,16 @@ from bench.transport import (
     taxels_tag,
 )
 from tactile_mw.errors import ReadTimeout
-from tactile_mw.messages import MAGIC, encode
+from tactile_mw.messages import Message, encode
 from tactile_mw.network import NetworkConfig, open_session
 from tactile_mw.node import Node
 from tactile_mw.ports import Fifo, matching
 
 READY_TIMEOUT_S = 15.0
-
-
-@dataclass(frozen=True)
-class Keys:
-    """The raw Zenoh keys of one raw implementation's ping, pong and stream."""
-
-    ping: str
-    pong: str
-    stream: str
-
-
-RAW_KEYS = Keys(RAW_PING_KEY, RAW_PONG_KEY, RAW_STREAM_KEY)
-FLOOR_KEYS = Keys(FLOOR_PING_KEY, FLOOR_PONG_KEY, FLOOR_STREAM_KEY)
-FLOOR_PREFIX = struct.Struct("<4sIQdQ")
+PING_PORT = "/bench/ping"
+PONG_PORT = "/bench/pong"
+STREAM_PORT = "/bench/stream"
+YARP_TEXT_BYTES = 1_200
 
 
 def reply(data: dict[str, Any]) -> None:
@@ -77,8 +63,8 @@ def reply(data: dict[str, Any]) -> None:
     sys.stdout.flush()
 
 
-def wait_for(predicate: Any, timeout: float, what: str) -> None:
-    # Matching is announced asynchronously by the router; poll it, but never for ever.
+def wait_for(predicate: Callable[[], bool], timeout: float, what: str) -> None:
+    # Matching is announced asynchronously; poll it, but never for ever.
     deadline = time.monotonic() + timeout
     while not predicate():
         if time.monotonic() > deadline:
@@ -86,41 +72,54 @@ def wait_for(predicate: Any, timeout: float, what: str) -> None:
         time.sleep(0.005)
 
 
-class Ping(Protocol):
-    def prepare(self, tag: int) -> Any:
-        """What ``round_trip`` sends for ``tag``: the user's work, done for a whole block before its
-        round trips, so that it never runs in, beside or between them."""
+def network_for(impl: str, topology: str, listen: str, connect: str) -> NetworkConfig:
+    """Each implementation in its own namespace: pairs of the same library use the same port names."""
+    namespace = impl.replace("-", "")
+    shm = impl.endswith("-shm")
+    if topology == "client":
+        return NetworkConfig(connect=[connect], namespace=namespace, shared_memory=shm)
+    return NetworkConfig(
+        mode="peer",
+        listen=[] if listen == "-" else [listen],
+        connect=[] if connect == "-" else [connect],
+        namespace=namespace,
+        shared_memory=shm,
+    )
 
-    def round_trip(self, sent: Any, tag: int, timeout: float) -> int | None:
-        """Nanoseconds for one echo of ``sent``; None if it did not come back in time."""
+
+class Ping(Protocol):
+    def round_trip(self, tag: int, timeout: float) -> int | None:
+        """Nanoseconds to build a message carrying ``tag``, send it and read its echo; None if lost."""
 
     def stream(self, n: int) -> None: ...
 
     def close(self) -> None: ...
 
 
+# ------------------------------------------------------------------------------------------ tactile-mw
+
+
 class TmwPing:
-    def __init__(self, network: NetworkConfig) -> None:
+    """Publishes a typed message built in the loop and reads its echo with a blocking ``read()``."""
+
+    def __init__(self, network: NetworkConfig, large: bool = False) -> None:
+        self.msg_type: type[Message] = BenchImage if large else BenchTap
         self.node = Node("bench-ping", network)
         try:
-            self.pub = self.node.publisher(PING_PORT, BenchTap, RTT_QOS)
-            self.echo = self.node.subscriber(PONG_PORT, BenchTap, Fifo(depth=64))
+            self.pub = self.node.publisher(PING_PORT, self.msg_type, RTT_QOS)
+            self.echo = self.node.subscriber(PONG_PORT, self.msg_type, Fifo(depth=64))
             self.stream_pub = self.node.publisher(STREAM_PORT, BenchTap, STREAM_QOS)
             wait_for(lambda: self.pub.has_subscribers, READY_TIMEOUT_S, "tmw ping publisher")
-            wait_for(lambda: self.stream_pub.has_subscribers, READY_TIMEOUT_S, "tmw stream publisher")
         except BaseException:
             self.node.close()
             raise
-        self.base = tap_taxels()
-        self.stream_msg = BenchTap(taxels=self.base)
+        self.base = np.zeros(IMAGE_SHAPE, np.uint8) if large else tap_taxels()
+        self.stream_msg = BenchTap(taxels=tap_taxels())
 
-    def prepare(self, tag: int) -> BenchTap:
-        return BenchTap(taxels=tagged_taxels(self.base, tag))
-
-    def round_trip(self, sent: BenchTap, tag: int, timeout: float) -> int | None:
+    def round_trip(self, tag: int, timeout: float) -> int | None:
         start = time.perf_counter_ns()
         deadline = time.monotonic() + timeout
-        self.pub.publish(sent)
+        self.pub.publish(self.msg_type(taxels=tagged_taxels(self.base, tag)))
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
@@ -130,11 +129,11 @@ class TmwPing:
             except ReadTimeout:
                 return None
             # An echo of an earlier, timed-out round trip must not end this one.
-            if taxels_tag(echoed.taxels) == tag:
+            if taxels_tag(echoed.taxels) == tag:  # type: ignore[attr-defined]
                 return time.perf_counter_ns() - start
 
     def stream(self, n: int) -> None:
-        # Looked up once, as the raw side does with its put.
+        wait_for(lambda: self.stream_pub.has_subscribers, READY_TIMEOUT_S, "tmw stream publisher")
         publish = self.stream_pub.publish
         msg = self.stream_msg
         for _ in range(n):
@@ -142,115 +141,6 @@ class TmwPing:
 
     def close(self) -> None:
         self.node.close()
-
-
-class ZenohPing:
-    def __init__(self, network: NetworkConfig, keys: Keys = RAW_KEYS) -> None:
-        self.session = open_session(network)
-        try:
-            self.pub = self.session.declare_publisher(keys.ping, **RTT_QOS.publisher_options())
-            self.stream_pub = self.session.declare_publisher(keys.stream, **STREAM_QOS.publisher_options())
-            self.echoes: deque[Any] = deque()
-            self.arrived = threading.Event()
-            self.sub = self.session.declare_subscriber(keys.pong, self._on_echo)
-            wait_for(lambda: matching(self.pub.matching_status), READY_TIMEOUT_S, "zenoh ping publisher")
-            wait_for(
-                lambda: matching(self.stream_pub.matching_status), READY_TIMEOUT_S, "zenoh stream publisher"
-            )
-        except BaseException:
-            self.session.close()
-            raise
-        # The same bytes the tmw side sends: an encoded tap, so both carry the same byte count.
-        self.template = encode(BenchTap(taxels=tap_taxels()), seq=1, stamp=time.time())
-
-    def _on_echo(self, sample: zenoh.Sample) -> None:
-        self.echoes.append(sample.payload.to_bytes())
-        self.arrived.set()
-
-    def prepare(self, tag: int) -> Any:
-        return tagged_frame(self.template, tag)
-
-    def send(self, sent: Any) -> None:
-        self.pub.put(sent)
-
-    def tag_of(self, echo: Any) -> int:
-        return frame_tag(echo)
-
-    def round_trip(self, sent: Any, tag: int, timeout: float) -> int | None:
-        start = time.perf_counter_ns()
-        deadline = time.monotonic() + timeout
-        self.send(sent)
-        while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0 or not self.arrived.wait(remaining):
-                return None
-            # Cleared before draining: an echo appended after the drain sets it again, none is missed.
-            self.arrived.clear()
-            while self.echoes:
-                if self.tag_of(self.echoes.popleft()) == tag:
-                    return time.perf_counter_ns() - start
-
-    def stream(self, n: int) -> None:
-        put = self.stream_pub.put
-        payload = self.template
-        for _ in range(n):
-            put(payload)
-
-    def close(self) -> None:
-        self.session.close()
-
-
-class FloorCodec:
-    """The least any typed Python port does per message, as a yardstick: no checks, no statistics.
-
-    Sending packs seq and stamp and joins a ready header with the array bytes; receiving makes one numpy
-    view and one bare message object. What tmw costs beyond raw zenoh-python can shrink towards this,
-    not below it, without leaving Python.
-    """
-
-    def __init__(self) -> None:
-        frame = encode(BenchTap(taxels=tap_taxels()), seq=1, stamp=1.0)
-        (head_len,) = struct.unpack_from("<I", frame, 4)
-        self.head = frame[FLOOR_PREFIX.size : FLOOR_PREFIX.size + head_len]
-        self.body = FLOOR_PREFIX.size + head_len
-        self.seq = 0
-
-    def encode(self, msg: BenchTap) -> bytes:
-        self.seq += 1
-        prefix = FLOOR_PREFIX.pack(MAGIC, len(self.head), self.seq, 1.0, 1)
-        return b"".join([prefix, self.head, msg.taxels.tobytes()])
-
-    def decode(self, payload: bytes) -> BenchTap:
-        msg = BenchTap.__new__(BenchTap)
-        object.__setattr__(msg, "__dict__", {"taxels": np.ndarray(TAP_SHAPE, np.uint8, payload, self.body)})
-        return msg
-
-
-class FloorPing(ZenohPing):
-    def __init__(self, network: NetworkConfig) -> None:
-        super().__init__(network, FLOOR_KEYS)
-        self.codec = FloorCodec()
-        self.base = tap_taxels()
-
-    def _on_echo(self, sample: zenoh.Sample) -> None:
-        self.echoes.append(self.codec.decode(sample.payload.to_bytes()).taxels)
-        self.arrived.set()
-
-    def prepare(self, tag: int) -> BenchTap:
-        return BenchTap(taxels=tagged_taxels(self.base, tag))
-
-    def send(self, sent: Any) -> None:
-        self.pub.put(self.codec.encode(sent))
-
-    def tag_of(self, echo: Any) -> int:
-        return taxels_tag(echo)
-
-    def stream(self, n: int) -> None:
-        put = self.stream_pub.put
-        encode_msg = self.codec.encode
-        msg = self.prepare(0)
-        for _ in range(n):
-            put(encode_msg(msg))
 
 
 class Counter:
@@ -283,9 +173,7 @@ class Counter:
         deadline = time.monotonic() + timeout
         seen = -1
         while not self.done.is_set() and time.monotonic() < deadline:
-            if self.done.wait(1.0):
-                break
-            if self.count == seen:
+            if self.done.wait(1.0) or self.count == seen:
                 break
             seen = self.count
         return {"count": self.count, "first_ns": self.first_ns, "last_ns": self.last_ns}
@@ -294,22 +182,21 @@ class Counter:
 class Pong(Protocol):
     counter: Counter
 
-    def stats(self) -> dict[str, Any]: ...
-
     def close(self) -> None: ...
 
 
 class TmwPong:
-    """Echoes and counts in callbacks: on Zenoh's thread (``inline``, as the raw pong does) or, buffered,
-    on the port's own thread (what a module's handlers get by default)."""
+    """Echoes and counts in callbacks: ``inline`` (on Zenoh's thread, as the raw pong does) or on the
+    port's own thread (what a module's handlers get by default)."""
 
-    def __init__(self, network: NetworkConfig, inline: bool) -> None:
+    def __init__(self, network: NetworkConfig, inline: bool, large: bool = False) -> None:
+        msg_type: type[Message] = BenchImage if large else BenchTap
         self.counter = Counter()
         self.node = Node("bench-pong", network)
         try:
-            self.pub = self.node.publisher(PONG_PORT, BenchTap, RTT_QOS)
+            self.pub = self.node.publisher(PONG_PORT, msg_type, RTT_QOS)
             self.sub = self.node.subscriber(
-                PING_PORT, BenchTap, Fifo(depth=64), callback=self._echo, inline=inline
+                PING_PORT, msg_type, Fifo(depth=64), callback=self.pub.publish, inline=inline
             )
             self.stream_sub = self.node.subscriber(
                 STREAM_PORT, BenchTap, STREAM_BUFFERING, callback=self._count, inline=inline
@@ -318,27 +205,62 @@ class TmwPong:
             self.node.close()
             raise
 
-    def _echo(self, msg: BenchTap) -> None:
-        self.pub.publish(msg)
-
     def _count(self, msg: BenchTap) -> None:
         self.counter.hit()
-
-    def stats(self) -> dict[str, Any]:
-        return {"echo": self.sub.stats.as_dict(), "stream": self.stream_sub.stats.as_dict()}
 
     def close(self) -> None:
         self.node.close()
 
 
+# -------------------------------------------------------------------------------------- raw zenoh-python
+
+
+class ZenohPing:
+    """Puts bytes made in the loop and reads the echo with ``recv()`` on zenoh's default channel."""
+
+    def __init__(self, network: NetworkConfig, large: bool = False) -> None:
+        self.session = open_session(network)
+        try:
+            raw = network.namespace  # pairs through one router must not hear each other
+            self.pub = self.session.declare_publisher(f"{raw}/ping", **RTT_QOS.publisher_options())
+            self.stream_pub = self.session.declare_publisher(f"{raw}/stream", **STREAM_QOS.publisher_options())
+            self.sub = self.session.declare_subscriber(f"{raw}/pong")
+            wait_for(lambda: matching(self.pub.matching_status), READY_TIMEOUT_S, "zenoh ping publisher")
+        except BaseException:
+            self.session.close()
+            raise
+        # The same bytes the tmw side sends: an encoded message, so both carry the same byte count.
+        base = BenchImage(taxels=np.zeros(IMAGE_SHAPE, np.uint8)) if large else BenchTap(taxels=tap_taxels())
+        self.template = encode(base, seq=1, stamp=time.time())
+
+    def round_trip(self, tag: int, timeout: float) -> int | None:
+        # recv() has no timeout: the benchmark ends this process by PID if an echo never comes.
+        start = time.perf_counter_ns()
+        self.pub.put(tagged_frame(self.template, tag))
+        while True:
+            if frame_tag(self.sub.recv().payload.to_bytes()) == tag:
+                return time.perf_counter_ns() - start
+
+    def stream(self, n: int) -> None:
+        wait_for(lambda: matching(self.stream_pub.matching_status), READY_TIMEOUT_S, "zenoh stream")
+        put = self.stream_pub.put
+        payload = self.template
+        for _ in range(n):
+            put(payload)
+
+    def close(self) -> None:
+        self.session.close()
+
+
 class ZenohPong:
-    def __init__(self, network: NetworkConfig, keys: Keys = RAW_KEYS) -> None:
+    def __init__(self, network: NetworkConfig) -> None:
         self.counter = Counter()
         self.session = open_session(network)
         try:
-            self.pub = self.session.declare_publisher(keys.pong, **RTT_QOS.publisher_options())
-            self.sub = self.session.declare_subscriber(keys.ping, self._echo)
-            self.stream_sub = self.session.declare_subscriber(keys.stream, self._count)
+            raw = network.namespace
+            self.pub = self.session.declare_publisher(f"{raw}/pong", **RTT_QOS.publisher_options())
+            self.sub = self.session.declare_subscriber(f"{raw}/ping", self._echo)
+            self.stream_sub = self.session.declare_subscriber(f"{raw}/stream", self._count)
         except BaseException:
             self.session.close()
             raise
@@ -351,60 +273,117 @@ class ZenohPong:
         sample.payload.to_bytes()
         self.counter.hit()
 
-    def stats(self) -> dict[str, Any]:
-        return {}
-
     def close(self) -> None:
         self.session.close()
 
 
-class FloorPong(ZenohPong):
-    def __init__(self, network: NetworkConfig) -> None:
-        self.codec = FloorCodec()
-        super().__init__(network, FLOOR_KEYS)
-
-    def _echo(self, sample: zenoh.Sample) -> None:
-        self.pub.put(self.codec.encode(self.codec.decode(sample.payload.to_bytes())))
-
-    def _count(self, sample: zenoh.Sample) -> None:
-        self.codec.decode(sample.payload.to_bytes())
-        self.counter.hit()
+# ------------------------------------------------------------------------------------------------ YARP
 
 
-def handshake(ping: Ping) -> None:
-    # Matching says the ping's publisher has a subscriber; one echo proves the way back is up too.
+class YarpPing:
+    """``BufferedPort<Bottle>`` out and in, connected to the pong's with ``carrier`` (tcp, fast_tcp)."""
+
+    def __init__(self, carrier: str) -> None:
+        import yarp
+
+        ports = f"/bench/{carrier}"  # one pair per carrier, in one name server
+        yarp.Network.init()
+        self.yarp = yarp
+        self.out = yarp.BufferedPortBottle()
+        self.inp = yarp.BufferedPortBottle()
+        self.inp.setStrict()
+        if not (self.out.open(f"{ports}/ping:o") and self.inp.open(f"{ports}/ping:i")):
+            raise RuntimeError("cannot open the YARP ping ports")
+        wait_for(lambda: yarp.Network.exists(f"{ports}/pong:i", True), READY_TIMEOUT_S, "YARP pong ports")
+        for src, dst in ((f"{ports}/ping:o", f"{ports}/pong:i"), (f"{ports}/pong:o", f"{ports}/ping:i")):
+            if not yarp.Network.connect(src, dst, carrier):
+                raise RuntimeError(f"cannot connect {src} to {dst} with {carrier}")
+        # A tap's worth of bytes as text (a Bottle holds no raw buffer from Python): 1,200 characters.
+        self.text = tap_taxels().tobytes().hex()[:YARP_TEXT_BYTES]
+
+    def round_trip(self, tag: int, timeout: float) -> int | None:
+        # read(True) has no timeout: the benchmark ends this process by PID if an echo never comes.
+        start = time.perf_counter_ns()
+        bottle = self.out.prepare()
+        bottle.clear()
+        bottle.addInt64(tag)
+        bottle.addString(self.text)
+        self.out.writeStrict()
+        while True:
+            echoed = self.inp.read(True)
+            if echoed is not None and echoed.get(0).asInt64() == tag:
+                return time.perf_counter_ns() - start
+
+    def stream(self, n: int) -> None:
+        raise RuntimeError("the YARP pair measures round trips only")
+
+    def close(self) -> None:
+        self.out.close()
+        self.inp.close()
+        self.yarp.Network.fini()
+
+
+def yarp_pong(carrier: str) -> Pong:
+    """Echoes in the port's callback (YARP's reader thread), as the tmw pong does on Zenoh's."""
+    import yarp
+
+    class Echo(yarp.BottleCallback):  # type: ignore[misc]
+        def __init__(self, out: Any) -> None:
+            super().__init__()
+            self.out = out
+
+        def onRead(self, bottle: Any, *args: Any) -> None:  # noqa: N802 - YARP's name
+            echo = self.out.prepare()
+            echo.copy(bottle)
+            self.out.writeStrict()
+
+    class YarpPong:
+        def __init__(self) -> None:
+            yarp.Network.init()
+            self.counter = Counter()
+            self.out = yarp.BufferedPortBottle()
+            self.inp = yarp.BufferedPortBottle()
+            self.inp.setStrict()
+            self.echo = Echo(self.out)
+            self.inp.useCallback(self.echo)
+            ports = f"/bench/{carrier}"
+            if not (self.out.open(f"{ports}/pong:o") and self.inp.open(f"{ports}/pong:i")):
+                raise RuntimeError("cannot open the YARP pong ports")
+
+        def close(self) -> None:
+            self.inp.disableCallback()
+            self.inp.close()
+            self.out.close()
+            yarp.Network.fini()
+
+    return YarpPong()
+
+
+# ---------------------------------------------------------------------------------------------- serving
+
+
+def handshake(ping: Ping) -> int:
+    """Round trips until one echo comes back: the way back is up. Returns the next unused tag."""
     deadline = time.monotonic() + READY_TIMEOUT_S
     tag = 1
-    while True:
-        rtt = ping.round_trip(ping.prepare(tag), tag, 0.2)
-        if rtt is not None:
-            return
+    while ping.round_trip(tag, 0.2) is None:
         if time.monotonic() > deadline:
             raise TimeoutError(f"no echo within {READY_TIMEOUT_S} s")
         tag += 1
+    return tag + 1
 
 
 def serve_ping(ping: Ping) -> None:
-    handshake(ping)
-    reply({"ready": True})
     # Tags only grow, so an echo left over from any earlier command can never match.
-    tag = 1 << 32
+    tag = handshake(ping)
+    reply({"ready": True})
     for line in sys.stdin:
         cmd, *args = line.split()
         if cmd == "rtt":
             n, timeout = int(args[0]), float(args[1])
-            samples: list[int] = []
-            lost = 0
-            tags = range(tag + 1, tag + 1 + n)
+            samples = [ping.round_trip(t, timeout) for t in range(tag, tag + n)]
             tag += n
-            block = [(t, ping.prepare(t)) for t in tags]
-            for t, sent in block:
-                rtt = ping.round_trip(sent, t, timeout)
-                if rtt is None:
-                    lost += 1
-                else:
-                    samples.append(rtt)
-            reply({"samples_ns": samples, "lost": lost})
+            reply({"samples_ns": [s for s in samples if s is not None], "lost": samples.count(None)})
         elif cmd == "stream":
             n = int(args[0])
             start = time.perf_counter_ns()
@@ -425,9 +404,7 @@ def serve_pong(pong: Pong) -> None:
             pong.counter.arm(int(args[0]))
             reply({"armed": True})
         elif cmd == "collect":
-            result = pong.counter.collect(float(args[0]))
-            result["stats"] = pong.stats()
-            reply(result)
+            reply(pong.counter.collect(float(args[0])))
         elif cmd == "quit":
             reply({"bye": True})
             return
@@ -435,32 +412,37 @@ def serve_pong(pong: Pong) -> None:
             reply({"error": f"unknown command {cmd!r}"})
 
 
+PINGS: dict[str, Callable[[NetworkConfig], Ping]] = {
+    "tmw": TmwPing,
+    "tmw-buffered": TmwPing,
+    "zenoh": ZenohPing,
+    "tmw-image-tcp": lambda net: TmwPing(net, large=True),
+    "tmw-image-shm": lambda net: TmwPing(net, large=True),
+    "yarp-tcp": lambda net: YarpPing("tcp"),
+    "yarp-fast_tcp": lambda net: YarpPing("fast_tcp"),
+}
+PONGS: dict[str, Callable[[NetworkConfig], Pong]] = {
+    "tmw": lambda net: TmwPong(net, inline=True),
+    "tmw-buffered": lambda net: TmwPong(net, inline=False),
+    "zenoh": ZenohPong,
+    "tmw-image-tcp": lambda net: TmwPong(net, inline=True, large=True),
+    "tmw-image-shm": lambda net: TmwPong(net, inline=True, large=True),
+    "yarp-tcp": lambda net: yarp_pong("tcp"),
+    "yarp-fast_tcp": lambda net: yarp_pong("fast_tcp"),
+}
+
+
 def main(argv: list[str]) -> int:
-    role, impl, endpoint = argv
-    # Each implementation in its own namespace: the two tmw pairs use the same node and port names.
-    network = NetworkConfig(connect=[endpoint], namespace=impl.replace("-", ""))
+    role, impl, topology, listen, connect = argv
+    network = network_for(impl, topology, listen, connect)
     if role == "ping":
-        pings: dict[str, Callable[[NetworkConfig], Ping]] = {
-            "tmw": TmwPing,
-            "tmw-buffered": TmwPing,
-            "tmw-python": TmwPing,
-            "floor": FloorPing,
-            "zenoh": ZenohPing,
-        }
-        ping = pings[impl](network)
+        ping = PINGS[impl](network)
         try:
             serve_ping(ping)
         finally:
             ping.close()
     elif role == "pong":
-        pongs: dict[str, Callable[[NetworkConfig], Pong]] = {
-            "tmw": lambda net: TmwPong(net, inline=True),
-            "tmw-buffered": lambda net: TmwPong(net, inline=False),
-            "tmw-python": lambda net: TmwPong(net, inline=True),
-            "floor": FloorPong,
-            "zenoh": ZenohPong,
-        }
-        pong = pongs[impl](network)
+        pong = PONGS[impl](network)
         try:
             serve_pong(pong)
         finally:

@@ -4,6 +4,13 @@ The single-machine default is a hub: every process is a *client* of a router on
 ``tcp/127.0.0.1:7447`` (``tmw launch`` starts one for you; ``tmw router`` runs one by hand). Multicast
 scouting stays off: it is slow and unreliable in containers, and explicit endpoints make multi-machine
 set-ups predictable. Peers are supported too; give them dialable listen endpoints and gossip.
+
+Shared memory (``shared_memory``, on by default) is the local fast path for large messages: a put of at
+least ``shared_memory_threshold_bytes`` towards a process on the same host whose session has shared memory
+on too is written into a shared-memory buffer, and the receiver reads it there, instead of going through
+the loopback socket. Towards anything else (another host, a session with it off) the same put goes over
+the network, so nothing changes for publishers and subscribers: the switch only decides the way. Queries
+and replies always take the network: under CPU load, shared-memory-promoted queries were seen dropped.
 """
 
 from __future__ import annotations
@@ -20,6 +27,9 @@ from tactile_mw.errors import ConfigError, NetworkError
 from tactile_mw.names import check_namespace
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+#: Below this a message takes the network path even with shared memory on: a copy into the pool costs more
+#: than a small frame's trip through the socket (zenoh's own default).
+DEFAULT_SHM_THRESHOLD = 3072
 
 
 class _Strict(BaseModel):
@@ -136,6 +146,8 @@ class NetworkConfig(_Strict):
     multicast_scouting: bool = False
     gossip: bool = False
     connect_timeout_s: float = Field(default=3.0, gt=0)
+    shared_memory: bool = True
+    shared_memory_threshold_bytes: int = Field(default=DEFAULT_SHM_THRESHOLD, ge=1)
     tls: TlsConfig | None = None
     auth: UserPasswordConfig | None = None
     access_control: dict[str, Any] | None = None
@@ -168,6 +180,7 @@ class NetworkConfig(_Strict):
                 "gossip": {"enabled": self.gossip},
             },
         }
+        base["transport"] = {"shared_memory": self._shared_memory()}
         if self.mode == "client":
             base["connect"]["timeout_ms"] = int(self.connect_timeout_s * 1000)
         if self.mode != "router":
@@ -201,6 +214,18 @@ class NetworkConfig(_Strict):
                     f"network: zenoh key {path!r} refused ({exc}); check its spelling"
                 ) from None
         return config
+
+    def _shared_memory(self) -> dict[str, Any]:
+        if not self.shared_memory:
+            return {"enabled": False}
+        return {
+            "enabled": True,
+            "transport_optimization": {
+                "enabled": True,
+                "message_size_threshold": self.shared_memory_threshold_bytes,
+                "messages": ["put"],
+            },
+        }
 
     def with_overrides(
         self,
