@@ -1326,6 +1326,395 @@ static PyTypeObject ReceiverType = {
     .tp_members = receiver_members,
 };
 
+/* ------------------------------------------------------------------------------------------ Buffer */
+
+/* A subscriber's bounded buffer of raw frames, as ports._SampleBuffer (its pure-Python twin, which
+ * decides alike): filled on Zenoh's receiving thread, drained by readers. What it changes is the cost of
+ * a reader's wake-up, which is on every round trip's critical path: a reader waits on a condition
+ * variable without the GIL, is woken with a futex and nothing else, and finds a frame it takes with a
+ * pointer move. A threading.Condition costs a lock made per wait, Python frames on both sides and a
+ * second wait for the GIL (docs/performance.md has the figures).
+ *
+ * Readers wait in slices of WAIT_SLICE_S, taking the GIL between them to run signal handlers: Ctrl-C
+ * interrupts a read() that waits for ever, as it does a Python lock's wait. */
+
+#include <errno.h>
+#include <pthread.h>
+
+#define WAIT_SLICE_S 0.05
+
+typedef struct {
+    PyObject_HEAD
+    pthread_mutex_t mutex;
+    pthread_cond_t data;      /* readers wait here for a frame or the closing */
+    pthread_cond_t room;      /* a Fifo pusher waits here for room */
+    int ready;                /* the mutex and conditions were made */
+    PyObject **items;         /* ring of ``depth`` slots */
+    Py_ssize_t depth, head, count;
+    char latest;              /* Latest: drop the oldest; else Fifo: wait up to block_s, then drop the new */
+    double block_s;
+    char closed;
+    int readers, pushers;     /* threads waiting in ``data`` and in ``room`` */
+    unsigned long long received, dropped;
+    PyObject *on_ready;       /* called after each frame is buffered, or None */
+    PyObject *on_full;        /* on_full(): a frame was dropped (the port logs the first) */
+} Buffer;
+
+static void
+deadline_in(struct timespec *ts, double seconds)
+{
+    clock_gettime(CLOCK_MONOTONIC, ts);
+    double whole = floor(seconds);
+    ts->tv_sec += (time_t)whole;
+    ts->tv_nsec += (long)((seconds - whole) * 1e9);
+    if (ts->tv_nsec >= 1000000000L) {
+        ts->tv_sec += 1;
+        ts->tv_nsec -= 1000000000L;
+    }
+}
+
+static double
+monotonic_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
+}
+
+static int
+buffer_init(Buffer *self, PyObject *args, PyObject *kwds)
+{
+    static char *kwlist[] = {"depth", "latest", "block_s", "on_full", NULL};
+    Py_ssize_t depth;
+    int latest;
+    double block_s;
+    PyObject *on_full;
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "npdO", kwlist, &depth, &latest, &block_s, &on_full))
+        return -1;
+    if (self->ready || self->items != NULL) {
+        PyErr_SetString(PyExc_RuntimeError, "a Buffer is initialised once");
+        return -1;
+    }
+    if (depth < 1) {
+        PyErr_SetString(PyExc_ValueError, "a Buffer needs depth >= 1");
+        return -1;
+    }
+    if ((self->items = PyMem_Calloc((size_t)depth, sizeof(PyObject *))) == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    pthread_condattr_t attr;
+    pthread_condattr_init(&attr);
+    pthread_condattr_setclock(&attr, CLOCK_MONOTONIC);
+    if (pthread_mutex_init(&self->mutex, NULL) != 0 || pthread_cond_init(&self->data, &attr) != 0 ||
+        pthread_cond_init(&self->room, &attr) != 0) {
+        pthread_condattr_destroy(&attr);
+        PyErr_SetString(PyExc_OSError, "cannot make the buffer's mutex and conditions");
+        return -1;
+    }
+    pthread_condattr_destroy(&attr);
+    self->ready = 1;
+    self->depth = depth;
+    self->latest = (char)latest;
+    self->block_s = block_s;
+    Py_XSETREF(self->on_full, Py_NewRef(on_full));
+    Py_XSETREF(self->on_ready, Py_NewRef(Py_None));
+    return 0;
+}
+
+static int
+buffer_traverse(Buffer *self, visitproc visit, void *arg)
+{
+    /* The frames are bytes, which hold no references: only the callbacks can close a cycle. */
+    Py_VISIT(self->on_ready);
+    Py_VISIT(self->on_full);
+    return 0;
+}
+
+static int
+buffer_clear(Buffer *self)
+{
+    Py_CLEAR(self->on_ready);
+    Py_CLEAR(self->on_full);
+    return 0;
+}
+
+static void
+buffer_dealloc(Buffer *self)
+{
+    PyObject_GC_UnTrack(self);
+    buffer_clear(self);
+    /* No thread waits in a buffer being freed: each waiter holds a reference to it. */
+    if (self->items != NULL) {
+        for (Py_ssize_t i = 0; i < self->count; i++)
+            Py_DECREF(self->items[(self->head + i) % self->depth]);
+        PyMem_Free(self->items);
+    }
+    if (self->ready) {
+        pthread_mutex_destroy(&self->mutex);
+        pthread_cond_destroy(&self->data);
+        pthread_cond_destroy(&self->room);
+    }
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+/* With the mutex held: the oldest frame, taken out (its reference passes to the caller). */
+static PyObject *
+take_oldest(Buffer *self)
+{
+    PyObject *item = self->items[self->head];
+    self->items[self->head] = NULL;
+    self->head = (self->head + 1) % self->depth;
+    self->count--;
+    if (self->pushers)
+        pthread_cond_broadcast(&self->room);
+    return item;
+}
+
+static int
+buffer_check(Buffer *self)
+{
+    if (!self->ready) {
+        PyErr_SetString(PyExc_RuntimeError, "Buffer.__init__ was not called");
+        return -1;
+    }
+    return 0;
+}
+
+/* With the mutex held: buffer ``item`` (its reference passes to the buffer) or, full, drop the oldest
+ * (Latest, returned in *evicted) or the new one (Fifo: 1 returned, the caller keeps its reference). */
+static int
+place(Buffer *self, PyObject *item, PyObject **evicted, int *wake)
+{
+    if (self->count >= self->depth && self->latest) {
+        *evicted = take_oldest(self);
+        self->dropped++;
+    }
+    if (self->count >= self->depth) {
+        self->dropped++;
+        return 1;
+    }
+    self->items[(self->head + self->count) % self->depth] = item;
+    self->count++;
+    *wake = self->readers > 0;
+    return 0;
+}
+
+/* push(frame): buffer one frame (a full Fifo waits up to block_s for room); never raises for a full
+ * buffer. Rule that keeps this free of deadlocks: no thread waits for the GIL while it holds the mutex. */
+static PyObject *
+buffer_push(Buffer *self, PyObject *item)
+{
+    if (buffer_check(self) < 0)
+        return NULL;
+    PyObject *evicted = NULL;
+    int dropped = 0, wake = 0, must_wait;
+    Py_INCREF(item);
+    pthread_mutex_lock(&self->mutex);
+    self->received++;
+    must_wait = self->count >= self->depth && !self->latest && !self->closed;
+    if (!must_wait)
+        dropped = place(self, item, &evicted, &wake);
+    pthread_mutex_unlock(&self->mutex);
+    if (must_wait) {
+        /* Wait for a reader to make room, without the GIL so that readers can run. */
+        struct timespec until;
+        deadline_in(&until, self->block_s);
+        Py_BEGIN_ALLOW_THREADS
+        pthread_mutex_lock(&self->mutex);
+        while (self->count >= self->depth && !self->closed) {
+            self->pushers++;
+            int rc = pthread_cond_timedwait(&self->room, &self->mutex, &until);
+            self->pushers--;
+            if (rc == ETIMEDOUT)
+                break;
+        }
+        dropped = place(self, item, &evicted, &wake);
+        pthread_mutex_unlock(&self->mutex);
+        Py_END_ALLOW_THREADS
+    }
+    if (wake) {
+        /* The GIL is let go of while the reader is woken: it may take it before this thread is back. */
+        Py_BEGIN_ALLOW_THREADS
+        pthread_mutex_lock(&self->mutex);
+        pthread_cond_broadcast(&self->data);
+        pthread_mutex_unlock(&self->mutex);
+        Py_END_ALLOW_THREADS
+    }
+    Py_XDECREF(evicted);
+    if (dropped)
+        Py_DECREF(item);
+    PyObject *then = dropped ? self->on_full : self->on_ready;
+    if (then != NULL && then != Py_None) {
+        PyObject *r = PyObject_CallNoArgs(then);
+        if (r == NULL)
+            return NULL;
+        Py_DECREF(r);
+    }
+    Py_RETURN_NONE;
+}
+
+/* Wait, without the GIL, until a frame is there, the buffer closes, ``deadline`` (monotonic seconds; < 0:
+ * none) passes or one slice ends; the caller looks again, with the GIL. */
+static void
+wait_any(Buffer *self, double deadline)
+{
+    Py_BEGIN_ALLOW_THREADS
+    pthread_mutex_lock(&self->mutex);
+    double left = deadline < 0 ? WAIT_SLICE_S : deadline - monotonic_s();
+    if (left > WAIT_SLICE_S)
+        left = WAIT_SLICE_S;
+    if (self->count == 0 && !self->closed && left > 0) {
+        struct timespec until;
+        deadline_in(&until, left);
+        self->readers++;
+        while (self->count == 0 && !self->closed)
+            if (pthread_cond_timedwait(&self->data, &self->mutex, &until) == ETIMEDOUT)
+                break;
+        self->readers--;
+    }
+    pthread_mutex_unlock(&self->mutex);
+    Py_END_ALLOW_THREADS
+}
+
+/* pop(timeout) -> the oldest frame, waiting up to timeout seconds (None: for ever, 0: not at all); None. */
+static PyObject *
+buffer_pop(Buffer *self, PyObject *timeout_obj)
+{
+    if (buffer_check(self) < 0)
+        return NULL;
+    double timeout = -1.0;
+    if (timeout_obj != Py_None) {
+        timeout = PyFloat_AsDouble(timeout_obj);
+        if (timeout == -1.0 && PyErr_Occurred())
+            return NULL;
+        if (timeout < 0)
+            timeout = 0;
+    }
+    double deadline = timeout < 0 ? -1.0 : monotonic_s() + timeout;
+    for (int first = 1;; first = 0) {
+        if (!first && PyErr_CheckSignals() < 0)
+            return NULL;
+        pthread_mutex_lock(&self->mutex);
+        PyObject *item = self->count > 0 ? take_oldest(self) : NULL;
+        int over = item == NULL && (self->closed || timeout == 0 || (deadline >= 0 && monotonic_s() >= deadline));
+        pthread_mutex_unlock(&self->mutex);
+        if (item != NULL)
+            return item;
+        if (over)
+            Py_RETURN_NONE;
+        wait_any(self, deadline);
+    }
+}
+
+/* pop_all() -> every buffered frame, oldest first, waiting for at least one (or the closing). */
+static PyObject *
+buffer_pop_all(Buffer *self, PyObject *Py_UNUSED(ignored))
+{
+    if (buffer_check(self) < 0)
+        return NULL;
+    /* Frames move to a C array under the mutex and into a list after it: making a list may run the GC,
+     * and with it code that could let go of the GIL. */
+    PyObject **taken = PyMem_Malloc((size_t)self->depth * sizeof(PyObject *));
+    if (taken == NULL)
+        return PyErr_NoMemory();
+    for (int first = 1;; first = 0) {
+        if (!first && PyErr_CheckSignals() < 0) {
+            PyMem_Free(taken);
+            return NULL;
+        }
+        Py_ssize_t n = 0;
+        pthread_mutex_lock(&self->mutex);
+        while (self->count > 0)
+            taken[n++] = take_oldest(self);
+        int closed = self->closed;
+        pthread_mutex_unlock(&self->mutex);
+        if (n > 0 || closed) {
+            PyObject *items = PyList_New(n);
+            for (Py_ssize_t i = 0; i < n; i++) {
+                if (items != NULL)
+                    PyList_SET_ITEM(items, i, taken[i]);
+                else
+                    Py_DECREF(taken[i]);
+            }
+            PyMem_Free(taken);
+            return items;
+        }
+        wait_any(self, -1.0);
+    }
+}
+
+static PyObject *
+buffer_close(Buffer *self, PyObject *Py_UNUSED(ignored))
+{
+    if (buffer_check(self) < 0)
+        return NULL;
+    pthread_mutex_lock(&self->mutex);
+    self->closed = 1;
+    pthread_cond_broadcast(&self->data);
+    pthread_cond_broadcast(&self->room);
+    pthread_mutex_unlock(&self->mutex);
+    Py_RETURN_NONE;
+}
+
+static Py_ssize_t
+buffer_len(Buffer *self)
+{
+    if (!self->ready)
+        return 0;
+    pthread_mutex_lock(&self->mutex);
+    Py_ssize_t n = self->count;
+    pthread_mutex_unlock(&self->mutex);
+    return n;
+}
+
+static PyObject *
+buffer_zero(Buffer *self, void *Py_UNUSED(closure))
+{
+    return PyLong_FromLong(0);
+}
+
+static PyMethodDef buffer_methods[] = {
+    {"push", (PyCFunction)buffer_push, METH_O, "push(frame): buffer it (a full Fifo waits block_s)"},
+    {"pop", (PyCFunction)buffer_pop, METH_O, "pop(timeout) -> the oldest frame, or None"},
+    {"pop_all", (PyCFunction)buffer_pop_all, METH_NOARGS, "pop_all() -> every frame, waiting for one"},
+    {"close", (PyCFunction)buffer_close, METH_NOARGS, "wake every waiter; nothing waits from now on"},
+    {NULL},
+};
+
+static PyMemberDef buffer_members[] = {
+    {"on_ready", T_OBJECT, offsetof(Buffer, on_ready), 0, "called after each frame is buffered, or None"},
+    {"received", T_ULONGLONG, offsetof(Buffer, received), READONLY, "frames pushed"},
+    {"dropped", T_ULONGLONG, offsetof(Buffer, dropped), READONLY, "frames dropped (oldest, or a full Fifo's)"},
+    {NULL},
+};
+
+static PyGetSetDef buffer_getset[] = {
+    {"delivered", (getter)buffer_zero, NULL, "always 0: the subscriber counts deliveries", NULL},
+    {"published", (getter)buffer_zero, NULL, "always 0", NULL},
+    {NULL},
+};
+
+static PySequenceMethods buffer_as_sequence = {
+    .sq_length = (lenfunc)buffer_len,
+};
+
+static PyTypeObject BufferType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "tactile_mw._fast.Buffer",
+    .tp_basicsize = sizeof(Buffer),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_doc = "A subscriber's bounded frame buffer whose readers wait without the GIL",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)buffer_init,
+    .tp_dealloc = (destructor)buffer_dealloc,
+    .tp_traverse = (traverseproc)buffer_traverse,
+    .tp_clear = (inquiry)buffer_clear,
+    .tp_methods = buffer_methods,
+    .tp_members = buffer_members,
+    .tp_getset = buffer_getset,
+    .tp_as_sequence = &buffer_as_sequence,
+};
+
 /* ------------------------------------------------------------------------------------------ module */
 
 static struct PyModuleDef fast_module = {
@@ -1359,7 +1748,8 @@ PyInit__fast(void)
     if ((empty_tuple = PyTuple_New(0)) == NULL || (zero = PyLong_FromLong(0)) == NULL)
         return NULL;
     if (PyType_Ready(&CodecType) < 0 || PyType_Ready(&SenderType) < 0 || PyType_Ready(&ReceiverType) < 0 ||
-        PyType_Ready(&SeenWindowType) < 0)
+        PyType_Ready(&SeenWindowType) < 0 ||
+        PyType_Ready(&BufferType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&fast_module);
     if (m == NULL)
@@ -1367,7 +1757,8 @@ PyInit__fast(void)
     if (PyModule_AddObjectRef(m, "Codec", (PyObject *)&CodecType) < 0 ||
         PyModule_AddObjectRef(m, "Sender", (PyObject *)&SenderType) < 0 ||
         PyModule_AddObjectRef(m, "Receiver", (PyObject *)&ReceiverType) < 0 ||
-        PyModule_AddObjectRef(m, "SeenWindow", (PyObject *)&SeenWindowType) < 0) {
+        PyModule_AddObjectRef(m, "SeenWindow", (PyObject *)&SeenWindowType) < 0 ||
+        PyModule_AddObjectRef(m, "Buffer", (PyObject *)&BufferType) < 0) {
         Py_DECREF(m);
         return NULL;
     }

@@ -81,34 +81,51 @@ class Array:
     @property
     def np_dtype(self) -> np.dtype[Any]:
         # Little endian on the wire whatever the host, so other languages read it without guessing.
-        return np.dtype(self.dtype).newbyteorder("<")
+        wire = _WIRE_DTYPES.get(self.dtype)
+        if wire is None:
+            wire = _WIRE_DTYPES[self.dtype] = np.dtype(self.dtype).newbyteorder("<")
+        return wire
+
+    def _fits(self, shape: tuple[int, ...]) -> bool:
+        want = self.shape
+        if want is None:
+            return True
+        if len(shape) != len(want):
+            return False
+        for wanted, got in zip(want, shape, strict=True):
+            if wanted is not None and wanted != got:
+                return False
+        return True
 
     def check(self, value: Any, field: str) -> np.ndarray:
-        if not isinstance(value, np.ndarray):
-            try:
-                value = np.asarray(value, dtype=self.np_dtype)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"field {field!r} needs an array of {self.dtype}: {exc}") from exc
-        if value.dtype != self.np_dtype:
-            if not np.can_cast(value.dtype, self.np_dtype, casting="same_kind"):
-                raise ValueError(f"field {field!r} needs dtype {self.dtype}, got {value.dtype}")
-            value = value.astype(self.np_dtype)
-        if self.shape is not None and (
-            value.ndim != len(self.shape)
-            or any(
-                want is not None and want != got for want, got in zip(self.shape, value.shape, strict=True)
-            )
-        ):
+        # Every message built in a loop comes here: the common case (an array of the right dtype and
+        # shape) is decided with the fewest calls, the rest below.
+        wire = self.np_dtype
+        if type(value) is not np.ndarray or value.dtype != wire:
+            value = self._convert(value, field, wire)
+        if not self._fits(value.shape):
             raise ValueError(
-                f"field {field!r} needs shape {_shape_text(self.shape)}, got {tuple(value.shape)}"
+                f"field {field!r} needs shape {_shape_text(self.shape or ())}, got {tuple(value.shape)}"
             )
         if (
             not self.allow_nonfinite
-            and value.dtype.kind in "fc"
+            and wire.kind in "fc"
             and value.size
             and not np.isfinite(value).all()
         ):
             raise ValueError(f"field {field!r} holds NaN or infinity")
+        return value
+
+    def _convert(self, value: Any, field: str, wire: np.dtype[Any]) -> np.ndarray:
+        if not isinstance(value, np.ndarray):
+            try:
+                value = np.asarray(value, dtype=wire)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"field {field!r} needs an array of {self.dtype}: {exc}") from exc
+        if value.dtype != wire:
+            if not np.can_cast(value.dtype, wire, casting="same_kind"):
+                raise ValueError(f"field {field!r} needs dtype {self.dtype}, got {value.dtype}")
+            value = value.astype(wire)
         return value
 
     def __get_pydantic_core_schema__(self, source: Any, handler: Any) -> core_schema.CoreSchema:
@@ -128,6 +145,9 @@ class Array:
             "x-dtype": self.dtype,
             "x-shape": None if self.shape is None else list(self.shape),
         }
+
+
+_WIRE_DTYPES: dict[str, np.dtype[Any]] = {}
 
 
 def _shape_text(shape: Sequence[int | None]) -> str:

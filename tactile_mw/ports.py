@@ -123,7 +123,7 @@ class _CountedIn:
 
     def _compiled(self, stats: PortStats) -> int:
         compiled = stats._compiled
-        return int(getattr(compiled, self.name)) if compiled is not None else 0
+        return int(getattr(compiled, self.name, 0)) if compiled is not None else 0
 
     @overload
     def __get__(self, stats: None, owner: type) -> _CountedIn: ...
@@ -143,28 +143,31 @@ class _CountedIn:
 class PortStats:
     """What a port has seen; ``rejected`` counts undecodable samples by reason.
 
-    A port on the compiled hot path counts its samples in C (``count_with``): the figures read here add
-    those counts to the ones kept in Python, and writing a figure keeps the sum right. The ports' own
-    Python code counts in the underscored slots directly: it does so for every sample.
+    A port on the compiled hot path counts its samples in C (``count_with``: its sender, its inline
+    receiver or its buffer): the figures read here add those counts to the ones kept in Python, and
+    writing a figure keeps the sum right. The ports' own Python code counts in the underscored slots
+    directly: it does so for every sample.
     """
 
-    __slots__ = ("_compiled", "_delivered", "_published", "_received", "dropped", "rejected")
+    __slots__ = ("_compiled", "_delivered", "_dropped", "_published", "_received", "rejected")
 
     def __init__(self) -> None:
         self._received = 0
         self._delivered = 0
-        self.dropped = 0
+        self._dropped = 0
         self._published = 0
         self.rejected: Counter[str] = Counter()
         self._compiled: Any = None
 
     def count_with(self, compiled: Any) -> None:
-        """Add the ``received``, ``delivered`` and ``published`` counts of a compiled sender or receiver."""
+        """Add the counts (``received``, ``delivered``, ``published``, ``dropped``: those it has) of a
+        compiled sender, receiver or buffer."""
         self._compiled = compiled
 
     received = _CountedIn("_received")
     delivered = _CountedIn("_delivered")
     published = _CountedIn("_published")
+    dropped = _CountedIn("_dropped")
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -470,7 +473,7 @@ class Subscriber(Generic[M]):
         self.msg_type = msg_type
         self.buffering = buffering or Latest()
         self.stats = PortStats()
-        self._buffer = _SampleBuffer(self.buffering, self.stats, port)
+        self._buffer: Any = self._new_buffer()
         self._logged_reasons: set[str] = set()
         self._closed = False
         self._dispatcher: threading.Thread | None = None
@@ -478,7 +481,7 @@ class Subscriber(Generic[M]):
         self._decode_frame = decoder(msg_type)
         self._receiver: Any = None
         self._window: Any = messages.COMPILED.SeenWindow() if messages.COMPILED is not None else SeenWindow()
-        on_sample: Callable[[zenoh.Sample], None] = self._on_sample
+        on_sample: Any = self._on_sample
         if messages.COMPILED is not None and msg_type._codec.direct:
             # Zenoh calls the compiled receiver itself, with no Python frame of ours per sample. Inline, it
             # counts, decodes and delivers; buffered, it passes our own frames of this type to the buffer
@@ -505,7 +508,10 @@ class Subscriber(Generic[M]):
                 zenoh.KeyExpr(key) if session is not None else None,
                 **buffered,
             )
-            on_sample = receiver
+            # Called on Zenoh's own receiving thread (indirect=False): the receiver takes microseconds and
+            # never blocks for long (see _fast.c's Buffer), and this saves a Python thread's wake-up per
+            # sample, zenoh-python's default for a callable, on every sample's way to its reader.
+            on_sample = zenoh.handlers.Callback(receiver, indirect=False)
             if inline:
                 self._receiver = receiver
                 self.stats.count_with(receiver)
@@ -517,6 +523,27 @@ class Subscriber(Generic[M]):
                 target=self._dispatch, args=(callback,), name=f"tmw-sub{port}", daemon=True
             )
             self._dispatcher.start()
+
+    def _new_buffer(self) -> Any:
+        """The compiled buffer (its readers wait without the GIL and are handed the GIL with the frame:
+        see ``Buffer`` in _fast.c) or, without the hot path, its Python twin."""
+        if messages.COMPILED is None:
+            return _SampleBuffer(self.buffering, self.stats, self.port)
+        latest = isinstance(self.buffering, Latest)
+        block_s = 0.0 if latest else self.buffering.block_s  # type: ignore[union-attr]
+        buffer = messages.COMPILED.Buffer(self.buffering.depth, latest, block_s, self._fifo_full)
+        self.stats.count_with(buffer)
+        return buffer
+
+    def _fifo_full(self) -> None:
+        """A full Fifo dropped a sample after waiting ``block_s``: said once, counted always."""
+        if "fifo-full" not in self._logged_reasons:
+            self._logged_reasons.add("fifo-full")
+            log.warning(
+                "port %s: FIFO full for %.1f s, dropping (read faster or raise the depth)",
+                self.port,
+                self.buffering.block_s,  # type: ignore[union-attr]
+            )
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         # Runs on Zenoh's thread: a quick screen, copy the bytes and leave (or, inline, deliver).
