@@ -9,7 +9,10 @@ on stdout answers each command line on stdin:
 - ping: ``rtt N TIMEOUT_S`` (N round trips, nanoseconds each), ``stream N`` (N one-way messages, as fast as
   the publisher takes them), ``quit``;
 - pong: echoes everything from the ping to the pong port by itself; ``arm N`` resets the stream counter,
-  ``collect TIMEOUT_S`` waits for the N armed messages and reports the receive window, ``quit``.
+  ``collect TIMEOUT_S`` waits for the N armed messages and reports the receive window, ``usage`` (CPU
+  time and voluntary context switches so far), ``quit``.
+
+Pings run on the first core, pongs on the second (``pin``).
 
 Every ping builds each message inside the timed round trip, as a user's loop does (a typed message for
 tactile-mw, bytes for zenoh, a Bottle for YARP), and waits for its echo with a blocking read: ``read()`` on
@@ -22,6 +25,8 @@ to come back (which proves the pong's way back is up), so the benchmark never ti
 from __future__ import annotations
 
 import json
+import os
+import resource
 import sys
 import threading
 import time
@@ -36,7 +41,6 @@ from bench.transport import (
     RTT_QOS,
     STREAM_BUFFERING,
     STREAM_QOS,
-    TAP_SHAPE,
     BenchImage,
     BenchTap,
     frame_tag,
@@ -70,6 +74,18 @@ def wait_for(predicate: Callable[[], bool], timeout: float, what: str) -> None:
         if time.monotonic() > deadline:
             raise TimeoutError(f"{what} not matched within {timeout} s")
         time.sleep(0.005)
+
+
+def pin(role: str) -> None:
+    """Pings on the first core, pongs on the second, before any thread starts (threads inherit it).
+
+    On a two-core machine the scheduler otherwise places each pair's processes its own way for their
+    whole life: a pair that shares a core waits for it on every hop, and one run measured raw zenoh at
+    60 us, the next at 140 us, each with tight rounds, whatever the interleaving.
+    """
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    if len(cpus) >= 2:
+        os.sched_setaffinity(0, {cpus[0] if role == "ping" else cpus[1]})
 
 
 def network_for(impl: str, topology: str, listen: str, connect: str) -> NetworkConfig:
@@ -223,7 +239,9 @@ class ZenohPing:
         try:
             raw = network.namespace  # pairs through one router must not hear each other
             self.pub = self.session.declare_publisher(f"{raw}/ping", **RTT_QOS.publisher_options())
-            self.stream_pub = self.session.declare_publisher(f"{raw}/stream", **STREAM_QOS.publisher_options())
+            self.stream_pub = self.session.declare_publisher(
+                f"{raw}/stream", **STREAM_QOS.publisher_options()
+            )
             self.sub = self.session.declare_subscriber(f"{raw}/pong")
             wait_for(lambda: matching(self.pub.matching_status), READY_TIMEOUT_S, "zenoh ping publisher")
         except BaseException:
@@ -332,7 +350,7 @@ def yarp_pong(carrier: str) -> Pong:
             super().__init__()
             self.out = out
 
-        def onRead(self, bottle: Any, *args: Any) -> None:  # noqa: N802 - YARP's name
+        def onRead(self, bottle: Any, *args: Any) -> None:
             echo = self.out.prepare()
             echo.copy(bottle)
             self.out.writeStrict()
@@ -373,6 +391,13 @@ def handshake(ping: Ping) -> int:
     return tag + 1
 
 
+def usage() -> dict[str, int]:
+    """CPU time (every thread, Zenoh's and YARP's included) and voluntary context switches so far: what
+    a round trip costs the process besides its latency."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    return {"cpu_ns": time.process_time_ns(), "switches": own.ru_nvcsw}
+
+
 def serve_ping(ping: Ping) -> None:
     # Tags only grow, so an echo left over from any earlier command can never match.
     tag = handshake(ping)
@@ -381,9 +406,19 @@ def serve_ping(ping: Ping) -> None:
         cmd, *args = line.split()
         if cmd == "rtt":
             n, timeout = int(args[0]), float(args[1])
+            before = usage()
             samples = [ping.round_trip(t, timeout) for t in range(tag, tag + n)]
+            after = usage()
             tag += n
-            reply({"samples_ns": [s for s in samples if s is not None], "lost": samples.count(None)})
+            lost = samples.count(None)
+            reply(
+                {
+                    "samples_ns": [s for s in samples if s is not None],
+                    "lost": lost,
+                    "before": before,
+                    "after": after,
+                }
+            )
         elif cmd == "stream":
             n = int(args[0])
             start = time.perf_counter_ns()
@@ -405,6 +440,8 @@ def serve_pong(pong: Pong) -> None:
             reply({"armed": True})
         elif cmd == "collect":
             reply(pong.counter.collect(float(args[0])))
+        elif cmd == "usage":
+            reply(usage())
         elif cmd == "quit":
             reply({"bye": True})
             return
@@ -418,6 +455,8 @@ PINGS: dict[str, Callable[[NetworkConfig], Ping]] = {
     "zenoh": ZenohPing,
     "tmw-image-tcp": lambda net: TmwPing(net, large=True),
     "tmw-image-shm": lambda net: TmwPing(net, large=True),
+    "zenoh-image-tcp": lambda net: ZenohPing(net, large=True),
+    "zenoh-image-shm": lambda net: ZenohPing(net, large=True),
     "yarp-tcp": lambda net: YarpPing("tcp"),
     "yarp-fast_tcp": lambda net: YarpPing("fast_tcp"),
 }
@@ -427,6 +466,8 @@ PONGS: dict[str, Callable[[NetworkConfig], Pong]] = {
     "zenoh": ZenohPong,
     "tmw-image-tcp": lambda net: TmwPong(net, inline=True, large=True),
     "tmw-image-shm": lambda net: TmwPong(net, inline=True, large=True),
+    "zenoh-image-tcp": ZenohPong,
+    "zenoh-image-shm": ZenohPong,
     "yarp-tcp": lambda net: yarp_pong("tcp"),
     "yarp-fast_tcp": lambda net: yarp_pong("fast_tcp"),
 }
@@ -434,6 +475,7 @@ PONGS: dict[str, Callable[[NetworkConfig], Pong]] = {
 
 def main(argv: list[str]) -> int:
     role, impl, topology, listen, connect = argv
+    pin(role)
     network = network_for(impl, topology, listen, connect)
     if role == "ping":
         ping = PINGS[impl](network)

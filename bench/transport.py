@@ -269,6 +269,8 @@ class Pair:
     lost: int = 0
     rates: list[float] = field(default_factory=list)
     stream_missing: int = 0
+    #: Per slice and round trip: ping CPU ns, ping voluntary switches, pong CPU ns, pong switches.
+    usage: list[list[float]] = field(default_factory=list)
 
     @property
     def name(self) -> str:
@@ -287,6 +289,19 @@ class Pair:
             "rtt_round_medians_us": [round(v, 1) for v in self.round_medians_us],
             "msgs_per_s": round(statistics.median(self.rates)) if self.rates else None,
             "stream_missing": self.stream_missing,
+            **self.per_round_trip(),
+        }
+
+    def per_round_trip(self) -> dict[str, float | None]:
+        """Medians over slices of what one round trip costs each process: CPU (all its threads, so a
+        runtime's idle polling counts too) and voluntary context switches (a thread's wait and wake)."""
+        names = ("ping_cpu_us", "ping_switches", "pong_cpu_us", "pong_switches")
+        if not self.usage:
+            return dict.fromkeys(names)
+        medians = [statistics.median(row[i] for row in self.usage) for i in range(4)]
+        return {
+            name: round(value / 1000 if name.endswith("_us") else value, 2)
+            for name, value in zip(names, medians, strict=True)
         }
 
     def stop(self) -> None:
@@ -297,6 +312,8 @@ class Pair:
 
 
 def _zenoh_pairs() -> list[Pair]:
+    if os.environ.get("BENCH_TRANSPORT_PAIRS"):  # a subset, e.g. "tmw:peer,zenoh:peer"
+        return [Pair(*p.split(":")) for p in os.environ["BENCH_TRANSPORT_PAIRS"].split(",")]
     return [
         Pair("tmw", "peer"),
         Pair("zenoh", "peer"),
@@ -305,6 +322,8 @@ def _zenoh_pairs() -> list[Pair]:
         Pair("tmw-buffered", "peer"),
         Pair("tmw-image-shm", "peer", IMAGE_RTT_PER_SLICE),
         Pair("tmw-image-tcp", "peer", IMAGE_RTT_PER_SLICE),
+        Pair("zenoh-image-shm", "peer", IMAGE_RTT_PER_SLICE),
+        Pair("zenoh-image-tcp", "peer", IMAGE_RTT_PER_SLICE),
     ]
 
 
@@ -333,8 +352,15 @@ def start_pair(pair: Pair, router: str, prefix: list[str], env: dict[str, str]) 
 def run_slice(pair: Pair) -> list[int]:
     assert pair.ping is not None
     pair.ping.request(f"rtt {RTT_SLICE_WARMUP} {RTT_TIMEOUT_S}", timeout=60)
+    assert pair.pong is not None
+    pong_before = pair.pong.request("usage", 10)
     answer = pair.ping.request(f"rtt {pair.per_slice} {RTT_TIMEOUT_S}", timeout=pair.per_slice + 60)
+    pong_after = pair.pong.request("usage", 10)
     pair.lost += answer["lost"]
+    pair.usage.append(
+        [(after[k] - before[k]) / pair.per_slice for before, after in
+         ((answer["before"], answer["after"]), (pong_before, pong_after)) for k in ("cpu_ns", "switches")]
+    )  # fmt: skip
     return list(answer["samples_ns"])
 
 
@@ -450,14 +476,14 @@ class Comparison:
     def figures(self, by_name: dict[str, Pair]) -> dict[str, Any]:
         pair, base = by_name.get(self.pair), by_name.get(self.base)
         if pair is None or base is None or not pair.rtt_ns or not base.rtt_ns:
-            return {"ratio": None, "rounds": [], "met": None, "target": f"<= {self.at_most}"}
+            return {"ratio": None, "rounds": [], "met": None, "target": f"<= {self.at_most:.2g}"}
         rounds = [round(a / b, 3) for a, b in zip(pair.round_medians_us, base.round_medians_us, strict=False)]
         ratio = _ratio(pair.median_us(), base.median_us())
         return {
             "ratio": ratio,
             "rounds": rounds,
             "met": ratio is not None and ratio <= self.at_most,
-            "target": f"<= {self.at_most}",
+            "target": f"<= {self.at_most:.2g}",
         }
 
 
@@ -468,6 +494,7 @@ COMPARISONS = [
     Comparison("tmw / YARP fast_tcp", "tmw peer", "yarp-fast_tcp yarp", 1.0),
     # The speed-up's inverse: shared memory must take at most a third of the tcp path's time.
     Comparison("300 KB shm / tcp", "tmw-image-shm peer", "tmw-image-tcp peer", 1 / TARGET_SHM_SPEEDUP),
+    Comparison("300 KB shm / tcp, raw zenoh", "zenoh-image-shm peer", "zenoh-image-tcp peer", 1 / 3),
     Comparison("tmw-buffered / zenoh, peer", "tmw-buffered peer", "zenoh peer", 1.2),
 ]
 
@@ -476,43 +503,66 @@ def _verdict(met: bool | None) -> str:
     return "no figure" if met is None else ("target met" if met else "target missed")
 
 
+def _throughput(by_name: dict[str, Pair]) -> dict[str, Any]:
+    rates = [
+        by_name[name].summary()["msgs_per_s"] if name in by_name else None
+        for name in ("tmw client", "zenoh client")
+    ]
+    ratio = _ratio(rates[0], rates[1])
+    met = None if ratio is None else ratio >= TARGET_THROUGHPUT_RATIO
+    print(
+        f"  one way, client: tmw {rates[0]} msgs/s, zenoh {rates[1]} msgs/s, ratio {ratio} "
+        f"(target >= {TARGET_THROUGHPUT_RATIO}) {_verdict(met)}"
+    )
+    return {"ratio": ratio, "met": met, "target": f">= {TARGET_THROUGHPUT_RATIO}"}
+
+
+def _print_pairs(pairs: list[Pair]) -> None:
+    print(f"  {'pair':24}{'rtt median':>12}{'p99':>9}{'rounds':>11}   per round trip: CPU us, switches")
+    for pair in pairs:
+        s = pair.summary()
+        spread = (
+            f"{min(pair.round_medians_us):.0f}-{max(pair.round_medians_us):.0f}" if s["rtt_samples"] else "-"
+        )
+        median, p99 = s["rtt_median_us"] or 0, s["rtt_p99_us"] or 0
+        costs = (
+            f"ping {s['ping_cpu_us']}, {s['ping_switches']}; pong {s['pong_cpu_us']}, {s['pong_switches']}"
+        )
+        print(f"  {pair.name:24}{median:>10.1f}us{p99:>7.0f}us{spread:>11}   {costs}")
+
+
+def _print_ratios(ratios: dict[str, dict[str, Any]]) -> None:
+    for label, r in ratios.items():
+        rounds = f"rounds {min(r['rounds']):.2f}-{max(r['rounds']):.2f}" if r.get("rounds") else ""
+        ratio = "-" if r["ratio"] is None else f"{r['ratio']:.2f}"
+        print(f"  {label:28}{ratio:>8}  {rounds:22} target {r['target']:8} {_verdict(r['met'])}")
+    for label in ("300 KB shm / tcp", "300 KB shm / tcp, raw zenoh"):
+        if ratios.get(label, {}).get("ratio"):
+            speedup = 1 / ratios[label]["ratio"]
+            print(f"  {label}: shared memory {speedup:.1f}x faster (target >= {TARGET_SHM_SPEEDUP})")
+
+
+def _print_codec(codec: dict[str, float]) -> None:
+    met = codec["roundtrip_us"] <= TARGET_CODEC_US
+    path = "compiled" if COMPILED is not None else "tactile_mw._fast is not built"
+    print(
+        f"  codec enc+dec {codec['roundtrip_us']:.2f} us (target <= {TARGET_CODEC_US}) {_verdict(met)}; "
+        f"encode {codec['encode_us']:.2f}, decode {codec['decode_us']:.2f}, build a message "
+        f"{codec['construct_us']:.2f}, pure Python enc+dec {codec['python_roundtrip_us']:.1f} ({path})"
+    )
+
+
 def print_report(pairs: list[Pair], codec: dict[str, float], yarp_skipped: str | None) -> dict[str, Any]:
     by_name = {pair.name: pair for pair in pairs}
     print()
-    print(f"  {'pair':28}{'rtt median':>12}{'p99':>10}{'rounds (medians, us)':>26}")
-    for pair in pairs:
-        s = pair.summary()
-        spread = f"{min(pair.round_medians_us):.0f}-{max(pair.round_medians_us):.0f}" if s["rtt_samples"] else "-"
-        print(f"  {pair.name:28}{s['rtt_median_us'] or 0:>10.1f}us{s['rtt_p99_us'] or 0:>8.0f}us{spread:>26}")
+    _print_pairs(pairs)
     if yarp_skipped:
         print(f"  YARP rows skipped: {yarp_skipped}")
     ratios = {c.label: c.figures(by_name) for c in COMPARISONS}
     print()
-    for label, r in ratios.items():
-        rounds = f"rounds {min(r['rounds']):.2f}-{max(r['rounds']):.2f}" if r["rounds"] else ""
-        ratio = "-" if r["ratio"] is None else f"{r['ratio']:.2f}"
-        print(f"  {label:28}{ratio:>8}  {rounds:22} target {r['target']:8} {_verdict(r['met'])}")
-    shm = ratios["300 KB shm / tcp"]["ratio"]
-    if shm:
-        print(f"  shared memory at 300 KB: {1 / shm:.1f}x faster than the tcp path (target >= {TARGET_SHM_SPEEDUP})")
-    tmw_rate, raw_rate = by_name["tmw client"].summary()["msgs_per_s"], by_name["zenoh client"].summary()["msgs_per_s"]
-    throughput = _ratio(tmw_rate, raw_rate)
-    ratios["throughput tmw / zenoh"] = {
-        "ratio": throughput,
-        "met": None if throughput is None else throughput >= TARGET_THROUGHPUT_RATIO,
-        "target": f">= {TARGET_THROUGHPUT_RATIO}",
-    }
-    print(
-        f"  one way, client: tmw {tmw_rate} msgs/s, zenoh {raw_rate} msgs/s, ratio {throughput} "
-        f"(target >= {TARGET_THROUGHPUT_RATIO}) {_verdict(ratios['throughput tmw / zenoh']['met'])}"
-    )
-    codec_met = codec["roundtrip_us"] <= TARGET_CODEC_US
-    print(
-        f"  codec enc+dec {codec['roundtrip_us']:.2f} us (target <= {TARGET_CODEC_US}) {_verdict(codec_met)}; "
-        f"encode {codec['encode_us']:.2f}, decode {codec['decode_us']:.2f}, build a message "
-        f"{codec['construct_us']:.2f}, pure Python enc+dec {codec['python_roundtrip_us']:.1f} "
-        f"({'compiled' if COMPILED is not None else 'tactile_mw._fast is not built'})"
-    )
+    _print_ratios(ratios)
+    ratios["throughput tmw / zenoh"] = _throughput(by_name)
+    _print_codec(codec)
     return ratios
 
 
