@@ -508,10 +508,11 @@ class Subscriber(Generic[M]):
                 zenoh.KeyExpr(key) if session is not None else None,
                 **buffered,
             )
-            # Called on Zenoh's own receiving thread (indirect=False): the receiver takes microseconds and
-            # never blocks for long (see _fast.c's Buffer), and this saves a Python thread's wake-up per
-            # sample, zenoh-python's default for a callable, on every sample's way to its reader.
-            on_sample = zenoh.handlers.Callback(receiver, indirect=False)
+            # On zenoh-python's thread for this subscriber (its default, indirect=True). Called on Zenoh's
+            # own receiving thread instead (indirect=False) it saved a wake-up per round trip (15 us) but
+            # made a stream four times slower: that thread takes the GIL afresh for every sample
+            # (docs/performance.md).
+            on_sample = receiver
             if inline:
                 self._receiver = receiver
                 self.stats.count_with(receiver)
