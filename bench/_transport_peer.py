@@ -31,7 +31,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import numpy as np
 import zenoh
@@ -119,7 +119,7 @@ class TmwPing:
     """Publishes a typed message built in the loop and reads its echo with a blocking ``read()``."""
 
     def __init__(self, network: NetworkConfig, large: bool = False) -> None:
-        self.msg_type: type[Message] = BenchImage if large else BenchTap
+        self.msg_type: type[BenchTap] | type[BenchImage] = BenchImage if large else BenchTap
         self.node = Node("bench-ping", network)
         try:
             self.pub = self.node.publisher(PING_PORT, self.msg_type, RTT_QOS)
@@ -145,7 +145,7 @@ class TmwPing:
             except ReadTimeout:
                 return None
             # An echo of an earlier, timed-out round trip must not end this one.
-            if taxels_tag(echoed.taxels) == tag:  # type: ignore[attr-defined]
+            if taxels_tag(echoed.taxels) == tag:
                 return time.perf_counter_ns() - start
 
     def stream(self, n: int) -> None:
@@ -206,13 +206,17 @@ class TmwPong:
     port's own thread (what a module's handlers get by default)."""
 
     def __init__(self, network: NetworkConfig, inline: bool, large: bool = False) -> None:
-        msg_type: type[Message] = BenchImage if large else BenchTap
+        msg_type: type[BenchTap] | type[BenchImage] = BenchImage if large else BenchTap
         self.counter = Counter()
         self.node = Node("bench-pong", network)
         try:
             self.pub = self.node.publisher(PONG_PORT, msg_type, RTT_QOS)
             self.sub = self.node.subscriber(
-                PING_PORT, msg_type, Fifo(depth=64), callback=self.pub.publish, inline=inline
+                PING_PORT,
+                msg_type,
+                Fifo(depth=64),
+                callback=cast(Callable[[Message], None], self.pub.publish),
+                inline=inline,
             )
             self.stream_sub = self.node.subscriber(
                 STREAM_PORT, BenchTap, STREAM_BUFFERING, callback=self._count, inline=inline
@@ -345,7 +349,7 @@ def yarp_pong(carrier: str) -> Pong:
     """Echoes in the port's callback (YARP's reader thread), as the tmw pong does on Zenoh's."""
     import yarp
 
-    class Echo(yarp.BottleCallback):  # type: ignore[misc]
+    class Echo(yarp.BottleCallback):
         def __init__(self, out: Any) -> None:
             super().__init__()
             self.out = out

@@ -313,7 +313,9 @@ class Pair:
 
 def _zenoh_pairs() -> list[Pair]:
     if os.environ.get("BENCH_TRANSPORT_PAIRS"):  # a subset, e.g. "tmw:peer,zenoh:peer"
-        return [Pair(*p.split(":")) for p in os.environ["BENCH_TRANSPORT_PAIRS"].split(",")]
+        chosen = [p.split(":") for p in os.environ["BENCH_TRANSPORT_PAIRS"].split(",")]
+        return [Pair(impl, topology, IMAGE_RTT_PER_SLICE if "image" in impl else RTT_PER_SLICE)
+                for impl, topology in chosen]  # fmt: skip
     return [
         Pair("tmw", "peer"),
         Pair("zenoh", "peer"),

@@ -107,12 +107,7 @@ class Array:
             raise ValueError(
                 f"field {field!r} needs shape {_shape_text(self.shape or ())}, got {tuple(value.shape)}"
             )
-        if (
-            not self.allow_nonfinite
-            and wire.kind in "fc"
-            and value.size
-            and not np.isfinite(value).all()
-        ):
+        if not self.allow_nonfinite and wire.kind in "fc" and value.size and not np.isfinite(value).all():
             raise ValueError(f"field {field!r} holds NaN or infinity")
         return value
 

@@ -63,9 +63,10 @@ def main(argv: list[str]) -> int:
             except ReadTimeout:
                 print(json.dumps({"error": f"no image within {READ_TIMEOUT_S} s"}), flush=True)
                 return 1
+            seq = msg.seq
             with noted:  # the raw subscriber may hear of it a moment after the port
-                noted.wait_for(lambda: msg.seq in via_shm, timeout=READ_TIMEOUT_S)
-                shm = via_shm.get(msg.seq)
+                noted.wait_for(lambda seq=seq: seq in via_shm, timeout=READ_TIMEOUT_S)  # type: ignore[misc]
+                shm = via_shm.get(seq)
             print(json.dumps({"seq": msg.seq, "sha256": digest(msg.pixels), "shm": shm}), flush=True)
         sys.stdin.readline()
     return 0
