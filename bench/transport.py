@@ -111,13 +111,15 @@ def tap_taxels(seed: int = 0) -> np.ndarray:
 # Each round trip carries a tag in the last array bytes, which are also the last bytes of the frame: a
 # ping tells its own echo from a late one of an earlier, timed-out round trip, on every side alike.
 def tagged_taxels(base: np.ndarray, tag: int) -> np.ndarray:
+    """A copy of ``base`` with ``tag`` in its last 8 bytes: the user's work of filling an array, as cheap
+    as the raw side's slicing of bytes."""
     arr = base.copy()
-    arr.reshape(-1)[-_TAG_BYTES:] = np.frombuffer(tag.to_bytes(_TAG_BYTES, "little"), dtype=np.uint8)
+    arr.reshape(-1)[-_TAG_BYTES:].view("<u8")[0] = tag
     return arr
 
 
 def taxels_tag(arr: np.ndarray) -> int:
-    return int.from_bytes(arr.reshape(-1)[-_TAG_BYTES:].tobytes(), "little")
+    return int(arr.reshape(-1)[-_TAG_BYTES:].view("<u8")[0])
 
 
 def tagged_frame(template: bytes, tag: int) -> bytes:
