@@ -7,7 +7,6 @@ session may take the network while it is made, so the test sends a few and looks
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 import time
@@ -20,18 +19,11 @@ import pytest
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 from tactile_mw.ports import COMMAND
-from tests.conftest import REPO
+from tests.conftest import REPO, free_port
 from tests.middleware._shm_peer import IMAGE_SHAPE, ShmImage, digest
 
 IMAGES = 6
-ANSWER_TIMEOUT_S = 60.0
 MATCH_TIMEOUT_S = 30.0
-
-
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def _line(proc: subprocess.Popen[str]) -> dict[str, Any]:
@@ -46,7 +38,7 @@ def _line(proc: subprocess.Popen[str]) -> dict[str, Any]:
 
 def _send_images(reader_shm: bool, writer_shm: bool) -> tuple[list[dict[str, Any]], list[str]]:
     """IMAGES images from this process to a reader process; what the reader saw, and what was sent."""
-    endpoint = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     namespace = f"shm{uuid.uuid4().hex[:8]}"
     reader = subprocess.Popen(
         [sys.executable, "-m", "tests.middleware._shm_peer", endpoint, namespace, str(int(reader_shm)),
