@@ -135,6 +135,7 @@ THESIS: dict[str, dict[str, Any]] = {
         },
     },
     "infogain": {"note": "beyond the thesis: no thesis figures"},
+    "fingertips": {"note": "future work (chapter 7): several fingertips, no figures"},
     "contour-following": {
         "passive_angle_error_deg": 20,
         "active_angle_error_deg": 4,
@@ -1061,6 +1062,13 @@ def infogain(ctx: Context, options: ExperimentOptions, progress: Progress | None
     }
 
 
+def fingertips(ctx: Context, options: ExperimentOptions, progress: Progress | None = None) -> dict[str, Any]:
+    """Future work: 1, 2 and 3 fingertips fused (:mod:`perception.multi_fingertip`)."""
+    from perception.multi_fingertip import fingertips_experiment
+
+    return fingertips_experiment(ctx, options, progress).as_registry_result()
+
+
 # --- registry -----------------------------------------------------------------------------------------------
 ExperimentFunction = Callable[[Context, ExperimentOptions, "Progress | None"], dict[str, Any]]
 
@@ -1073,6 +1081,7 @@ EXPERIMENTS: dict[str, ExperimentFunction] = {
     "smc2": smc2,
     "adaptive": adaptive,
     "infogain": infogain,
+    "fingertips": fingertips,
 }
 
 

@@ -495,6 +495,12 @@ def plot_infogain(result: dict, out: Path) -> list[Path]:
     return [save(figure, out / "infogain-against-fixation.png")]
 
 
+def plot_fingertips(result: dict, out: Path) -> list[Path]:
+    from perception.multi_fingertip import plot_fingertips as plot
+
+    return plot(result, out)
+
+
 EXPERIMENT_PLOTS = {
     "passive-discrimination": plot_passive_discrimination,
     "active-discrimination": plot_active_discrimination,
@@ -504,6 +510,7 @@ EXPERIMENT_PLOTS = {
     "smc2": plot_strategy_sweep,
     "adaptive": plot_adaptive,
     "infogain": plot_infogain,
+    "fingertips": plot_fingertips,
 }
 
 

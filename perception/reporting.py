@@ -14,6 +14,7 @@ TITLES = {
     "smc2": "SMC2, weighted posterior, on the circle (thesis Fig. 5.6)",
     "adaptive": "Adaptive SMC1 and SMC2: Delta by PIG and DBN, alpha_t learned (thesis Fig. 6.2-6.5)",
     "infogain": "Beyond the thesis: repositioning by expected information gain against the fixation point",
+    "fingertips": "Future work: active perception with 1, 2 and 3 fingertips, their likelihoods fused",
 }
 
 SHOWN_ALPHAS = (0.0, 0.3, 0.7, 1.0)

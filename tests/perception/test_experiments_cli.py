@@ -44,7 +44,11 @@ def test_every_experiment_writes_json_png_and_markdown(results: Path) -> None:
     for name in EXPERIMENTS:
         result = json.loads((results / f"{name}.json").read_text())
         assert result["experiment"] == name
-        modes = {"adaptive": ("smc1", "smc2"), "infogain": ("active", "infogain")}.get(
+        modes = {
+            "adaptive": ("smc1", "smc2"),
+            "infogain": ("active", "infogain"),
+            "fingertips": ("1 fingertip", "2 fingertips", "3 fingertips"),
+        }.get(
             name, ("passive", "active") if name in CHAPTERS_3_4 else ("active",)
         )
         for mode in modes:
