@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from perception.bayes import whole_shift
+from perception.bayes import DecisionVariable, Perceiver, whole_shift
 from perception.model import MeasurementModel
 from tactile_mw.errors import ConfigError, DataError
 
@@ -163,3 +163,34 @@ class Fusion:
             raise DataError(f"taps: need one tap per fingertip ({self.n_fingertips}), got {len(taps)}")
         lls = np.stack([self.model.log_likelihood(tap) for tap in taps])
         return np.asarray(self.fuse(lls, axis_deg), dtype=np.float64)
+
+
+def split_fingertips(stacked: npt.ArrayLike, n_fingertips: int, n_taxels: int) -> list[npt.NDArray[Any]]:
+    """The N fingertip taps of a stacked tap (N x taxels rows, samples), the reference's rows first."""
+    array = np.asarray(stacked)
+    if array.ndim != 2 or array.shape[0] != n_fingertips * n_taxels:
+        raise DataError(
+            f"tap: a stacked tap of {n_fingertips} fingertips needs {n_fingertips * n_taxels} rows "
+            f"({n_taxels} taxels each), got shape {array.shape}"
+        )
+    return [array[i * n_taxels : (i + 1) * n_taxels] for i in range(n_fingertips)]
+
+
+class FusedPerceiver(Perceiver):
+    """A :class:`Perceiver` whose taps are stacked fingertip taps (N x taxels rows, the reference first):
+    each update fuses them (:class:`Fusion`, the assembly held across the edge); everything else, the
+    belief motion, the decision and the strategies' hooks, is the one-fingertip perceiver's."""
+
+    def __init__(
+        self,
+        model: MeasurementModel,
+        offsets: Sequence[FingertipOffset],
+        *,
+        decide_on: DecisionVariable = "angle",
+    ) -> None:
+        self.fusion = Fusion(model, offsets)
+        super().__init__(model, decide_on=decide_on)
+
+    def update(self, tap: npt.ArrayLike) -> None:
+        taps = split_fingertips(tap, self.fusion.n_fingertips, self.model.n_taxels)
+        self.update_log_likelihood(self.fusion.log_likelihood(taps))

@@ -24,6 +24,7 @@ from perception.bayes import Perceiver
 from perception.dataset import load_dataset
 from perception.defaults import default_dataset_paths
 from perception.exploration import DEFAULT_MAX_TAPS, fixation_target_mm
+from perception.fusion import FusedPerceiver, offsets_along
 from perception.infogain import InformationGainPolicy
 from perception.model import MeasurementModel
 from perception.policies import reposition
@@ -56,6 +57,11 @@ class ActivePerceptionConfig(ModuleConfig):
     delta: int | Literal["adaptive"] | None = Field(
         default=None, description="forward-model shift in angle classes per step; default: known, or adaptive"
     )
+    fingertips: list[float] = Field(
+        default_factory=list,
+        description="several fingertips: each one's offset along the edge normal (mm), the reference's (0) "
+        "first; a tap then stacks their taxels in this order and their likelihoods are fused",
+    )
 
 
 class ActivePerception(Module[ActivePerceptionConfig]):
@@ -77,7 +83,11 @@ class ActivePerception(Module[ActivePerceptionConfig]):
             if self.config.target_mm is not None
             else fixation_target_mm(self.model, train.edge_offset_mm)
         )
-        self.perceiver = Perceiver(self.model, decide_on=self.config.decide_on)
+        self.perceiver = (
+            FusedPerceiver(self.model, offsets_along(self.config.fingertips), decide_on=self.config.decide_on)
+            if self.config.fingertips
+            else Perceiver(self.model, decide_on=self.config.decide_on)
+        )
         self.strategy = Strategy(
             self.model,
             StrategyConfig(

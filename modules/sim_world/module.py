@@ -16,6 +16,15 @@ back) is answered from that reply, never executed twice.
 Ports: the robot RPC (``/sim_world/robot``, used by motor command's ``sim`` backend), the skin
 (``/sim_world/skin``, read by tactile sensor's ``sim`` backend), the ground truth per tap (``state``) and
 the simulated clock (``clock``; 2 s per tap).
+
+Several fingertips. ``fingertips`` lists a finger assembly, the reference fingertip (the robot's pose)
+first, each at a fixed offset from it: ``along_mm`` along the edge's outward normal, ``across_mm`` along
+the edge (the simulated wrist holds the assembly across the edge, the frame of
+:class:`perception.fusion.FingertipOffset` with no axis). Every tap presses them all; each fingertip's
+tap comes from its own true edge, drawn in the order listed. With ``skin_layout: fingertip`` fingertip 0
+publishes on ``skin`` and fingertip i on ``skin_<i>`` (one skin stream per tactile sensor instance); with
+``hand`` one 192-row iCub hand tap goes out on ``hand_skin``, each fingertip in its finger's rows
+(:mod:`modules.hand`). One fingertip (the default) draws exactly as before.
 """
 
 from __future__ import annotations
@@ -26,8 +35,9 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from modules.hand import FINGERTIP_FIRST_ROW, Finger, assemble_hand
 from modules.messages import Clock, RobotReply, RobotRequest, SkinTap, WorldState
 from perception.dataset import TactileDataset, load_dataset
 from perception.defaults import default_dataset_paths
@@ -35,7 +45,8 @@ from perception.sensor import FingertipSensor, SensorParams
 from perception.world import Circle, DatasetTapSource, Line, Polygon, SensorTapSource, Shape, TapSource, World
 from tactile_mw.errors import ModuleError
 from tactile_mw.module import Module, ModuleConfig, Output, rpc_command
-from tactile_mw.ports import COMMAND
+from tactile_mw.names import resolve_port
+from tactile_mw.ports import COMMAND, Publisher
 
 log = logging.getLogger("modules.sim_world")
 
@@ -76,8 +87,28 @@ class PolygonObject(_Object):
 ObjectConfig = Annotated[LineObject | CircleObject | PolygonObject, Field(discriminator="kind")]
 
 
+class FingertipPlacement(BaseModel):
+    """One fingertip of the finger assembly, relative to the reference fingertip (mm)."""
+
+    model_config = ConfigDict(extra="forbid")
+    along_mm: float = Field(default=0.0, description="along the edge's outward normal (toward the air)")
+    across_mm: float = Field(default=0.0, description="along the edge")
+    finger: Finger | None = Field(
+        default=None,
+        description="hand layout: whose rows it fills (default: index, middle, ring, ... in turn)",
+    )
+
+
 class SimWorldConfig(ModuleConfig):
     object: ObjectConfig = Field(default_factory=CircleObject)
+    fingertips: list[FingertipPlacement] = Field(
+        default_factory=lambda: [FingertipPlacement()],
+        min_length=1,
+        description="the finger assembly, the reference fingertip (at the robot's pose, offset 0) first",
+    )
+    skin_layout: Literal["fingertip", "hand"] = Field(
+        default="fingertip", description="one skin port per fingertip, or one 192-taxel iCub hand port"
+    )
     test: Path | None = Field(
         default=None, description="dataset the taps come from; default: synthetic test set"
     )
@@ -87,6 +118,25 @@ class SimWorldConfig(ModuleConfig):
     seed: int = Field(default=0, description="seed of the world's random draws")
     start_x_mm: float = 0.0
     start_y_mm: float = 0.0
+
+    @model_validator(mode="after")
+    def _assembly(self) -> SimWorldConfig:
+        first = self.fingertips[0]
+        if first.along_mm != 0.0 or first.across_mm != 0.0:
+            raise ValueError(
+                "fingertips: the first is the reference fingertip, at along_mm 0 and across_mm 0"
+            )
+        fingers = self.fingers()
+        if len(set(fingers)) != len(fingers):
+            raise ValueError(f"fingertips: each finger of the hand holds one fingertip, got {fingers}")
+        if self.skin_layout == "hand" and len(fingers) > len(FINGERTIP_FIRST_ROW):
+            raise ValueError("fingertips: a hand has five fingertips")
+        return self
+
+    def fingers(self) -> list[str]:
+        """The hand finger of each fingertip: as configured, else the next free one in hand order."""
+        free = [name for name in FINGERTIP_FIRST_ROW if name not in {f.finger for f in self.fingertips}]
+        return [f.finger if f.finger is not None else (free.pop(0) if free else "?") for f in self.fingertips]
 
 
 class SimWorld(Module[SimWorldConfig]):
@@ -118,7 +168,33 @@ class SimWorld(Module[SimWorldConfig]):
             self._restore(saved)
         if self.node is None:
             raise ModuleError("sim_world started without a node")
+        # The further skin streams of a finger assembly (remappable through ``ports`` like declared ones).
+        self.skin_streams: list[Publisher[SkinTap]] = []
+        if self.config.skin_layout == "hand":
+            self.skin_streams.append(self._skin_stream("hand_skin"))
+        else:
+            self.skin_streams += [
+                self._skin_stream(f"skin_{i}") for i in range(1, len(self.config.fingertips))
+            ]
         self.node.rpc_server("/sim_world/robot", RobotRequest, RobotReply, self.on_robot, self.call_soon)
+
+    def _skin_stream(self, name: str) -> Publisher[SkinTap]:
+        if self.node is None:
+            raise ModuleError("sim_world started without a node")
+        return self.node.publisher(resolve_port(name, self.name, self.config.ports), SkinTap, COMMAND)
+
+    def _fingertip_taps(self, angle: float, offset: float) -> list[np.ndarray]:
+        """Every fingertip's tap, the reference's (at ``angle``, ``offset``) first, drawn in order."""
+        taps = [self.source.tap(angle, offset, self.rng)]
+        theta = np.deg2rad(angle)
+        normal, along_edge = (
+            np.array([np.cos(theta), np.sin(theta)]),
+            np.array([-np.sin(theta), np.cos(theta)]),
+        )
+        for placement in self.config.fingertips[1:]:
+            where = self.pose + placement.along_mm * normal + placement.across_mm * along_edge
+            taps.append(self.source.tap(*self.world.true_edge(where), self.rng))
+        return taps
 
     def _source(self, dataset: TactileDataset) -> TapSource:
         if self.config.source == "dataset":
@@ -177,7 +253,7 @@ class SimWorld(Module[SimWorldConfig]):
 
     def _tap(self, command_id: int) -> None:
         angle, offset = self.world.true_edge(self.pose)
-        taxels = self.source.tap(angle, offset, self.rng)
+        taps = self._fingertip_taps(angle, offset)
         self.taps_done += 1
         self.sim_time_s += self.tap_duration_s
         # Pinned at the air-side limit of the dataset's range means the fingertip has left the object.
@@ -201,13 +277,16 @@ class SimWorld(Module[SimWorldConfig]):
         # Truth first: a controller matching it to the decision this tap causes never waits for it.
         self.state.publish(truth.model_copy())
         self.clock.publish(Clock(sim_time_s=self.sim_time_s))
-        self.skin.publish(
-            SkinTap(
-                taxels=np.ascontiguousarray(taxels),
-                command_id=command_id,
-                sample_rate_hz=self.dataset.sample_rate_hz,
+        rate = self.dataset.sample_rate_hz
+        if self.config.skin_layout == "hand":
+            hand = assemble_hand(dict(zip(self.config.fingers(), taps, strict=True)), self.dataset.n_samples)
+            self.skin_streams[0].publish(SkinTap(taxels=hand, command_id=command_id, sample_rate_hz=rate))
+            return
+        streams = [self.skin, *self.skin_streams]
+        for stream, taxels in zip(streams, taps, strict=True):
+            stream.publish(
+                SkinTap(taxels=np.ascontiguousarray(taxels), command_id=command_id, sample_rate_hz=rate)
             )
-        )
 
     @rpc_command("outline", "the object's boundary as [[x, y], ...] (mm)")
     def outline(self) -> list[list[float]]:

@@ -8,23 +8,33 @@ published for perception.
 The pose comes from motor command's state for the tap's command, which may arrive after the tap itself
 (the robot reports where it ended once the tap is over). A tap waits for it up to ``pose_wait_s``, then
 goes out with the last known pose and is counted in ``status`` as ``pose_unknown``.
+
+Layouts. ``fingertip`` (the default): a tap is one fingertip's 12 taxels, published as it came. ``hand``: a
+tap is the iCub hand's 192-row skin (``/icub/skin/right_hand`` order, :mod:`modules.hand`); the reflex
+watches all of it (palm included), and the tap published for perception holds the rows of ``fingers``
+stacked in that order (12 each), what :class:`perception.fusion.FusedPerceiver` reads. A hand tap without
+192 rows is counted as ``malformed``, logged, and dropped.
 """
 
 from __future__ import annotations
 
+import logging
 import time
 from collections import OrderedDict
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
 
 from modules.backends import SensorBackend, SensorBackendConfig
+from modules.hand import Finger, stack_fingertips
 from modules.messages import MotorState, Reflex, SkinTap, Tap
+from tactile_mw.errors import DataError
 from tactile_mw.module import Input, Module, ModuleConfig, Output
 from tactile_mw.ports import COMMAND, SAFETY, Fifo
 
+log = logging.getLogger("modules.tactile_sensor")
 POSES_KEPT = 64
 
 
@@ -36,6 +46,14 @@ class TactileSensorConfig(ModuleConfig):
     )
     safety_limit: float = Field(default=254.0, ge=0, description="pressure that triggers a reflex")
     pose_wait_s: float = Field(default=1.0, ge=0, description="how long a tap waits for its pose")
+    layout: Literal["fingertip", "hand"] = Field(
+        default="fingertip", description="one fingertip's 12 taxels, or the iCub hand's 192"
+    )
+    fingers: list[Finger] = Field(
+        default_factory=lambda: list[Finger](["index"]),
+        min_length=1,
+        description="hand layout: the fingertips published for perception, stacked in this order",
+    )
 
     @model_validator(mode="after")
     def _ordered(self) -> TactileSensorConfig:
@@ -60,6 +78,8 @@ class TactileSensor(Module[TactileSensorConfig]):
         self.pose = (0.0, 0.0)
         self.waiting: list[tuple[float, SkinTap, float]] = []  # (arrival, tap, peak)
         self.counts = {"taps": 0, "contacts": 0, "reflexes": 0, "pose_unknown": 0}
+        if self.config.layout == "hand":
+            self.counts["malformed"] = 0
         self.sensor: SensorBackend = self.config.backend.build()
         self.sensor.bind(self.on_skin_tap)
         self.sensor.open(self.node, self.call_soon)
@@ -103,6 +123,14 @@ class TactileSensor(Module[TactileSensorConfig]):
                     reason="pressure over safety limit",
                 )
             )
+        if self.config.layout == "hand":
+            try:
+                fingertips = stack_fingertips(taxels, self.config.fingers)
+            except DataError as error:
+                self.counts["malformed"] += 1
+                log.warning("dropped a tap: %s", error)
+                return
+            skin = skin.model_copy(update={"taxels": fingertips})
         if self.waiting or not self._pose_known(skin):
             self.waiting.append((time.monotonic(), skin, peak))
             return

@@ -48,9 +48,7 @@ def test_every_experiment_writes_json_png_and_markdown(results: Path) -> None:
             "adaptive": ("smc1", "smc2"),
             "infogain": ("active", "infogain"),
             "fingertips": ("1 fingertip", "2 fingertips", "3 fingertips"),
-        }.get(
-            name, ("passive", "active") if name in CHAPTERS_3_4 else ("active",)
-        )
+        }.get(name, ("passive", "active") if name in CHAPTERS_3_4 else ("active",))
         for mode in modes:
             thresholds = [r["threshold"] for r in result["modes"][mode]]
             repeats = len(thresholds) // len(THRESHOLDS)  # one curve per alpha (chapter 5) or variant (6)

@@ -9,7 +9,7 @@ from perception.bayes import Perceiver
 from perception.dataset import TactileDataset
 from perception.defaults import load_default_datasets
 from perception.experiments import EXPERIMENTS, Context, ExperimentOptions, prepare
-from perception.fusion import FingertipOffset, Fusion, offsets_along
+from perception.fusion import FingertipOffset, FusedPerceiver, Fusion, offsets_along
 from perception.model import MeasurementModel
 from perception.multi_fingertip import FingertipsOptions, fingertips_experiment, layout_offsets
 from tactile_mw.errors import ConfigError, DataError
@@ -160,3 +160,18 @@ def test_more_fingertips_decide_sooner_at_equal_or_better_accuracy(default_conte
         assert errors[1] <= errors[0] and errors[2] <= errors[0], (threshold, errors)
     registry = result.as_registry_result()
     assert set(registry["modes"]) == {"1 fingertip", "2 fingertips", "3 fingertips"}
+
+
+def test_a_fused_perceiver_takes_stacked_taps(
+    setup: tuple[MeasurementModel, TactileDataset, np.ndarray],
+) -> None:
+    model, test, _ = setup
+    offsets = offsets_along([0.0, model.position_width_mm])
+    fusion = Fusion(model, offsets)
+    stacked, separate = FusedPerceiver(model, offsets), Perceiver(model)
+    first, second = test.taps[3, 6], test.taps[3, 9]
+    stacked.update(np.vstack([first, second]))
+    separate.update_log_likelihood(fusion.log_likelihood([first, second]))
+    assert np.array_equal(stacked.log_posterior, separate.log_posterior)
+    with pytest.raises(DataError, match="24 rows"):
+        stacked.update(first)
