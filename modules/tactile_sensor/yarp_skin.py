@@ -56,6 +56,7 @@ HAND_PARTS: dict[str, tuple[int, int]] = {
     "little": (36, 12),
     "thumb": (48, 12),
     "palm": (96, 96),
+    "hand": (0, 192),  # the whole hand, for the tactile sensor's ``hand`` layout (modules/hand.py)
 }
 HAND_VECTOR_LENGTH = 192
 NO_PRESSURE_RAW = 255.0
@@ -146,7 +147,7 @@ class TapSegmenter:
 
 
 Convention = Literal["compensated", "raw"]
-HandPart = Literal["index", "middle", "ring", "little", "thumb", "palm"]
+HandPart = Literal["index", "middle", "ring", "little", "thumb", "palm", "hand"]
 
 
 class YarpSkinParams(BackendParams):

@@ -173,12 +173,12 @@ def test_the_joiner_rejects_a_repeated_port() -> None:
         build_module(FingertipTaps, {"inputs": ["/a/taps", "/a/taps"]})
 
 
-def test_three_fingertips_follow_the_circle_end_to_end(tmp_path: Path) -> None:
-    results = launch_app(
-        REPO / "configs" / "multi_fingertip.yaml", tmp_path, "params.max_steps=6", timeout=120
-    )
+@pytest.mark.parametrize("app", ["multi_fingertip.yaml", "hand.yaml"])
+def test_several_fingertips_follow_the_circle_end_to_end(tmp_path: Path, app: str) -> None:
+    """Three tactile sensors joined (multi_fingertip), or one hand skin sliced (hand), fused in perception."""
+    results = launch_app(REPO / "configs" / app, tmp_path, "params.max_steps=6", timeout=120)
     assert results["reason"] == "step budget of 6 spent", results["reason"]
     assert len(results["steps"]) == 6 and all(step["taps"] >= 1 for step in results["steps"])
     assert results["angle_error_deg"] < 5.0
     log = (tmp_path / "launch.log").read_text()
-    assert "dropped the taps" not in log and "failed" not in log
+    assert "dropped" not in log and "failed" not in log
