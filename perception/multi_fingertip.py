@@ -9,7 +9,8 @@ reference fingertip is repositioned to the fixation class along the perceived no
 assembly with it.
 
 The assembly. The fingertips sit on the assembly's axis at ``0, -s, +s`` mm (1, 2 or 3 fingertips; ``s`` =
-:attr:`FingertipsOptions.spacing_mm`), the reference first. The robot holds the axis along the edge normal it
+:attr:`FingertipsOptions.spacing_mm`), the reference first (or side by side across the axis, along the
+edge, with ``direction="across"``). The robot holds the axis along the edge normal it
 last perceived (the direction it repositions along); before the first tap along the true normal at the start
 (the start pose is placed along it). Every fingertip's true edge comes from the world's geometry at its own
 position, so a misjudged axis costs what it would on a robot. The fusion is told the axis of every tap.
@@ -22,7 +23,7 @@ and every threshold's decision is read off its first crossing.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -30,7 +31,7 @@ from pydantic import BaseModel, ConfigDict
 
 from perception import bayes
 from perception.experiments import Context, ExperimentOptions, Progress
-from perception.fusion import Fusion, offsets_along
+from perception.fusion import FingertipOffset, Fusion
 from perception.montecarlo import initial_log_belief
 from perception.policies import circular_error_deg
 from perception.world import Circle, DatasetTapSource, World
@@ -53,6 +54,11 @@ class FingertipsOptions(BaseModel):
     """Between neighbouring fingertips on the assembly's axis: at the fixation class (9.4 mm) the others
     tap at 7.4 and 11.4 mm, where one tap still errs by only 3-4 degrees (the calibration table)."""
     counts: tuple[int, ...] = FINGERTIP_COUNTS
+    direction: Literal["along", "across"] = "along"
+    """Where the fingertips sit: on the assembly's axis (across the edge, the default), or side by side
+    perpendicular to it (along the edge, as the fingers of a hand laid on it). Across a 20 mm circle's edge
+    the neighbours then see the edge turned by about atan(s / R): the fusion's straight-edge model is off by
+    that much, which the comparison measures."""
 
 
 class ThresholdRecord(BaseModel):
@@ -86,6 +92,7 @@ class FingertipsResult(BaseModel):
 
     circle_radius_mm: float
     spacing_mm: float
+    direction: str
     trials: int
     layouts: list[LayoutResult]
 
@@ -141,11 +148,16 @@ def layout_offsets(fingertips: int, spacing_mm: float) -> list[float]:
     return offsets
 
 
-def _assembly_poses(reference: FloatArray, axis_deg: FloatArray, along_mm: FloatArray) -> FloatArray:
-    """(batch, N, 2) fingertip positions: the reference plus each offset along the axis."""
+def _assembly_poses(
+    reference: FloatArray, axis_deg: FloatArray, along_mm: FloatArray, across_mm: FloatArray
+) -> FloatArray:
+    """(batch, N, 2) fingertip positions: the reference plus each offset in the assembly's frame."""
     theta = np.deg2rad(axis_deg)
-    direction = np.stack([np.cos(theta), np.sin(theta)], axis=1)  # (batch, 2)
-    return np.asarray(reference[:, None, :] + along_mm[None, :, None] * direction[:, None, :])
+    along = np.stack([np.cos(theta), np.sin(theta)], axis=1)[:, None, :]  # (batch, 1, 2)
+    across = np.stack([-np.sin(theta), np.cos(theta)], axis=1)[:, None, :]
+    return np.asarray(
+        reference[:, None, :] + along_mm[None, :, None] * along + across_mm[None, :, None] * across
+    )
 
 
 def _simulate(
@@ -164,6 +176,7 @@ def _simulate(
     n_trials, max_taps, _ = uniforms.shape
     n_tips = fusion.n_fingertips
     along = np.array([offset.along_mm for offset in fusion.offsets])
+    across = np.array([offset.across_mm for offset in fusion.offsets])
     centres = model.position_centres_mm
     width = model.position_width_mm
     tpp = test.taps_per_position
@@ -179,7 +192,7 @@ def _simulate(
         axis, _ = world.true_edges(reference)
         log_belief = np.repeat(flat, trial.size, axis=0)
         for tap in range(max_taps):
-            poses = _assembly_poses(reference, axis, along).reshape(-1, 2)
+            poses = _assembly_poses(reference, axis, along, across).reshape(-1, 2)
             angles, offsets = world.true_edges(poses)
             angle_index, position_index = source.locate(angles, offsets)
             choice = source.choose(uniforms[trial, tap, :n_tips].ravel())
@@ -277,7 +290,11 @@ def fingertips_experiment(
     layouts = []
     for count in fingertips.counts:
         offsets = layout_offsets(count, fingertips.spacing_mm)
-        fusion = Fusion(ctx.model, offsets_along(offsets))
+        if fingertips.direction == "along":
+            placements = [FingertipOffset(along_mm=value) for value in offsets]
+        else:
+            placements = [FingertipOffset(across_mm=value) for value in offsets]
+        fusion = Fusion(ctx.model, placements)
         progress.start(f"fingertips: {count}", options.trials)
         runs = _simulate(ctx, world, fusion, starts, uniforms, options.stop_threshold, progress)
         records = [_record(ctx, runs, threshold) for threshold in options.thresholds]
@@ -285,6 +302,7 @@ def fingertips_experiment(
     return FingertipsResult(
         circle_radius_mm=options.circle_radius_mm,
         spacing_mm=fingertips.spacing_mm,
+        direction=fingertips.direction,
         trials=options.trials,
         layouts=layouts,
     )
@@ -321,7 +339,7 @@ def plot_fingertips(result: dict[str, Any], out: Path) -> list[Path]:
     axes[0].legend(fontsize=8)
     figure.suptitle(
         f"active perception on the {result['circle_radius_mm']:g} mm circle with several fingertips "
-        f"({result['spacing_mm']:g} mm apart along the exploration axis)",
+        f"({result['spacing_mm']:g} mm apart, {result['direction']} the exploration axis)",
         fontsize=10,
     )
     figure.tight_layout()
