@@ -126,17 +126,18 @@ class SimWorldConfig(ModuleConfig):
             raise ValueError(
                 "fingertips: the first is the reference fingertip, at along_mm 0 and across_mm 0"
             )
-        fingers = self.fingers()
-        if len(set(fingers)) != len(fingers):
-            raise ValueError(f"fingertips: each finger of the hand holds one fingertip, got {fingers}")
-        if self.skin_layout == "hand" and len(fingers) > len(FINGERTIP_FIRST_ROW):
-            raise ValueError("fingertips: a hand has five fingertips")
+        if self.skin_layout == "hand":
+            if len(self.fingertips) > len(FINGERTIP_FIRST_ROW):
+                raise ValueError(f"fingertips: a hand has five fingertips, got {len(self.fingertips)}")
+            fingers = self.fingers()
+            if len(set(fingers)) != len(fingers):
+                raise ValueError(f"fingertips: each finger of the hand holds one fingertip, got {fingers}")
         return self
 
     def fingers(self) -> list[str]:
         """The hand finger of each fingertip: as configured, else the next free one in hand order."""
         free = [name for name in FINGERTIP_FIRST_ROW if name not in {f.finger for f in self.fingertips}]
-        return [f.finger if f.finger is not None else (free.pop(0) if free else "?") for f in self.fingertips]
+        return [f.finger if f.finger is not None else free.pop(0) for f in self.fingertips]
 
 
 class SimWorld(Module[SimWorldConfig]):

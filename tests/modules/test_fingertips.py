@@ -81,7 +81,11 @@ def test_a_bad_assembly_fails_at_load_naming_the_field() -> None:
     with pytest.raises(ConfigError, match="fingertips"):
         build_module(SimWorld, {"fingertips": [{"along_mm": 1.0}]})
     with pytest.raises(ConfigError, match="fingertips"):
-        build_module(SimWorld, {"fingertips": [{}, {"finger": "ring"}, {"finger": "ring"}]})
+        build_module(
+            SimWorld, {"skin_layout": "hand", "fingertips": [{}, {"finger": "ring"}, {"finger": "ring"}]}
+        )
+    with pytest.raises(ConfigError, match="five fingertips"):
+        build_module(SimWorld, {"skin_layout": "hand", "fingertips": [{}] + [{"along_mm": 1.0}] * 5})
     with pytest.raises(ConfigError, match="along_mm"):
         build_module(SimWorld, {"fingertips": [{"along_mm": "near"}]})
 
