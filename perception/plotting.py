@@ -511,6 +511,12 @@ def plot_infogain(result: InfogainResult, out: Path) -> list[Path]:
     return [save(figure, out / "infogain-against-fixation.png")]
 
 
+def plot_fingertips(result: ExperimentResult, out: Path) -> list[Path]:
+    from perception.multi_fingertip import plot_fingertips as plot
+
+    return plot(result.to_json(), out)
+
+
 EXPERIMENT_PLOTS: dict[str, Callable[[Any, Path], list[Path]]] = {
     "passive-discrimination": plot_passive_discrimination,
     "active-discrimination": plot_active_discrimination,
@@ -520,6 +526,7 @@ EXPERIMENT_PLOTS: dict[str, Callable[[Any, Path], list[Path]]] = {
     "smc2": plot_strategy_sweep,
     "adaptive": plot_adaptive,
     "infogain": plot_infogain,
+    "fingertips": plot_fingertips,
 }
 
 

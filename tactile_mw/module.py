@@ -286,7 +286,7 @@ class Module(Generic[ConfigT]):
     description: ClassVar[str] = ""
     #: Input or client name -> ``MODULE/PORT`` it reads when neither the config nor the application says
     #: (``tmw run`` alone); the module's peers under their default names.
-    default_connections: ClassVar[dict[str, str]] = {}
+    default_connections: ClassVar[dict[str, str | None]] = {}
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)

@@ -17,6 +17,15 @@ Ports, all under the module's configured name (``/<name>/...``): the robot servi
 motor command's ``world`` client for its ``sim`` backend), the skin (``skin``, read by tactile sensor's
 ``world_skin`` input for its ``sim`` backend), the ground truth per tap (``state``) and the simulated clock
 (``clock``; 2 s per tap).
+
+Several fingertips. ``fingertips`` lists a finger assembly, the reference fingertip (the robot's pose)
+first, each at a fixed offset from it: ``along_mm`` along the edge's outward normal, ``across_mm`` along
+the edge (the simulated wrist holds the assembly across the edge, the frame of
+:class:`perception.fusion.FingertipOffset` with no axis). Every tap presses them all; each fingertip's
+tap comes from its own true edge, drawn in the order listed. With ``skin_layout: fingertip`` fingertip 0
+publishes on ``skin`` and fingertip i on ``skin_<i>`` (one skin stream per tactile sensor instance); with
+``hand`` one 192-row iCub hand tap goes out on ``hand_skin``, each fingertip in its finger's rows
+(:mod:`modules.hand`). One fingertip (the default) draws exactly as before.
 """
 
 from __future__ import annotations
@@ -27,8 +36,9 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from modules.hand import FINGERTIP_FIRST_ROW, Finger, assemble_hand
 from modules.messages import Clock, RobotReply, RobotRequest, SkinTap, WorldState
 from perception.dataset import TactileDataset, load_dataset
 from perception.defaults import default_dataset_paths
@@ -36,7 +46,7 @@ from perception.sensor import FingertipSensor, SensorParams
 from perception.world import Circle, DatasetTapSource, Line, Polygon, SensorTapSource, Shape, TapSource, World
 from tactile_mw.errors import ModuleError
 from tactile_mw.module import Module, ModuleConfig, Output, Service, rpc_command
-from tactile_mw.ports import COMMAND
+from tactile_mw.ports import COMMAND, Publisher
 
 log = logging.getLogger("modules.sim_world")
 
@@ -77,8 +87,28 @@ class PolygonObject(_Object):
 ObjectConfig = Annotated[LineObject | CircleObject | PolygonObject, Field(discriminator="kind")]
 
 
+class FingertipPlacement(BaseModel):
+    """One fingertip of the finger assembly, relative to the reference fingertip (mm)."""
+
+    model_config = ConfigDict(extra="forbid")
+    along_mm: float = Field(default=0.0, description="along the edge's outward normal (toward the air)")
+    across_mm: float = Field(default=0.0, description="along the edge")
+    finger: Finger | None = Field(
+        default=None,
+        description="hand layout: whose rows it fills (default: index, middle, ring, ... in turn)",
+    )
+
+
 class SimWorldConfig(ModuleConfig):
     object: ObjectConfig = Field(default_factory=CircleObject)
+    fingertips: list[FingertipPlacement] = Field(
+        default_factory=lambda: [FingertipPlacement()],
+        min_length=1,
+        description="the finger assembly, the reference fingertip (at the robot's pose, offset 0) first",
+    )
+    skin_layout: Literal["fingertip", "hand"] = Field(
+        default="fingertip", description="one skin port per fingertip, or one 192-taxel iCub hand port"
+    )
     test: Path | None = Field(
         default=None, description="dataset the taps come from; default: synthetic test set"
     )
@@ -89,6 +119,28 @@ class SimWorldConfig(ModuleConfig):
     start_x_mm: float = 0.0
     start_y_mm: float = 0.0
 
+    @model_validator(mode="after")
+    def _assembly(self) -> SimWorldConfig:
+        first = self.fingertips[0]
+        if first.along_mm != 0.0 or first.across_mm != 0.0:
+            raise ValueError(
+                "fingertips: the first is the reference fingertip, at along_mm 0 and across_mm 0"
+            )
+        if len(self.fingertips) > 5:
+            raise ValueError(f"fingertips: at most five (a hand's), got {len(self.fingertips)}")
+        if self.skin_layout == "hand":
+            if len(self.fingertips) > len(FINGERTIP_FIRST_ROW):
+                raise ValueError(f"fingertips: a hand has five fingertips, got {len(self.fingertips)}")
+            fingers = self.fingers()
+            if len(set(fingers)) != len(fingers):
+                raise ValueError(f"fingertips: each finger of the hand holds one fingertip, got {fingers}")
+        return self
+
+    def fingers(self) -> list[str]:
+        """The hand finger of each fingertip: as configured, else the next free one in hand order."""
+        free = [name for name in FINGERTIP_FIRST_ROW if name not in {f.finger for f in self.fingertips}]
+        return [f.finger if f.finger is not None else free.pop(0) for f in self.fingertips]
+
 
 class SimWorld(Module[SimWorldConfig]):
     """Holds the object and the fingertip; answers the robot, publishes taps and ground truth."""
@@ -98,6 +150,12 @@ class SimWorld(Module[SimWorldConfig]):
 
     robot = Service(RobotRequest, RobotReply, handler="on_robot")
     skin = Output(SkinTap, "skin", qos=COMMAND)
+    # A finger assembly's further fingertips, one stream each, or a whole hand's skin in one.
+    skin_1 = Output(SkinTap, "skin_1", qos=COMMAND)
+    skin_2 = Output(SkinTap, "skin_2", qos=COMMAND)
+    skin_3 = Output(SkinTap, "skin_3", qos=COMMAND)
+    skin_4 = Output(SkinTap, "skin_4", qos=COMMAND)
+    hand_skin = Output(SkinTap, "hand_skin", qos=COMMAND)
     state = Output(WorldState, "state", qos=COMMAND)
     clock = Output(Clock, "clock")
 
@@ -118,6 +176,26 @@ class SimWorld(Module[SimWorldConfig]):
         saved = self.restored_state()
         if saved:
             self._restore(saved)
+        # The further skin streams of a finger assembly (declared, so an application can connect them).
+        extra = [self.skin_1, self.skin_2, self.skin_3, self.skin_4]
+        self.skin_streams: list[Publisher[SkinTap]] = (
+            [self.hand_skin]
+            if self.config.skin_layout == "hand"
+            else extra[: len(self.config.fingertips) - 1]
+        )
+
+    def _fingertip_taps(self, angle: float, offset: float) -> list[np.ndarray]:
+        """Every fingertip's tap, the reference's (at ``angle``, ``offset``) first, drawn in order."""
+        taps = [self.source.tap(angle, offset, self.rng)]
+        theta = np.deg2rad(angle)
+        normal, along_edge = (
+            np.array([np.cos(theta), np.sin(theta)]),
+            np.array([-np.sin(theta), np.cos(theta)]),
+        )
+        for placement in self.config.fingertips[1:]:
+            where = self.pose + placement.along_mm * normal + placement.across_mm * along_edge
+            taps.append(self.source.tap(*self.world.true_edge(where), self.rng))
+        return taps
 
     def _source(self, dataset: TactileDataset) -> TapSource:
         if self.config.source == "dataset":
@@ -176,7 +254,7 @@ class SimWorld(Module[SimWorldConfig]):
 
     def _tap(self, command_id: int) -> None:
         angle, offset = self.world.true_edge(self.pose)
-        taxels = self.source.tap(angle, offset, self.rng)
+        taps = self._fingertip_taps(angle, offset)
         self.taps_done += 1
         self.sim_time_s += self.tap_duration_s
         # Pinned at the air-side limit of the dataset's range means the fingertip has left the object.
@@ -200,13 +278,16 @@ class SimWorld(Module[SimWorldConfig]):
         # Truth first: a controller matching it to the decision this tap causes never waits for it.
         self.state.publish(truth.model_copy())
         self.clock.publish(Clock(sim_time_s=self.sim_time_s))
-        self.skin.publish(
-            SkinTap(
-                taxels=np.ascontiguousarray(taxels),
-                command_id=command_id,
-                sample_rate_hz=self.dataset.sample_rate_hz,
+        rate = self.dataset.sample_rate_hz
+        if self.config.skin_layout == "hand":
+            hand = assemble_hand(dict(zip(self.config.fingers(), taps, strict=True)), self.dataset.n_samples)
+            self.skin_streams[0].publish(SkinTap(taxels=hand, command_id=command_id, sample_rate_hz=rate))
+            return
+        streams = [self.skin, *self.skin_streams]
+        for stream, taxels in zip(streams, taps, strict=True):
+            stream.publish(
+                SkinTap(taxels=np.ascontiguousarray(taxels), command_id=command_id, sample_rate_hz=rate)
             )
-        )
 
     @rpc_command("outline", "the object's boundary as [[x, y], ...] (mm)")
     def outline(self) -> list[list[float]]:

@@ -15,21 +15,31 @@ Inputs (connected by the application; defaults for ``tmw run`` alone in ``defaul
 replay's "one tap per tap the robot makes") and ``world_skin`` (a simulated world's skin, for the ``sim``
 backend; ``null`` on a real fingertip). The module owns the ports; each backend gets what it needs from
 it through :meth:`SensorBackend.robot_state` and :meth:`SensorBackend.world_skin`.
+
+Layouts. ``fingertip`` (the default): a tap is one fingertip's 12 taxels, published as it came. ``hand``: a
+tap is the iCub hand's 192-row skin (``/icub/skin/right_hand`` order, :mod:`modules.hand`); the reflex
+watches all of it (palm included), and the tap published for perception holds the rows of ``fingers``
+stacked in that order (12 each), what :class:`perception.fusion.FusedPerceiver` reads. A hand tap without
+192 rows is counted as ``malformed``, logged, and dropped.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import logging
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
 
 from modules.backends import SensorBackend, SensorBackendConfig
+from modules.hand import Finger, stack_fingertips
 from modules.messages import MotorState, Reflex, SkinTap, Tap
+from tactile_mw.errors import DataError
 from tactile_mw.join import Found, Join
 from tactile_mw.module import Input, Module, ModuleConfig, Output
 from tactile_mw.ports import COMMAND, SAFETY, Fifo
 
+log = logging.getLogger("modules.tactile_sensor")
 POSES_KEPT = 64
 
 
@@ -41,6 +51,14 @@ class TactileSensorConfig(ModuleConfig):
     )
     safety_limit: float = Field(default=254.0, ge=0, description="pressure that triggers a reflex")
     pose_wait_s: float = Field(default=1.0, ge=0, description="how long a tap waits for its pose")
+    layout: Literal["fingertip", "hand"] = Field(
+        default="fingertip", description="one fingertip's 12 taxels, or the iCub hand's 192"
+    )
+    fingers: list[Finger] = Field(
+        default_factory=lambda: list[Finger](["index"]),
+        min_length=1,
+        description="hand layout: the fingertips published for perception, stacked in this order",
+    )
 
     @model_validator(mode="after")
     def _ordered(self) -> TactileSensorConfig:
@@ -73,6 +91,8 @@ class TactileSensor(Module[TactileSensorConfig]):
             keep=POSES_KEPT,
         )
         self.counts = {"taps": 0, "contacts": 0, "reflexes": 0, "pose_unknown": 0}
+        if self.config.layout == "hand":
+            self.counts["malformed"] = 0
         self.sensor: SensorBackend = self.config.backend.build()
         self.sensor.bind(self.on_skin_tap)
         self.sensor.open(self.node, self.call_soon)
@@ -107,6 +127,14 @@ class TactileSensor(Module[TactileSensorConfig]):
                     reason="pressure over safety limit",
                 )
             )
+        if self.config.layout == "hand":
+            try:
+                fingertips = stack_fingertips(taxels, self.config.fingers)
+            except DataError as error:
+                self.counts["malformed"] += 1
+                log.warning("dropped a tap: %s", error)
+                return
+            skin = skin.model_copy(update={"taxels": fingertips})
         self.waiting.add((skin, peak))
 
     def _publish(self, item: tuple[SkinTap, float], found: Found) -> None:

@@ -40,6 +40,7 @@ STREAM_KEYS: dict[str, int] = {
     "smc2": 5,
     "adaptive": 6,
     "infogain": 7,
+    "fingertips": 100,
 }
 
 #: The contour objects' streams within contour-following's (pinned likewise).

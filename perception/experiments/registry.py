@@ -12,6 +12,7 @@ from perception.experiments.adaptive import adaptive
 from perception.experiments.context import Context, Progress
 from perception.experiments.contour_following import contour_following
 from perception.experiments.edge_detection import edge_detection
+from perception.experiments.fingertips import fingertips
 from perception.experiments.infogain import infogain
 from perception.experiments.options import ExperimentOptions
 from perception.experiments.passive_discrimination import passive_discrimination
@@ -34,6 +35,7 @@ EXPERIMENTS: dict[str, ExperimentFunction] = {
     "smc2": smc2,
     "adaptive": adaptive,
     "infogain": infogain,
+    "fingertips": fingertips,
 }
 
 

@@ -61,6 +61,7 @@ THESIS: dict[str, dict[str, Any]] = {
         },
     },
     "infogain": {"note": "beyond the thesis: no thesis figures"},
+    "fingertips": {"note": "future work (chapter 7): several fingertips, no figures"},
     "contour-following": {
         "passive_angle_error_deg": 20,
         "active_angle_error_deg": 4,

@@ -109,6 +109,17 @@ def _print_launches(launches: list[dict[str, Any]]) -> None:
         typer.echo(f"  modules: {', '.join(launch['modules']) or '-'}")
 
 
+def _list_launches(network: NetworkConfig, timeout: float, as_json: bool) -> None:
+    with user_errors():
+        found = launches_alive(network, timeout)
+    if as_json:
+        typer.echo(json.dumps(found, indent=2))
+    elif not found:
+        typer.echo("no launches running (on this machine, or announced on this router)")
+    else:
+        _print_launches(found)
+
+
 @network_options
 def list_command(
     as_json: JsonFlag = False,
@@ -129,14 +140,7 @@ def list_command(
     With --launches: every launch running, each with its id, application, namespace, router and modules.
     """
     if launches:
-        with user_errors():
-            found = launches_alive(network, timeout)
-        if as_json:
-            typer.echo(json.dumps(found, indent=2))
-        elif not found:
-            typer.echo("no launches running (on this machine, or announced on this router)")
-        else:
-            _print_launches(found)
+        _list_launches(network, timeout, as_json)
         return
     if namespace_given:
         with user_errors(), tool_node(network) as node:
