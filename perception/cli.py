@@ -16,8 +16,10 @@ import typer
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from perception import experiments
+from perception.calibration import load_calibration
 from perception.dataset import load_dataset, save_dataset
 from perception.defaults import default_dataset_paths
+from perception.episode import DEFAULT_MAX_TAPS
 from perception.sensor import SensorParams, synthesize_pair
 from perception.strategies import ADAPTIVE, StrategyConfig
 from tactile_mw.errors import ConfigError, TmwError
@@ -190,6 +192,13 @@ TrainOption = Annotated[
 TestOption = Annotated[
     Path | None, typer.Option("--test", help="test dataset (default: the generated synthetic pair)")
 ]
+CalibrationOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--calibration",
+        help="a file of `tmw dataset calibrate`: its histogram bins, floor, fixation point and tap cap",
+    ),
+]
 TrialsOption = Annotated[int, typer.Option("--trials", help="Monte Carlo trials per threshold")]
 SeedOption = Annotated[int, typer.Option("--seed", help="seed of every random draw")]
 OutOption = Annotated[Path, typer.Option("--out", help="folder for the JSON, PNG and markdown results")]
@@ -238,14 +247,17 @@ class _Bars:
             self.progress.advance(self.task, amount)
 
 
-def _context(train: Path | None, test: Path | None) -> experiments.Context:
+def _context(train: Path | None, test: Path | None, calibration: Path | None) -> experiments.Context:
     if (train is None) != (test is None):
         raise TmwError("give both --train and --test, or neither (the default synthetic pair)")
     if train is None or test is None:
         train, test = default_dataset_paths()
-    return experiments.prepare(
-        load_dataset(train), load_dataset(test), {"train": str(train), "test": str(test)}
-    )
+    train_set = load_dataset(train)
+    sources = {"train": str(train), "test": str(test)}
+    if calibration is not None:
+        sources["calibration"] = str(calibration)
+    chosen = None if calibration is None else load_calibration(calibration, train_set)
+    return experiments.prepare(train_set, load_dataset(test), sources, chosen)
 
 
 def write_results(result: experiments.ExperimentResult, out: Path) -> list[Path]:
@@ -295,16 +307,18 @@ def run_experiments(
     strategy: StrategyConfig | None = None,
     strategy_object: str = "class-circle",
     landing: str = "random",
+    calibration: Path | None = None,
 ) -> list[experiments.ExperimentResult]:
     """Run experiments by name and write their results; a plain function the commands share."""
+    context = _context(train, test, calibration)
     options = experiments.ExperimentOptions(
         trials=trials,
         seed=seed,
+        max_taps=context.calibration.max_taps if context.calibration else DEFAULT_MAX_TAPS,
         strategy=strategy or StrategyConfig(),
         strategy_object=strategy_object,  # type: ignore[arg-type]  # validated by ExperimentOptions
         class_landing=landing,  # type: ignore[arg-type]
     )
-    context = _context(train, test)
     results = []
     columns = (
         TextColumn("{task.description}"),
@@ -344,6 +358,7 @@ def _experiment_command(name: str) -> Callable[..., None]:
         delta: DeltaOption = None,
         strategy_object: ObjectOption = "class-circle",
         landing: LandingOption = "random",
+        calibration: CalibrationOption = None,
     ) -> None:
         names = [name, *(more or [])]
         unknown = [other for other in names if other not in experiments.EXPERIMENTS]
@@ -362,6 +377,7 @@ def _experiment_command(name: str) -> Callable[..., None]:
                 strategy=config,
                 strategy_object=strategy_object,
                 landing=landing,
+                calibration=calibration,
             )
         except (TmwError, OSError) as error:
             raise _fail(error) from None
@@ -385,6 +401,7 @@ def run_all(
     out: OutOption = DEFAULT_OUT,
     strategy_object: ObjectOption = "class-circle",
     landing: LandingOption = "random",
+    calibration: CalibrationOption = None,
 ) -> None:
     """Run every experiment and write a summary page beside their results."""
     from perception.reporting import summary_report
@@ -399,6 +416,7 @@ def run_all(
             out=out,
             strategy_object=strategy_object,
             landing=landing,
+            calibration=calibration,
         )
         summary = out / "summary.md"
         summary.write_text(summary_report(results))

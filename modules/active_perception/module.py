@@ -23,6 +23,7 @@ from pydantic import Field
 
 from modules.messages import Belief, Decision, Tap
 from perception.bayes import Perceiver
+from perception.calibration import load_calibration
 from perception.dataset import load_dataset
 from perception.defaults import default_dataset_paths
 from perception.episode import DEFAULT_MAX_TAPS, PerceptionEpisode, PerceptionSettings, fixation_target_mm
@@ -37,6 +38,11 @@ from tactile_mw.ports import COMMAND, Fifo
 class ActivePerceptionConfig(ModuleConfig):
     train: Path | None = Field(
         default=None, description="training dataset (.npz); default: the synthetic one"
+    )
+    calibration: Path | None = Field(
+        default=None,
+        description="a file of `tmw dataset calibrate TRAIN`: histogram bins and floor, fixation point "
+        "and tap cap (target_mm and max_taps given here win)",
     )
     mode: Literal["passive", "active"] = "active"
     repositioning: Literal["fixation", "infogain"] = Field(
@@ -79,12 +85,18 @@ class ActivePerception(Module[ActivePerceptionConfig]):
 
     def on_start(self) -> None:
         train = load_dataset(self.config.train or default_dataset_paths()[0])
-        self.model = MeasurementModel.from_dataset(train)
-        self.target_mm = (
-            self.config.target_mm
-            if self.config.target_mm is not None
-            else fixation_target_mm(self.model, train.edge_offset_mm)
+        calibration = (
+            None if self.config.calibration is None else load_calibration(self.config.calibration, train)
         )
+        if calibration is None:
+            self.model = MeasurementModel.from_dataset(train)
+            calibrated_target = fixation_target_mm(self.model, train.edge_offset_mm)
+        else:
+            self.model = calibration.build_model(train)
+            calibrated_target = calibration.target_position_mm
+            if "max_taps" not in self.config.model_fields_set:
+                self.config.max_taps = calibration.max_taps
+        self.target_mm = self.config.target_mm if self.config.target_mm is not None else calibrated_target
         perceiver = (
             FusedPerceiver(self.model, offsets_along(self.config.fingertips), decide_on=self.config.decide_on)
             if self.config.fingertips
@@ -171,6 +183,9 @@ class ActivePerception(Module[ActivePerceptionConfig]):
             "taps_this_step": self.episode.taps,
             "decisions": self.decisions,
             "model_mb": round(self.model.nbytes / 1e6, 2),
+            "histogram": {"bins": self.model.n_bins, "floor": self.model.floor},
+            "target_mm": self.target_mm,
+            "max_taps": self.config.max_taps,
             "strategy": self.strategy.config.describe(),
             "alpha_next": self.strategy.alpha,
             "delta_classes": self.strategy.delta_classes,

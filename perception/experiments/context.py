@@ -11,6 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 from perception.bayes import DecisionVariable
+from perception.calibration import Calibration
 from perception.dataset import TactileDataset
 from perception.episode import fixation_target_mm
 from perception.experiments.options import ExperimentOptions
@@ -50,6 +51,8 @@ class Context:
     table: npt.NDArray[np.float32]
     target_mm: float
     sources: dict[str, str] = field(default_factory=dict)
+    calibration: Calibration | None = None
+    """The hyper-parameters from ``tmw dataset calibrate`` the model and target were made with, if any."""
     sweeps: dict[tuple[str, ExperimentOptions], list[ThresholdRecord]] = field(default_factory=dict)
     """Chapter 5's alpha sweeps by strategy and options, kept for the adaptive experiment's reference
     curves (it runs them itself when ``smc1``/``smc2`` did not run first in the same process)."""
@@ -101,17 +104,36 @@ class Context:
             "datasets": self.sources,
             "classes": {"angles": self.model.n_angles, "positions": self.model.n_positions},
             "histogram_floor": self.model.floor,
+            "histogram_bins": self.model.n_bins,
+            **({"calibration": self._calibration_record()} if self.calibration is not None else {}),
         }
 
+    def _calibration_record(self) -> dict[str, Any]:
+        calibration = self.calibration
+        if calibration is None:
+            return {}
+        keys = ("n_bins", "floor", "target_position_mm", "max_taps", "threshold", "train")
+        return {key: getattr(calibration, key) for key in keys}
 
-def prepare(train: TactileDataset, test: TactileDataset, sources: dict[str, str] | None = None) -> Context:
-    """Train the model on ``train`` and tabulate the likelihood of every tap of ``test``."""
+
+def prepare(
+    train: TactileDataset,
+    test: TactileDataset,
+    sources: dict[str, str] | None = None,
+    calibration: Calibration | None = None,
+) -> Context:
+    """Train the model on ``train`` (with ``calibration``'s histogram and fixation point, if given) and
+    tabulate the likelihood of every tap of ``test``."""
     if (train.n_taxels, train.n_samples) != (test.n_taxels, test.n_samples):
         raise ConfigError("train and test: taps must have the same taxels and samples")
-    model = MeasurementModel.from_dataset(train)
+    if calibration is None:
+        model = MeasurementModel.from_dataset(train)
+        target = fixation_target_mm(model, test.edge_offset_mm)
+    else:
+        model = calibration.build_model(train)
+        target = calibration.target_position_mm
     table = model.log_likelihood_table(test)
-    target = fixation_target_mm(model, test.edge_offset_mm)
-    return Context(train, test, model, table, target, dict(sources or {}))
+    return Context(train, test, model, table, target, dict(sources or {}), calibration)
 
 
 def summarise(decisions: Decisions, on_edge: npt.NDArray[np.bool_] | None = None) -> ThresholdRecord:

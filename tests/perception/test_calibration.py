@@ -11,6 +11,7 @@ import numpy.typing as npt
 import pytest
 from typer.testing import CliRunner
 
+from modules.active_perception import ActivePerception
 from perception.calibration import (
     Calibration,
     calibrate,
@@ -21,7 +22,7 @@ from perception.calibration import (
     save_calibration,
     subset,
 )
-from perception.cli import dataset_app
+from perception.cli import dataset_app, experiment_app
 from perception.dataset import TactileDataset, save_dataset
 from perception.defaults import DEFAULT_SEED, load_default_datasets
 from perception.exploration import DEFAULT_MAX_TAPS, fixation_target_mm
@@ -29,6 +30,8 @@ from perception.model import DEFAULT_BINS, DEFAULT_FLOOR, MeasurementModel
 from perception.montecarlo import decisions_at, random_starts, simulate_trajectories
 from perception.sensor import SensorParams, synthesize_pair
 from tactile_mw.errors import ConfigError, DataError
+from tactile_mw.module import build_module
+from tactile_mw.testing import MockRuntime
 from tests.perception.conftest import SMALL
 
 #: The second fingertip of the chapter 5-6 findings: noisier, blunter, a shallower press.
@@ -186,3 +189,54 @@ def test_calibrated_perception_is_at_least_as_accurate_as_the_defaults_on_the_te
     # Same starts and draws: compared trial by trial, the calibrated error is not clearly the larger.
     assert not clearly_better(default, chosen), (chosen.mean(), default.mean(), calibration)
     assert isinstance(calibration, Calibration)
+
+
+def test_experiments_run_with_the_calibrated_model_and_record_it(tmp_path: Path, small_pair: Pair) -> None:
+    train, test = small_pair
+    train_path, test_path = (
+        save_dataset(train, tmp_path / "train.npz"),
+        save_dataset(test, tmp_path / "test.npz"),
+    )
+    calibration = calibrate(train, trials=60, seed=2, taps_budget=None, train_name=str(train_path))
+    calibration = calibration.model_copy(update={"n_bins": 50, "max_taps": 30})  # differ from the defaults
+    cal_path = save_calibration(calibration, tmp_path / "cal.json")
+    args = ["active-discrimination", "--train", str(train_path), "--test", str(test_path), "--trials", "40"]
+    result = CliRunner().invoke(
+        experiment_app, [*args, "--calibration", str(cal_path), "--out", str(tmp_path)]
+    )
+    assert result.exit_code == 0, result.output
+    config = json.loads((tmp_path / "active-discrimination.json").read_text())["config"]
+    assert config["histogram_bins"] == 50 and config["max_taps"] == 30
+    assert config["target_position_mm"] == calibration.target_position_mm
+    assert config["calibration"]["n_bins"] == 50 and config["datasets"]["calibration"] == str(cal_path)
+    # A calibration of another session is refused in one line.
+    swapped = [
+        *args[:1],
+        "--train",
+        str(test_path),
+        "--test",
+        str(train_path),
+        "--calibration",
+        str(cal_path),
+    ]
+    refused = CliRunner().invoke(experiment_app, swapped)
+    assert refused.exit_code == 1 and "another training session" in refused.output
+
+
+def test_the_live_module_reads_the_calibration_and_explicit_settings_win(
+    tmp_path: Path, small_pair: Pair
+) -> None:
+    train, test = small_pair
+    train_path = save_dataset(train, tmp_path / "train.npz")
+    calibration = calibrate(train, trials=60, seed=2).model_copy(update={"n_bins": 64, "max_taps": 30})
+    cal_path = save_calibration(calibration, tmp_path / "cal.json")
+    config = {"train": str(train_path), "calibration": str(cal_path)}
+    status = MockRuntime(build_module(ActivePerception, config)).command("status").data
+    assert status["histogram"] == {"bins": 64, "floor": calibration.floor}
+    assert status["max_taps"] == 30 and status["target_mm"] == calibration.target_position_mm
+    given = MockRuntime(build_module(ActivePerception, {**config, "max_taps": 7, "target_mm": 3.0}))
+    status = given.command("status").data
+    assert status["max_taps"] == 7 and status["target_mm"] == 3.0 and status["histogram"]["bins"] == 64
+    other = save_dataset(test, tmp_path / "test.npz")
+    with pytest.raises(ConfigError, match="another training session"):
+        MockRuntime(build_module(ActivePerception, {"train": str(other), "calibration": str(cal_path)}))
