@@ -11,6 +11,18 @@ from perception.dataset import TactileDataset
 from perception.model import MeasurementModel
 from perception.sensor import SensorParams, synthesize_pair
 
+#: Another fingertip (the chapter 5-6 findings' second data set): noisier depth and counts, wider receptive
+#: fields, a blunter edge, a shallower press.
+SECOND_SENSOR = replace(
+    SensorParams(),
+    depth_jitter_mm=0.045,
+    receptive_field_mm=1.4,
+    edge_concentration=1.6,
+    noise_counts=1.5,
+    press_depth_mm=2.3,
+)
+SECOND_SEED = 7
+
 #: A coarse fingertip world (12 angles x 6 positions): the engines' tests run in seconds on it.
 SMALL = replace(SensorParams(), angle_step_deg=30.0, n_positions=6, taps_per_position=3)
 

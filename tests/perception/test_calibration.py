@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -32,17 +31,7 @@ from perception.sensor import SensorParams, synthesize_pair
 from tactile_mw.errors import ConfigError, DataError
 from tactile_mw.module import build_module
 from tactile_mw.testing import MockRuntime
-from tests.perception.conftest import SMALL
-
-#: The second fingertip of the chapter 5-6 findings: noisier, blunter, a shallower press.
-SECOND_SENSOR = replace(
-    SensorParams(),
-    depth_jitter_mm=0.045,
-    receptive_field_mm=1.4,
-    edge_concentration=1.6,
-    noise_counts=1.5,
-    press_depth_mm=2.3,
-)
+from tests.perception.conftest import SECOND_SEED, SECOND_SENSOR, SMALL
 
 Pair = tuple[TactileDataset, TactileDataset]
 
@@ -171,7 +160,7 @@ def _test_set_errors(
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("params", "seed"), [(SensorParams(), DEFAULT_SEED), (SECOND_SENSOR, 7)])
+@pytest.mark.parametrize(("params", "seed"), [(SensorParams(), DEFAULT_SEED), (SECOND_SENSOR, SECOND_SEED)])
 @pytest.mark.parametrize("threshold", [0.5, 0.9])
 def test_calibrated_perception_is_at_least_as_accurate_as_the_defaults_on_the_test_set(
     params: SensorParams, seed: int, threshold: float

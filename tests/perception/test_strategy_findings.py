@@ -9,7 +9,7 @@ once the datasets are cached; the findings hold with margins at this size (see d
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import pytest
 
@@ -17,19 +17,10 @@ from perception import experiments
 from perception.defaults import DEFAULT_SEED, load_default_datasets
 from perception.experiments.results import AdaptiveResult, SweepResult
 from perception.sensor import SensorParams
+from tests.perception.conftest import SECOND_SEED, SECOND_SENSOR
 
 pytestmark = pytest.mark.slow
 
-#: Another fingertip: noisier depth and counts, wider receptive fields, a blunter edge, a shallower press.
-SECOND_SENSOR = replace(
-    SensorParams(),
-    depth_jitter_mm=0.045,
-    receptive_field_mm=1.4,
-    edge_concentration=1.6,
-    noise_counts=1.5,
-    press_depth_mm=2.3,
-)
-SECOND_SEED = 7
 DATASETS = {"project": (SensorParams(), DEFAULT_SEED), "second sensor": (SECOND_SENSOR, SECOND_SEED)}
 OPTIONS = experiments.ExperimentOptions(trials=3 * 2 * 72, seed=1, thresholds=(0.5, 0.9))
 
