@@ -52,7 +52,6 @@ from modules.serial_link import open_port, reopen_port
 from modules.tactile_sensor.yarp_skin import TapSegmenter
 from tactile_mw.errors import ModuleError
 from tactile_mw.node import NodeProtocol
-from tactile_mw.ports import Fifo
 from tactile_mw.rpc import Executor
 
 log = logging.getLogger("modules.tactile_sensor.serial_board")
@@ -193,9 +192,6 @@ class SerialBoardParams(BackendParams):
     )
     silence_s: float = Field(default=1.0, gt=0, description="no frame for this long: the board is silent")
     reconnect_poll_s: float = Field(default=0.5, gt=0)
-    motor_state_port: str = Field(
-        default="/motor_command/state", description="where the robot reports its motions"
-    )
 
     @model_validator(mode="after")
     def _ordered(self) -> SerialBoardParams:
@@ -264,17 +260,16 @@ class SerialBoard(SensorBackend):
                 "(docs/hardware.md)"
             )
 
-        def on_state(state: MotorState) -> None:
-            # One int written from the port's thread; the reader thread only reads it.
-            if state.status == "moving":
-                self._moving = state.command_id
-                return
-            if state.status == "tapped":
-                self._tapped = state.command_id
-            if state.command_id == self._moving:
-                self._moving = 0
-
-        self._sub = node.subscriber(p.motor_state_port, MotorState, Fifo(256), callback=on_state)
+    def robot_state(self, state: MotorState) -> None:
+        """The robot's motions, from the module's ``motor_state`` input. One int written on the module's
+        thread; the reader thread only reads it."""
+        if state.status == "moving":
+            self._moving = state.command_id
+            return
+        if state.status == "tapped":
+            self._tapped = state.command_id
+        if state.command_id == self._moving:
+            self._moving = 0
 
     def _no_frame_detail(self) -> str:
         q = self.parser

@@ -44,7 +44,6 @@ from tactile_mw.bridge.yarp_support import (
 )
 from tactile_mw.errors import ConfigError, ModuleError
 from tactile_mw.node import NodeProtocol
-from tactile_mw.ports import Fifo
 from tactile_mw.rpc import Executor
 
 log = logging.getLogger("modules.tactile_sensor.yarp")
@@ -170,9 +169,6 @@ class YarpSkinParams(BackendParams):
     )
     release_samples: int = Field(default=3, ge=1, description="frames at rest that re-arm the segmenter")
     sample_rate_hz: float = Field(default=50.0, gt=0)
-    motor_state_port: str = Field(
-        default="/motor_command/state", description="where motor command reports its commands"
-    )
     match_slack_s: float = Field(
         default=0.5, ge=0, description="a tap's onset this close to a command's motion belongs to it"
     )
@@ -256,7 +252,6 @@ class YarpSkin(SensorBackend):
         self._thread: threading.Thread | None = None
         self._port: Any = None
         self._yarp: Any = None
-        self._sub: Any = None
 
     # -- start and stop -----------------------------------------------------------------------------
     def open(self, node: NodeProtocol, call_soon: Executor) -> None:
@@ -273,11 +268,6 @@ class YarpSkin(SensorBackend):
             raise
         self._port = port
 
-        def on_state(state: MotorState) -> None:
-            at = time.monotonic()
-            call_soon(functools.partial(self._on_motor_state, state, at))
-
-        self._sub = node.subscriber(self.params.motor_state_port, MotorState, Fifo(256), callback=on_state)
         self._thread = threading.Thread(target=self._read_loop, name="yarp-skin", daemon=True)
         self._thread.start()
 
@@ -404,6 +394,10 @@ class YarpSkin(SensorBackend):
             self._call_soon(functools.partial(self._tap_done, tap, self.segmenter.onset_s))
 
     # -- the module's thread --------------------------------------------------------------------------
+    def robot_state(self, state: MotorState) -> None:
+        """Motor command's state, from the module's ``motor_state`` input (on the module's thread)."""
+        self._on_motor_state(state, time.monotonic())
+
     def _on_motor_state(self, state: MotorState, at: float) -> None:
         if state.status == "moving":
             self._commands[state.command_id] = [at, None]
@@ -453,9 +447,8 @@ class YarpSkin(SensorBackend):
             self.counts["unmatched"] += 1
             if self.counts["unmatched"] == 1:
                 log.warning(
-                    "yarp skin: a tap came while no motor command was moving (state on %s); it goes out "
-                    "with command_id 0 and the last known pose (counted as unmatched)",
-                    self.params.motor_state_port,
+                    "yarp skin: a tap came while no motor command was moving (the sensor's motor_state "
+                    "input); it goes out with command_id 0 and the last known pose (counted as unmatched)"
                 )
         self._send(tap, command_id)
 

@@ -277,7 +277,7 @@ def test_the_module_stamps_board_taps_with_the_moving_commands_pose_and_shows_ba
         assert wait_until(lambda: sensor.counts["extra_presses"] == 1, timeout=20)
         assert wait_until(lambda: not player.playing, timeout=20)
         motor(7, "moving", 0.0, 0.0)
-        assert wait_until(lambda: runtime.module.sensor._moving == 7, timeout=5)
+        assert wait_until(lambda: runtime.pump() >= 0 and runtime.module.sensor._moving == 7, timeout=5)
         emulator.faults.corrupt = 2  # between taps: counted, harmless
         player.play(a_tap())
         assert wait_until(lambda: runtime.pump() >= 0 and runtime.module.sensor.counts["taps"] == 1, 20)
