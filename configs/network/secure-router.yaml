@@ -56,6 +56,11 @@ access_control:
       permission: allow
       key_exprs:
         - "**/sim_world/skin"
+        - "**/sim_world/skin_1"
+        - "**/sim_world/skin_2"
+        - "**/sim_world/skin_3"
+        - "**/sim_world/skin_4"
+        - "**/sim_world/hand_skin"
         - "**/sim_world/state"
         - "**/sim_world/clock"
         - "**/motor_command/state"

@@ -126,14 +126,14 @@ class SimWorldConfig(ModuleConfig):
             raise ValueError(
                 "fingertips: the first is the reference fingertip, at along_mm 0 and across_mm 0"
             )
-        if len(self.fingertips) > 5:
-            raise ValueError(f"fingertips: at most five (a hand's), got {len(self.fingertips)}")
         if self.skin_layout == "hand":
             if len(self.fingertips) > len(FINGERTIP_FIRST_ROW):
                 raise ValueError(f"fingertips: a hand has five fingertips, got {len(self.fingertips)}")
             fingers = self.fingers()
             if len(set(fingers)) != len(fingers):
                 raise ValueError(f"fingertips: each finger of the hand holds one fingertip, got {fingers}")
+        if len(self.fingertips) > 5:
+            raise ValueError(f"fingertips: at most five (a hand's), got {len(self.fingertips)}")
         return self
 
     def fingers(self) -> list[str]:

@@ -109,7 +109,7 @@ def test_runtime_set_reaches_the_perception_between_taps(datasets) -> None:  # t
         return Tap(taxels=test.taps[5, 40 + i], x_mm=0, y_mm=0, command_id=i, contact=True, max_pressure=1)
 
     runtime.feed("taps", tap(1))
-    reply = module._on_command(Command(command="set", args=["threshold", "0"]))
+    reply = module.handle_command(Command(command="set", args=["threshold", "0"]))
     assert reply.ok, reply.text
     runtime.feed("taps", tap(2))
     first, second = runtime.outputs("decision")

@@ -32,9 +32,15 @@ from tests.hardware.grbl_emulator import GrblEmulator
 BACKEND_REGISTRIES: dict[str, BackendRegistry[Any]] = {"sensor": sensor_backends, "robot": robot_backends}
 
 
+#: Modules that do nothing useful unconnected: checked as an application would connect them.
+MODULE_CONFIGS: dict[str, dict[str, Any]] = {
+    "fingertip_taps": {"inputs": {"fingertip_0": "tactile_sensor/taps"}}
+}
+
+
 @pytest.mark.parametrize("name", modules.names())
 def test_every_registered_module_conforms(name: str) -> None:
-    check_module(name)
+    check_module(name, MODULE_CONFIGS.get(name))
 
 
 @contextlib.contextmanager

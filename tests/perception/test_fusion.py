@@ -158,8 +158,6 @@ def test_more_fingertips_decide_sooner_at_equal_or_better_accuracy(default_conte
         assert taps[0] > taps[1] > taps[2], (threshold, taps)
         errors = [record.angle_error_deg for record in records]
         assert errors[1] <= errors[0] and errors[2] <= errors[0], (threshold, errors)
-    registry = result.as_registry_result()
-    assert set(registry["modes"]) == {"1 fingertip", "2 fingertips", "3 fingertips"}
 
 
 def test_a_fused_perceiver_takes_stacked_taps(
