@@ -7,7 +7,10 @@ Each host of the application is one machine with its own login (and certificate 
 - publish the outputs of the modules placed on its host;
 - serve their ``rpc`` commands and their services, and announce them (liveliness);
 - call the services its modules' clients are connected to (``sim_world/robot``);
-- the operator's host (``--operator``, by default the router's) may send every command to every module.
+- run its host's daemon (``tmw daemon --host HOST``: announce ``daemon_<HOST>``, serve its RPC, send its
+  events);
+- the operator's host (``--operator``, by default the router's) may send every command to every module
+  and daemon, and announce launches: it alone may launch.
 
 :func:`access_control` gives the ``access_control:`` section of a router profile, as written by hand in
 ``configs/network/secure-router.yaml`` (a test checks the two allow the same). Rules are on exact ports
@@ -64,6 +67,24 @@ EVERY_COMMAND: dict[str, Any] = {
     "permission": "allow",
     "key_exprs": ["**/rpc/*"],
 }
+
+ANNOUNCE_LAUNCHES: dict[str, Any] = {
+    "id": "announce_launches",
+    "messages": ["liveliness_token"],
+    "flows": ["ingress"],
+    "permission": "allow",
+    "key_exprs": ["_tmw/_alive/launch_$*"],
+}
+
+
+def _daemon_keys(host: str) -> list[str]:
+    """What the daemon of ``host`` announces, serves and sends (tactile_mw/daemon.py)."""
+    return [
+        f"_tmw/_alive/daemon_{host}",
+        f"_tmw/_alive/daemon_{host}/**",
+        f"_tmw/daemon_{host}/rpc/*",
+        f"_tmw/daemon_{host}/events/**",
+    ]
 
 
 def _rule(rule_id: str, messages: list[str], keys: list[str]) -> dict[str, Any]:
@@ -123,16 +144,17 @@ def access_control(
             _rule(f"{login}_serves", ["declare_queryable"], serves),
             _rule(f"{login}_announces", ["liveliness_token"], announces),
             _rule(f"{login}_calls", ["query"], calls),
+            _rule(f"{login}_daemon", ["liveliness_token", "declare_queryable", "put"], _daemon_keys(host)),
         ]
         own = [rule for rule in own if rule["key_exprs"]]
         rules += own
         ids = [rule["id"] for rule in COMMON_RULES] + [rule["id"] for rule in own]
         if host == operator:
-            ids.append(EVERY_COMMAND["id"])
+            ids += [EVERY_COMMAND["id"], ANNOUNCE_LAUNCHES["id"]]
         subjects.append({"id": login, "usernames": [login], "cert_common_names": [login]})
         policies.append({"rules": ids, "subjects": [login]})
     if operator in placed:
-        rules.append(dict(EVERY_COMMAND))
+        rules += [dict(EVERY_COMMAND), dict(ANNOUNCE_LAUNCHES)]
     return {
         "enabled": True,
         "default_permission": "deny",

@@ -480,10 +480,16 @@ def _command_problems(runtime: MockRuntime, cls: type[Module[Any]]) -> list[str]
     report = status.data if status.ok and isinstance(status.data, dict) else {}
     if report.get("state") != "running" or report.get("name") != runtime.module.name:
         problems.append(f"'status' does not report the running module: {status.text or report!r}")
-    declared = {decl.attr for decl in cls.port_declarations()}
+    module = runtime.module
+    declared = {
+        decl.attr
+        for decl in cls.port_declarations()
+        if not (isinstance(decl, Input) and module.connection(decl.attr) is None)  # left unconnected
+    }
     if set(report.get("ports", {})) != declared:
         problems.append(
-            f"'status' reports ports {sorted(report.get('ports', {}))}, declared {sorted(declared)}"
+            f"'status' reports ports {sorted(report.get('ports', {}))}, declared and connected "
+            f"{sorted(declared)}"
         )
     problems += _json_problems("'status'", lambda: report)
     described = runtime.command("describe")

@@ -290,7 +290,7 @@ def test_the_module_stamps_board_taps_with_the_moving_commands_pose_and_shows_ba
         assert reply.data["taps"] == 1
         # A tap over the air touches nothing, and is a tap all the same, as in the simulation.
         motor(8, "moving", 3.0, 4.0)
-        assert wait_until(lambda: runtime.module.sensor._history_of == 8, timeout=5)
+        assert wait_until(lambda: runtime.pump() >= 0 and runtime.module.sensor._history_of == 8, timeout=5)
         motor(8, "tapped", 9.0, 4.0)
         assert wait_until(lambda: runtime.pump() >= 0 and len(runtime.outputs("taps")) == 2, 10)
         quiet = runtime.outputs("taps")[1]

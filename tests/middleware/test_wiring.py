@@ -179,7 +179,15 @@ def test_acl_made_from_the_split_application_allows_what_the_hand_written_list_a
     assert result.exit_code == 0, result.output
     made = yaml.safe_load(out.read_text())["access_control"]
     by_hand = read_yaml(REPO / "configs" / "network" / "secure-router.yaml")["access_control"]
-    assert permissions(made) == permissions(by_hand)
+    # The hand-written list names its hosts after their logins (daemon_robot runs on host robot).
+    host_of_login = {"daemon_A": "daemon_controller", "daemon_B": "daemon_robot"}
+
+    def renamed(key: str) -> str:
+        for daemon, named in host_of_login.items():
+            key = key.replace(f"/{daemon}", f"/{named}")
+        return key
+
+    assert {(*rest, renamed(key)) for *rest, key in permissions(made)} == permissions(by_hand)
     assert made["default_permission"] == "deny" and yaml.safe_load(result.output) == {"access_control": made}
     # What the robot's login may do follows the application: a module moved to A takes its ports along.
     moved = access_control(load_application(split, ["modules.tactile_sensor.host=A"]), {"A": "c", "B": "r"})
