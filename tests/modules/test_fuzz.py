@@ -68,9 +68,11 @@ payloads = st.lists(
 @given(batch=payloads)
 def test_fuzzing_every_port_changes_nothing(tmp_path_factory, batch: list[bytes]) -> None:  # type: ignore[no-untyped-def]
     out = tmp_path_factory.mktemp("fuzz")
-    # Taps at 0.25 s, so the run outlasts the fuzzing and the status queries after it.
-    slow_robot = "modules.motor_command.config.backend={id: sim, params: {tap_duration_s: 0.25}}"
-    sets = (f"params.max_steps={STEPS}", "params.seed=5", slow_robot)
+    # Taps at 0.5 s, so the run outlasts the fuzzing and the status queries after it; a step starved of
+    # CPU on a loaded machine is not taken for a stall (a retried step would change the taps after it).
+    slow_robot = "modules.motor_command.config.backend={id: sim, params: {tap_duration_s: 0.5}}"
+    patient = "modules.controller.config.stall_s=60"
+    sets = (f"params.max_steps={STEPS}", "params.seed=5", slow_robot, patient)
     with running_app(REPO / "configs" / "contour_following.yaml", out, *sets) as run:
         with Node("fuzzer", run.network(), announce=False) as node:
             watcher = NodeWatcher(node.session, run.namespace)
