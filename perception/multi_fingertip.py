@@ -22,7 +22,6 @@ and every threshold's decision is read off its first crossing.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -311,41 +310,3 @@ def fingertips_experiment(
         trials=options.trials,
         layouts=layouts,
     )
-
-
-def plot_fingertips(result: dict[str, Any], out: Path) -> list[Path]:
-    """Reaction time and angle error against threshold, and angle error against reaction time."""
-    import matplotlib.pyplot as plt
-
-    from perception.plotting import save
-
-    figure, axes = plt.subplots(1, 3, figsize=(12, 3.6))
-    for mode, records in result["modes"].items():
-        thresholds = [record["threshold"] for record in records]
-        taps = [record["reaction_time_taps"] for record in records]
-        errors = [record["angle_error_deg"] for record in records]
-        axes[0].plot(thresholds, taps, marker="o", markersize=3, label=mode)
-        axes[1].plot(thresholds, errors, marker="o", markersize=3, label=mode)
-        axes[2].plot(taps, errors, marker="o", markersize=3, label=mode)
-    for ax, (x, y) in zip(
-        axes,
-        (
-            ("belief threshold", "reaction time (taps)"),
-            ("belief threshold", "angle error (deg)"),
-            ("reaction time (taps)", "angle error (deg)"),
-        ),
-        strict=True,
-    ):
-        ax.set_xlabel(x)
-        ax.set_ylabel(y)
-        ax.grid(alpha=0.3)
-    axes[1].set_yscale("log")
-    axes[2].set_yscale("log")
-    axes[0].legend(fontsize=8)
-    figure.suptitle(
-        f"active perception on the {result['circle_radius_mm']:g} mm circle with several fingertips "
-        f"({result['spacing_mm']:g} mm apart, {result['direction']} the exploration axis)",
-        fontsize=10,
-    )
-    figure.tight_layout()
-    return [save(figure, out / "fingertips-against-threshold.png")]

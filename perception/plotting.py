@@ -511,10 +511,39 @@ def plot_infogain(result: InfogainResult, out: Path) -> list[Path]:
     return [save(figure, out / "infogain-against-fixation.png")]
 
 
-def plot_fingertips(result: ExperimentResult, out: Path) -> list[Path]:
-    from perception.multi_fingertip import plot_fingertips as plot
-
-    return plot(result.to_json(), out)
+def plot_fingertips(experiment: ExperimentResult, out: Path) -> list[Path]:
+    """Reaction time and angle error against threshold, and angle error against reaction time."""
+    result = experiment.to_json()
+    figure, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    for mode, records in result["modes"].items():
+        thresholds = [record["threshold"] for record in records]
+        taps = [record["reaction_time_taps"] for record in records]
+        errors = [record["angle_error_deg"] for record in records]
+        axes[0].plot(thresholds, taps, marker="o", markersize=3, label=mode)
+        axes[1].plot(thresholds, errors, marker="o", markersize=3, label=mode)
+        axes[2].plot(taps, errors, marker="o", markersize=3, label=mode)
+    for ax, (x, y) in zip(
+        axes,
+        (
+            ("belief threshold", "reaction time (taps)"),
+            ("belief threshold", "angle error (deg)"),
+            ("reaction time (taps)", "angle error (deg)"),
+        ),
+        strict=True,
+    ):
+        ax.set_xlabel(x)
+        ax.set_ylabel(y)
+        ax.grid(alpha=0.3)
+    axes[1].set_yscale("log")
+    axes[2].set_yscale("log")
+    axes[0].legend(fontsize=8)
+    figure.suptitle(
+        f"active perception on the {result['circle_radius_mm']:g} mm circle with several fingertips "
+        f"({result['spacing_mm']:g} mm apart, {result['direction']} the exploration axis)",
+        fontsize=10,
+    )
+    figure.tight_layout()
+    return [save(figure, out / "fingertips-against-threshold.png")]
 
 
 EXPERIMENT_PLOTS: dict[str, Callable[[Any, Path], list[Path]]] = {
