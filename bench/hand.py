@@ -20,7 +20,6 @@ core, so at the real tap rate it is idle; a fused five-fingertip update <= 2 ms.
 from __future__ import annotations
 
 import json
-import os
 import statistics
 import tempfile
 import threading
@@ -33,6 +32,7 @@ import numpy as np
 import yaml
 
 from bench.architecture import Launched, _client_node, _free_port, _quantiles
+from bench.hardware import cpu_seconds
 from modules.hand import FINGERTIP_FIRST_ROW, HAND_TAXELS, assemble_hand
 from modules.messages import MotorState, SkinTap, Tap
 from modules.tactile_sensor.yarp_skin import TapSegmenter
@@ -66,12 +66,6 @@ HAND_APP = {
         }
     },
 }
-
-
-def _cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a process, from /proc/<pid>/stat."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _module_pid(launcher_pid: int, name: str) -> int:
@@ -137,10 +131,10 @@ def measure_module(work: Path) -> dict[str, Any]:
                 skin.publish(SkinTap(taxels=taps[0], command_id=command_id))
             with cond:
                 cond.wait_for(lambda: len(received) >= 5, timeout=10.0)
-            rest_cpu, rest_wall = _cpu_seconds(pid), time.perf_counter()
+            rest_cpu, rest_wall = cpu_seconds(pid), time.perf_counter()
             time.sleep(REST_S)  # the measurement window of the idle module, not a synchronisation
-            rest = (_cpu_seconds(pid) - rest_cpu) / (time.perf_counter() - rest_wall)
-            flood_cpu, flood_wall = _cpu_seconds(pid), time.perf_counter()
+            rest = (cpu_seconds(pid) - rest_cpu) / (time.perf_counter() - rest_wall)
+            flood_cpu, flood_wall = cpu_seconds(pid), time.perf_counter()
             next_at = time.perf_counter()
             for index, hand in enumerate(taps):
                 command_id = 100 + index
@@ -153,7 +147,7 @@ def measure_module(work: Path) -> dict[str, Any]:
                     time.sleep(pause)  # the 50 Hz pace of the skin
             with cond:
                 cond.wait_for(lambda: all(c in received for c in sent), timeout=10.0)
-            flood = (_cpu_seconds(pid) - flood_cpu) / (time.perf_counter() - flood_wall)
+            flood = (cpu_seconds(pid) - flood_cpu) / (time.perf_counter() - flood_wall)
     finally:
         app.stop()
     latencies = [(received[c] - sent[c]) * 1e3 for c in sent if c in received]

@@ -159,16 +159,17 @@ def measure_robot_side() -> dict[str, Any]:
     }
 
 
-def _cpu_seconds(pid: int) -> float:
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process, from /proc/<pid>/stat."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _idle_percent(pid: int) -> float:
     """Percent of a core process ``pid`` uses over the next ``IDLE_S``."""
-    start_cpu, start = _cpu_seconds(pid), time.monotonic()
+    start_cpu, start = cpu_seconds(pid), time.monotonic()
     time.sleep(IDLE_S)  # the measurement window itself
-    used, elapsed = _cpu_seconds(pid) - start_cpu, time.monotonic() - start
+    used, elapsed = cpu_seconds(pid) - start_cpu, time.monotonic() - start
     return round(100.0 * used / elapsed, 2)
 
 

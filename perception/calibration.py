@@ -195,6 +195,7 @@ class Scorer:
         )
         self._tables: dict[tuple[int, float], npt.NDArray[np.float32]] = {}
         self._runs: dict[tuple[int, float, float], Trajectories] = {}
+        self._decisions: dict[Setting, Decisions] = {}
 
     def table(self, n_bins: int, floor: float) -> npt.NDArray[np.float32]:
         if (n_bins, floor) not in self._tables:
@@ -202,6 +203,11 @@ class Scorer:
         return self._tables[(n_bins, floor)]
 
     def decisions(self, setting: Setting) -> Decisions:
+        if setting not in self._decisions:
+            self._decisions[setting] = self._decide(setting)
+        return self._decisions[setting]
+
+    def _decide(self, setting: Setting) -> Decisions:
         key = (setting.n_bins, setting.floor, setting.target_position_mm)
         if key not in self._runs:
             self._runs[key] = simulate_trajectories(
