@@ -1277,9 +1277,21 @@ receiver_take(Receiver *self, PyObject *sample)
     return r;
 }
 
+/* Zenoh calls a Receiver on its own receiving threads, which Python did not start. Each call takes the GIL
+ * with PyGILState_Ensure and gives it back with PyGILState_Release, which creates a thread state and deletes
+ * it again when its count falls to zero: per sample, that cost a stream three quarters of its rate. One more
+ * Ensure, never released, on a thread's first sample keeps its thread state for the thread's life, so every
+ * later sample only takes the GIL. Zenoh has a handful of such threads; sessions are closed before the
+ * interpreter ends, so none calls in after it. */
+static _Thread_local int thread_state_kept = 0;
+
 static PyObject *
 receiver_vectorcall(PyObject *callable, PyObject *const *args, size_t nargsf, PyObject *kwnames)
 {
+    if (!thread_state_kept) {
+        (void)PyGILState_Ensure();
+        thread_state_kept = 1;
+    }
     if (PyVectorcall_NARGS(nargsf) != 1 || (kwnames != NULL && PyTuple_GET_SIZE(kwnames) != 0)) {
         PyErr_SetString(PyExc_TypeError, "a Receiver is called with one sample");
         return NULL;

@@ -482,6 +482,7 @@ class Subscriber(Generic[M]):
         self._receiver: Any = None
         self._window: Any = messages.COMPILED.SeenWindow() if messages.COMPILED is not None else SeenWindow()
         on_sample: Any = self._on_sample
+        handler: Any = on_sample
         if messages.COMPILED is not None and msg_type._codec.direct:
             # Zenoh calls the compiled receiver itself, with no Python frame of ours per sample. Inline, it
             # counts, decodes and delivers; buffered, it passes our own frames of this type to the buffer
@@ -508,17 +509,18 @@ class Subscriber(Generic[M]):
                 zenoh.KeyExpr(key) if session is not None else None,
                 **buffered,
             )
-            # On zenoh-python's thread for this subscriber (its default, indirect=True). Called on Zenoh's
-            # own receiving thread instead (indirect=False) it saved a wake-up per round trip (15 us) but
-            # made a stream four times slower: that thread takes the GIL afresh for every sample
-            # (docs/performance.md).
+            # On Zenoh's own receiving thread (indirect=False), not on a thread zenoh-python would start
+            # for this subscriber (its default): one thread hand-off and wake-up less per sample. The
+            # receiver keeps that thread's Python state between samples, which makes it as cheap per
+            # sample as the hand-off thread (docs/performance.md).
             on_sample = receiver
+            handler = zenoh.handlers.Callback(receiver, indirect=False)
             if inline:
                 self._receiver = receiver
                 self.stats.count_with(receiver)
         # Without a session the subscriber is in-memory: ``inject`` feeds it (tests, tactile_mw.testing).
         self._sample_handler = on_sample
-        self._subscriber = session.declare_subscriber(key, on_sample) if session is not None else None
+        self._subscriber = session.declare_subscriber(key, handler) if session is not None else None
         if callback is not None and not inline:
             self._dispatcher = threading.Thread(
                 target=self._dispatch, args=(callback,), name=f"tmw-sub{port}", daemon=True

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import os
+import threading
 from typing import Annotated, Any
 
 import numpy as np
@@ -19,7 +20,9 @@ from hypothesis.extra import numpy as hnp
 from tactile_mw import messages
 from tactile_mw.errors import DecodeError, MessageError, PortError
 from tactile_mw.messages import Array, Message
+from tactile_mw.node import Node
 from tactile_mw.ports import Fifo, Publisher, SeenWindow, Subscriber
+from tests.conftest import wait_until
 
 COMPILED = messages.COMPILED
 
@@ -454,3 +457,35 @@ def test_the_receiver_reads_a_changed_sample_type_afresh() -> None:
     Sample.key_expr = property(lambda self: "k/**")  # type: ignore[assignment]
     sub._sample_handler(Sample(frames[2]))
     assert got == [0, 1] and sub.stats.rejected == {"wildcard-key": 1}
+
+
+def test_zenohs_threads_keep_their_python_state_between_samples(network: Any) -> None:
+    # The compiled receiver runs on Zenoh's own threads and keeps each one's Python thread state: a
+    # thread-local set by one sample is still there for the next on that thread. Without it every sample
+    # would build and drop a thread state, which costs a stream three quarters of its rate.
+    if COMPILED is None:
+        pytest.skip("tactile_mw._fast is not built (test_the_compiled_hot_path_is_built_and_loaded says why)")
+    per_thread = threading.local()
+    seen: list[tuple[int, int]] = []
+    all_in = threading.Event()
+    count = 200
+
+    def on_reading(msg: Reading) -> None:
+        per_thread.samples = getattr(per_thread, "samples", 0) + 1
+        seen.append((threading.get_native_id(), per_thread.samples))
+        if len(seen) == count:
+            all_in.set()
+
+    with Node("fast-receiver", network) as receiving, Node("fast-sender", network) as sending:
+        receiving.subscriber("/fast/readings", Reading, Fifo(depth=count), callback=on_reading, inline=True)
+        publisher = sending.publisher("/fast/readings", Reading)
+        assert wait_until(lambda: publisher.has_subscribers, 10.0)
+        for i in range(count):
+            publisher.publish(sample_reading(i))
+        assert all_in.wait(20.0), f"{len(seen)} of {count} readings arrived"
+    threads = {thread for thread, _ in seen}
+    assert threading.get_native_id() not in threads
+    # Each thread counted every sample it took, from its first to its last.
+    for thread in threads:
+        counts = [n for t, n in seen if t == thread]
+        assert counts == list(range(1, len(counts) + 1))
