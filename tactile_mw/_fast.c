@@ -1013,6 +1013,130 @@ static PyTypeObject SeenWindowType = {
     .tp_methods = seen_methods,
 };
 
+/* -------------------------------------------------------------------------------------- ArrayCheck */
+/* The validator of an array field, called by pydantic for every message built: the common case (an exact
+ * ndarray of the wire dtype and an accepted shape, finite where it must be) is passed through here; every
+ * other value goes to the Python check (Array.check), which converts, refuses and words the error. */
+
+typedef struct {
+    PyObject_HEAD
+    vectorcallfunc vectorcall;
+    PyArray_Descr *wire;
+    PyObject *fallback;  /* validate(value, info): the Python check */
+    int ndim;            /* -1: any rank */
+    npy_intp dims[NPY_MAXDIMS]; /* -1: any length on that axis */
+    int finite;          /* NaN and infinity refused (float and complex wire dtypes) */
+} ArrayCheck;
+
+static int
+arraycheck_traverse(ArrayCheck *self, visitproc visit, void *arg)
+{
+    Py_VISIT(self->fallback);
+    return 0;
+}
+
+static int
+arraycheck_clear(ArrayCheck *self)
+{
+    Py_CLEAR(self->fallback);
+    Py_CLEAR(self->wire);
+    return 0;
+}
+
+static void
+arraycheck_dealloc(ArrayCheck *self)
+{
+    PyObject_GC_UnTrack(self);
+    arraycheck_clear(self);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static PyObject *arraycheck_vectorcall(PyObject *, PyObject *const *, size_t, PyObject *);
+
+/* ArrayCheck(wire_dtype, shape or None, refuse_nonfinite, fallback) */
+static int
+arraycheck_init(ArrayCheck *self, PyObject *args, PyObject *kwds)
+{
+    PyObject *wire, *shape, *fallback;
+    int finite;
+    if (!PyArg_ParseTuple(args, "O!OpO:ArrayCheck", &PyArrayDescr_Type, &wire, &shape, &finite, &fallback))
+        return -1;
+    self->ndim = -1;
+    if (shape != Py_None) {
+        if (!PyTuple_Check(shape) || PyTuple_GET_SIZE(shape) > NPY_MAXDIMS) {
+            PyErr_SetString(PyExc_TypeError, "ArrayCheck: shape must be a tuple of ints or None, or None");
+            return -1;
+        }
+        self->ndim = (int)PyTuple_GET_SIZE(shape);
+        for (int i = 0; i < self->ndim; i++) {
+            PyObject *d = PyTuple_GET_ITEM(shape, i);
+            self->dims[i] = d == Py_None ? -1 : PyLong_AsSsize_t(d);
+            if (self->dims[i] == -1 && PyErr_Occurred())
+                return -1;
+        }
+    }
+    Py_INCREF(wire);
+    Py_XSETREF(self->wire, (PyArray_Descr *)wire);
+    Py_INCREF(fallback);
+    Py_XSETREF(self->fallback, fallback);
+    self->finite = finite && (PyDataType_ISFLOAT(self->wire) || PyDataType_ISCOMPLEX(self->wire));
+    self->vectorcall = arraycheck_vectorcall;
+    return 0;
+}
+
+static int
+arraycheck_common(ArrayCheck *self, PyObject *value)
+{
+    if (!PyArray_CheckExact(value))
+        return 0;
+    PyArrayObject *a = (PyArrayObject *)value;
+    PyArray_Descr *descr = PyArray_DESCR(a);
+    if (descr != self->wire && !PyArray_EquivTypes(descr, self->wire))
+        return 0;
+    if (self->ndim >= 0) {
+        if (PyArray_NDIM(a) != self->ndim)
+            return 0;
+        for (int i = 0; i < self->ndim; i++)
+            if (self->dims[i] >= 0 && PyArray_DIM(a, i) != self->dims[i])
+                return 0;
+    }
+    if (!self->finite || PyArray_SIZE(a) == 0)
+        return 1;
+    /* The element loop reads float32/float64 (and their complex pairs) only, native order, contiguous. */
+    int type_num = PyArray_TYPE(a);
+    if (!(type_num == NPY_FLOAT || type_num == NPY_DOUBLE || type_num == NPY_CFLOAT || type_num == NPY_CDOUBLE) ||
+        !PyArray_IS_C_CONTIGUOUS(a) || !PyArray_ISNOTSWAPPED(a))
+        return 0;
+    return all_finite(PyArray_DATA(a), PyArray_NBYTES(a), type_num);
+}
+
+static PyObject *
+arraycheck_vectorcall(PyObject *callable, PyObject *const *args, size_t nargsf, PyObject *kwnames)
+{
+    ArrayCheck *self = (ArrayCheck *)callable;
+    Py_ssize_t nargs = PyVectorcall_NARGS(nargsf);
+    if (nargs >= 1 && (kwnames == NULL || PyTuple_GET_SIZE(kwnames) == 0) && arraycheck_common(self, args[0])) {
+        Py_INCREF(args[0]);
+        return args[0];
+    }
+    return PyObject_Vectorcall(self->fallback, args, nargsf, kwnames);
+}
+
+static PyTypeObject ArrayCheckType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "tactile_mw._fast.ArrayCheck",
+    .tp_doc = "ArrayCheck(wire_dtype, shape, refuse_nonfinite, fallback): an array field's validator",
+    .tp_basicsize = sizeof(ArrayCheck),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC | Py_TPFLAGS_HAVE_VECTORCALL,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)arraycheck_init,
+    .tp_dealloc = (destructor)arraycheck_dealloc,
+    .tp_traverse = (traverseproc)arraycheck_traverse,
+    .tp_clear = (inquiry)arraycheck_clear,
+    .tp_call = PyVectorcall_Call,
+    .tp_vectorcall_offset = offsetof(ArrayCheck, vectorcall),
+};
+
 /* ---------------------------------------------------------------------------------------- Receiver */
 
 typedef struct {
@@ -1761,7 +1885,7 @@ PyInit__fast(void)
         return NULL;
     if (PyType_Ready(&CodecType) < 0 || PyType_Ready(&SenderType) < 0 || PyType_Ready(&ReceiverType) < 0 ||
         PyType_Ready(&SeenWindowType) < 0 ||
-        PyType_Ready(&BufferType) < 0)
+        PyType_Ready(&BufferType) < 0 || PyType_Ready(&ArrayCheckType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&fast_module);
     if (m == NULL)
@@ -1770,7 +1894,8 @@ PyInit__fast(void)
         PyModule_AddObjectRef(m, "Sender", (PyObject *)&SenderType) < 0 ||
         PyModule_AddObjectRef(m, "Receiver", (PyObject *)&ReceiverType) < 0 ||
         PyModule_AddObjectRef(m, "SeenWindow", (PyObject *)&SeenWindowType) < 0 ||
-        PyModule_AddObjectRef(m, "Buffer", (PyObject *)&BufferType) < 0) {
+        PyModule_AddObjectRef(m, "Buffer", (PyObject *)&BufferType) < 0 ||
+        PyModule_AddObjectRef(m, "ArrayCheck", (PyObject *)&ArrayCheckType) < 0) {
         Py_DECREF(m);
         return NULL;
     }

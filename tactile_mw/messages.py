@@ -115,7 +115,7 @@ class Array:
         if not isinstance(value, np.ndarray):
             try:
                 value = np.asarray(value, dtype=wire)
-            except (TypeError, ValueError) as exc:
+            except (TypeError, ValueError, OverflowError) as exc:
                 raise ValueError(f"field {field!r} needs an array of {self.dtype}: {exc}") from exc
         if value.dtype != wire:
             if not np.can_cast(value.dtype, wire, casting="same_kind"):
@@ -127,8 +127,12 @@ class Array:
         def validate(value: Any, info: core_schema.ValidationInfo) -> np.ndarray:
             return self.check(value, info.field_name or "array")
 
+        # Compiled, the common case runs no Python frame; every other value reaches ``validate``.
+        checker: Any = validate
+        if COMPILED is not None:
+            checker = COMPILED.ArrayCheck(self.np_dtype, self.shape, not self.allow_nonfinite, validate)
         return core_schema.with_info_plain_validator_function(
-            validate,
+            checker,
             serialization=core_schema.plain_serializer_function_ser_schema(
                 lambda a: a.tolist(), when_used="json"
             ),

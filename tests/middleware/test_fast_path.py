@@ -489,3 +489,57 @@ def test_zenohs_threads_keep_their_python_state_between_samples(network: Any) ->
     for thread in threads:
         counts = [n for t, n in seen if t == thread]
         assert counts == list(range(1, len(counts) + 1))
+
+
+ARRAY_CONSTRAINTS = [
+    Array("float32", (None, 3)),
+    Array("float64", None),
+    Array("float64", (2,), allow_nonfinite=True),
+    Array("uint8", (2, None)),
+    Array("int16", ()),
+    Array("complex64", (None,)),
+    Array("float16", (None,)),
+]
+
+
+@st.composite
+def array_values(draw: st.DrawFn) -> object:
+    """Values a user passes for an array field: right and wrong dtypes, shapes, byte orders and layouts,
+    non-finite floats, array subclasses and plain lists."""
+    dtype = draw(st.sampled_from(["<f4", ">f4", "<f8", "<u1", "<i2", "<i8", "<c8", "<f2", "bool"]))
+    shape = draw(st.sampled_from([(), (0,), (2,), (3,), (2, 3), (4, 3), (2, 1), (1, 2, 3)]))
+    value = draw(hnp.arrays(np.dtype(dtype), shape))  # NaN and infinity included for floats
+    kind = draw(st.sampled_from(["array", "strided", "matrix", "list"]))
+    if kind == "strided" and value.ndim:
+        return np.repeat(value, 2, axis=-1)[..., ::2]
+    if kind == "matrix":
+        return value.view(type("Sub", (np.ndarray,), {}))
+    if kind == "list":
+        return value.tolist()
+    return value
+
+
+@given(array_values(), st.sampled_from(range(len(ARRAY_CONSTRAINTS))))
+@settings(max_examples=400, deadline=None)
+def test_the_compiled_array_check_decides_as_the_python_one(value: object, which: int) -> None:
+    # A message's array field is checked by the compiled ArrayCheck, which passes the common case through
+    # and hands everything else to Array.check: both must take and refuse the same values alike.
+    constraint = ARRAY_CONSTRAINTS[which]
+
+    def checked(check: Any) -> object:
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):  # casts that overflow: refused as non-finite
+                result = check(value)
+        except ValueError as exc:
+            return ("refused", str(exc))
+        return ("ok", result is value, result.dtype.str, result.shape, result.tobytes())
+
+    python = checked(lambda v: constraint.check(v, "values"))
+
+    def fallback(v: object, info: object) -> np.ndarray:
+        return constraint.check(v, "values")
+
+    compiled = COMPILED.ArrayCheck(
+        constraint.np_dtype, constraint.shape, not constraint.allow_nonfinite, fallback
+    )
+    assert checked(lambda v: compiled(v, None)) == python

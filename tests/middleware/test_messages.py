@@ -79,6 +79,9 @@ def test_shape_and_dtype_are_checked_when_building() -> None:
         Grid(taxels=np.zeros((12, 100), np.uint8), pose=np.array([0.0, np.nan, 0.0]))
     with pytest.raises(ValidationError):
         Grid(taxels=np.zeros((12, 100), np.uint8), pose=np.zeros(3), gain=float("nan"))
+    # A plain list whose values do not fit the dtype is refused with the field's name, not an OverflowError.
+    with pytest.raises(ValidationError, match="'taxels' needs an array of uint8"):
+        Grid(taxels=[[256] * 100] * 12, pose=np.zeros(3))
 
 
 def test_wire_format_is_readable_without_the_library() -> None:
