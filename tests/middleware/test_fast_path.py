@@ -64,6 +64,12 @@ def test_the_compiled_hot_path_is_built_and_loaded() -> None:
         assert COMPILED is None
     else:
         assert COMPILED is not None, "tactile_mw._fast did not build: run `make install` and read its output"
+        # A failed rebuild leaves the last good one in place: the module loaded must be built from this source.
+        source = os.path.join(os.path.dirname(messages.__file__), "_fast.c")
+        assert os.path.getmtime(COMPILED.__file__) >= os.path.getmtime(source), (
+            "tactile_mw._fast is older than _fast.c: its rebuild failed; run `python setup.py build_ext "
+            "--inplace` to see why"
+        )
 
 
 pytestmark = pytest.mark.skipif(COMPILED is None, reason="runs only beside the compiled hot path")
