@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import typer.completion
 import yaml
 from typer.testing import CliRunner, Result
 
@@ -475,8 +476,12 @@ def test_completion_without_a_router_offers_nothing_quickly() -> None:
     assert time.monotonic() - started < 30.0
 
 
-def test_the_completion_script_typer_installs_completes_in_bash(tmp_path: Path) -> None:
-    shown = runner.invoke(app, ["--show-completion", "bash"])
+def test_the_completion_script_typer_installs_completes_in_bash(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # typer finds the user's shell from the process tree, which a CI runner may not have: say it is bash.
+    monkeypatch.setattr(typer.completion, "_get_shell_name", lambda: "bash")
+    shown = runner.invoke(app, ["--show-completion"])
     assert shown.exit_code == 0 and "_TMW_COMPLETE" in shown.stdout, shown.output
     script = tmp_path / "tmw.sh"
     script.write_text(shown.stdout)
