@@ -42,6 +42,7 @@ A node outside the application (a bench's driver, a bridge) whose ports a module
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import json
 import logging
@@ -58,7 +59,7 @@ import tempfile
 import threading
 import time
 import uuid
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Literal
@@ -550,6 +551,67 @@ def free_endpoint(endpoint: str) -> str:
     return f"{proto}/{host}:{port}"
 
 
+#: Where the launches of one machine claim their routers' endpoints (a file each, named by PID and id).
+ROUTER_CLAIMS = "tmw-router-claims"
+
+
+@contextlib.contextmanager
+def _claims_locked(root: Path) -> Iterator[None]:
+    """The machine's router claims, held by one launcher at a time (an advisory lock on ``.lock``)."""
+    root.mkdir(mode=0o700, exist_ok=True)
+    with open(root / ".lock", "a") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+
+
+def _claimed_endpoints(root: Path) -> set[str]:
+    """Endpoints that live launches of this machine claimed or announce; claims of dead launchers go."""
+    claimed: set[str] = set()
+    for path in root.glob("*.json"):
+        pid_text = path.name.partition("-")[0]
+        if not pid_text.isdigit() or not _running(int(pid_text)):
+            path.unlink(missing_ok=True)
+            continue
+        try:
+            claimed.update(str(e) for e in json.loads(path.read_text()))
+        except (OSError, ValueError, TypeError):
+            continue
+    for launch in running_launches(root.parent):
+        claimed.update(str(e) for e in launch.get("router") or [])
+    return claimed
+
+
+def claim_router_endpoints(listen: list[str], launch_id: str, root: Path | None = None) -> list[str]:
+    """The endpoints this launch's router will listen on: ``listen``, with each one that is taken (a router
+    listens there, or another launch of this machine has claimed it and is starting) moved to a free port.
+
+    Deciding and claiming happen under one lock, so launchers started at the same instant never choose
+    the same port. The claim lasts as long as this process (:func:`release_router_claim` ends it sooner).
+    """
+    root = Path(root) if root is not None else Path(tempfile.gettempdir()) / ROUTER_CLAIMS
+    with _claims_locked(root):
+        claimed = _claimed_endpoints(root)
+        chosen = []
+        for wanted in listen:
+            endpoint = wanted
+            if endpoint.partition("/")[0] in ("tcp", "tls"):
+                for _ in range(100):  # the system may hand back a port that was just claimed
+                    if endpoint not in claimed and endpoint not in chosen and not _port_open(endpoint):
+                        break
+                    endpoint = free_endpoint(wanted)
+            chosen.append(endpoint)
+        (root / f"{os.getpid()}-{launch_id}.json").write_text(json.dumps(chosen))
+    return chosen
+
+
+def release_router_claim(launch_id: str, root: Path | None = None) -> None:
+    root = Path(root) if root is not None else Path(tempfile.gettempdir()) / ROUTER_CLAIMS
+    (root / f"{os.getpid()}-{launch_id}.json").unlink(missing_ok=True)
+
+
 def isolate(app: Application, launch_id: str, overrides: Iterable[str], *, everywhere: bool) -> list[str]:
     """Give a launch its own router port and namespace unless ``--set`` chose them; what was changed.
 
@@ -562,9 +624,10 @@ def isolate(app: Application, launch_id: str, overrides: Iterable[str], *, every
     notes = []
     router = app.router
     if not told_router and not everywhere and router is not None and router.host == LOCAL:
-        taken = [e for e in router.listen if e.partition("/")[0] in ("tcp", "tls") and _port_open(e)]
+        chosen = claim_router_endpoints(router.listen, launch_id)
+        taken = [wanted for wanted, got in zip(router.listen, chosen, strict=True) if wanted != got]
+        router.listen = chosen
         if taken:
-            router.listen = [free_endpoint(e) if e in taken else e for e in router.listen]
             notes.append(
                 f"{', '.join(taken)} is taken (another launch?): this launch's router listens on "
                 f"{', '.join(router.listen)}"
@@ -1008,6 +1071,7 @@ class Launcher:
             return self._run()
         finally:
             self.stop_all()
+            release_router_claim(self.launch_id)
             if self._workdir is not None:
                 shutil.rmtree(self._workdir, ignore_errors=True)
             if self.module_states is not None:

@@ -226,6 +226,25 @@ def test_two_launches_of_one_file_get_their_own_routers_and_are_listed(  # type:
         assert app.proc.wait(timeout=60) == 0
 
 
+def test_two_launches_started_at_the_same_instant_still_get_their_own_routers(  # type: ignore[no-untyped-def]
+    tmp_path: Path, launched
+) -> None:
+    # Neither router listens yet when both launchers look: their claims, not the ports, keep them apart.
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    path = one_host_app(tmp_path, endpoint, ticks=0)
+    both = [launched(str(path)), launched(str(path))]
+    routers = [app.wait_line(r"launch \w+: namespace \S+, router (\S+)", 60).group(1) for app in both]
+    assert endpoint in routers and len(set(routers)) == 2
+    for app in both:
+        app.wait_line(r"all modules alive", timeout=60)
+        assert not any("using the router already listening" in line for line in app.lines)
+    mine = {d["pid"]: d for d in running_launches()}
+    assert [mine[app.proc.pid]["router"] for app in both] == [[r] for r in routers]
+    for app in both:
+        app.proc.send_signal(signal.SIGINT)
+        assert app.proc.wait(timeout=60) == 0
+
+
 def test_shared_uses_the_router_already_listening(tmp_path: Path, router: str, launched) -> None:  # type: ignore[no-untyped-def]
     app = launched(str(one_host_app(tmp_path, router, ticks=5)), "--shared")
     assert app.proc.wait(timeout=60) == 0

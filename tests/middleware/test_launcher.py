@@ -22,7 +22,14 @@ from mcap.reader import make_reader
 
 from tactile_mw.errors import ConfigError, LaunchError
 from tactile_mw.examples import Tick
-from tactile_mw.launcher import Launcher, load_application, record_part, remove_stale_workdirs
+from tactile_mw.launcher import (
+    Launcher,
+    claim_router_endpoints,
+    load_application,
+    record_part,
+    release_router_claim,
+    remove_stale_workdirs,
+)
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 from tactile_mw.ports import Fifo
@@ -563,3 +570,24 @@ def test_a_recorder_out_of_restarts_fails_the_application_naming_its_parts(tmp_p
         f"what it recorded is in {record} .. run.part4.mcap"
     )
     assert "recorder failed (killed by SIGKILL)" in output.getvalue()
+
+
+def test_router_claims_keep_launches_of_one_machine_off_each_others_ports(tmp_path: Path) -> None:
+    # Launchers claim their router's endpoints under one lock: a port claimed by a launch that is still
+    # starting its router (nothing listens yet) is not handed to the next one; a dead launcher's claim is.
+    claims = tmp_path / "claims"
+    wanted = [f"tcp/127.0.0.1:{free_port()}", "unixsock-stream//tmp/x.sock"]
+    first = claim_router_endpoints(wanted, "aaaaaa", claims)
+    assert first == wanted
+    second = claim_router_endpoints(wanted, "bbbbbb", claims)
+    assert second[0] != wanted[0] and second[0].startswith("tcp/127.0.0.1:")
+    assert second[1] == wanted[1]  # only tcp and tls endpoints have ports to move
+    release_router_claim("aaaaaa", claims)
+    assert claim_router_endpoints(wanted, "cccccc", claims)[0] == wanted[0]
+    dead = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True, check=True
+    )
+    (claims / f"{int(dead.stdout)}-dddddd.json").write_text(json.dumps([second[0]]))
+    release_router_claim("bbbbbb", claims)
+    assert claim_router_endpoints([second[0]], "eeeeee", claims) == [second[0]]
+    assert not (claims / f"{int(dead.stdout)}-dddddd.json").exists()
