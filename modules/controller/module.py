@@ -47,7 +47,7 @@ from pydantic import Field
 from modules.messages import Decision, MotorState, MoveCommand, StepControl, Tap, WorldState
 from perception.policies import circular_error_deg
 from tactile_mw.discovery import NodeWatcher
-from tactile_mw.errors import RpcError
+from tactile_mw.errors import ConfigError, RpcError
 from tactile_mw.files import write_atomically
 from tactile_mw.join import Found, Join
 from tactile_mw.module import Client, Command, CommandReply, Input, Module, ModuleConfig, Output
@@ -149,6 +149,19 @@ class Controller(Module[ControllerConfig]):
     #: Motor commands of a data collection; in an exploration action generation owns them (the application
     #: connects motor command's ``commands`` to one of the two).
     moves = Output(MoveCommand, "moves", qos=COMMAND)
+
+    @classmethod
+    def check_connections(cls, config: ModuleConfig, where: str = "") -> None:
+        super().check_connections(config, where)
+        # Ground truth comes from the world's state: without it every decision would wait for a truth that
+        # never comes (TRUTH_WAIT_S each) and the results would have no errors to report.
+        unconnected = isinstance(config, ControllerConfig) and cls.connection_of(config, cls.world) is None
+        if unconnected and config.ground_truth:  # type: ignore[attr-defined]
+            raise ConfigError(
+                f"{where or cls.default_name}.config.ground_truth: true, but inputs.world is not connected; "
+                "connect it to the world's state (sim_world/state) or set ground_truth: false "
+                "(no simulated world, as on hardware or in a replay)"
+            )
 
     def on_start(self) -> None:
         self.started = False

@@ -5,9 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from perception.dataset import load_dataset
 from perception.model import MeasurementModel
+from tactile_mw.errors import ConfigError
+from tactile_mw.launcher import load_application
 from tests.conftest import REPO
 from tests.modules.apps import launch_app
 
@@ -46,3 +49,14 @@ def test_contour_of_a_line_keeps_its_angle(tmp_path: Path) -> None:
     across = [(s["x_mm"] + s["y_mm"]) / 2**0.5 for s in results["steps"]]
     along = [(s["y_mm"] - s["x_mm"]) / 2**0.5 for s in results["steps"]]
     assert max(across) - min(across) < 3.0 and along[-1] - along[0] > 8.0
+
+
+def test_ground_truth_without_a_world_is_refused_at_load() -> None:
+    # Replay has no simulated world: asking its controller for ground truth would make every decision
+    # wait for a truth that never comes. The load says which field and what to do instead.
+    replay = REPO / "configs" / "replay.yaml"
+    assert load_application(replay).modules["controller"].config["ground_truth"] is False
+    with pytest.raises(
+        ConfigError, match=r"modules\.controller\.config\.ground_truth: true, but inputs\.world"
+    ):
+        load_application(replay, ["modules.controller.config.ground_truth=true"])
