@@ -29,10 +29,15 @@ Readings and choices:
 * **Between classes.** A shift that is not a whole number of classes interpolates the log likelihood
   linearly between the two neighbouring position classes; a whole shift (within 1e-9 classes) reads the
   class itself, so a zero offset gives each fingertip's likelihood exactly.
-* **Straight edge.** ``shift_i`` treats the edge as straight over the assembly: on a curve a fingertip
-  displaced along the edge also sees a slightly different angle. Offsets along the normal (the default
-  layouts of :mod:`perception.multi_fingertip`) sit on one normal line of a circle and see its angle
-  exactly.
+* **Straight edge, or a known curvature.** By default ``shift_i`` treats the edge as straight over the
+  assembly. On a curve, a fingertip displaced by ``t_i(a)`` along the edge (the component of its relative
+  position along the tangent, 90 degrees counter-clockwise from the normal) sees the edge turned: with the
+  edge's curvature ``kappa`` (``curvature_per_mm``, 1/R for a convex circle of radius R, negative for a
+  concave edge) its own angle is ``a + kappa t_i(a)`` radians. It also sits ``kappa t_i^2 / 2`` further
+  out. Both enter its likelihood: the angle shift interpolates linearly between the two neighbouring angle
+  classes (circularly), the position shift as above. Offsets along the normal (the default layouts of
+  :mod:`perception.multi_fingertip`) sit on one normal line of a circle and see its angle exactly, with or
+  without the curvature.
 """
 
 from __future__ import annotations
@@ -75,16 +80,32 @@ def offsets_along(along_mm: Sequence[float]) -> tuple[FingertipOffset, ...]:
 class Fusion:
     """The fused likelihood of N fingertips sharing one measurement model (module docstring)."""
 
-    def __init__(self, model: MeasurementModel, offsets: Sequence[FingertipOffset]) -> None:
+    def __init__(
+        self, model: MeasurementModel, offsets: Sequence[FingertipOffset], curvature_per_mm: float = 0.0
+    ) -> None:
         if not offsets:
             raise ConfigError("fingertips: need at least one fingertip offset")
         if not all(isinstance(offset, FingertipOffset) for offset in offsets):
             raise ConfigError("fingertips: each offset must be a FingertipOffset")
+        if isinstance(curvature_per_mm, bool) or not np.isfinite(curvature_per_mm):
+            raise ConfigError(f"curvature_per_mm: must be a finite number (1/R), got {curvature_per_mm!r}")
         self.model = model
         self.offsets = tuple(offsets)
+        self.curvature_per_mm = float(curvature_per_mm)
         self._along = np.array([offset.along_mm for offset in self.offsets], dtype=np.float64)
         self._across = np.array([offset.across_mm for offset in self.offsets], dtype=np.float64)
+        self._angle_step_rad = 0.0
+        if self.curvature_per_mm != 0.0:
+            angles = np.asarray(model.angles_deg, dtype=np.float64)
+            step = 360.0 / angles.size
+            if not np.allclose(np.diff(angles), step):
+                raise ConfigError(
+                    "curvature_per_mm: the model's angle classes must cover the circle in equal steps "
+                    f"(360 / {angles.size} degrees) for a fingertip's turned angle to be read between them"
+                )
+            self._angle_step_rad = float(np.deg2rad(step))
         self._held_across = self._gather(self.shifts_mm(None)[None])
+        self._held_across_turn = self._turn(None)
 
     @property
     def n_fingertips(self) -> int:
@@ -94,16 +115,43 @@ class Fusion:
         """Each fingertip's offset along the edge normal for every angle class: (N, A) for one axis (or
         None), (batch, N, A) for an array of axes."""
         angles = np.deg2rad(self.model.angles_deg)
+        relative: FloatArray | None = None
         if axis_deg is None:
-            return np.repeat(self._along[:, None], angles.size, axis=1)
-        axes = np.asarray(axis_deg, dtype=np.float64)
-        if not np.all(np.isfinite(axes)):
-            raise ConfigError("axis_deg: must be a finite angle in degrees")
-        relative = angles - np.deg2rad(axes)[..., None, None]  # (..., 1, A)
-        return np.asarray(
-            self._along[:, None] * np.cos(relative) + self._across[:, None] * np.sin(relative),
-            dtype=np.float64,
-        )
+            normal = np.repeat(self._along[:, None], angles.size, axis=1)
+        else:
+            axes = np.asarray(axis_deg, dtype=np.float64)
+            if not np.all(np.isfinite(axes)):
+                raise ConfigError("axis_deg: must be a finite angle in degrees")
+            relative = angles - np.deg2rad(axes)[..., None, None]  # (..., 1, A)
+            normal = self._along[:, None] * np.cos(relative) + self._across[:, None] * np.sin(relative)
+        if self.curvature_per_mm != 0.0:
+            normal = normal + 0.5 * self.curvature_per_mm * self._tangent(relative) ** 2
+        return np.asarray(normal, dtype=np.float64)
+
+    def _tangent(self, relative: FloatArray | None) -> FloatArray:
+        """Each fingertip's displacement along the edge (mm), for hypothesis angles ``relative`` to the
+        axis (radians; None: the assembly held across the edge)."""
+        if relative is None:
+            return np.repeat(self._across[:, None], self.model.n_angles, axis=1)
+        return np.asarray(-self._along[:, None] * np.sin(relative) + self._across[:, None] * np.cos(relative))
+
+    def _turn(self, axis_deg: npt.ArrayLike | None) -> tuple[npt.NDArray[np.int64], FloatArray] | None:
+        """With a curvature: for each (batch, N, A) the lower angle class each fingertip reads and the
+        weight of the next one; None on a straight edge."""
+        if self.curvature_per_mm == 0.0:
+            return None
+        if axis_deg is None:
+            tangent = self._tangent(None)[None]
+        else:
+            angles = np.deg2rad(self.model.angles_deg)
+            relative = angles - np.deg2rad(np.asarray(axis_deg, dtype=np.float64))[..., None, None]
+            tangent = self._tangent(relative)
+            if tangent.ndim == 2:
+                tangent = tangent[None]
+        steps = whole_shift(self.curvature_per_mm * tangent / self._angle_step_rad)
+        wanted = np.arange(self.model.n_angles, dtype=np.float64) + steps
+        low = np.floor(wanted)
+        return (low.astype(np.int64) % self.model.n_angles), wanted - low
 
     def _gather(
         self, shifts_mm: FloatArray
@@ -134,6 +182,9 @@ class Fusion:
                 f"them, got {np.shape(log_likelihoods)}"
             )
         batch = lls.shape[0]
+        turn = self._held_across_turn if axis_deg is None else self._turn(axis_deg)
+        if turn is not None:
+            lls = self._turned(lls, *turn)
         if axis_deg is None:
             low, high, weight = self._held_across
         else:
@@ -155,6 +206,17 @@ class Fusion:
         shifted = np.where(weight > 0.0, (1.0 - weight) * lower + weight * upper, lower)
         fused = shifted.sum(axis=1)
         return fused[0] if single else fused
+
+    def _turned(
+        self, lls: npt.NDArray[np.float64], low: npt.NDArray[np.int64], weight: FloatArray
+    ) -> npt.NDArray[np.float64]:
+        """Each fingertip's log likelihood read at its own, turned angle: (batch, N, A, P)."""
+        n_angles = self.model.n_angles
+        low = np.broadcast_to(low, lls.shape[:3])[..., None]
+        weight = np.broadcast_to(weight, lls.shape[:3])[..., None]
+        lower = np.take_along_axis(lls, np.broadcast_to(low, lls.shape), axis=2)
+        upper = np.take_along_axis(lls, np.broadcast_to((low + 1) % n_angles, lls.shape), axis=2)
+        return np.asarray(np.where(weight > 0.0, (1.0 - weight) * lower + weight * upper, lower), np.float64)
 
     def log_likelihood(self, taps: Sequence[npt.ArrayLike], axis_deg: float | None = None) -> FloatArray:
         """The fused log likelihood (A, P) of one simultaneous tap: one tap (taxels x samples) per
@@ -187,8 +249,9 @@ class FusedPerceiver(Perceiver):
         offsets: Sequence[FingertipOffset],
         *,
         decide_on: DecisionVariable = "angle",
+        curvature_per_mm: float = 0.0,
     ) -> None:
-        self.fusion = Fusion(model, offsets)
+        self.fusion = Fusion(model, offsets, curvature_per_mm)
         super().__init__(model, decide_on=decide_on)
 
     def update(self, tap: npt.ArrayLike) -> None:

@@ -52,6 +52,9 @@ class FingertipsOptions(BaseModel):
     """Between neighbouring fingertips on the assembly's axis: at the fixation class (9.4 mm) the others
     tap at 7.4 and 11.4 mm, where one tap still errs by only 3-4 degrees (the calibration table)."""
     counts: tuple[int, ...] = FINGERTIP_COUNTS
+    curvature: Literal["known", "straight"] = "known"
+    """What the fusion assumes of the edge between the fingertips: the circle's curvature (1/R, known in
+    simulation, as the relative poses are), or a straight edge (:mod:`perception.fusion`)."""
     direction: Literal["along", "across"] = "along"
     """Where the fingertips sit: on the assembly's axis (across the edge, the default), or side by side
     perpendicular to it (along the edge, as the fingers of a hand laid on it). Across a 20 mm circle's edge
@@ -91,6 +94,7 @@ class FingertipsResult(BaseModel):
     circle_radius_mm: float
     spacing_mm: float
     direction: str
+    curvature: str
     trials: int
     layouts: list[LayoutResult]
 
@@ -298,7 +302,8 @@ def fingertips_experiment(
             placements = [FingertipOffset(along_mm=value) for value in offsets]
         else:
             placements = [FingertipOffset(across_mm=value) for value in offsets]
-        fusion = Fusion(ctx.model, placements)
+        curvature = 1.0 / options.circle_radius_mm if fingertips.curvature == "known" else 0.0
+        fusion = Fusion(ctx.model, placements, curvature)
         progress.start(f"fingertips: {count}", options.trials)
         runs = _simulate(ctx, world, fusion, starts, uniforms, options.stop_threshold, progress)
         records = [_record(ctx, runs, threshold) for threshold in options.thresholds]
@@ -307,6 +312,7 @@ def fingertips_experiment(
         circle_radius_mm=options.circle_radius_mm,
         spacing_mm=fingertips.spacing_mm,
         direction=fingertips.direction,
+        curvature=fingertips.curvature,
         trials=options.trials,
         layouts=layouts,
     )

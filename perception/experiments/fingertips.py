@@ -18,6 +18,7 @@ class FingertipsResult(ExperimentResult):
     circle_radius_mm: float
     spacing_mm: float
     direction: str
+    curvature: str = "straight"
     trials: int
     layouts: list[dict[str, Any]]
 
@@ -40,6 +41,7 @@ def fingertips(
         circle_radius_mm=result.circle_radius_mm,
         spacing_mm=result.spacing_mm,
         direction=result.direction,
+        curvature=result.curvature,
         trials=result.trials,
         layouts=[layout.model_dump() for layout in result.layouts],
     )

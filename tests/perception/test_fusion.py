@@ -90,6 +90,34 @@ def test_the_offset_along_the_normal_follows_the_assembly_axis(
     assert batch.shape == (2, 1, model.n_angles)
 
 
+def test_a_fingertip_along_a_curved_edge_reads_the_edge_turned(
+    setup: tuple[MeasurementModel, TactileDataset, np.ndarray],
+) -> None:
+    model, test, _ = setup
+    tap = test.taps[2, 5]
+    own = model.log_likelihood(tap)
+    step = np.deg2rad(360.0 / model.n_angles)
+    # 3 mm along the edge, on a curve that turns it by exactly two classes there: at reference angle class
+    # a the fingertip is at a + 2 (circularly), and kappa t^2 / 2 further out (interpolated in position).
+    along_edge = 3.0
+    kappa = 2.0 * step / along_edge
+    turned = Fusion(model, [FingertipOffset(across_mm=along_edge)], kappa).log_likelihood([tap])
+    out_mm = 0.5 * kappa * along_edge**2
+    expected = Fusion(model, offsets_along([out_mm])).fuse(np.roll(own, -2, axis=0)[None])
+    np.testing.assert_allclose(turned, expected, rtol=1e-12)
+    # A turn of half a class reads halfway between the two neighbouring angle classes.
+    half = Fusion(model, [FingertipOffset(across_mm=along_edge)], 0.5 * step / along_edge)
+    shifted = half.fuse(np.stack([np.broadcast_to(own[:, :1], own.shape)]))  # no position dependence
+    np.testing.assert_allclose(shifted[:, 0], (own[:, 0] + np.roll(own[:, 0], -1)) / 2, rtol=1e-12)
+    # On the normal line (no displacement along the edge) the curvature changes nothing, to the bit.
+    assert np.array_equal(
+        Fusion(model, offsets_along([0.0, 2.0]), kappa).log_likelihood([tap, tap]),
+        Fusion(model, offsets_along([0.0, 2.0])).log_likelihood([tap, tap]),
+    )
+    with pytest.raises(ConfigError, match="curvature_per_mm"):
+        Fusion(model, [FingertipOffset()], float("inf"))
+
+
 def test_bad_inputs_fail_with_clear_errors(
     setup: tuple[MeasurementModel, TactileDataset, np.ndarray],
 ) -> None:
@@ -158,6 +186,28 @@ def test_more_fingertips_decide_sooner_at_equal_or_better_accuracy(default_conte
         assert taps[0] > taps[1] > taps[2], (threshold, taps)
         errors = [record.angle_error_deg for record in records]
         assert errors[1] <= errors[0] and errors[2] <= errors[0], (threshold, errors)
+
+
+def test_fingertips_along_a_curved_edge_are_more_accurate_with_its_curvature(
+    default_context: Context,
+) -> None:
+    # Side by side along the 20 mm circle's edge, each neighbour sees the edge turned by about one class:
+    # told the curvature, the fusion reads it there, and decides sooner and better than on a straight edge.
+    options = ExperimentOptions(trials=600, seed=2)
+    results = {
+        curvature: fingertips_experiment(
+            default_context,
+            options,
+            fingertips=FingertipsOptions(direction="across", curvature=curvature, counts=(2, 3)),
+        )
+        for curvature in ("straight", "known")
+    }
+    for count in (2, 3):
+        for threshold in (0.5, 0.99):
+            straight = results["straight"].layout(count).at(threshold)
+            known = results["known"].layout(count).at(threshold)
+            assert known.angle_error_deg < 0.8 * straight.angle_error_deg, (count, threshold)
+            assert known.reaction_time_taps < straight.reaction_time_taps, (count, threshold)
 
 
 def test_a_fused_perceiver_takes_stacked_taps(
