@@ -4,7 +4,8 @@ Keys, under the namespace ``ns``:
 
 - a node: ``ns/_alive/<node>``
 - a port: ``ns/_alive/<node>/<direction>/<schema>/<port name without its leading slash>``, where
-  ``direction`` is ``out``, ``in`` or ``rpc`` and ``schema`` is ``name~version`` (``req+rep`` for RPC).
+  ``direction`` is ``out``, ``in``, ``rpc`` (a service) or ``call`` (an RPC client) and ``schema`` is
+  ``name~version`` (``req+rep`` for RPC).
 
 :func:`list_alive` reads one namespace; :func:`list_all_alive` reads every namespace at once (a
 liveliness query on ``**/_alive/**``), which is how ``tmw list`` finds an application that set its own.

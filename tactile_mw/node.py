@@ -190,7 +190,8 @@ class Node:
         self._check_open()
         check_port_name(port)
         client = RpcClient(self.session, self.key(port), port, request_type, reply_type, timeout)
-        self._ports.append(client)
+        # Announced as "call", so a live graph shows who calls whom as it shows who reads what.
+        self._track(client, "call", f"{request_type.schema_id()}+{reply_type.schema_id()}", port)
         return client
 
     def close(self) -> None:

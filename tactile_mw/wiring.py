@@ -169,27 +169,28 @@ def _choices(offered: dict[str, _Offer], decl: Input[Any] | Client[Any, Any]) ->
 
 
 def live_graph(alive: dict[str, NodeInfo], name: str = "live") -> Graph:
-    """The graph of a running namespace from discovery: an input reads every output of the same port.
-
-    RPC clients are not announced, so calls do not show; each module's services do, as its offers."""
+    """The graph of a running namespace from discovery: an input reads every output of the same port, and
+    an RPC client calls every service of its port."""
     graph = Graph(name, {n: "" for n in alive})
-    writers: dict[str, list[tuple[str, str]]] = {}
+    offered: dict[tuple[str, str], list[tuple[str, str]]] = {}
     for node in alive.values():
         for port in node.ports:
-            if port.direction == "out":
-                writers.setdefault(port.port, []).append((node.name, port.schema))
+            if port.direction in ("out", "rpc"):
+                offered.setdefault((port.direction, port.port), []).append((node.name, port.schema))
     read: set[str] = set()
     for node in alive.values():
         for port in node.ports:
-            if port.direction != "in":
+            if port.direction not in ("in", "call"):
                 continue
-            sources = writers.get(port.port, [])
+            kind: Kind = "topic" if port.direction == "in" else "rpc"
+            sources = offered.get(("out" if kind == "topic" else "rpc", port.port), [])
             if not sources:
                 graph.open.append((node.name, port.port.lstrip("/")))
             for writer, schema in sources:
                 read.add(port.port)
                 attr = port.port.rsplit("/", 1)[-1]
-                graph.links.append(Link(node.name, attr, "topic", writer, port.port, schema))
+                graph.links.append(Link(node.name, attr, kind, writer, port.port, schema))
+    writers = {port for direction, port in offered if direction == "out"}
     graph.unread = sorted(p.lstrip("/") for p in writers if p not in read)
     return graph
 

@@ -11,13 +11,14 @@ from typer.testing import CliRunner
 from tactile_mw.acl import access_control, permissions
 from tactile_mw.cli.main import app as cli
 from tactile_mw.config import read_yaml
-from tactile_mw.discovery import NodeWatcher
+from tactile_mw.discovery import NodeInfo, NodeWatcher, list_alive
 from tactile_mw.errors import ConfigError
 from tactile_mw.launcher import load_application, module_config
+from tactile_mw.module import Command, CommandReply
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
-from tactile_mw.wiring import app_graph, draw_graph, graph_text
-from tests.conftest import REPO, Processes
+from tactile_mw.wiring import app_graph, draw_graph, graph_text, live_graph
+from tests.conftest import REPO, Processes, wait_until
 from tests.network.apps import split_app
 
 runner = CliRunner()
@@ -166,6 +167,33 @@ def test_live_graph_from_discovery_of_real_processes(processes: Processes, netwo
     assert "read by nobody: relay/ticks" in result.stdout
     empty = processes.run_tool("graph", "--live", "--namespace", "nobody_here", "--timeout", "1")
     assert empty.returncode == 1 and "no module is alive in namespace 'nobody_here'" in empty.stderr
+
+
+def test_rpc_clients_are_announced_and_the_live_graph_shows_their_calls(network: NetworkConfig) -> None:
+    # A client announces itself as "call" on its port; the live graph joins it to the service there, and
+    # a client whose service is not running is left open.
+    with (
+        Node("server", network) as server,
+        Node("caller", network) as caller,
+        Node("observer", network) as me,
+    ):
+        server.rpc_server("/server/rpc", Command, CommandReply, lambda command: CommandReply(ok=True))
+        caller.rpc_client("/server/rpc", Command, CommandReply)
+        caller.rpc_client("/gone/rpc", Command, CommandReply)
+
+        def both() -> dict[str, NodeInfo]:
+            alive = list_alive(me.session, network.namespace, timeout=1.0)
+            return {name: info for name, info in alive.items() if name in ("server", "caller")}
+
+        assert wait_until(lambda: len(both().get("caller", NodeInfo("caller")).ports) == 2, 30.0)
+        alive = both()
+    calls = sorted((p.direction, p.port) for p in alive["caller"].ports)
+    assert calls == [("call", "/gone/rpc"), ("call", "/server/rpc")]
+    graph = live_graph(alive)
+    assert [(link.reader, link.kind, link.writer, link.port) for link in graph.links] == [
+        ("caller", "rpc", "server", "/server/rpc")
+    ]
+    assert graph.open == [("caller", "gone/rpc")]
 
 
 def test_acl_made_from_the_split_application_allows_what_the_hand_written_list_allows(tmp_path: Path) -> None:
