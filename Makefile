@@ -16,7 +16,10 @@ $(STAMP): pyproject.toml setup.py tactile_mw/_fast.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e ".[dev]"
-	@$(PY) -c "import tactile_mw.messages as m; print('compiled hot path:', 'built' if m.COMPILED \
+	@$(PY) -c "import os, tactile_mw.messages as m; c = m.COMPILED; \
+		stale = c is not None and os.path.getmtime(c.__file__) < os.path.getmtime('tactile_mw/_fast.c'); \
+		print('compiled hot path:', 'NOT rebuilt, the one loaded is older than _fast.c (python setup.py' \
+		' build_ext --inplace shows why)' if stale else 'built' if c \
 		else 'not built (no C compiler?): ports run in pure Python, slower')"
 	touch $(STAMP)
 
