@@ -551,8 +551,9 @@ def free_endpoint(endpoint: str) -> str:
     return f"{proto}/{host}:{port}"
 
 
-#: Where the launches of one machine claim their routers' endpoints (a file each, named by PID and id).
-ROUTER_CLAIMS = "tmw-router-claims"
+#: Where a user's launches on one machine claim their routers' endpoints (a file each, named by PID and id);
+#: one folder per user, as a folder in the shared temporary directory belongs to whoever made it.
+ROUTER_CLAIMS = f"tmw-router-claims-{os.getuid()}"
 
 
 @contextlib.contextmanager
@@ -591,7 +592,7 @@ def claim_router_endpoints(listen: list[str], launch_id: str, root: Path | None 
     Deciding and claiming happen under one lock, so launchers started at the same instant never choose
     the same port. The claim lasts as long as this process (:func:`release_router_claim` ends it sooner).
     """
-    root = Path(root) if root is not None else Path(tempfile.gettempdir()) / ROUTER_CLAIMS
+    root = _claims_root(root)
     with _claims_locked(root):
         claimed = _claimed_endpoints(root)
         chosen = []
@@ -608,8 +609,11 @@ def claim_router_endpoints(listen: list[str], launch_id: str, root: Path | None 
 
 
 def release_router_claim(launch_id: str, root: Path | None = None) -> None:
-    root = Path(root) if root is not None else Path(tempfile.gettempdir()) / ROUTER_CLAIMS
-    (root / f"{os.getpid()}-{launch_id}.json").unlink(missing_ok=True)
+    (_claims_root(root) / f"{os.getpid()}-{launch_id}.json").unlink(missing_ok=True)
+
+
+def _claims_root(root: Path | None) -> Path:
+    return Path(root) if root is not None else Path(tempfile.gettempdir()) / ROUTER_CLAIMS
 
 
 def isolate(app: Application, launch_id: str, overrides: Iterable[str], *, everywhere: bool) -> list[str]:
