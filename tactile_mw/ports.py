@@ -509,12 +509,15 @@ class Subscriber(Generic[M]):
                 zenoh.KeyExpr(key) if session is not None else None,
                 **buffered,
             )
-            # On Zenoh's own receiving thread (indirect=False), not on a thread zenoh-python would start
-            # for this subscriber (its default): one thread hand-off and wake-up less per sample. The
+            # Where taking a sample never waits (inline, Latest, a Fifo that drops at once), on Zenoh's
+            # own receiving thread (indirect=False): one thread hand-off and wake-up less per sample. The
             # receiver keeps that thread's Python state between samples, which makes it as cheap per
-            # sample as the hand-off thread (docs/performance.md).
+            # sample as the hand-off thread (docs/performance.md). A Fifo that waits for room keeps the
+            # thread zenoh-python starts for the subscriber: waiting on Zenoh's thread would hold up
+            # every other port of the session.
             on_sample = receiver
-            handler = zenoh.handlers.Callback(receiver, indirect=False)
+            waits = isinstance(self.buffering, Fifo) and self.buffering.block_s > 0 and not inline
+            handler = receiver if waits else zenoh.handlers.Callback(receiver, indirect=False)
             if inline:
                 self._receiver = receiver
                 self.stats.count_with(receiver)
