@@ -1483,14 +1483,19 @@ typedef struct {
     PyObject_HEAD
     pthread_mutex_t mutex;
     pthread_cond_t data;      /* readers wait here for a frame or the closing */
-    pthread_cond_t room;      /* a Fifo pusher waits here for room */
     int ready;                /* the mutex and conditions were made */
     PyObject **items;         /* ring of ``depth`` slots */
     Py_ssize_t depth, head, count;
-    char latest;              /* Latest: drop the oldest; else Fifo: wait up to block_s, then drop the new */
+    char latest;              /* Latest: drop the oldest; else Fifo: a frame waits up to block_s, then goes */
     double block_s;
+    /* A full Fifo's frames waiting for room, oldest first, each with its deadline: at most ``depth`` of
+     * them. The pusher (Zenoh's thread) never waits itself, so no other port of the session is held up. */
+    PyObject **waiting;
+    double *waiting_until;
+    Py_ssize_t waiting_head, waiting_count;
+    unsigned long long unreported;  /* drops not yet told to on_full (counted under the mutex) */
     char closed;
-    int readers, pushers;     /* threads waiting in ``data`` and in ``room`` */
+    int readers;              /* threads waiting in ``data`` */
     unsigned long long received, dropped;
     PyObject *on_ready;       /* called after each frame is buffered, or None */
     PyObject *on_full;        /* on_full(): a frame was dropped (the port logs the first) */
@@ -1535,15 +1540,16 @@ buffer_init(Buffer *self, PyObject *args, PyObject *kwds)
         PyErr_SetString(PyExc_ValueError, "a Buffer needs depth >= 1");
         return -1;
     }
-    if ((self->items = PyMem_Calloc((size_t)depth, sizeof(PyObject *))) == NULL) {
+    if ((self->items = PyMem_Calloc((size_t)depth, sizeof(PyObject *))) == NULL ||
+        (self->waiting = PyMem_Calloc((size_t)depth, sizeof(PyObject *))) == NULL ||
+        (self->waiting_until = PyMem_Calloc((size_t)depth, sizeof(double))) == NULL) {
         PyErr_NoMemory();
         return -1;
     }
     pthread_condattr_t attr;
     pthread_condattr_init(&attr);
     pthread_condattr_setclock(&attr, CLOCK_MONOTONIC);
-    if (pthread_mutex_init(&self->mutex, NULL) != 0 || pthread_cond_init(&self->data, &attr) != 0 ||
-        pthread_cond_init(&self->room, &attr) != 0) {
+    if (pthread_mutex_init(&self->mutex, NULL) != 0 || pthread_cond_init(&self->data, &attr) != 0) {
         pthread_condattr_destroy(&attr);
         PyErr_SetString(PyExc_OSError, "cannot make the buffer's mutex and conditions");
         return -1;
@@ -1586,15 +1592,36 @@ buffer_dealloc(Buffer *self)
             Py_DECREF(self->items[(self->head + i) % self->depth]);
         PyMem_Free(self->items);
     }
+    if (self->waiting != NULL) {
+        for (Py_ssize_t i = 0; i < self->waiting_count; i++)
+            Py_DECREF(self->waiting[(self->waiting_head + i) % self->depth]);
+        PyMem_Free(self->waiting);
+    }
+    PyMem_Free(self->waiting_until);
     if (self->ready) {
         pthread_mutex_destroy(&self->mutex);
         pthread_cond_destroy(&self->data);
-        pthread_cond_destroy(&self->room);
     }
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
-/* With the mutex held: the oldest frame, taken out (its reference passes to the caller). */
+/* With the mutex and the GIL held: drop the waiting frames whose time is up. Releasing a bytes object runs
+ * no Python code and never lets go of the GIL, so it may happen under the mutex. */
+static void
+expire_waiting(Buffer *self, double now)
+{
+    while (self->waiting_count > 0 && self->waiting_until[self->waiting_head] <= now) {
+        Py_DECREF(self->waiting[self->waiting_head]);
+        self->waiting[self->waiting_head] = NULL;
+        self->waiting_head = (self->waiting_head + 1) % self->depth;
+        self->waiting_count--;
+        self->dropped++;
+        self->unreported++;
+    }
+}
+
+/* With the mutex and the GIL held: the oldest frame, taken out (its reference passes to the caller); the
+ * oldest waiting frame still in time takes the place it leaves. */
 static PyObject *
 take_oldest(Buffer *self)
 {
@@ -1602,8 +1629,16 @@ take_oldest(Buffer *self)
     self->items[self->head] = NULL;
     self->head = (self->head + 1) % self->depth;
     self->count--;
-    if (self->pushers)
-        pthread_cond_broadcast(&self->room);
+    if (self->waiting_count > 0) {
+        expire_waiting(self, monotonic_s());
+        if (self->waiting_count > 0) {
+            self->items[(self->head + self->count) % self->depth] = self->waiting[self->waiting_head];
+            self->count++;
+            self->waiting[self->waiting_head] = NULL;
+            self->waiting_head = (self->waiting_head + 1) % self->depth;
+            self->waiting_count--;
+        }
+    }
     return item;
 }
 
@@ -1636,39 +1671,53 @@ place(Buffer *self, PyObject *item, PyObject **evicted, int *wake)
     return 0;
 }
 
-/* push(frame): buffer one frame (a full Fifo waits up to block_s for room); never raises for a full
- * buffer. Rule that keeps this free of deadlocks: no thread waits for the GIL while it holds the mutex. */
+/* Tell on_full of the drops counted since the last time (once: the port logs the first and counts all). */
+static int
+report_drops(Buffer *self, unsigned long long drops)
+{
+    if (drops == 0 || self->on_full == NULL || self->on_full == Py_None)
+        return 0;
+    PyObject *r = PyObject_CallNoArgs(self->on_full);
+    if (r == NULL)
+        return -1;
+    Py_DECREF(r);
+    return 0;
+}
+
+/* push(frame): buffer one frame; never waits and never raises for a full buffer. Latest drops the oldest.
+ * A full Fifo keeps the frame waiting for room, in order, for up to block_s (at most ``depth`` of them);
+ * a reader's pop lets the oldest in, and one whose time is up is dropped. With block_s 0, or ``depth``
+ * frames waiting already, the new one is dropped at once. Rule that keeps this free of deadlocks: no
+ * thread waits for the GIL while it holds the mutex. */
 static PyObject *
 buffer_push(Buffer *self, PyObject *item)
 {
     if (buffer_check(self) < 0)
         return NULL;
     PyObject *evicted = NULL;
-    int dropped = 0, wake = 0, must_wait;
+    int dropped = 0, wake = 0, waits = 0;
     Py_INCREF(item);
     pthread_mutex_lock(&self->mutex);
     self->received++;
-    must_wait = self->count >= self->depth && !self->latest && !self->closed;
-    if (!must_wait)
-        dropped = place(self, item, &evicted, &wake);
-    pthread_mutex_unlock(&self->mutex);
-    if (must_wait) {
-        /* Wait for a reader to make room, without the GIL so that readers can run. */
-        struct timespec until;
-        deadline_in(&until, self->block_s);
-        Py_BEGIN_ALLOW_THREADS
-        pthread_mutex_lock(&self->mutex);
-        while (self->count >= self->depth && !self->closed) {
-            self->pushers++;
-            int rc = pthread_cond_timedwait(&self->room, &self->mutex, &until);
-            self->pushers--;
-            if (rc == ETIMEDOUT)
-                break;
+    if (self->count >= self->depth && !self->latest && !self->closed && self->block_s > 0) {
+        double now = monotonic_s();
+        expire_waiting(self, now);
+        if (self->waiting_count < self->depth) {
+            Py_ssize_t at = (self->waiting_head + self->waiting_count) % self->depth;
+            self->waiting[at] = item;
+            self->waiting_until[at] = now + self->block_s;
+            self->waiting_count++;
+            waits = 1;
+        } else {
+            self->dropped++;
+            dropped = 1;
         }
+    } else {
         dropped = place(self, item, &evicted, &wake);
-        pthread_mutex_unlock(&self->mutex);
-        Py_END_ALLOW_THREADS
     }
+    unsigned long long drops = self->unreported + (unsigned long long)dropped;
+    self->unreported = 0;
+    pthread_mutex_unlock(&self->mutex);
     if (wake) {
         /* The GIL is let go of while the reader is woken: it may take it before this thread is back. */
         Py_BEGIN_ALLOW_THREADS
@@ -1680,9 +1729,11 @@ buffer_push(Buffer *self, PyObject *item)
     Py_XDECREF(evicted);
     if (dropped)
         Py_DECREF(item);
-    PyObject *then = dropped ? self->on_full : self->on_ready;
-    if (then != NULL && then != Py_None) {
-        PyObject *r = PyObject_CallNoArgs(then);
+    /* Latest's evicted oldest is counted, not reported: it is that policy's normal course. */
+    if (report_drops(self, self->latest ? (unsigned long long)dropped : drops) < 0)
+        return NULL;
+    if (!dropped && !waits && self->on_ready != NULL && self->on_ready != Py_None) {
+        PyObject *r = PyObject_CallNoArgs(self->on_ready);
         if (r == NULL)
             return NULL;
         Py_DECREF(r);
@@ -1734,7 +1785,13 @@ buffer_pop(Buffer *self, PyObject *timeout_obj)
         pthread_mutex_lock(&self->mutex);
         PyObject *item = self->count > 0 ? take_oldest(self) : NULL;
         int over = item == NULL && (self->closed || timeout == 0 || (deadline >= 0 && monotonic_s() >= deadline));
+        unsigned long long drops = self->unreported;
+        self->unreported = 0;
         pthread_mutex_unlock(&self->mutex);
+        if (report_drops(self, drops) < 0) {
+            Py_XDECREF(item);
+            return NULL;
+        }
         if (item != NULL)
             return item;
         if (over)
@@ -1751,7 +1808,8 @@ buffer_pop_all(Buffer *self, PyObject *Py_UNUSED(ignored))
         return NULL;
     /* Frames move to a C array under the mutex and into a list after it: making a list may run the GC,
      * and with it code that could let go of the GIL. */
-    PyObject **taken = PyMem_Malloc((size_t)self->depth * sizeof(PyObject *));
+    /* The ring and the frames waiting to enter it: at most twice its depth. */
+    PyObject **taken = PyMem_Malloc(2 * (size_t)self->depth * sizeof(PyObject *));
     if (taken == NULL)
         return PyErr_NoMemory();
     for (int first = 1;; first = 0) {
@@ -1764,7 +1822,15 @@ buffer_pop_all(Buffer *self, PyObject *Py_UNUSED(ignored))
         while (self->count > 0)
             taken[n++] = take_oldest(self);
         int closed = self->closed;
+        unsigned long long drops = self->unreported;
+        self->unreported = 0;
         pthread_mutex_unlock(&self->mutex);
+        if (report_drops(self, drops) < 0) {
+            for (Py_ssize_t i = 0; i < n; i++)
+                Py_DECREF(taken[i]);
+            PyMem_Free(taken);
+            return NULL;
+        }
         if (n > 0 || closed) {
             PyObject *items = PyList_New(n);
             for (Py_ssize_t i = 0; i < n; i++) {
@@ -1788,7 +1854,6 @@ buffer_close(Buffer *self, PyObject *Py_UNUSED(ignored))
     pthread_mutex_lock(&self->mutex);
     self->closed = 1;
     pthread_cond_broadcast(&self->data);
-    pthread_cond_broadcast(&self->room);
     pthread_mutex_unlock(&self->mutex);
     Py_RETURN_NONE;
 }
@@ -1799,7 +1864,7 @@ buffer_len(Buffer *self)
     if (!self->ready)
         return 0;
     pthread_mutex_lock(&self->mutex);
-    Py_ssize_t n = self->count;
+    Py_ssize_t n = self->count + self->waiting_count;
     pthread_mutex_unlock(&self->mutex);
     return n;
 }

@@ -19,8 +19,10 @@ id (``source``) into every frame, and the port refuses a (source, seq) it delive
 Two buffer policies:
 
 - :class:`Latest` (default, for sensor streams): keep the newest ``depth`` samples, drop the oldest;
-- :class:`Fifo` (for commands): keep every sample in order up to ``depth``; when full, Zenoh's thread waits
-  up to ``block_s`` for room (back-pressure towards a blocking publisher) before dropping and counting.
+- :class:`Fifo` (for commands): keep every sample in order up to ``depth``; when full, a sample waits up to
+  ``block_s`` for room (beside the buffer, at most ``depth`` of them) before it is dropped and counted.
+  Nothing waits on Zenoh's thread: a full Fifo holds up no other port of the session. (Without the
+  compiled hot path the wait happens on the thread zenoh-python runs for the subscriber.)
 """
 
 from __future__ import annotations
@@ -101,7 +103,9 @@ class Latest:
 
 @dataclass(frozen=True)
 class Fifo:
-    """Keep every sample in order, up to ``depth``; Zenoh's thread waits ``block_s`` for room when full."""
+    """Keep every sample in order, up to ``depth``. A sample that finds it full waits up to ``block_s`` for
+    room, in order behind the others waiting (at most ``depth`` of them), then is dropped and counted;
+    with ``block_s=0`` it is dropped at once. The wait never holds up Zenoh's thread or another port."""
 
     depth: int = 256
     block_s: float = 1.0
@@ -509,15 +513,13 @@ class Subscriber(Generic[M]):
                 zenoh.KeyExpr(key) if session is not None else None,
                 **buffered,
             )
-            # Where taking a sample never waits (inline, Latest, a Fifo that drops at once), on Zenoh's
-            # own receiving thread (indirect=False): one thread hand-off and wake-up less per sample. The
+            # On Zenoh's own receiving thread (indirect=False), not on a thread zenoh-python would start
+            # for this subscriber (its default): one thread hand-off and wake-up less per sample. The
             # receiver keeps that thread's Python state between samples, which makes it as cheap per
-            # sample as the hand-off thread (docs/performance.md). A Fifo that waits for room keeps the
-            # thread zenoh-python starts for the subscriber: waiting on Zenoh's thread would hold up
-            # every other port of the session.
+            # sample as the hand-off thread, and the compiled buffer never waits there (a full Fifo's
+            # frames wait beside it), so no port holds up the others (docs/performance.md).
             on_sample = receiver
-            waits = isinstance(self.buffering, Fifo) and self.buffering.block_s > 0 and not inline
-            handler = receiver if waits else zenoh.handlers.Callback(receiver, indirect=False)
+            handler = zenoh.handlers.Callback(receiver, indirect=False)
             if inline:
                 self._receiver = receiver
                 self.stats.count_with(receiver)

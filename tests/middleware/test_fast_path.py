@@ -9,6 +9,7 @@ from __future__ import annotations
 import logging
 import os
 import threading
+import time
 from typing import Annotated, Any
 
 import numpy as np
@@ -549,3 +550,24 @@ def test_the_compiled_array_check_decides_as_the_python_one(value: object, which
         constraint.np_dtype, constraint.shape, not constraint.allow_nonfinite, fallback
     )
     assert checked(lambda v: compiled(v, None)) == python
+
+
+def test_a_full_fifos_frames_wait_beside_it_for_block_s_then_go() -> None:
+    # The compiled buffer never waits in push (Zenoh's thread): frames that find a Fifo full wait beside
+    # it, in order, at most depth of them; a pop lets the oldest in; one whose time is up is dropped,
+    # counted and reported. With block_s 0 a full Fifo drops the new frame at once.
+    reported: list[int] = []
+    buffer = COMPILED.Buffer(2, False, 0.2, lambda: reported.append(1))
+    for frame in (b"a", b"b", b"c", b"d", b"e"):
+        buffer.push(frame)
+    assert (len(buffer), buffer.received, buffer.dropped, len(reported)) == (4, 5, 1, 1)  # "e": no place
+    assert [buffer.pop(0), buffer.pop(0)] == [b"a", b"b"]  # each pop let one waiting frame in
+    buffer.push(b"f")
+    assert len(buffer) == 3
+    time.sleep(0.3)  # past block_s: "f", still waiting, has had its time
+    assert [buffer.pop(0), buffer.pop(0), buffer.pop(0)] == [b"c", b"d", None]
+    assert (buffer.dropped, len(reported)) == (2, 2)
+    at_once = COMPILED.Buffer(1, False, 0.0, lambda: reported.append(1))
+    at_once.push(b"x")
+    at_once.push(b"y")
+    assert (len(at_once), at_once.dropped, at_once.pop(0)) == (1, 1, b"x")

@@ -107,23 +107,24 @@ def test_callbacks_run_off_zenoh_threads_and_a_slow_one_does_not_stall_others(pa
 
 
 def test_a_full_fifo_waiting_for_room_holds_up_no_other_port(pair) -> None:  # type: ignore[no-untyped-def]
-    # A Fifo that waits block_s for room waits on a thread of its own, never on Zenoh's receiving thread:
-    # the node's other ports keep receiving meanwhile.
+    # Samples that find a Fifo full wait for room without holding up Zenoh's receiving thread: the node's
+    # other ports keep receiving meanwhile, and the waiting samples come in order once there is room.
     a, b = pair
-    full = b.subscriber("/alpha/cmds", Tick, Fifo(depth=1, block_s=5.0))
+    full = b.subscriber("/alpha/cmds", Tick, Fifo(depth=2, block_s=5.0))
     other = b.subscriber("/alpha/ticks", Tick, Latest(1))
     cmds = a.publisher("/alpha/cmds", Tick, COMMAND)
     ticks = a.publisher("/alpha/ticks", Tick)
     connected(cmds)
     connected(ticks)
-    for i in range(3):  # the first fills the Fifo, the second waits for room, the third behind it
+    for i in range(4):  # two fill the Fifo, two wait for room
         cmds.publish(tick(i))
-    assert wait_until(lambda: full.stats.received >= 1, 5.0)
+    assert wait_until(lambda: full.stats.received >= 3, 5.0)
     started = time.monotonic()
     ticks.publish(tick(7))
     assert other.read(timeout=2.5).count == 7
     assert time.monotonic() - started < 2.5
-    assert [full.read(timeout=10.0).count for _ in range(3)] == [0, 1, 2]  # room came in time for both
+    assert [full.read(timeout=10.0).count for _ in range(4)] == [0, 1, 2, 3]  # room came in time for all
+    assert full.stats.dropped == 0
 
 
 def test_inline_callbacks_run_on_zenoh_threads_in_order_and_survive_bad_input(pair, network) -> None:  # type: ignore[no-untyped-def]
