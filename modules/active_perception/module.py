@@ -19,7 +19,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import Field
+from pydantic import BaseModel, ConfigDict, Field
 
 from modules.messages import Belief, Decision, Tap
 from perception.bayes import Perceiver
@@ -27,12 +27,20 @@ from perception.calibration import load_calibration
 from perception.dataset import load_dataset
 from perception.defaults import default_dataset_paths
 from perception.episode import DEFAULT_MAX_TAPS, PerceptionEpisode, PerceptionSettings, fixation_target_mm
-from perception.fusion import FusedPerceiver, offsets_along
+from perception.fusion import FingertipOffset, FusedPerceiver
 from perception.infogain import InformationGainPolicy
 from perception.model import MeasurementModel
 from perception.strategies import Strategy, StrategyConfig
 from tactile_mw.module import Input, Module, ModuleConfig, Output, rpc_command
 from tactile_mw.ports import COMMAND, Fifo
+
+
+class FingertipAt(BaseModel):
+    """Where a fingertip of the assembly sits relative to the reference fingertip (mm)."""
+
+    model_config = ConfigDict(extra="forbid")
+    along_mm: float = Field(default=0.0, description="along the edge's normal (toward the air)")
+    across_mm: float = Field(default=0.0, description="along the edge")
 
 
 class ActivePerceptionConfig(ModuleConfig):
@@ -64,10 +72,17 @@ class ActivePerceptionConfig(ModuleConfig):
     delta: int | Literal["adaptive"] | None = Field(
         default=None, description="forward-model shift in angle classes per step; default: known, or adaptive"
     )
-    fingertips: list[float] = Field(
+    fingertips: list[float | FingertipAt] = Field(
         default_factory=list,
-        description="several fingertips: each one's offset along the edge normal (mm), the reference's (0) "
-        "first; a tap then stacks their taxels in this order and their likelihoods are fused",
+        description="several fingertips, the reference's (0) first: each one's offset along the edge normal "
+        "(mm), or {along_mm, across_mm}; a tap then stacks their taxels in this order and their "
+        "likelihoods are fused",
+    )
+    curvature_per_mm: float = Field(
+        default=0.0,
+        allow_inf_nan=False,
+        description="the edge's curvature (1/R; negative: concave) for fingertips side by side along it "
+        "(across_mm): each one sees the edge turned by its displacement times this; 0: a straight edge",
     )
 
 
@@ -97,9 +112,20 @@ class ActivePerception(Module[ActivePerceptionConfig]):
             if "max_taps" not in self.config.model_fields_set:
                 self.config.max_taps = calibration.max_taps
         self.target_mm = self.config.target_mm if self.config.target_mm is not None else calibrated_target
+        offsets = [
+            FingertipOffset(float(tip))
+            if isinstance(tip, int | float)
+            else FingertipOffset(tip.along_mm, tip.across_mm)
+            for tip in self.config.fingertips
+        ]
         perceiver = (
-            FusedPerceiver(self.model, offsets_along(self.config.fingertips), decide_on=self.config.decide_on)
-            if self.config.fingertips
+            FusedPerceiver(
+                self.model,
+                offsets,
+                decide_on=self.config.decide_on,
+                curvature_per_mm=self.config.curvature_per_mm,
+            )
+            if offsets
             else Perceiver(self.model, decide_on=self.config.decide_on)
         )
         self.strategy = Strategy(

@@ -192,3 +192,21 @@ def test_several_fingertips_follow_the_circle_end_to_end(tmp_path: Path, app: st
     assert results["angle_error_deg"] < 5.0
     log = (tmp_path / "launch.log").read_text()
     assert "dropped" not in log and "failed" not in log
+
+
+def test_fingertips_side_by_side_along_a_curved_edge_follow_the_circle(tmp_path: Path) -> None:
+    """The assembly turned a quarter: three fingertips 2 mm apart along the 22.9 mm circle's edge, the
+    fusion told its curvature (each neighbour sees the edge turned by about 5 degrees)."""
+    along_edge = "[{across_mm: 0.0}, {across_mm: -2.0}, {across_mm: 2.0}]"
+    results = launch_app(
+        REPO / "configs" / "multi_fingertip.yaml",
+        tmp_path,
+        "params.max_steps=6",
+        f"modules.sim_world.config.fingertips={along_edge}",
+        f"modules.active_perception.config.fingertips={along_edge}",
+        f"modules.active_perception.config.curvature_per_mm={1 / 22.9}",
+        timeout=120,
+    )
+    assert results["reason"] == "step budget of 6 spent", results["reason"]
+    assert len(results["steps"]) == 6 and all(step["taps"] >= 1 for step in results["steps"])
+    assert results["angle_error_deg"] < 5.0
