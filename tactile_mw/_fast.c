@@ -1465,7 +1465,8 @@ static PyTypeObject ReceiverType = {
 /* ------------------------------------------------------------------------------------------ Buffer */
 
 /* A subscriber's bounded buffer of raw frames, as ports._SampleBuffer (its pure-Python twin, which
- * decides alike): filled on Zenoh's receiving thread, drained by readers. What it changes is the cost of
+ * decides alike, except that a full Fifo's push waits there, on the thread zenoh-python runs for that
+ * path): filled on Zenoh's receiving thread, drained by readers. What it changes is the cost of
  * a reader's wake-up, which is on every round trip's critical path: a reader waits on a condition
  * variable without the GIL, is woken with a futex and nothing else, and finds a frame it takes with a
  * pointer move. A threading.Condition costs a lock made per wait, Python frames on both sides and a
