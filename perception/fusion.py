@@ -44,10 +44,11 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import numpy.typing as npt
+from pydantic import ConfigDict
 
 from perception.bayes import DecisionVariable, Perceiver, whole_shift
 from perception.model import MeasurementModel
@@ -60,6 +61,8 @@ FloatArray = npt.NDArray[np.floating[Any]]
 class FingertipOffset:
     """Where a fingertip sits relative to the reference fingertip, in the assembly's frame (mm)."""
 
+    # Read from a module's config as ``{along_mm, across_mm}``: another key is refused, not ignored.
+    __pydantic_config__: ClassVar[ConfigDict] = ConfigDict(extra="forbid")
     along_mm: float = 0.0
     """Along the assembly's axis (toward the air when the axis is the edge's outward normal)."""
     across_mm: float = 0.0
@@ -114,15 +117,21 @@ class Fusion:
     def shifts_mm(self, axis_deg: npt.ArrayLike | None) -> FloatArray:
         """Each fingertip's offset along the edge normal for every angle class: (N, A) for one axis (or
         None), (batch, N, A) for an array of axes."""
-        angles = np.deg2rad(self.model.angles_deg)
-        relative: FloatArray | None = None
+        return self._shifts(self._relative(axis_deg))
+
+    def _relative(self, axis_deg: npt.ArrayLike | None) -> FloatArray | None:
+        """Every angle class relative to the assembly's axis (radians, (..., 1, A)); None: held across."""
         if axis_deg is None:
-            normal = np.repeat(self._along[:, None], angles.size, axis=1)
+            return None
+        axes = np.asarray(axis_deg, dtype=np.float64)
+        if not np.all(np.isfinite(axes)):
+            raise ConfigError("axis_deg: must be a finite angle in degrees")
+        return np.asarray(np.deg2rad(self.model.angles_deg) - np.deg2rad(axes)[..., None, None])
+
+    def _shifts(self, relative: FloatArray | None) -> FloatArray:
+        if relative is None:
+            normal = np.repeat(self._along[:, None], self.model.n_angles, axis=1)
         else:
-            axes = np.asarray(axis_deg, dtype=np.float64)
-            if not np.all(np.isfinite(axes)):
-                raise ConfigError("axis_deg: must be a finite angle in degrees")
-            relative = angles - np.deg2rad(axes)[..., None, None]  # (..., 1, A)
             normal = self._along[:, None] * np.cos(relative) + self._across[:, None] * np.sin(relative)
         if self.curvature_per_mm != 0.0:
             normal = normal + 0.5 * self.curvature_per_mm * self._tangent(relative) ** 2
@@ -135,19 +144,15 @@ class Fusion:
             return np.repeat(self._across[:, None], self.model.n_angles, axis=1)
         return np.asarray(-self._along[:, None] * np.sin(relative) + self._across[:, None] * np.cos(relative))
 
-    def _turn(self, axis_deg: npt.ArrayLike | None) -> tuple[npt.NDArray[np.int64], FloatArray] | None:
+    def _turn(self, relative: FloatArray | None) -> tuple[npt.NDArray[np.int64], FloatArray] | None:
         """With a curvature: for each (batch, N, A) the lower angle class each fingertip reads and the
-        weight of the next one; None on a straight edge."""
+        weight of the next one, for angles ``relative`` to the axis (:meth:`_relative`); None on a straight
+        edge."""
         if self.curvature_per_mm == 0.0:
             return None
-        if axis_deg is None:
-            tangent = self._tangent(None)[None]
-        else:
-            angles = np.deg2rad(self.model.angles_deg)
-            relative = angles - np.deg2rad(np.asarray(axis_deg, dtype=np.float64))[..., None, None]
-            tangent = self._tangent(relative)
-            if tangent.ndim == 2:
-                tangent = tangent[None]
+        tangent = self._tangent(relative)
+        if tangent.ndim == 2:
+            tangent = tangent[None]
         steps = whole_shift(self.curvature_per_mm * tangent / self._angle_step_rad)
         wanted = np.arange(self.model.n_angles, dtype=np.float64) + steps
         low = np.floor(wanted)
@@ -182,13 +187,14 @@ class Fusion:
                 f"them, got {np.shape(log_likelihoods)}"
             )
         batch = lls.shape[0]
-        turn = self._held_across_turn if axis_deg is None else self._turn(axis_deg)
+        relative = self._relative(axis_deg)
+        turn = self._held_across_turn if relative is None else self._turn(relative)
         if turn is not None:
             lls = self._turned(lls, *turn)
-        if axis_deg is None:
+        if relative is None:
             low, high, weight = self._held_across
         else:
-            shifts = self.shifts_mm(axis_deg)
+            shifts = self._shifts(relative)
             if shifts.ndim == 2:
                 shifts = shifts[None]
             if shifts.shape[0] not in (1, batch):

@@ -1730,8 +1730,8 @@ buffer_push(Buffer *self, PyObject *item)
     Py_XDECREF(evicted);
     if (dropped)
         Py_DECREF(item);
-    /* Latest's evicted oldest is counted, not reported: it is that policy's normal course. */
-    if (report_drops(self, self->latest ? (unsigned long long)dropped : drops) < 0)
+    /* Latest's evicted oldest is counted, not reported (place() keeps the new frame): its normal course. */
+    if (report_drops(self, drops) < 0)
         return NULL;
     if (!dropped && !waits && self->on_ready != NULL && self->on_ready != Py_None) {
         PyObject *r = PyObject_CallNoArgs(self->on_ready);

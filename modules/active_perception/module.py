@@ -19,7 +19,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from modules.messages import Belief, Decision, Tap
 from perception.bayes import Perceiver
@@ -33,14 +33,6 @@ from perception.model import MeasurementModel
 from perception.strategies import Strategy, StrategyConfig
 from tactile_mw.module import Input, Module, ModuleConfig, Output, rpc_command
 from tactile_mw.ports import COMMAND, Fifo
-
-
-class FingertipAt(BaseModel):
-    """Where a fingertip of the assembly sits relative to the reference fingertip (mm)."""
-
-    model_config = ConfigDict(extra="forbid")
-    along_mm: float = Field(default=0.0, description="along the edge's normal (toward the air)")
-    across_mm: float = Field(default=0.0, description="along the edge")
 
 
 class ActivePerceptionConfig(ModuleConfig):
@@ -72,7 +64,7 @@ class ActivePerceptionConfig(ModuleConfig):
     delta: int | Literal["adaptive"] | None = Field(
         default=None, description="forward-model shift in angle classes per step; default: known, or adaptive"
     )
-    fingertips: list[float | FingertipAt] = Field(
+    fingertips: list[float | FingertipOffset] = Field(
         default_factory=list,
         description="several fingertips, the reference's (0) first: each one's offset along the edge normal "
         "(mm), or {along_mm, across_mm}; a tap then stacks their taxels in this order and their "
@@ -113,9 +105,7 @@ class ActivePerception(Module[ActivePerceptionConfig]):
                 self.config.max_taps = calibration.max_taps
         self.target_mm = self.config.target_mm if self.config.target_mm is not None else calibrated_target
         offsets = [
-            FingertipOffset(float(tip))
-            if isinstance(tip, int | float)
-            else FingertipOffset(tip.along_mm, tip.across_mm)
+            tip if isinstance(tip, FingertipOffset) else FingertipOffset(tip)
             for tip in self.config.fingertips
         ]
         perceiver = (

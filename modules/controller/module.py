@@ -155,8 +155,8 @@ class Controller(Module[ControllerConfig]):
         super().check_connections(config, where)
         # Ground truth comes from the world's state: without it every decision would wait for a truth that
         # never comes (TRUTH_WAIT_S each) and the results would have no errors to report.
-        unconnected = isinstance(config, ControllerConfig) and cls.connection_of(config, cls.world) is None
-        if unconnected and config.ground_truth:  # type: ignore[attr-defined]
+        truth = isinstance(config, ControllerConfig) and config.ground_truth
+        if truth and cls.connection_of(config, cls.world) is None:
             raise ConfigError(
                 f"{where or cls.default_name}.config.ground_truth: true, but inputs.world is not connected; "
                 "connect it to the world's state (sim_world/state) or set ground_truth: false "
