@@ -92,14 +92,19 @@ def network_for(impl: str, topology: str, listen: str, connect: str) -> NetworkC
     """Each implementation in its own namespace: pairs of the same library use the same port names."""
     namespace = impl.replace("-", "")
     shm = impl.endswith("-shm")
+    # "-returned": freed large buffers go back to the kernel at once, as glibc does by default.
+    keep = not impl.endswith("-returned")
     if topology == "client":
-        return NetworkConfig(connect=[connect], namespace=namespace, shared_memory=shm)
+        return NetworkConfig(
+            connect=[connect], namespace=namespace, shared_memory=shm, keep_large_buffers=keep
+        )
     return NetworkConfig(
         mode="peer",
         listen=[] if listen == "-" else [listen],
         connect=[] if connect == "-" else [connect],
         namespace=namespace,
         shared_memory=shm,
+        keep_large_buffers=keep,
     )
 
 
@@ -459,6 +464,7 @@ PINGS: dict[str, Callable[[NetworkConfig], Ping]] = {
     "zenoh": ZenohPing,
     "tmw-image-tcp": lambda net: TmwPing(net, large=True),
     "tmw-image-shm": lambda net: TmwPing(net, large=True),
+    "tmw-image-tcp-returned": lambda net: TmwPing(net, large=True),
     "zenoh-image-tcp": lambda net: ZenohPing(net, large=True),
     "zenoh-image-shm": lambda net: ZenohPing(net, large=True),
     "yarp-tcp": lambda net: YarpPing("tcp"),
@@ -470,6 +476,7 @@ PONGS: dict[str, Callable[[NetworkConfig], Pong]] = {
     "zenoh": ZenohPong,
     "tmw-image-tcp": lambda net: TmwPong(net, inline=True, large=True),
     "tmw-image-shm": lambda net: TmwPong(net, inline=True, large=True),
+    "tmw-image-tcp-returned": lambda net: TmwPong(net, inline=True, large=True),
     "zenoh-image-tcp": ZenohPong,
     "zenoh-image-shm": ZenohPong,
     "yarp-tcp": lambda net: yarp_pong("tcp"),

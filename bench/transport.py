@@ -16,7 +16,9 @@ inline callback. Pairs:
   ``yarpserver`` in a private network namespace (tests/yarp/lab.py); target tmw (peer) below it. Skipped,
   with the reason printed, where YARP's bindings (``make install-yarp``) or root are missing;
 - ``tmw-image-shm`` / ``tmw-image-tcp`` (peer): a 640 x 480 uint8 image (300 KB) with shared memory on
-  and off; target shm >= 3 x faster.
+  and off; target shm >= 3 x faster;
+- ``tmw-image-tcp-returned`` (peer): the same 300 KB over tcp with ``network.keep_large_buffers`` off, as
+  glibc's allocator does by default; target: keeping them is at least 10 % faster.
 
 Rounds take the pairs in turn, in short slices of round trips whose order alternates, so that the noise
 of this shared machine hits all alike; figures are medians over all samples, with each round's median
@@ -326,6 +328,7 @@ def _zenoh_pairs() -> list[Pair]:
         Pair("tmw-buffered", "peer"),
         Pair("tmw-image-shm", "peer", IMAGE_RTT_PER_SLICE),
         Pair("tmw-image-tcp", "peer", IMAGE_RTT_PER_SLICE),
+        Pair("tmw-image-tcp-returned", "peer", IMAGE_RTT_PER_SLICE),
         Pair("zenoh-image-shm", "peer", IMAGE_RTT_PER_SLICE),
         Pair("zenoh-image-tcp", "peer", IMAGE_RTT_PER_SLICE),
     ]
@@ -499,6 +502,7 @@ COMPARISONS = [
     # The speed-up's inverse: shared memory must take at most a third of the tcp path's time.
     Comparison("300 KB shm / tcp", "tmw-image-shm peer", "tmw-image-tcp peer", 1 / TARGET_SHM_SPEEDUP),
     Comparison("300 KB shm / tcp, raw zenoh", "zenoh-image-shm peer", "zenoh-image-tcp peer", 1 / 3),
+    Comparison("300 KB tcp, buffers kept", "tmw-image-tcp peer", "tmw-image-tcp-returned peer", 0.9),
     Comparison("tmw-buffered / zenoh, peer", "tmw-buffered peer", "zenoh peer", 1.2),
 ]
 
@@ -522,7 +526,7 @@ def _throughput(by_name: dict[str, Pair]) -> dict[str, Any]:
 
 
 def _print_pairs(pairs: list[Pair]) -> None:
-    print(f"  {'pair':24}{'rtt median':>12}{'p99':>9}{'rounds':>11}   per round trip: CPU us, switches")
+    print(f"  {'pair':30}{'rtt median':>12}{'p99':>9}{'rounds':>11}   per round trip: CPU us, switches")
     for pair in pairs:
         s = pair.summary()
         spread = (
@@ -532,7 +536,7 @@ def _print_pairs(pairs: list[Pair]) -> None:
         costs = (
             f"ping {s['ping_cpu_us']}, {s['ping_switches']}; pong {s['pong_cpu_us']}, {s['pong_switches']}"
         )
-        print(f"  {pair.name:24}{median:>10.1f}us{p99:>7.0f}us{spread:>11}   {costs}")
+        print(f"  {pair.name:30}{median:>10.1f}us{p99:>7.0f}us{spread:>11}   {costs}")
 
 
 def _print_ratios(ratios: dict[str, dict[str, Any]]) -> None:

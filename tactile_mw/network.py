@@ -24,6 +24,7 @@ import zenoh as zn
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from tactile_mw.errors import ConfigError, NetworkError
+from tactile_mw.large_messages import keep_large_buffers
 from tactile_mw.names import check_namespace
 
 DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
@@ -148,6 +149,10 @@ class NetworkConfig(_Strict):
     connect_timeout_s: float = Field(default=3.0, gt=0)
     shared_memory: bool = True
     shared_memory_threshold_bytes: int = Field(default=DEFAULT_SHM_THRESHOLD, ge=1)
+    #: Keep freed buffers of up to 4 MB for reuse instead of returning them to the kernel at once (glibc;
+    #: the whole process): a large frame's fresh buffer otherwise costs ~75 page faults. See
+    #: tactile_mw.large_messages.
+    keep_large_buffers: bool = True
     tls: TlsConfig | None = None
     auth: UserPasswordConfig | None = None
     access_control: dict[str, Any] | None = None
@@ -257,6 +262,8 @@ def load_network(data: dict[str, Any] | None = None) -> NetworkConfig:
 def open_session(network: NetworkConfig) -> zn.Session:
     """Open a session, turning Zenoh's connection failures into an error that says what to do."""
     config = network.to_zenoh()
+    if network.keep_large_buffers:
+        keep_large_buffers()
     try:
         return zn.open(config)
     except zn.ZError as exc:
