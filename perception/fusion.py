@@ -260,6 +260,11 @@ class FusedPerceiver(Perceiver):
         self.fusion = Fusion(model, offsets, curvature_per_mm)
         super().__init__(model, decide_on=decide_on)
 
+    def set_curvature(self, curvature_per_mm: float) -> None:
+        """Fuse the next taps for an edge of this curvature (an estimate that improves along the way)."""
+        if curvature_per_mm != self.fusion.curvature_per_mm:
+            self.fusion = Fusion(self.model, self.fusion.offsets, curvature_per_mm)
+
     def update(self, tap: npt.ArrayLike) -> None:
         taps = split_fingertips(tap, self.fusion.n_fingertips, self.model.n_taxels)
         self.update_log_likelihood(self.fusion.log_likelihood(taps))

@@ -24,6 +24,7 @@ from pydantic import Field
 from modules.messages import Belief, Decision, Tap
 from perception.bayes import Perceiver
 from perception.calibration import load_calibration
+from perception.curvature import CurvatureEstimator
 from perception.dataset import load_dataset
 from perception.defaults import default_dataset_paths
 from perception.episode import DEFAULT_MAX_TAPS, PerceptionEpisode, PerceptionSettings, fixation_target_mm
@@ -70,11 +71,11 @@ class ActivePerceptionConfig(ModuleConfig):
         "(mm), or {along_mm, across_mm}; a tap then stacks their taxels in this order and their "
         "likelihoods are fused",
     )
-    curvature_per_mm: float = Field(
+    curvature_per_mm: Annotated[float, Field(allow_inf_nan=False)] | Literal["estimated"] = Field(
         default=0.0,
-        allow_inf_nan=False,
         description="the edge's curvature (1/R; negative: concave) for fingertips side by side along it "
-        "(across_mm): each one sees the edge turned by its displacement times this; 0: a straight edge",
+        "(across_mm): each one sees the edge turned by its displacement times this; 0: a straight edge; "
+        "'estimated': from the decisions so far (perception.curvature), straight until four steps are in",
     )
 
 
@@ -108,12 +109,14 @@ class ActivePerception(Module[ActivePerceptionConfig]):
             tip if isinstance(tip, FingertipOffset) else FingertipOffset(tip)
             for tip in self.config.fingertips
         ]
+        estimated = self.config.curvature_per_mm == "estimated"
+        self.curvature = CurvatureEstimator(edge_offset_mm=train.edge_offset_mm) if estimated else None
         perceiver = (
             FusedPerceiver(
                 self.model,
                 offsets,
                 decide_on=self.config.decide_on,
-                curvature_per_mm=self.config.curvature_per_mm,
+                curvature_per_mm=0.0 if estimated else float(self.config.curvature_per_mm),
             )
             if offsets
             else Perceiver(self.model, decide_on=self.config.decide_on)
@@ -161,7 +164,15 @@ class ActivePerception(Module[ActivePerceptionConfig]):
     @rpc_command("restart", "a new exploration: forget the current step and the strategy's experience")
     def restart(self) -> int:
         self.episode.restart()
+        if self.curvature is not None:
+            self.curvature.reset()
+            self._fuse_for_curvature()
         return self.step
+
+    def _fuse_for_curvature(self) -> None:
+        perceiver = self.episode.perceiver
+        if self.curvature is not None and isinstance(perceiver, FusedPerceiver):
+            perceiver.set_curvature(self.curvature.curvature_per_mm)
 
     def on_tap(self, tap: Tap) -> None:
         outcome = self.episode.tap(tap.taxels)
@@ -191,6 +202,9 @@ class ActivePerception(Module[ActivePerceptionConfig]):
         # Saved before it goes out: a restarted process never numbers a step twice.
         self.save_state({"step": self.step, "decisions": self.decisions})
         self.decision.publish(Decision(kind="decided", **fields))
+        if self.curvature is not None:
+            self.curvature.add(tap.x_mm, tap.y_mm, decision.angle_deg, decision.position_mm)
+            self._fuse_for_curvature()
         self.episode.begin()
 
     def status(self) -> dict[str, Any]:
@@ -205,4 +219,7 @@ class ActivePerception(Module[ActivePerceptionConfig]):
             "strategy": self.strategy.config.describe(),
             "alpha_next": self.strategy.alpha,
             "delta_classes": self.strategy.delta_classes,
+            "curvature_per_mm": (
+                self.config.curvature_per_mm if self.curvature is None else self.curvature.curvature_per_mm
+            ),
         }

@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from modules.active_perception.module import ActivePerception
 from modules.fingertip_taps import FingertipTaps
 from modules.hand import HAND_TAXELS, PALM_ROWS, assemble_hand, fingertip_rows, stack_fingertips
 from modules.messages import MotorState, RobotRequest, SkinTap, Tap
@@ -88,6 +89,12 @@ def test_a_bad_assembly_fails_at_load_naming_the_field() -> None:
         build_module(SimWorld, {"skin_layout": "hand", "fingertips": [{}] + [{"along_mm": 1.0}] * 5})
     with pytest.raises(ConfigError, match="along_mm"):
         build_module(SimWorld, {"fingertips": [{"along_mm": "near"}]})
+    with pytest.raises(ConfigError, match="curvature_per_mm"):
+        build_module(ActivePerception, {"fingertips": [0.0, 2.0], "curvature_per_mm": "guess"})
+    assert (
+        build_module(ActivePerception, {"curvature_per_mm": "estimated"}).config.curvature_per_mm
+        == "estimated"
+    )
 
 
 def test_hand_rows_round_trip() -> None:
@@ -210,3 +217,25 @@ def test_fingertips_side_by_side_along_a_curved_edge_follow_the_circle(tmp_path:
     assert results["reason"] == "step budget of 6 spent", results["reason"]
     assert len(results["steps"]) == 6 and all(step["taps"] >= 1 for step in results["steps"])
     assert results["angle_error_deg"] < 5.0
+
+
+def test_fingertips_along_an_edge_of_unknown_curvature_estimate_it_from_their_decisions(
+    tmp_path: Path,
+) -> None:
+    """The same assembly told nothing of the circle (``curvature_per_mm: estimated``): once the estimate
+    is in, the decisions are as good as with the curvature given. Fused as a straight edge instead, the
+    late steps err by ~3.8 degrees (one neighbour reads the edge a class off at every other step)."""
+    along_edge = "[{across_mm: 0.0}, {across_mm: -2.0}, {across_mm: 2.0}]"
+    results = launch_app(
+        REPO / "configs" / "multi_fingertip.yaml",
+        tmp_path,
+        "params.max_steps=40",
+        f"modules.sim_world.config.fingertips={along_edge}",
+        f"modules.active_perception.config.fingertips={along_edge}",
+        "modules.active_perception.config.curvature_per_mm=estimated",
+        timeout=180,
+    )
+    assert results["reason"] == "step budget of 40 spent", results["reason"]
+    late = results["steps"][10:]
+    late_error = sum(abs(step["angle_error_deg"]) for step in late) / len(late)
+    assert late_error < 1.5, [round(step["angle_error_deg"], 1) for step in results["steps"]]
