@@ -32,7 +32,9 @@ from tactile_mw.signals import stop_signals
 from tactile_mw.state import StateStore
 
 PR_SET_PDEATHSIG = 1
-PARENT_EXIT_GRACE_S = 3.0
+#: A recorder finishing its file's summary and index on a loaded machine took more than 3 s (the file was
+#: then cut mid-summary): a hung process may linger this long after its launcher died, no longer.
+PARENT_EXIT_GRACE_S = 10.0
 
 Sets = Annotated[
     list[str] | None, typer.Option("--set", "-s", help="override a config value: key.sub=value (repeatable)")
