@@ -44,6 +44,15 @@ def synth(
     angle_step: Annotated[float, typer.Option(help="degrees between edge angles (must divide 360)")] = 5.0,
     positions: Annotated[int, typer.Option(help="position classes per angle")] = 18,
     taps_per_position: Annotated[int, typer.Option(help="taps per position class")] = 5,
+    sensor: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--sensor",
+            metavar="NAME=VALUE",
+            help="another value for one of the sensor's parameters (perception.sensor.SensorParams), e.g. "
+            "depth_jitter_mm=0.2 for a harder dataset; repeat for several",
+        ),
+    ] = None,
 ) -> None:
     """Synthesise a training and a test session of the synthetic iCub fingertip."""
     try:
@@ -52,6 +61,7 @@ def synth(
             angle_step_deg=angle_step,
             n_positions=positions,
             taps_per_position=taps_per_position,
+            **_sensor_overrides(sensor or []),
         )
         train, test = synthesize_pair(params, seed=seed)
         for name, dataset in (("train", train), ("test", test)):
@@ -59,6 +69,33 @@ def synth(
             typer.echo(f"wrote {path}  {' x '.join(str(n) for n in dataset.taps.shape)}")
     except (TmwError, OSError) as error:
         raise _fail(error) from None
+
+
+def _sensor_overrides(items: list[str]) -> dict[str, float | int]:
+    """``NAME=VALUE`` items for :class:`SensorParams`'s numeric fields; the sensor checks the values."""
+    as_options = {"angle_step_deg": "--angle-step", "n_positions": "--positions",
+                  "taps_per_position": "--taps-per-position"}  # fmt: skip
+    numeric = {
+        name: type(value)
+        for name, value in vars(SensorParams()).items()
+        if isinstance(value, int | float) and not isinstance(value, bool) and name not in as_options
+    }
+    overrides: dict[str, float | int] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip()
+        if name in as_options:
+            raise ConfigError(f"--sensor {name}: give it with {as_options[name]}")
+        if not sep or name not in numeric:
+            raise ConfigError(
+                f"--sensor {item!r}: give NAME=VALUE with NAME one of {', '.join(sorted(numeric))}"
+            )
+        try:
+            overrides[name] = numeric[name](text.strip())
+        except ValueError:
+            kind = "an integer" if numeric[name] is int else "a number"
+            raise ConfigError(f"--sensor {name}: must be {kind}, got {text.strip()!r}") from None
+    return overrides
 
 
 @dataset_app.command("info")

@@ -5,12 +5,13 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 from typer.testing import CliRunner
 
 from perception.cli import dataset_app, experiment_app
 from perception.dataset import load_dataset
 from perception.defaults import default_dataset_paths, load_default_datasets
-from perception.sensor import SensorParams
+from perception.sensor import SensorParams, synthesize_pair
 
 from .test_dataset import flip_byte_in_member
 
@@ -67,6 +68,31 @@ def test_user_errors_are_one_line_and_exit_1(tmp_path: Path) -> None:
     result = runner.invoke(dataset_app, ["synth", "--out", str(tmp_path), "--angle-step", "7"])
     assert result.exit_code == 1
     assert "angle_step_deg: must divide 360" in result.output
+    for sensor, says in (
+        ("jitter=0.2", "NAME one of"),
+        ("depth_jitter_mm", "NAME one of"),
+        ("depth_jitter_mm=lots", "depth_jitter_mm: must be a number"),
+        ("n_samples=1.5", "n_samples: must be an integer"),
+        ("depth_jitter_mm=-1", "sensor.depth_jitter_mm: must be a non-negative number"),
+        ("n_positions=4", "give it with --positions"),
+    ):
+        result = runner.invoke(dataset_app, ["synth", "--out", str(tmp_path), "--sensor", sensor])
+        assert result.exit_code == 1 and says in result.output, (sensor, result.output)
+        assert len(result.output.strip().splitlines()) == 1
+
+
+def test_synth_takes_other_sensor_parameters_and_records_them(tmp_path: Path) -> None:
+    """A harder sensor from the command line: the datasets differ from the default's, as generated in
+    Python with the same parameters, and their meta says which parameters made them."""
+    args = ["synth", "--out", str(tmp_path), *TINY_OPTIONS, "--sensor", "depth_jitter_mm=0.35"]
+    result = CliRunner().invoke(dataset_app, [*args, "--sensor", "noise_counts=2"])
+    assert result.exit_code == 0, result.output
+    train = load_dataset(tmp_path / "train.npz")
+    expected, _ = synthesize_pair(replace(TINY, depth_jitter_mm=0.35, noise_counts=2.0), seed=0)
+    default, _ = synthesize_pair(TINY, seed=0)
+    assert np.array_equal(train.taps, expected.taps) and not np.array_equal(train.taps, default.taps)
+    assert train.meta["sensor_params"]["depth_jitter_mm"] == 0.35
+    assert train.meta["sensor_params"]["noise_counts"] == 2.0
 
 
 def test_a_damaged_dataset_is_a_one_line_error_with_what_to_do(tmp_path: Path) -> None:
