@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 
 from modules.messages import Clock, Reflex
 from tactile_mw.discovery import NodeWatcher, list_alive
-from tactile_mw.messages import MAGIC, encode
+from tactile_mw.errors import DecodeError
+from tactile_mw.messages import MAGIC, decode_frame, encode
 from tactile_mw.module import Command, CommandReply
 from tactile_mw.node import Node
 from tests.conftest import REPO
@@ -36,6 +37,15 @@ frame_of_another_type = st.sampled_from(
 )
 garbage = st.binary(max_size=3000)
 truncated = frame_of_another_type.flatmap(lambda b: st.integers(0, len(b) - 1).map(lambda n: b[:n]))
+
+
+def _schema_of(payload: bytes) -> str | None:
+    """The schema id of a whole frame (as discovery announces a port's), None for anything else."""
+    try:
+        frame = decode_frame(payload)
+    except DecodeError:
+        return None
+    return f"{frame.schema}/{frame.version}"
 
 
 def raw_frame(head: bytes, stamp: float = 1.0) -> bytes:
@@ -80,17 +90,21 @@ def test_fuzzing_every_port_changes_nothing(tmp_path_factory, batch: list[bytes]
             watcher.close()
             ports = sorted(
                 {
-                    (p.direction, p.port)
+                    (p.direction, p.port, p.schema)
                     for info in list_alive(node.session, run.namespace).values()
                     for p in info.ports
                 }
             )
-            inputs = [port for direction, port in ports if direction == "in"]
-            rpcs = [port for direction, port in ports if direction == "rpc"]
+            inputs = [(port, schema) for direction, port, schema in ports if direction == "in"]
+            rpcs = [port for direction, port, _ in ports if direction == "rpc"]
             assert len(inputs) >= 8 and len(rpcs) == len(MODULES) + 1  # and the world's robot port
             for i, payload in enumerate(batch):
+                # A whole frame of a port's own type is not bad input there (a Reflex on motor command's
+                # reflex input withdraws the robot, as it must): it goes to the next port of another type.
+                own = _schema_of(payload)
+                targets = [port for port, schema in inputs if schema != own]
                 node.session.put(
-                    node.key(inputs[i % len(inputs)]),
+                    node.key(targets[i % len(targets)]),
                     payload,
                     congestion_control=zenoh.CongestionControl.BLOCK,
                 )
