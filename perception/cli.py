@@ -71,7 +71,7 @@ def synth(
         raise _fail(error) from None
 
 
-def _sensor_overrides(items: list[str]) -> dict[str, float | int]:
+def _sensor_overrides(items: list[str]) -> dict[str, Any]:
     """``NAME=VALUE`` items for :class:`SensorParams`'s numeric fields; the sensor checks the values."""
     as_options = {"angle_step_deg": "--angle-step", "n_positions": "--positions",
                   "taps_per_position": "--taps-per-position"}  # fmt: skip
@@ -80,7 +80,7 @@ def _sensor_overrides(items: list[str]) -> dict[str, float | int]:
         for name, value in vars(SensorParams()).items()
         if isinstance(value, int | float) and not isinstance(value, bool) and name not in as_options
     }
-    overrides: dict[str, float | int] = {}
+    overrides: dict[str, Any] = {}
     for item in items:
         name, sep, text = item.partition("=")
         name = name.strip()
