@@ -212,3 +212,50 @@ class NodeWatcher:
 
     def close(self) -> None:
         self._subscriber.undeclare()
+
+
+class AliveTokens:
+    """Every discovery token of ``namespace`` while it is open: the ones there when it starts (Zenoh's
+    history) and any declared later, less the ones undeclared.
+
+    A one-off query (:func:`list_alive`) sees what answered within its timeout; on a loaded machine a
+    reply can miss it. A tool that watches for a while anyway (``tmw info``) keeps one of these open for
+    the whole time and adds what it saw to the query's answer.
+    """
+
+    def __init__(self, session: zenoh.Session, namespace: str) -> None:
+        self.namespace = namespace
+        self._keys: set[str] = set()
+        self._lock = threading.Lock()
+        self._subscriber = session.liveliness().declare_subscriber(
+            f"{namespace}/{ALIVE}/**", self._on_token, history=True
+        )
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._keys.add(key)
+            else:
+                self._keys.discard(key)
+
+    def nodes(self) -> dict[str, NodeInfo]:
+        """The nodes and ports alive now, as :func:`list_alive` gives them."""
+        with self._lock:
+            keys = sorted(self._keys)
+        return _gather((self.namespace, key) for key in keys)
+
+    def close(self) -> None:
+        self._subscriber.undeclare()
+
+
+def merge_alive(*views: dict[str, NodeInfo]) -> dict[str, NodeInfo]:
+    """Nodes seen in any of ``views``, each with every port any of them saw."""
+    merged: dict[str, NodeInfo] = {}
+    for view in views:
+        for name, info in view.items():
+            into = merged.setdefault(name, NodeInfo(name))
+            into.ports.extend(p for p in info.ports if p not in into.ports)
+    for info in merged.values():
+        info.ports.sort(key=lambda p: (p.direction, p.port))
+    return merged

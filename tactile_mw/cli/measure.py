@@ -27,7 +27,7 @@ from tactile_mw.cli.introspection import (
     port_wait,
     tool_node,
 )
-from tactile_mw.discovery import list_alive, port_users
+from tactile_mw.discovery import AliveTokens, list_alive, merge_alive, port_users
 from tactile_mw.errors import DecodeError
 from tactile_mw.messages import decode_frame
 from tactile_mw.network import NetworkConfig
@@ -259,9 +259,14 @@ def info_command(
     *,
     network: NetworkConfig,
 ) -> None:
-    """Show a port's message type, its publishers and subscribers (from discovery) and its rate."""
+    """Show a port's message type, its publishers and subscribers (from discovery, watched over the window)
+    and its rate."""
     with user_errors(), tool_node(network) as node, PortTraffic(node, port, payloads=True) as traffic:
-        users = port_users(list_alive(node.session, node.namespace), traffic.port)
+        # Open for the whole window: a node whose reply missed the query's timeout is still listed.
+        watched = AliveTokens(node.session, node.namespace)
+        users = port_users(
+            merge_alive(list_alive(node.session, node.namespace), watched.nodes()), traffic.port
+        )
         if not users.declared:
             traffic.wait_published(port_wait(timeout))
         rate = RateMeter(window=1_000_000)
@@ -281,7 +286,10 @@ def info_command(
         except KeyboardInterrupt:
             pass
         # Again after the window: a publisher that started meanwhile is listed too.
-        users = port_users(list_alive(node.session, node.namespace), traffic.port)
+        users = port_users(
+            merge_alive(list_alive(node.session, node.namespace), watched.nodes()), traffic.port
+        )
+        watched.close()
     measured = rate.summary()
     info = {
         "port": users.port,

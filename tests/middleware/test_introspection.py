@@ -25,7 +25,17 @@ from typer.testing import CliRunner, Result
 from tactile_mw.cli import introspection
 from tactile_mw.cli.introspection import missing_module_message, missing_port_message
 from tactile_mw.cli.main import app
-from tactile_mw.discovery import NodeInfo, NodeWatcher, PortInfo, list_alive, list_all_alive, token_namespace
+from tactile_mw.discovery import (
+    AliveTokens,
+    NodeInfo,
+    NodeWatcher,
+    PortInfo,
+    list_alive,
+    list_all_alive,
+    merge_alive,
+    port_names,
+    token_namespace,
+)
 from tactile_mw.examples import Tick
 from tactile_mw.messages import encode
 from tactile_mw.module import Command, CommandReply
@@ -134,6 +144,20 @@ def test_info_gives_type_publishers_subscribers_and_rate(network: NetworkConfig,
     assert re.search(r"type\s+tmw\.Tick/1", human.stdout)
     assert re.search(r"publishers\s+ticker", human.stdout) and re.search(r"subscribers\s+relay", human.stdout)
     assert re.search(r"rate\s+[\d.]+ Hz", human.stdout)
+
+
+def test_info_lists_the_nodes_whose_discovery_replies_came_too_late(
+    network: NetworkConfig, ticking: Ticking, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The one-off discovery query answered nothing in time (a loaded machine): what the open watch saw
+    over the window still names the publisher and the subscriber."""
+    from tactile_mw.cli import measure
+
+    monkeypatch.setattr(measure, "list_alive", lambda session, namespace, timeout=2.0: {})
+    result = tmw(network, "info", "/ticker/ticks", "--duration", "1.0", "--json")
+    assert result.exit_code == 0, result.output
+    info = json.loads(result.stdout)
+    assert info["publishers"] == ["ticker"] and info["subscribers"] == ["relay"], info
 
 
 def test_info_on_an_rpc_port_names_its_server(network: NetworkConfig, ticking: Ticking) -> None:
@@ -307,6 +331,33 @@ def test_missing_names_messages_from_what_discovery_saw() -> None:
     )
     assert "pass --namespace demo" in missing_module_message(everywhere, "tmw", "relay")
     assert "`tmw list` shows what is alive" in missing_module_message(everywhere, "demo", "camera")
+
+
+# -- discovery kept open for a while ---------------------------------------------------------------------
+def test_alive_tokens_see_nodes_there_before_and_after_they_open_and_forget_the_gone(
+    network: NetworkConfig,
+) -> None:
+    """What ``tmw info`` keeps open over its window: a node alive before it opened (history), one that
+    starts later, a port undeclared with its node; and merged with a query's answer, nothing twice."""
+    with Node("observer", network, announce=False) as observer, Node("early", network) as early:
+        early.publisher("/early/ticks", Tick)
+        watched = AliveTokens(observer.session, network.namespace)
+        try:
+            assert wait_until(lambda: "/early/ticks" in port_names(watched.nodes()), 10.0)
+            with Node("late", network) as late:
+                late.subscriber("/early/ticks", Tick)
+                assert wait_until(lambda: "late" in watched.nodes(), 10.0)
+                queried = list_alive(observer.session, network.namespace)
+                merged = merge_alive(queried, watched.nodes())
+                assert sorted(merged) == ["early", "late"]
+                assert [(p.direction, p.port) for p in merged["late"].ports] == [("in", "/early/ticks")]
+                assert merged["early"].ports == queried["early"].ports  # each port once
+            assert wait_until(lambda: "late" not in watched.nodes(), 10.0)
+        finally:
+            watched.close()
+    # A node only one view saw is kept, with its ports.
+    only = {"x": NodeInfo("x", [PortInfo("x", "out", "demo.Tick/1", "/x/ticks")])}
+    assert merge_alive({}, only) == only
 
 
 # -- rpc errors once ------------------------------------------------------------------------------------
