@@ -52,6 +52,9 @@ class YarpSkinStream:
 
     def close(self) -> None:
         self._stop.set()
+        # A strict write to a reader that went away can wait on its connection: interrupt() lets it go.
+        if self._port is not None:
+            self._port.interrupt()
         if self._thread.is_alive():
             self._thread.join(timeout=5.0)
         if self._port is not None:

@@ -53,7 +53,8 @@ def test_contour_following_closes_the_contour_on_the_gantry_with_a_yarp_skin(yar
     assert distances[len(distances) // 2] < 3.0 and distances[-1] < 20.0, distances
     log = yarp_lab.log(launch)
     assert f"yarp skin: connected to {SKIN}" in log and "unmatched" not in log
-    assert yarp_lab.stop(rig.proc) == 0, yarp_lab.log_of(rig)  # by PID; it writes rig.json as it ends
+    # By PID; it writes rig.json as it ends (after its YARP port's close, which a loaded machine slows).
+    assert yarp_lab.stop(rig.proc, timeout=20.0) == 0, yarp_lab.log_of(rig)
     pressed = json.loads((rig_dir / "rig.json").read_text())
     assert pressed["overflows"] == 0
     assert 0 < pressed["presses"] <= results["total_taps"]  # every press the skin port carried was a tap
