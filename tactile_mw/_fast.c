@@ -1720,11 +1720,12 @@ buffer_push(Buffer *self, PyObject *item)
     self->unreported = 0;
     pthread_mutex_unlock(&self->mutex);
     if (wake) {
-        /* The GIL is let go of while the reader is woken: it may take it before this thread is back. */
+        /* The GIL is let go of while the reader is woken: it may take it before this thread is back.
+         * Woken after the mutex is let go of, the reader does not wake only to wait for it again. No
+         * wake-up is lost: a reader looks at the count under the mutex, so one that did not see the new
+         * frame was already waiting when it was placed. */
         Py_BEGIN_ALLOW_THREADS
-        pthread_mutex_lock(&self->mutex);
         pthread_cond_broadcast(&self->data);
-        pthread_mutex_unlock(&self->mutex);
         Py_END_ALLOW_THREADS
     }
     Py_XDECREF(evicted);
