@@ -32,8 +32,9 @@ from tactile_mw.signals import stop_signals
 from tactile_mw.state import StateStore
 
 PR_SET_PDEATHSIG = 1
-#: A recorder finishing its file's summary and index on a loaded machine took more than 3 s (the file was
-#: then cut mid-summary): a hung process may linger this long after its launcher died, no longer.
+#: How long a process may take to stop after its launcher died before it is ended outright: a recorder
+#: writes its summary and index first. (A recorder once outlived 3 s: its signal handler had deadlocked,
+#: see tactile_mw.signals, since fixed.)
 PARENT_EXIT_GRACE_S = 10.0
 
 Sets = Annotated[

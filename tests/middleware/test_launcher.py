@@ -20,6 +20,7 @@ import yaml
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
+from tactile_mw.cli.run import PARENT_EXIT_GRACE_S
 from tactile_mw.errors import ConfigError, LaunchError
 from tactile_mw.examples import Tick
 from tactile_mw.launcher import (
@@ -96,7 +97,8 @@ def test_killing_the_launcher_with_kill_9_leaves_no_orphans(tmp_path: Path, laun
     )
     app.proc.send_signal(signal.SIGKILL)
     app.proc.wait(timeout=10)
-    assert all_gone(pids.values()), "modules outlived their launcher"
+    # Each stops at once on the SIGTERM of its parent's death; one that hangs is ended after the grace.
+    assert all_gone(pids.values(), timeout=PARENT_EXIT_GRACE_S + 5), "modules outlived their launcher"
     # The recorder is stopped by a signal it handles, so it writes the summary before it goes.
     assert official_count(record) > 5
 
