@@ -166,13 +166,13 @@ class ActivePerception(Module[ActivePerceptionConfig]):
         self.episode.restart()
         if self.curvature is not None:
             self.curvature.reset()
-            self._fuse_for_curvature()
+            self._fuse_for_curvature(self.curvature.curvature_per_mm)
         return self.step
 
-    def _fuse_for_curvature(self) -> None:
+    def _fuse_for_curvature(self, curvature_per_mm: float) -> None:
         perceiver = self.episode.perceiver
-        if self.curvature is not None and isinstance(perceiver, FusedPerceiver):
-            perceiver.set_curvature(self.curvature.curvature_per_mm)
+        if isinstance(perceiver, FusedPerceiver):
+            perceiver.set_curvature(curvature_per_mm)
 
     def on_tap(self, tap: Tap) -> None:
         outcome = self.episode.tap(tap.taxels)
@@ -203,8 +203,9 @@ class ActivePerception(Module[ActivePerceptionConfig]):
         self.save_state({"step": self.step, "decisions": self.decisions})
         self.decision.publish(Decision(kind="decided", **fields))
         if self.curvature is not None:
-            self.curvature.add(tap.x_mm, tap.y_mm, decision.angle_deg, decision.position_mm)
-            self._fuse_for_curvature()
+            self._fuse_for_curvature(
+                self.curvature.add(tap.x_mm, tap.y_mm, decision.angle_deg, decision.position_mm)
+            )
         self.episode.begin()
 
     def status(self) -> dict[str, Any]:
