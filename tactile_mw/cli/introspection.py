@@ -7,6 +7,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Annotated
@@ -158,12 +159,15 @@ class PortTraffic:
         if sample.kind == zenoh.SampleKind.PUT:
             self._published.set()
 
-    def wait_published(self, timeout: float | None) -> None:
-        """Return once the port is published; after ``timeout`` s (None: never) raise :class:`PortError`
-        saying what discovery sees instead (the port a typo meant, the namespace it lives in)."""
+    def wait_published(self, timeout: float | None, until: Callable[[], bool] | None = None) -> None:
+        """Return once the port is published, or once ``until()`` is true; after ``timeout`` s (None:
+        never) raise :class:`PortError` saying what discovery sees instead (the port a typo meant, the
+        namespace it lives in)."""
         deadline = None if timeout is None else time.monotonic() + timeout
         # Short waits, so that Ctrl-C is taken at once.
         while not self._published.wait(0.2 if deadline is None else min(0.2, deadline - time.monotonic())):
+            if until is not None and until():
+                return
             if deadline is not None and time.monotonic() >= deadline:
                 everywhere = alive_everywhere(self.node)
                 raise PortError(missing_port_message(everywhere, self.node.namespace, self.port))

@@ -268,7 +268,11 @@ def info_command(
             merge_alive(list_alive(node.session, node.namespace), watched.nodes()), traffic.port
         )
         if not users.declared:
-            traffic.wait_published(port_wait(timeout))
+            # The watch may see a server or subscriber the query missed: that ends the wait too.
+            traffic.wait_published(
+                port_wait(timeout), until=lambda: port_users(watched.nodes(), traffic.port).declared
+            )
+            users = port_users(watched.nodes(), traffic.port)
         rate = RateMeter(window=1_000_000)
         seen_schemas: set[str] = set()
         end = time.monotonic() + (duration if not users.servers or users.publishers else 0.0)

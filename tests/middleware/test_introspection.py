@@ -167,6 +167,20 @@ def test_info_on_an_rpc_port_names_its_server(network: NetworkConfig, ticking: T
     assert info["servers"] == ["relay"] and info["publishers"] == [] and info["samples"] == 0
 
 
+def test_info_on_an_rpc_port_whose_discovery_reply_came_too_late(
+    network: NetworkConfig, ticking: Ticking, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The query missed the server's token: an RPC port has no publisher to wait for, so the wait ends
+    when the open watch sees the server, instead of failing with "not a stream"."""
+    from tactile_mw.cli import measure
+
+    monkeypatch.setattr(measure, "list_alive", lambda session, namespace, timeout=2.0: {})
+    result = tmw(network, "info", "/relay/rpc", "--json", "--timeout", "10")
+    assert result.exit_code == 0, result.output
+    info = json.loads(result.stdout)
+    assert info["servers"] == ["relay"] and info["publishers"] == [] and info["samples"] == 0
+
+
 def test_info_sees_samples_from_a_publisher_that_announces_nothing(network: NetworkConfig) -> None:
     with Node("_quiet", network, announce=False) as quiet:
         publisher = quiet.publisher("/quiet/ticks", Tick)
