@@ -116,6 +116,16 @@ typedef struct {
     PyObject *dec_fields; /* dict: validated plain fields in field order */
     ArraySlot *dec_slots; /* n_arrays */
     Py_ssize_t dec_end;   /* bytes the arrays take after the header: all a frame of it holds there */
+
+    /* Plain fields that change from message to message: only their JSON is written or parsed, and the
+     * rest of the header (from ',"arrays":' on, which describes the arrays) is the remembered one. */
+    PyObject *fields_start;  /* bytes: '{"schema":...,"version":...,"fields":' */
+    PyObject *field_order;   /* tuple of every field name, in the model's order */
+    PyObject *write_fields;  /* fields dict -> JSON bytes, as the Python header writes them */
+    PyObject *read_fields;   /* JSON bytes -> value */
+    PyObject *validate;      /* parsed fields -> a model of the plain fields; NULL: not for this type */
+    PyObject *enc_tail;      /* bytes or NULL: the tail of enc_head, valid for enc_slots */
+    PyObject *dec_tail;      /* bytes or NULL: the tail whose arrays dec_slots describe */
 } Codec;
 
 static void
@@ -132,6 +142,7 @@ codec_forget_encoder(Codec *self)
 {
     Py_CLEAR(self->enc_head);
     Py_CLEAR(self->enc_values);
+    Py_CLEAR(self->enc_tail);
     clear_slots(self->enc_slots, self->n_arrays);
 }
 
@@ -140,8 +151,26 @@ codec_forget_decoder(Codec *self)
 {
     Py_CLEAR(self->dec_head);
     Py_CLEAR(self->dec_fields);
+    Py_CLEAR(self->dec_tail);
     clear_slots(self->dec_slots, self->n_arrays);
     self->dec_end = 0;
+}
+
+/* Where the tail of ``head`` begins (its last ',"arrays":'), or -1 if it does not split into the fields'
+ * start, the fields and a tail. A JSON string holds no unescaped quote, so the bytes cannot come from a
+ * string value; a plain field named "arrays" comes before the header's own. */
+static Py_ssize_t
+tail_at(Codec *self, const char *head, Py_ssize_t head_len)
+{
+    static const char cut[] = ",\"arrays\":";
+    const Py_ssize_t cut_len = (Py_ssize_t)sizeof(cut) - 1;
+    Py_ssize_t start = PyBytes_GET_SIZE(self->fields_start);
+    if (head_len <= start || memcmp(head, PyBytes_AS_STRING(self->fields_start), start) != 0)
+        return -1;
+    for (Py_ssize_t at = head_len - cut_len; at > start; at--)
+        if (head[at] == ',' && memcmp(head + at, cut, cut_len) == 0)
+            return at;
+    return -1;
 }
 
 static int
@@ -151,6 +180,9 @@ codec_traverse(Codec *self, visitproc visit, void *arg)
     Py_VISIT(self->codec);
     Py_VISIT(self->enc_values);
     Py_VISIT(self->dec_fields);
+    Py_VISIT(self->write_fields);
+    Py_VISIT(self->read_fields);
+    Py_VISIT(self->validate);
     return 0;
 }
 
@@ -162,6 +194,11 @@ codec_clear(Codec *self)
     Py_CLEAR(self->plain);
     Py_CLEAR(self->arrays);
     Py_CLEAR(self->field_names);
+    Py_CLEAR(self->fields_start);
+    Py_CLEAR(self->field_order);
+    Py_CLEAR(self->write_fields);
+    Py_CLEAR(self->read_fields);
+    Py_CLEAR(self->validate);
     if (self->enc_slots)
         codec_forget_encoder(self);
     if (self->dec_slots)
@@ -205,6 +242,31 @@ codec_init(Codec *self, PyObject *args, PyObject *kwds)
     self->field_names = PyFrozenSet_New(field_names);
     if (self->field_names == NULL)
         return -1;
+    self->field_order = PySequence_Tuple(field_names);
+    if (self->field_order == NULL)
+        return -1;
+    /* What the Python codec writes and checks plain fields with: the same calls, so the same bytes and
+     * the same decisions. */
+    self->fields_start = PyObject_GetAttrString(codec, "fields_start");
+    self->write_fields = PyObject_GetAttrString(codec, "write_fields");
+    self->read_fields = PyObject_GetAttrString(codec, "read_fields");
+    if (self->fields_start == NULL || self->write_fields == NULL || self->read_fields == NULL)
+        return -1;
+    if (!PyBytes_CheckExact(self->fields_start)) {
+        PyErr_SetString(PyExc_TypeError, "codec.fields_start must be bytes");
+        return -1;
+    }
+    PyObject *validator = PyObject_CallMethod(codec, "fields_validator", NULL);
+    if (validator == NULL)
+        return -1;
+    if (validator != Py_None) {
+        self->validate = PyObject_GetAttrString(validator, "validate_python");
+        if (self->validate == NULL) {
+            Py_DECREF(validator);
+            return -1;
+        }
+    }
+    Py_DECREF(validator);
     self->fields_set_at = slot_offset((PyTypeObject *)cls, str_fields_set);
     self->extra_at = slot_offset((PyTypeObject *)cls, str_extra);
     self->private_at = slot_offset((PyTypeObject *)cls, str_private);
@@ -243,6 +305,8 @@ same_value(PyObject *a, PyObject *b)
     return PyObject_RichCompareBool(a, b, Py_EQ);
 }
 
+static int encoder_arrays_match(Codec *self, PyObject *values);
+
 /* 1 if the message has the layout of the remembered header, 0 if not, -1 on error. */
 static int
 encoder_hit(Codec *self, PyObject *values)
@@ -258,6 +322,13 @@ encoder_hit(Codec *self, PyObject *values)
         if (same != 1)
             return same;
     }
+    return encoder_arrays_match(self, values);
+}
+
+/* 1 if the message's arrays have the dtypes and shapes of enc_slots, 0 if not, -1 on error. */
+static int
+encoder_arrays_match(Codec *self, PyObject *values)
+{
     for (Py_ssize_t i = 0; i < self->n_arrays; i++) {
         ArraySlot *slot = &self->enc_slots[i];
         PyArrayObject *a = plain_array(values, slot->name);
@@ -312,6 +383,67 @@ encoder_remember(Codec *self, PyObject *values, PyObject *head)
     Py_INCREF(head);
     self->enc_head = head;
     return 1;
+}
+
+/* Keep the tail of enc_head for messages of the same arrays and other plain values. */
+static int
+encoder_learn_tail(Codec *self)
+{
+    Py_CLEAR(self->enc_tail);
+    if (self->enc_head == NULL || PyTuple_GET_SIZE(self->plain) == 0)
+        return 0;
+    const char *head = PyBytes_AS_STRING(self->enc_head);
+    Py_ssize_t head_len = PyBytes_GET_SIZE(self->enc_head);
+    Py_ssize_t at = tail_at(self, head, head_len);
+    if (at < 0)
+        return 0;
+    self->enc_tail = PyBytes_FromStringAndSize(head + at, head_len - at);
+    return self->enc_tail == NULL ? -1 : 0;
+}
+
+/* The header of a message whose arrays match enc_slots and whose plain values are new JSON scalars:
+ * the fields' JSON between the fields' start and the remembered tail. NULL without an error when the
+ * message needs the Python path (a value of another type, one JSON cannot write). */
+static PyObject *
+varying_head(Codec *self, PyObject *values)
+{
+    Py_ssize_t n_plain = PyTuple_GET_SIZE(self->plain);
+    PyObject *fields = PyDict_New();
+    if (fields == NULL)
+        return NULL;
+    PyObject *json = NULL, *head = NULL;
+    for (Py_ssize_t i = 0; i < n_plain; i++) {
+        PyObject *name = PyTuple_GET_ITEM(self->plain, i);
+        PyObject *v = PyDict_GetItemWithError(values, name);
+        if (v == NULL)
+            goto done;
+        /* The types the Python codec keys its headers by; anything else takes its path. */
+        if (!(PyUnicode_CheckExact(v) || PyLong_CheckExact(v) || PyFloat_CheckExact(v) || PyBool_Check(v) ||
+              v == Py_None))
+            goto done;
+        if (PyDict_SetItem(fields, name, v) < 0)
+            goto done;
+    }
+    json = PyObject_CallOneArg(self->write_fields, fields);
+    if (json == NULL) {
+        PyErr_Clear(); /* the Python path words the error */
+        goto done;
+    }
+    if (!PyBytes_CheckExact(json))
+        goto done;
+    Py_ssize_t start = PyBytes_GET_SIZE(self->fields_start), middle = PyBytes_GET_SIZE(json);
+    Py_ssize_t tail = PyBytes_GET_SIZE(self->enc_tail);
+    head = PyBytes_FromStringAndSize(NULL, start + middle + tail);
+    if (head == NULL)
+        goto done;
+    char *out = PyBytes_AS_STRING(head);
+    memcpy(out, PyBytes_AS_STRING(self->fields_start), start);
+    memcpy(out + start, PyBytes_AS_STRING(json), middle);
+    memcpy(out + start + middle, PyBytes_AS_STRING(self->enc_tail), tail);
+done:
+    Py_XDECREF(json);
+    Py_DECREF(fields);
+    return head;
 }
 
 /* The frame, in a new bytes object, or written into ``buffer`` (a bytearray) when one is given. */
@@ -373,6 +505,30 @@ encode_values(Codec *self, PyObject *msg, PyObject *values, unsigned long long s
         int hit = encoder_hit(self, values);
         if (hit < 0)
             goto done;
+        if (hit == 0 && self->enc_tail != NULL) {
+            hit = encoder_arrays_match(self, values);
+            if (hit < 0)
+                goto done;
+            if (hit == 1) {
+                /* Same arrays, new plain values: write only the fields' JSON. */
+                PyObject *tail = self->enc_tail, *head = varying_head(self, values);
+                hit = 0;
+                if (head == NULL && PyErr_Occurred())
+                    goto done;
+                if (head != NULL && PyBytes_GET_SIZE(head) <= UINT32_MAX) {
+                    Py_INCREF(tail);
+                    hit = encoder_remember(self, values, head);
+                    if (hit == 1) {
+                        Py_XSETREF(self->enc_tail, tail);
+                    } else {
+                        Py_DECREF(tail);
+                    }
+                }
+                Py_XDECREF(head);
+                if (hit < 0)
+                    goto done;
+            }
+        }
         if (hit == 0) {
             PyObject *head = PyObject_CallMethodOneArg(self->codec, str_head_of, msg);
             if (head == NULL)
@@ -380,6 +536,8 @@ encode_values(Codec *self, PyObject *msg, PyObject *values, unsigned long long s
             if (PyBytes_CheckExact(head) && PyBytes_GET_SIZE(head) <= UINT32_MAX)
                 hit = encoder_remember(self, values, head);
             Py_DECREF(head);
+            if (hit == 1 && encoder_learn_tail(self) < 0)
+                hit = -1;
             if (hit < 0)
                 goto done;
         }
@@ -437,30 +595,15 @@ codec_encode(Codec *self, PyObject *const *args, Py_ssize_t nargs)
     return codec_encode_c(self, msg, seq, stamp, source);
 }
 
-/* Take what the Python decoder learnt of ``head`` (a _Layout) into the decoder slots; 0 if it has not
- * learnt it or the layout needs a check only the Python path does. */
+/* Load the decoder slots from a layout's ``arrays`` ((name, dtype, shape, offset, finite) each) and
+ * ``end``; 1 if loaded, 0 if the layout needs a check only the Python path does. */
 static int
-decoder_learn(Codec *self, PyObject *head)
+decoder_load(Codec *self, PyObject *arrays, PyObject *end_obj)
 {
-    PyObject *layouts = PyObject_GetAttr(self->codec, str_layouts);
-    if (layouts == NULL)
-        return -1;
-    PyObject *layout = PyDict_Check(layouts) ? PyDict_GetItemWithError(layouts, head) : NULL;
-    Py_XINCREF(layout);
-    Py_DECREF(layouts);
-    if (layout == NULL)
-        return PyErr_Occurred() ? -1 : 0;
-    int rc = 0;
-    codec_forget_decoder(self);
-    /* _Layout is a NamedTuple: (fields, arrays, end); arrays: (name, dtype, shape, offset, finite). */
-    if (!PyTuple_Check(layout) || PyTuple_GET_SIZE(layout) != 3)
-        goto done;
-    PyObject *fields = PyTuple_GET_ITEM(layout, 0);
-    PyObject *arrays = PyTuple_GET_ITEM(layout, 1);
-    Py_ssize_t end = PyLong_AsSsize_t(PyTuple_GET_ITEM(layout, 2));
-    if (end < 0 || !PyDict_Check(fields) || !PyTuple_Check(arrays) || PyTuple_GET_SIZE(arrays) != self->n_arrays) {
+    Py_ssize_t end = PyLong_AsSsize_t(end_obj);
+    if (end < 0 || !PyTuple_Check(arrays) || PyTuple_GET_SIZE(arrays) != self->n_arrays) {
         PyErr_Clear();
-        goto done;
+        return 0;
     }
     for (Py_ssize_t i = 0; i < self->n_arrays; i++) {
         PyObject *spec = PyTuple_GET_ITEM(arrays, i);
@@ -500,18 +643,82 @@ decoder_learn(Codec *self, PyObject *head)
         Py_INCREF(descr);
         slot->descr = descr;
     }
-    Py_INCREF(fields);
-    self->dec_fields = fields;
-    Py_INCREF(head);
-    self->dec_head = head;
     self->dec_end = end;
-    rc = 1;
-    goto done;
+    return 1;
 fail:
     PyErr_Clear();
     clear_slots(self->dec_slots, self->n_arrays);
+    return 0;
+}
+
+/* The tail of ``head`` as bytes (NULL without an error if it has none) */
+static PyObject *
+tail_of(Codec *self, PyObject *head)
+{
+    if (PyTuple_GET_SIZE(self->plain) == 0)
+        return NULL;
+    Py_ssize_t at = tail_at(self, PyBytes_AS_STRING(head), PyBytes_GET_SIZE(head));
+    if (at < 0)
+        return NULL;
+    return PyBytes_FromStringAndSize(PyBytes_AS_STRING(head) + at, PyBytes_GET_SIZE(head) - at);
+}
+
+/* Take what the Python decoder learnt of ``head`` (a _Layout) into the decoder slots; 0 if it has not
+ * learnt it or the layout needs a check only the Python path does. */
+static int
+decoder_learn(Codec *self, PyObject *head)
+{
+    PyObject *layouts = PyObject_GetAttr(self->codec, str_layouts);
+    if (layouts == NULL)
+        return -1;
+    PyObject *layout = PyDict_Check(layouts) ? PyDict_GetItemWithError(layouts, head) : NULL;
+    Py_XINCREF(layout);
+    Py_DECREF(layouts);
+    if (layout == NULL)
+        return PyErr_Occurred() ? -1 : 0;
+    int rc = 0;
+    codec_forget_decoder(self);
+    /* _Layout is a NamedTuple: (fields, arrays, end); arrays: (name, dtype, shape, offset, finite). */
+    if (!PyTuple_Check(layout) || PyTuple_GET_SIZE(layout) != 3 || !PyDict_Check(PyTuple_GET_ITEM(layout, 0)))
+        goto done;
+    rc = decoder_load(self, PyTuple_GET_ITEM(layout, 1), PyTuple_GET_ITEM(layout, 2));
+    if (rc != 1)
+        goto done;
+    self->dec_fields = PyTuple_GET_ITEM(layout, 0);
+    Py_INCREF(self->dec_fields);
+    Py_INCREF(head);
+    self->dec_head = head;
+    self->dec_tail = tail_of(self, head);
+    if (self->dec_tail == NULL && PyErr_Occurred())
+        rc = -1;
 done:
     Py_DECREF(layout);
+    return rc;
+}
+
+/* Take the arrays' layout the Python decoder learnt for ``tail`` (a _Shape in ``codec.shapes``) into the
+ * decoder slots, with no header or fields of its own; 0 if it has not learnt it. */
+static int
+decoder_learn_tail(Codec *self, PyObject *tail)
+{
+    PyObject *shapes = PyObject_GetAttrString(self->codec, "shapes");
+    if (shapes == NULL)
+        return -1;
+    PyObject *shape = PyDict_Check(shapes) ? PyDict_GetItemWithError(shapes, tail) : NULL;
+    Py_XINCREF(shape);
+    Py_DECREF(shapes);
+    if (shape == NULL)
+        return PyErr_Occurred() ? -1 : 0;
+    int rc = 0;
+    codec_forget_decoder(self);
+    /* _Shape is a NamedTuple: (arrays, end). */
+    if (PyTuple_Check(shape) && PyTuple_GET_SIZE(shape) == 2)
+        rc = decoder_load(self, PyTuple_GET_ITEM(shape, 0), PyTuple_GET_ITEM(shape, 1));
+    if (rc == 1) {
+        Py_INCREF(tail);
+        self->dec_tail = tail;
+    }
+    Py_DECREF(shape);
     return rc;
 }
 
@@ -546,7 +753,8 @@ python_decode(Codec *self, PyObject *data)
 #define STACK_ARRAYS 8
 
 static PyObject *
-build_message(Codec *self, PyObject *data, Py_ssize_t body_start, unsigned long long seq, double stamp)
+build_message(Codec *self, PyObject *fields, PyObject *data, Py_ssize_t body_start, unsigned long long seq,
+              double stamp)
 {
     /* The arrays first, from the decoder slots, before anything that may run the garbage collector (and
      * with it arbitrary finalisers, which could decode another header and so rewrite the slots). */
@@ -555,7 +763,7 @@ build_message(Codec *self, PyObject *data, Py_ssize_t body_start, unsigned long 
     PyObject **arrays = n <= STACK_ARRAYS ? stack : PyMem_Calloc(n, sizeof(PyObject *));
     if (arrays == NULL)
         return PyErr_NoMemory();
-    PyObject *fields = self->dec_fields, *names_tuple = self->arrays;
+    PyObject *names_tuple = self->arrays;
     Py_INCREF(fields);
     PyObject *values = NULL, *msg = NULL, *item = NULL;
     Py_ssize_t made = 0;
@@ -620,6 +828,90 @@ done:
     return msg;
 }
 
+/* The plain fields of header ``head`` (bytes) whose tail is known but whose fields are new: parsed and
+ * checked as the Python codec checks them, in a new dict in field order; the decoder slots then describe
+ * its arrays. NULL without an error when the frame needs the Python path, which decides and words it. */
+static PyObject *
+varying_fields(Codec *self, PyObject *head)
+{
+    if (self->validate == NULL)
+        return NULL;
+    const char *raw = PyBytes_AS_STRING(head);
+    Py_ssize_t head_len = PyBytes_GET_SIZE(head);
+    Py_ssize_t at = tail_at(self, raw, head_len);
+    if (at < 0)
+        return NULL;
+    int same_tail = self->dec_tail != NULL && PyBytes_GET_SIZE(self->dec_tail) == head_len - at &&
+                    memcmp(PyBytes_AS_STRING(self->dec_tail), raw + at, head_len - at) == 0;
+    if (!same_tail) {
+        PyObject *tail = PyBytes_FromStringAndSize(raw + at, head_len - at);
+        if (tail == NULL)
+            return NULL;
+        int learnt = decoder_learn_tail(self, tail);
+        Py_DECREF(tail);
+        if (learnt != 1)
+            return NULL;
+    }
+    /* The checks below run Python, which could decode another frame of this type and so change the
+     * slots: the fields are used only if the slots still describe this tail afterwards. */
+    PyObject *expected = self->dec_tail;
+    Py_INCREF(expected);
+    PyObject *start = NULL, *parsed = NULL, *checked = NULL, *plain = NULL, *fields = NULL;
+    Py_ssize_t from = PyBytes_GET_SIZE(self->fields_start);
+    if ((start = PyBytes_FromStringAndSize(raw + from, at - from)) == NULL)
+        goto fail;
+    if ((parsed = PyObject_CallOneArg(self->read_fields, start)) == NULL)
+        goto refused;
+    if (!PyDict_CheckExact(parsed))
+        goto done;
+    if ((checked = PyObject_CallOneArg(self->validate, parsed)) == NULL)
+        goto refused;
+    if ((plain = PyObject_GetAttr(checked, str_dict)) == NULL)
+        goto fail;
+    if (!PyDict_CheckExact(plain) || self->dec_tail != expected)
+        goto done;
+    if ((fields = PyDict_New()) == NULL)
+        goto fail;
+    Py_ssize_t n = PyTuple_GET_SIZE(self->field_order);
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (PyDict_SetItem(fields, PyTuple_GET_ITEM(self->field_order, i), Py_None) < 0)
+            goto fail;
+    if (PyDict_Update(fields, plain) < 0)
+        goto fail;
+    /* Remembered as the header last seen when its values can be shared between messages: a run of
+     * frames with the same values then takes the quickest path. */
+    int shareable = 1;
+    PyObject *key, *value;
+    Py_ssize_t pos = 0;
+    while (PyDict_Next(plain, &pos, &key, &value))
+        if (!(PyUnicode_CheckExact(value) || PyLong_CheckExact(value) || PyFloat_CheckExact(value) ||
+              PyBool_Check(value) || value == Py_None))
+            shareable = 0;
+    if (shareable) {
+        Py_INCREF(head);
+        Py_XSETREF(self->dec_head, head);
+        Py_INCREF(fields);
+        Py_XSETREF(self->dec_fields, fields);
+    }
+    goto done;
+refused:
+    /* Malformed or invalid fields: the Python path says which. Anything else (no memory, an interrupt)
+     * is raised. */
+    if (!PyErr_ExceptionMatches(PyExc_ValueError))
+        goto fail;
+    PyErr_Clear();
+    goto done;
+fail:
+    Py_CLEAR(fields);
+done:
+    Py_DECREF(expected);
+    Py_XDECREF(start);
+    Py_XDECREF(parsed);
+    Py_XDECREF(checked);
+    Py_XDECREF(plain);
+    return fields;
+}
+
 static PyObject *
 codec_decode_c(Codec *self, PyObject *data)
 {
@@ -641,27 +933,42 @@ codec_decode_c(Codec *self, PyObject *data)
     const char *head = raw + PREFIX;
     int known = self->dec_head != NULL && PyBytes_GET_SIZE(self->dec_head) == (Py_ssize_t)head_len &&
                 memcmp(PyBytes_AS_STRING(self->dec_head), head, head_len) == 0;
+    PyObject *fields = NULL;
     if (!known) {
         PyObject *key = PyBytes_FromStringAndSize(head, head_len);
         if (key == NULL)
             return NULL;
         int learnt = decoder_learn(self, key);
-        Py_DECREF(key);
-        if (learnt < 0)
-            return NULL;
         if (learnt == 0)
+            fields = varying_fields(self, key);
+        Py_DECREF(key);
+        if (learnt < 0 || (fields == NULL && PyErr_Occurred()))
+            return NULL;
+        if (learnt == 0 && fields == NULL)
             return python_decode(self, data);
     }
+    if (fields == NULL) {
+        fields = self->dec_fields;
+        Py_INCREF(fields);
+    }
+    PyObject *msg;
     /* Exactly the bytes the header declares: a padded or cut frame goes to the Python path, which says
      * which it is. */
-    if (body_start + self->dec_end != size)
-        return python_decode(self, data);
+    if (body_start + self->dec_end != size) {
+        msg = python_decode(self, data);
+        goto done;
+    }
     for (Py_ssize_t i = 0; i < self->n_arrays; i++) {
         ArraySlot *slot = &self->dec_slots[i];
-        if (slot->finite && !all_finite(raw + body_start + slot->offset, slot->nbytes, slot->finite))
-            return python_decode(self, data); /* which rejects it, with the field's name */
+        if (slot->finite && !all_finite(raw + body_start + slot->offset, slot->nbytes, slot->finite)) {
+            msg = python_decode(self, data); /* which rejects it, with the field's name */
+            goto done;
+        }
     }
-    return build_message(self, data, body_start, seq, stamp);
+    msg = build_message(self, fields, data, body_start, seq, stamp);
+done:
+    Py_DECREF(fields);
+    return msg;
 }
 
 static PyObject *

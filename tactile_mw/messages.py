@@ -19,6 +19,7 @@ refuse duplicates.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import struct
@@ -30,7 +31,7 @@ from typing import Any, ClassVar, NamedTuple, TypeVar
 
 import numpy as np
 import pydantic_core
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError, create_model
 from pydantic_core import core_schema
 
 from tactile_mw.errors import DecodeError, MessageError, RegistryError
@@ -513,6 +514,34 @@ _CACHE_HEAD_BYTES = 4096
 _object_setattr = object.__setattr__
 
 
+_ARRAYS_AT = b',"arrays":'
+
+_K = TypeVar("_K")
+_V = TypeVar("_V")
+
+
+def _bounded(cache: dict[_K, _V]) -> dict[_K, _V]:
+    """``cache``, emptied first if it is full: a sender of ever new layouts cannot fill memory."""
+    if len(cache) >= _CACHE_ENTRIES:
+        cache.clear()
+    return cache
+
+
+def _json_or_empty(fields: dict[str, Any]) -> bytes:
+    try:
+        return pydantic_core.to_json(fields, inf_nan_mode="null")
+    except (TypeError, ValueError, pydantic_core.PydanticSerializationError):
+        return b""
+
+
+class _Shape(NamedTuple):
+    """Where each array of a header lies, whatever its plain fields say: (name, dtype, shape, offset,
+    finite) per array, and the bytes they take after the header."""
+
+    arrays: tuple[tuple[str, np.dtype[Any], tuple[int, ...], int, bool], ...]
+    end: int
+
+
 class _Layout(NamedTuple):
     """What a header said, checked once: the validated plain fields and where each array lies.
 
@@ -545,6 +574,18 @@ class _Codec:
         self.field_names = list(cls.model_fields)
         self.heads: dict[tuple[Any, ...], bytes] = {}
         self.layouts: dict[bytes, _Layout] = {}
+        # Plain fields that change from message to message (a command id, a reading) would make every
+        # header new: then only the fields' JSON is written or parsed and checked, and the rest of the
+        # header, which describes the arrays, comes from these caches (keyed by the arrays' dtypes and
+        # shapes when encoding, by the header's bytes from ',"arrays":' on when decoding).
+        self.array_tails: dict[tuple[Any, ...], bytes] = {}
+        self.shapes: dict[bytes, _Shape] = {}
+        self.fields_start = pydantic_core.to_json(
+            {"schema": cls.schema_name, "version": cls.schema_version, "fields": 0}
+        )[:-2]
+        self.write_fields = functools.partial(pydantic_core.to_json, inf_nan_mode="null")
+        self.read_fields = functools.partial(pydantic_core.from_json, allow_inf_nan=False)
+        self._fields_validator: Any = None
         self._compiled: Any = None
 
     def compiled(self) -> Any:
@@ -562,6 +603,8 @@ class _Codec:
         path (tests of the caches; nothing else needs it)."""
         self.heads.clear()
         self.layouts.clear()
+        self.array_tails.clear()
+        self.shapes.clear()
         if self._compiled is not None:
             self._compiled.forget()
 
@@ -632,6 +675,12 @@ class _Codec:
         values = msg.__dict__
         if key is not None:
             fields = {name: values[name] for name in self.plain}
+            tail = self.array_tails.get(key[2]) if self.plain else None
+            if tail is not None:
+                head = self._varying_head(fields, tail)
+                if head is not None:
+                    self._keep_head(key, head)
+                    return head, [a.tobytes() for a in arrays]
         else:
             fields = msg.model_dump(mode="json", exclude={"seq", "stamp", *self.array_names})
         checked = {}
@@ -641,11 +690,26 @@ class _Codec:
                 key = None  # converted here, so the key's dtype is not what the header says
             checked[name] = value if key is not None else spec.check(value, name)
         head, blobs = _header_json(self.cls.schema_name, self.cls.schema_version, fields, checked)
-        if key is not None and len(head) <= _CACHE_HEAD_BYTES:
-            if len(self.heads) >= _CACHE_ENTRIES:
-                self.heads.clear()
-            self.heads[key] = head
+        if key is not None:
+            self._keep_head(key, head)
+        if key is not None and self.plain:
+            # What follows the fields is the same for every message of these array dtypes and shapes.
+            fields_end = len(self.fields_start) + len(_json_or_empty(fields))
+            if head.startswith(self.fields_start) and head[fields_end:].startswith(_ARRAYS_AT):
+                _bounded(self.array_tails)[key[2]] = head[fields_end:]
         return head, blobs
+
+    def _keep_head(self, key: tuple[Any, ...], head: bytes) -> None:
+        if len(head) <= _CACHE_HEAD_BYTES:
+            _bounded(self.heads)[key] = head
+
+    def _varying_head(self, fields: dict[str, Any], tail: bytes) -> bytes | None:
+        """The header of ``fields`` before the array tail; None if the fields cannot be written (the full
+        path then says why)."""
+        try:
+            return self.fields_start + self.write_fields(fields) + tail
+        except (TypeError, ValueError, pydantic_core.PydanticSerializationError):
+            return None
 
     # ------------------------------------------------------------------------------------------ decode
 
@@ -672,8 +736,67 @@ class _Codec:
                 _object_setattr(msg, "__pydantic_extra__", None)
                 _object_setattr(msg, "__pydantic_private__", None)
                 return msg
+            if layout is None and self.shapes and body_start <= size and math.isfinite(stamp):
+                msg = self._decode_varying(data, body_start, seq, stamp)
+                if msg is not None:
+                    return msg
         body_start, seq, stamp = _prefix(data)
         return self._decode_full(data, body_start, data[_PREFIX:body_start], seq, stamp)
+
+    def _decode_varying(self, data: bytes, body_start: int, seq: int, stamp: float) -> Any:
+        """A frame whose arrays lie as in a header seen before and whose plain fields are new: parse and
+        check the fields alone. None when anything differs from that (the full path then decides, and
+        words any error)."""
+        head = data[_PREFIX:body_start]
+        cut = head.rfind(_ARRAYS_AT)
+        start = len(self.fields_start)
+        if cut <= start or not head.startswith(self.fields_start):
+            return None
+        shape = self.shapes.get(head[cut:])
+        if shape is None or body_start + shape.end != len(data):
+            return None
+        validator = self.fields_validator()
+        if validator is None:
+            return None
+        try:
+            parsed = self.read_fields(head[start:cut])
+            if type(parsed) is not dict:
+                return None
+            checked = validator.validate_python(parsed)
+        except ValueError:  # not JSON, or a ValidationError
+            return None
+        values = dict.fromkeys(self.field_names)
+        values.update(checked.__dict__)
+        values["seq"] = seq
+        values["stamp"] = stamp
+        for name, dtype, dims, offset, finite in shape.arrays:
+            arr = np.ndarray(dims, dtype, data, body_start + offset)
+            if finite and arr.size and not np.isfinite(arr).all():
+                return None
+            values[name] = arr
+        msg = self.cls.__new__(self.cls)
+        _object_setattr(msg, "__dict__", values)
+        _object_setattr(msg, "__pydantic_fields_set__", set(self.field_names))
+        _object_setattr(msg, "__pydantic_extra__", None)
+        _object_setattr(msg, "__pydantic_private__", None)
+        return msg
+
+    def fields_validator(self) -> Any:
+        """The validator of a model of the plain fields alone, with the message type's own definitions
+        and configuration: each plain field is checked as the whole message's validation would check it.
+        None for a type whose validation may see more than one field at a time (``direct`` is false)."""
+        if not (self.direct and self.plain):
+            return None
+        if self._fields_validator is None:
+            definitions: dict[str, Any] = {
+                name: (self.cls.model_fields[name].annotation, self.cls.model_fields[name])
+                for name in self.plain
+            }
+            fields_model = create_model(
+                f"{self.cls.__name__}Fields", __config__=self.cls.model_config, **definitions
+            )
+            self._fields_validator = fields_model.__pydantic_validator__
+        return self._fields_validator
 
     def _decode_full(self, data: bytes, body_start: int, head: bytes, seq: int, stamp: float) -> Any:
         schema, version, fields, array_meta = _header_parts(_header(data, body_start))
@@ -686,10 +809,6 @@ class _Codec:
     def _remember(self, head: bytes, msg: Message, array_meta: dict[str, Any]) -> None:
         values = msg.__dict__
         plain = {name: values[name] for name in self.plain}
-        if not _PLAIN_TYPES.issuperset(map(type, plain.values())):
-            return  # mutable values cannot be shared between messages
-        # In field order, with placeholders, so a copy has the order a validated message has.
-        fields = {name: plain.get(name) for name in self.field_names}
         arrays = []
         end = 0
         for name in self.array_names:
@@ -701,9 +820,14 @@ class _Codec:
             finite = not spec.allow_nonfinite and arr.dtype.kind in "fc"
             arrays.append((name, arr.dtype, arr.shape, int(meta["offset"]), finite))
             end = max(end, int(meta["offset"]) + int(meta["nbytes"]))
-        if len(self.layouts) >= _CACHE_ENTRIES:
-            self.layouts.clear()
-        self.layouts[head] = _Layout(fields, tuple(arrays), end)
+        cut = head.rfind(_ARRAYS_AT)
+        if self.plain and cut > len(self.fields_start) and head.startswith(self.fields_start):
+            _bounded(self.shapes)[head[cut:]] = _Shape(tuple(arrays), end)
+        if not _PLAIN_TYPES.issuperset(map(type, plain.values())):
+            return  # mutable values cannot be shared between messages
+        # In field order, with placeholders, so a copy has the order a validated message has.
+        fields = {name: plain.get(name) for name in self.field_names}
+        _bounded(self.layouts)[head] = _Layout(fields, tuple(arrays), end)
 
 
 def from_jsonable(cls: type[M], data: Mapping[str, Any]) -> M:
