@@ -45,9 +45,7 @@ from bench.transport import (
     BenchTap,
     frame_tag,
     tagged_frame,
-    tagged_taxels,
     tap_taxels,
-    taxels_tag,
 )
 from tactile_mw.errors import ReadTimeout
 from tactile_mw.messages import Message, encode
@@ -121,9 +119,14 @@ class Ping(Protocol):
 
 
 class TmwPing:
-    """Publishes a typed message built in the loop and reads its echo with a blocking ``read()``."""
+    """Publishes a typed message built in the loop and reads its echo with a blocking ``read()``.
 
-    def __init__(self, network: NetworkConfig, large: bool = False) -> None:
+    The round trip's tag is the message's ``stamp`` (kept by the echo, as a ping tool's originate time
+    is), or with ``tag_field`` its ``tag`` field: a plain field that changes with every message, as a
+    command id or a reading does."""
+
+    def __init__(self, network: NetworkConfig, large: bool = False, tag_field: bool = False) -> None:
+        self.tag_field = tag_field
         self.msg_type: type[BenchTap] | type[BenchImage] = BenchImage if large else BenchTap
         self.node = Node("bench-ping", network)
         try:
@@ -140,7 +143,11 @@ class TmwPing:
     def round_trip(self, tag: int, timeout: float) -> int | None:
         start = time.perf_counter_ns()
         deadline = time.monotonic() + timeout
-        self.pub.publish(self.msg_type(taxels=tagged_taxels(self.base, tag)))
+        # The user's work: fill an array, build the message around it.
+        if self.tag_field:
+            self.pub.publish(self.msg_type(taxels=self.base.copy(), tag=tag))
+        else:
+            self.pub.publish(self.msg_type(taxels=self.base.copy(), stamp=float(tag)))
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
@@ -150,7 +157,7 @@ class TmwPing:
             except ReadTimeout:
                 return None
             # An echo of an earlier, timed-out round trip must not end this one.
-            if taxels_tag(echoed.taxels) == tag:
+            if (echoed.tag if self.tag_field else echoed.stamp) == tag:
                 return time.perf_counter_ns() - start
 
     def stream(self, n: int) -> None:
@@ -461,6 +468,7 @@ def serve_pong(pong: Pong) -> None:
 PINGS: dict[str, Callable[[NetworkConfig], Ping]] = {
     "tmw": TmwPing,
     "tmw-buffered": TmwPing,
+    "tmw-fields": lambda net: TmwPing(net, tag_field=True),
     "zenoh": ZenohPing,
     "tmw-image-tcp": lambda net: TmwPing(net, large=True),
     "tmw-image-shm": lambda net: TmwPing(net, large=True),
@@ -473,6 +481,7 @@ PINGS: dict[str, Callable[[NetworkConfig], Ping]] = {
 PONGS: dict[str, Callable[[NetworkConfig], Pong]] = {
     "tmw": lambda net: TmwPong(net, inline=True),
     "tmw-buffered": lambda net: TmwPong(net, inline=False),
+    "tmw-fields": lambda net: TmwPong(net, inline=True),
     "zenoh": ZenohPong,
     "tmw-image-tcp": lambda net: TmwPong(net, inline=True, large=True),
     "tmw-image-shm": lambda net: TmwPong(net, inline=True, large=True),

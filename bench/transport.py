@@ -97,6 +97,8 @@ class BenchTap(Message):
 
     schema_name = "bench.Tap"
     taxels: Annotated[np.ndarray, Array("uint8", TAP_SHAPE)]
+    #: The round trip's tag in the tmw-fields pair; 0 (a steady header) in the others and in images.
+    tag: int = 0
 
 
 class BenchImage(Message):
@@ -104,26 +106,16 @@ class BenchImage(Message):
 
     schema_name = "bench.Image"
     taxels: Annotated[np.ndarray, Array("uint8", IMAGE_SHAPE)]
+    tag: int = 0
 
 
 def tap_taxels(seed: int = 0) -> np.ndarray:
     return np.random.default_rng(seed).integers(0, 256, TAP_SHAPE, dtype=np.uint8)
 
 
-# Each round trip carries a tag in the last array bytes, which are also the last bytes of the frame: a
-# ping tells its own echo from a late one of an earlier, timed-out round trip, on every side alike.
-def tagged_taxels(base: np.ndarray, tag: int) -> np.ndarray:
-    """A copy of ``base`` with ``tag`` in its last 8 bytes: the user's work of filling an array, as cheap
-    as the raw side's slicing of bytes."""
-    arr = base.copy()
-    arr.reshape(-1)[-_TAG_BYTES:].view("<u8")[0] = tag
-    return arr
-
-
-def taxels_tag(arr: np.ndarray) -> int:
-    return int(arr.reshape(-1)[-_TAG_BYTES:].view("<u8")[0])
-
-
+# Each round trip carries a tag, so that a ping tells its own echo from a late one of an earlier, timed-out
+# round trip: the typed message's stamp (tmw; its tag field in the tmw-fields pair), an integer of the
+# Bottle (YARP), the last 8 bytes of the frame (raw zenoh). Each side tags as its own user would.
 def tagged_frame(template: bytes, tag: int) -> bytes:
     return template[:-_TAG_BYTES] + tag.to_bytes(_TAG_BYTES, "little")
 
@@ -326,6 +318,7 @@ def _zenoh_pairs() -> list[Pair]:
         Pair("tmw", "client"),
         Pair("zenoh", "client"),
         Pair("tmw-buffered", "peer"),
+        Pair("tmw-fields", "peer"),
         Pair("tmw-image-shm", "peer", IMAGE_RTT_PER_SLICE),
         Pair("tmw-image-tcp", "peer", IMAGE_RTT_PER_SLICE),
         Pair("tmw-image-tcp-returned", "peer", IMAGE_RTT_PER_SLICE),
@@ -504,6 +497,8 @@ COMPARISONS = [
     Comparison("300 KB shm / tcp, raw zenoh", "zenoh-image-shm peer", "zenoh-image-tcp peer", 1 / 3),
     Comparison("300 KB tcp, buffers kept", "tmw-image-tcp peer", "tmw-image-tcp-returned peer", 0.9),
     Comparison("tmw-buffered / zenoh, peer", "tmw-buffered peer", "zenoh peer", 1.2),
+    # A plain field that changes with every message writes and parses only the fields' JSON.
+    Comparison("changing field / steady, peer", "tmw-fields peer", "tmw peer", 1.1),
 ]
 
 
