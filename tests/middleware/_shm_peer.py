@@ -1,10 +1,11 @@
 """The reading process of tests/middleware/test_shared_memory.py.
 
-``python -m tests.middleware._shm_peer LISTEN NAMESPACE SHARED_MEMORY(0|1) N``: a peer listening on LISTEN
-with shared memory on or off reads N ``ShmImage`` messages on ``/image`` through a tactile-mw port and
-prints one JSON line per message: its seq, the SHA-256 of its pixels, and whether the sample came in a
-shared-memory buffer (seen by a raw subscriber on the same key). It prints ``{"ready": true}`` first and
-leaves when its stdin closes, or after READ_TIMEOUT_S without a message.
+``python -m tests.middleware._shm_peer LISTEN NAMESPACE SHARED_MEMORY(0|1)``: a peer listening on LISTEN
+with shared memory on or off reads ``ShmImage`` messages on ``/image`` through a tactile-mw port, one for
+each line the writer sends on stdin, and prints one JSON line per message: its seq, the SHA-256 of its
+pixels, and whether the sample came in a shared-memory buffer (seen by a raw subscriber on the same key).
+It prints ``{"ready": true}`` first and leaves on an empty line or at the end of its stdin, or after
+READ_TIMEOUT_S without a message.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ def digest(pixels: np.ndarray) -> str:
 
 
 def main(argv: list[str]) -> int:
-    listen, namespace, shared, n = argv[0], argv[1], argv[2] == "1", int(argv[3])
+    listen, namespace, shared = argv[0], argv[1], argv[2] == "1"
     network = NetworkConfig(
         mode="peer", listen=[listen], connect=[], namespace=namespace, shared_memory=shared
     )
@@ -57,7 +58,8 @@ def main(argv: list[str]) -> int:
         port = node.subscriber("/image", ShmImage, Fifo(depth=16))
         node.session.declare_subscriber(node.key("/image"), note)
         print(json.dumps({"ready": True}), flush=True)
-        for _ in range(n):
+        # The writer decides how many: it sends until it has seen what it waits for.
+        while sys.stdin.readline().strip():
             try:
                 msg = port.read(timeout=READ_TIMEOUT_S)
             except ReadTimeout:
@@ -68,7 +70,6 @@ def main(argv: list[str]) -> int:
                 noted.wait_for(lambda seq=seq: seq in via_shm, timeout=READ_TIMEOUT_S)  # type: ignore[misc]
                 shm = via_shm.get(seq)
             print(json.dumps({"seq": msg.seq, "sha256": digest(msg.pixels), "shm": shm}), flush=True)
-        sys.stdin.readline()
     return 0
 
 

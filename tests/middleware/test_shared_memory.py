@@ -1,8 +1,10 @@
 """Large messages between two processes on one host, with shared memory on (the local fast path) and off
 (the network path, the fallback): both arrive intact, and only the first travels in shared memory.
 
-Zenoh makes its shared-memory pool when a session first needs it ("lazy"): the first large messages of a
-session may take the network while it is made, so the test sends a few and looks at the last."""
+Zenoh makes a session's shared-memory pool when it first needs it, on a thread of its own: the large
+messages a session sends while the pool is being made (15 ms or so, longer on a loaded machine) take the
+network. So the writer sends until the first one arrives in shared memory, and then a few more; with
+shared memory off it sends for a while longer than the pool could take to be made."""
 
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ import subprocess
 import sys
 import time
 import uuid
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -22,8 +25,16 @@ from tactile_mw.ports import COMMAND
 from tests.conftest import REPO, free_port
 from tests.middleware._shm_peer import IMAGE_SHAPE, ShmImage, digest
 
-IMAGES = 6
 MATCH_TIMEOUT_S = 30.0
+#: Bounds of every exchange: images, and seconds.
+MAX_IMAGES = 2000
+MAX_S = 30.0
+#: Sent after the first image that came in shared memory: each must come in it too.
+AFTER_FIRST = 5
+#: With shared memory off, images are sent for this long (far longer than a pool takes to be made).
+OFF_FOR_S = 0.5
+
+Seen = list[dict[str, Any]]
 
 
 def _line(proc: subprocess.Popen[str]) -> dict[str, Any]:
@@ -36,32 +47,39 @@ def _line(proc: subprocess.Popen[str]) -> dict[str, Any]:
     return answer
 
 
-def _send_images(reader_shm: bool, writer_shm: bool) -> tuple[list[dict[str, Any]], list[str]]:
-    """IMAGES images from this process to a reader process; what the reader saw, and what was sent."""
+def _send_images(
+    reader_shm: bool, writer_shm: bool, enough: Callable[[Seen, float], bool]
+) -> tuple[Seen, list[str]]:
+    """Images from this process to a reader process, one at a time, until ``enough(seen, seconds)``; what
+    the reader saw, and what was sent."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     namespace = f"shm{uuid.uuid4().hex[:8]}"
     reader = subprocess.Popen(
-        [sys.executable, "-m", "tests.middleware._shm_peer", endpoint, namespace, str(int(reader_shm)),
-         str(IMAGES)],
+        [sys.executable, "-m", "tests.middleware._shm_peer", endpoint, namespace, str(int(reader_shm))],
         cwd=REPO, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
+    assert reader.stdin is not None
     try:
         assert _line(reader) == {"ready": True}
         network = NetworkConfig(
             mode="peer", listen=[], connect=[endpoint], namespace=namespace, shared_memory=writer_shm
         )
         rng = np.random.default_rng(5)
-        sent = []
+        sent: list[str] = []
+        seen: Seen = []
         with Node("shm-writer", network) as node:
             pub = node.publisher("/image", ShmImage, COMMAND)
             deadline = time.monotonic() + MATCH_TIMEOUT_S
             while not pub.has_subscribers:
                 assert time.monotonic() < deadline, "the reader's port never matched"
                 time.sleep(0.01)
-            seen = []
-            for _ in range(IMAGES):
+            started = time.monotonic()
+            while not enough(seen, time.monotonic() - started):
+                assert len(seen) < MAX_IMAGES and time.monotonic() - started < MAX_S, seen[-AFTER_FIRST:]
                 pixels = rng.integers(0, 256, IMAGE_SHAPE, dtype=np.uint8)
                 sent.append(digest(pixels))
+                reader.stdin.write("next\n")
+                reader.stdin.flush()
                 pub.publish(ShmImage(pixels=pixels))
                 seen.append(_line(reader))  # one at a time: each is read before the next is sent
         return seen, sent
@@ -73,19 +91,36 @@ def _send_images(reader_shm: bool, writer_shm: bool) -> tuple[list[dict[str, Any
             reader.communicate(timeout=5)
 
 
+def _first_in_shared_memory(seen: Seen) -> int | None:
+    return next((i for i, s in enumerate(seen) if s["shm"]), None)
+
+
+def _past_the_first_in_shared_memory(seen: Seen, _: float) -> bool:
+    first = _first_in_shared_memory(seen)
+    return first is not None and len(seen) > first + AFTER_FIRST
+
+
+def _for_a_while(seen: Seen, seconds: float) -> bool:
+    return seconds >= OFF_FOR_S
+
+
 @pytest.mark.slow
 def test_a_large_message_travels_in_shared_memory_and_arrives_intact() -> None:
-    seen, sent = _send_images(reader_shm=True, writer_shm=True)
+    seen, sent = _send_images(reader_shm=True, writer_shm=True, enough=_past_the_first_in_shared_memory)
     assert [s["sha256"] for s in seen] == sent
-    assert [s["seq"] for s in seen] == list(range(1, IMAGES + 1))
-    assert seen[-1]["shm"] is True, seen
+    assert [s["seq"] for s in seen] == list(range(1, len(sent) + 1))
+    first = _first_in_shared_memory(seen)
+    assert first is not None
+    # Once the pool is made, every large message takes it.
+    assert all(s["shm"] is True for s in seen[first:]), seen[first:]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("off", ["reader", "writer"])
 def test_with_shared_memory_off_on_either_side_large_messages_take_the_network(off: str) -> None:
-    seen, sent = _send_images(reader_shm=off != "reader", writer_shm=off != "writer")
+    seen, sent = _send_images(reader_shm=off != "reader", writer_shm=off != "writer", enough=_for_a_while)
     assert [s["sha256"] for s in seen] == sent
+    assert len(seen) > AFTER_FIRST
     assert all(s["shm"] is False for s in seen), seen
 
 
