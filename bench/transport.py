@@ -244,6 +244,8 @@ def bench_codec() -> dict[str, float]:
         "decode_us": _per_op_us(lambda: decode(frame, BenchTap)),
         "bind_us": _per_op_us(lambda: bind(parsed, BenchTap)),
         "construct_us": _per_op_us(lambda: BenchTap(taxels=taxels)),
+        # The same message through pydantic's validator alone, which the compiled builder stands in for.
+        "validate_us": _per_op_us(lambda: BenchTap.model_validate({"taxels": taxels})),
         "frame_bytes": float(len(frame)),
     }
 
@@ -551,7 +553,8 @@ def _print_codec(codec: dict[str, float]) -> None:
     print(
         f"  codec enc+dec {codec['roundtrip_us']:.2f} us (target <= {TARGET_CODEC_US}) {_verdict(met)}; "
         f"encode {codec['encode_us']:.2f}, decode {codec['decode_us']:.2f}, build a message "
-        f"{codec['construct_us']:.2f}, pure Python enc+dec {codec['python_roundtrip_us']:.1f} ({path})"
+        f"{codec['construct_us']:.2f} (pydantic's validator {codec['validate_us']:.2f}), pure Python enc+dec "
+        f"{codec['python_roundtrip_us']:.1f} ({path})"
     )
 
 

@@ -1444,6 +1444,252 @@ static PyTypeObject ArrayCheckType = {
     .tp_vectorcall_offset = offsetof(ArrayCheck, vectorcall),
 };
 
+/* ----------------------------------------------------------------------------------------- Builder */
+
+/* Builds a message from keyword arguments all of which are already what pydantic would keep: an exact
+ * int, float (finite where the type refuses NaN), bool or str for a plain field of that type, within the
+ * field's bounds and among its literal values if it has them, None where the field allows it, an array its
+ * field's ArrayCheck takes as it is. Pydantic's validator returns such values unchanged, so its outcome is
+ * known; anything else (a value to convert or refuse, a missing required field, a name that is no field)
+ * is declined, and Message.__init__ hands the whole call to pydantic, which decides and words it. */
+
+enum { KIND_INT, KIND_FLOAT, KIND_BOOL, KIND_STR, KIND_ARRAY };
+
+typedef struct {
+    int kind;
+    int nullable;
+    PyObject *bounds[4]; /* >=, >, <=, < : NULL where the field has none (borrowed from `fields`) */
+    PyObject *allowed;   /* a frozenset of the literal values, or NULL */
+    PyObject *check;     /* an array field's ArrayCheck, or NULL */
+} BuildField;
+
+static const int bound_ops[4] = {Py_GE, Py_GT, Py_LE, Py_LT};
+
+typedef struct {
+    PyObject_HEAD
+    vectorcallfunc vectorcall;
+    Py_ssize_t n;
+    PyObject *fields;   /* what it was made from: keeps every borrowed reference below alive */
+    PyObject *names;    /* tuple of str: every field, in the model's order */
+    PyObject *defaults; /* tuple: each field's default, or `required` */
+    PyObject *required; /* the marker of a field without a default */
+    BuildField *spec;
+    int finite; /* float fields refuse NaN and infinity (allow_inf_nan=False) */
+    Py_ssize_t fields_set_at, extra_at, private_at;
+} Builder;
+
+static int
+builder_traverse(Builder *self, visitproc visit, void *arg)
+{
+    Py_VISIT(self->fields);
+    Py_VISIT(self->names);
+    Py_VISIT(self->defaults);
+    Py_VISIT(self->required);
+    return 0;
+}
+
+static int
+builder_clear(Builder *self)
+{
+    /* The borrowed references go with `fields`: nothing may use them after this. */
+    self->n = 0;
+    Py_CLEAR(self->fields);
+    Py_CLEAR(self->names);
+    Py_CLEAR(self->defaults);
+    Py_CLEAR(self->required);
+    return 0;
+}
+
+static void
+builder_dealloc(Builder *self)
+{
+    PyObject_GC_UnTrack(self);
+    builder_clear(self);
+    PyMem_Free(self->spec);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static PyObject *builder_vectorcall(PyObject *, PyObject *const *, size_t, PyObject *);
+
+/* One field: (name, kind, nullable, default, (ge, gt, le, lt) with None where absent, frozenset or None,
+ * ArrayCheck or None). */
+static int
+builder_parse_field(PyObject *field, BuildField *spec, PyObject *names, PyObject *defaults, Py_ssize_t i)
+{
+    PyObject *name, *deflt, *bounds, *allowed, *check;
+    int kind, nullable;
+    if (!PyTuple_Check(field) ||
+        !PyArg_ParseTuple(field, "UipOO!OO:Builder field", &name, &kind, &nullable, &deflt, &PyTuple_Type, &bounds,
+                          &allowed, &check))
+        return -1;
+    int bad = kind < KIND_INT || kind > KIND_ARRAY || PyTuple_GET_SIZE(bounds) != 4 ||
+              (allowed != Py_None && !PyFrozenSet_CheckExact(allowed)) ||
+              (kind == KIND_ARRAY) != Py_IS_TYPE(check, &ArrayCheckType);
+    if (bad) {
+        PyErr_SetString(PyExc_ValueError, "Builder: a field of unknown kind, or an array without its ArrayCheck");
+        return -1;
+    }
+    spec->kind = kind;
+    spec->nullable = nullable;
+    for (int b = 0; b < 4; b++) {
+        PyObject *bound = PyTuple_GET_ITEM(bounds, b);
+        spec->bounds[b] = bound == Py_None ? NULL : bound;
+    }
+    spec->allowed = allowed == Py_None ? NULL : allowed;
+    spec->check = check == Py_None ? NULL : check;
+    Py_INCREF(name);
+    PyTuple_SET_ITEM(names, i, name);
+    Py_INCREF(deflt);
+    PyTuple_SET_ITEM(defaults, i, deflt);
+    return 0;
+}
+
+/* Builder(cls, fields, required, refuse_nonfinite) */
+static int
+builder_init(Builder *self, PyObject *args, PyObject *kwds)
+{
+    PyObject *cls, *fields, *required;
+    int finite;
+    if (!PyArg_ParseTuple(args, "O!O!Op:Builder", &PyType_Type, &cls, &PyTuple_Type, &fields, &required, &finite))
+        return -1;
+    Py_ssize_t n = PyTuple_GET_SIZE(fields);
+    BuildField *spec = PyMem_Calloc(n ? n : 1, sizeof(BuildField));
+    PyObject *names = PyTuple_New(n), *defaults = PyTuple_New(n);
+    if (spec == NULL || names == NULL || defaults == NULL) {
+        if (spec == NULL)
+            PyErr_NoMemory();
+        goto fail;
+    }
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (builder_parse_field(PyTuple_GET_ITEM(fields, i), &spec[i], names, defaults, i) < 0)
+            goto fail;
+    builder_clear(self);
+    PyMem_Free(self->spec);
+    self->spec = spec;
+    self->n = n;
+    Py_INCREF(fields);
+    self->fields = fields;
+    self->names = names;
+    self->defaults = defaults;
+    Py_INCREF(required);
+    self->required = required;
+    self->finite = finite;
+    self->fields_set_at = slot_offset((PyTypeObject *)cls, str_fields_set);
+    self->extra_at = slot_offset((PyTypeObject *)cls, str_extra);
+    self->private_at = slot_offset((PyTypeObject *)cls, str_private);
+    self->vectorcall = builder_vectorcall;
+    return 0;
+fail:
+    PyMem_Free(spec);
+    Py_XDECREF(names);
+    Py_XDECREF(defaults);
+    return -1;
+}
+
+/* 1: pydantic keeps `value` as it is for this field; 0: it would convert or refuse it (or it cannot be
+ * told here), never an error. */
+static int
+builder_takes(Builder *self, const BuildField *f, PyObject *value)
+{
+    if (value == Py_None)
+        return f->nullable;
+    int ok;
+    switch (f->kind) {
+    case KIND_INT:
+        ok = PyLong_CheckExact(value);
+        break;
+    case KIND_FLOAT:
+        ok = PyFloat_CheckExact(value) && (!self->finite || isfinite(PyFloat_AS_DOUBLE(value)));
+        break;
+    case KIND_BOOL:
+        ok = PyBool_Check(value);
+        break;
+    case KIND_STR:
+        ok = PyUnicode_CheckExact(value);
+        break;
+    default:
+        return arraycheck_common((ArrayCheck *)f->check, value);
+    }
+    if (ok && f->allowed != NULL)
+        ok = PySet_Contains(f->allowed, value);
+    for (int b = 0; ok == 1 && b < 4; b++)
+        if (f->bounds[b] != NULL)
+            ok = PyObject_RichCompareBool(value, f->bounds[b], bound_ops[b]);
+    if (ok < 0) {
+        PyErr_Clear(); /* pydantic words it */
+        return 0;
+    }
+    return ok;
+}
+
+/* builder(instance, data) -> True (instance filled as pydantic would) or False (nothing changed) */
+static PyObject *
+builder_vectorcall(PyObject *callable, PyObject *const *args, size_t nargsf, PyObject *kwnames)
+{
+    Builder *self = (Builder *)callable;
+    if (PyVectorcall_NARGS(nargsf) != 2 || (kwnames != NULL && PyTuple_GET_SIZE(kwnames) > 0) ||
+        !PyDict_CheckExact(args[1])) {
+        PyErr_SetString(PyExc_TypeError, "Builder(instance, data): data is a dict");
+        return NULL;
+    }
+    PyObject *instance = args[0], *data = args[1];
+    Py_ssize_t given = 0;
+    PyObject *fields_set = NULL, *values = PyDict_New();
+    if (values == NULL)
+        return NULL;
+    for (Py_ssize_t i = 0; i < self->n; i++) {
+        PyObject *name = PyTuple_GET_ITEM(self->names, i);
+        PyObject *value = PyDict_GetItemWithError(data, name); /* borrowed */
+        if (value != NULL) {
+            given++;
+            if (!builder_takes(self, &self->spec[i], value))
+                goto decline;
+        } else if (PyErr_Occurred()) {
+            goto fail;
+        } else if ((value = PyTuple_GET_ITEM(self->defaults, i)) == self->required) {
+            goto decline;
+        }
+        if (PyDict_SetItem(values, name, value) < 0)
+            goto fail;
+    }
+    if (given != PyDict_GET_SIZE(data))
+        goto decline; /* a name that is no field */
+    if ((fields_set = PySet_New(data)) == NULL)
+        goto fail;
+    /* As pydantic's validator does with self_instance: past the model's __setattr__, to the slots. */
+    if (PyObject_GenericSetDict(instance, values, NULL) < 0 ||
+        set_slot(instance, self->fields_set_at, str_fields_set, fields_set) < 0 ||
+        set_slot(instance, self->extra_at, str_extra, Py_None) < 0 ||
+        set_slot(instance, self->private_at, str_private, Py_None) < 0)
+        goto fail;
+    Py_DECREF(fields_set);
+    Py_DECREF(values);
+    Py_RETURN_TRUE;
+decline:
+    Py_DECREF(values);
+    Py_RETURN_FALSE;
+fail:
+    Py_XDECREF(fields_set);
+    Py_DECREF(values);
+    return NULL;
+}
+
+static PyTypeObject BuilderType = {
+    PyVarObject_HEAD_INIT(NULL, 0)
+    .tp_name = "tactile_mw._fast.Builder",
+    .tp_doc = "Builder(cls, fields, required, refuse_nonfinite): builds a message from values pydantic "
+              "would keep as they are; builder(instance, data) -> bool",
+    .tp_basicsize = sizeof(Builder),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC | Py_TPFLAGS_HAVE_VECTORCALL,
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)builder_init,
+    .tp_dealloc = (destructor)builder_dealloc,
+    .tp_traverse = (traverseproc)builder_traverse,
+    .tp_clear = (inquiry)builder_clear,
+    .tp_call = PyVectorcall_Call,
+    .tp_vectorcall_offset = offsetof(Builder, vectorcall),
+};
+
 /* ---------------------------------------------------------------------------------------- Receiver */
 
 typedef struct {
@@ -2259,7 +2505,7 @@ PyInit__fast(void)
         return NULL;
     if (PyType_Ready(&CodecType) < 0 || PyType_Ready(&SenderType) < 0 || PyType_Ready(&ReceiverType) < 0 ||
         PyType_Ready(&SeenWindowType) < 0 ||
-        PyType_Ready(&BufferType) < 0 || PyType_Ready(&ArrayCheckType) < 0)
+        PyType_Ready(&BufferType) < 0 || PyType_Ready(&ArrayCheckType) < 0 || PyType_Ready(&BuilderType) < 0)
         return NULL;
     PyObject *m = PyModule_Create(&fast_module);
     if (m == NULL)
@@ -2269,7 +2515,8 @@ PyInit__fast(void)
         PyModule_AddObjectRef(m, "Receiver", (PyObject *)&ReceiverType) < 0 ||
         PyModule_AddObjectRef(m, "SeenWindow", (PyObject *)&SeenWindowType) < 0 ||
         PyModule_AddObjectRef(m, "Buffer", (PyObject *)&BufferType) < 0 ||
-        PyModule_AddObjectRef(m, "ArrayCheck", (PyObject *)&ArrayCheckType) < 0) {
+        PyModule_AddObjectRef(m, "ArrayCheck", (PyObject *)&ArrayCheckType) < 0 ||
+        PyModule_AddObjectRef(m, "Builder", (PyObject *)&BuilderType) < 0) {
         Py_DECREF(m);
         return NULL;
     }

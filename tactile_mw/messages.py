@@ -24,11 +24,14 @@ import math
 import os
 import struct
 import time
+import types
+import typing
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Any, ClassVar, NamedTuple, TypeVar
 
+import annotated_types
 import numpy as np
 import pydantic_core
 from pydantic import BaseModel, ConfigDict, ValidationError, create_model
@@ -168,6 +171,19 @@ class Message(BaseModel):
     _array_fields: ClassVar[dict[str, Array]] = {}
     _header_start: ClassVar[bytes] = b""
     _codec: ClassVar[_Codec]
+    _build: ClassVar[Any] = None
+
+    def __init__(self, /, **data: Any) -> None:
+        # Compiled, values that are already what pydantic would keep (exact ints, finite floats, arrays of
+        # the wire dtype and shape, ...) are set without its validator, whose outcome for them is known;
+        # every other call, refusals included, is pydantic's.
+        build = type(self)._build
+        if build is None or not build(self, data):
+            super().__init__(**data)
+
+    # It decides as pydantic's own __init__ does: pydantic may treat it as that one, so model_validate
+    # keeps validating in place rather than calling it (a "custom init" would).
+    __init__.__pydantic_base_init__ = True  # type: ignore[attr-defined]
 
     seq: int = 0
     stamp: float = 0.0
@@ -182,6 +198,7 @@ class Message(BaseModel):
         super().__pydantic_init_subclass__(**kwargs)
         cls._codec = _Codec.of(cls)
         cls._array_fields = cls._codec.arrays
+        cls._build = _builder(cls, cls._codec)
         # How encode() begins every header of this type: lets screen() skip parsing our own frames.
         cls._header_start = f'{{"schema":"{cls.schema_name}","version":{cls.schema_version},'.encode()
         register_message(cls)
@@ -197,6 +214,94 @@ class Message(BaseModel):
 
 
 M = TypeVar("M", bound=Message)
+
+
+#: The field types whose exact instances pydantic keeps as they are.
+_BUILD_KINDS: dict[Any, int] = {int: 0, float: 1, bool: 2, str: 3}
+_ARRAY_KIND = 4
+#: The constraints a builder checks, in its order: >=, >, <=, <.
+_BOUNDS = (annotated_types.Ge, annotated_types.Gt, annotated_types.Le, annotated_types.Lt)
+#: Config keys under which pydantic would change or refuse a value it otherwise keeps, or a default.
+_CHANGING_CONFIG = (
+    "str_strip_whitespace",
+    "str_to_lower",
+    "str_to_upper",
+    "str_min_length",
+    "str_max_length",
+    "validate_default",
+    "populate_by_name",
+)
+_REQUIRED = object()
+
+
+def _builder(cls: type[Message], codec: _Codec) -> Any:
+    """The compiled builder of ``cls``'s messages (``_fast.Builder``), or None where pydantic builds them
+    all: no compiled path, or a type whose validation could change a value of a field's own type or
+    depend on more than each value (validators, aliases, default factories, unions, containers, ...)."""
+    config = cls.model_config
+    if COMPILED is None or not codec.direct or not cls.__pydantic_complete__:
+        return None
+    if any(config.get(key) for key in _CHANGING_CONFIG):
+        return None
+    fields = []
+    for name, info in cls.model_fields.items():
+        default = info.default
+        if (
+            info.alias is not None
+            or info.validation_alias is not None
+            or info.default_factory is not None
+            or info.validate_default
+            or not (default is pydantic_core.PydanticUndefined or type(default) in _PLAIN_TYPES)
+        ):
+            return None
+        spec = codec.arrays.get(name)
+        if spec is not None:
+            if len(info.metadata) != 1:
+                return None
+            check = COMPILED.ArrayCheck(spec.np_dtype, spec.shape, not spec.allow_nonfinite, None)
+            kind: tuple[Any, ...] = (_ARRAY_KIND, False, (None,) * 4, None, check)
+        else:
+            plain = _plain_kind(info.annotation, info.metadata)
+            if plain is None:
+                return None
+            kind = plain
+        required = default is pydantic_core.PydanticUndefined
+        fields.append((name, kind[0], kind[1], _REQUIRED if required else default, *kind[2:]))
+    return COMPILED.Builder(cls, tuple(fields), _REQUIRED, not config.get("allow_inf_nan", True))
+
+
+def _plain_kind(annotation: Any, metadata: list[Any]) -> tuple[Any, ...] | None:
+    """(kind, nullable, bounds, literal values, None) of a plain field a builder can check, or None."""
+    nullable = False
+    args = typing.get_args(annotation)
+    union = typing.get_origin(annotation) in (typing.Union, types.UnionType)
+    if union and len(args) == 2 and type(None) in args:
+        nullable = True
+        annotation = args[0] if args[1] is type(None) else args[1]
+    allowed = None
+    if typing.get_origin(annotation) is typing.Literal:
+        values = typing.get_args(annotation)
+        if not values or not all(type(v) is str for v in values):
+            return None
+        allowed, annotation = frozenset(values), str
+    kind = _BUILD_KINDS.get(annotation)
+    if kind is None:
+        return None
+    bounds: list[Any] = [None] * 4
+    for meta in metadata:
+        slot = next((i for i, bound in enumerate(_BOUNDS) if type(meta) is bound), None)
+        if slot is None or annotation not in (int, float):
+            return None
+        value = getattr(meta, ("ge", "gt", "le", "lt")[slot])
+        # Compared as pydantic compares: an int exactly, a float as a double (which an int beyond 2**53
+        # may not be).
+        if not (type(value) is int and (annotation is int or abs(value) <= 2**53)) and not (
+            annotation is float and type(value) is float
+        ):
+            return None
+        bounds[slot] = value
+    return (kind, nullable, tuple(bounds), allowed, None)
+
 
 _REGISTRY: dict[str, type[Message]] = {}
 
