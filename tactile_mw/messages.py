@@ -835,12 +835,7 @@ class _Codec:
                     if finite and arr.size and not np.isfinite(arr).all():
                         raise DecodeError("invalid", f"{name}: field {name!r} holds NaN or infinity")
                     values[name] = arr
-                msg = self.cls.__new__(self.cls)
-                _object_setattr(msg, "__dict__", values)
-                _object_setattr(msg, "__pydantic_fields_set__", set(self.field_names))
-                _object_setattr(msg, "__pydantic_extra__", None)
-                _object_setattr(msg, "__pydantic_private__", None)
-                return msg
+                return self._instance(values)
             if layout is None and self.shapes and body_start <= size and math.isfinite(stamp):
                 msg = self._decode_varying(data, body_start, seq, stamp)
                 if msg is not None:
@@ -879,6 +874,11 @@ class _Codec:
             if finite and arr.size and not np.isfinite(arr).all():
                 return None
             values[name] = arr
+        return self._instance(values)
+
+    def _instance(self, values: dict[str, Any]) -> Any:
+        """A message of this type holding ``values`` (every field, each checked already), as pydantic's
+        validator leaves one."""
         msg = self.cls.__new__(self.cls)
         _object_setattr(msg, "__dict__", values)
         _object_setattr(msg, "__pydantic_fields_set__", set(self.field_names))
