@@ -40,7 +40,7 @@ from perception.defaults import load_default_datasets
 from perception.fusion import FusedPerceiver, offsets_along
 from perception.model import MeasurementModel
 from tactile_mw.discovery import NodeWatcher
-from tactile_mw.ports import Fifo
+from tactile_mw.ports import Fifo, Publisher
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "bench" / "results" / "hand.json"
@@ -51,6 +51,7 @@ FLOOD_TAPS = 500
 FRAME_PERIOD_S = 0.02
 REST_S = 3.0
 SKIN_PORT = "/bench/hand_skin"  # the bench's own node, outside the application
+STATE_PORT = "/bench/motor_state"  # the motor states that place each tap, from the same node
 FINGERS = list(FINGERTIP_FIRST_ROW)
 
 HAND_APP = {
@@ -62,7 +63,9 @@ HAND_APP = {
         "tactile_sensor": {
             "module": "tactile_sensor",
             "config": {"layout": "hand", "fingers": FINGERS},
-            "inputs": {"world_skin": SKIN_PORT.lstrip("/"), "motor_state": None},
+            # Each tap waits for the motor state of its command (its pose): unconnected, every tap would
+            # wait out pose_wait_s and go with the pose unknown.
+            "inputs": {"world_skin": SKIN_PORT.lstrip("/"), "motor_state": STATE_PORT.lstrip("/")},
         }
     },
 }
@@ -104,6 +107,7 @@ def measure_module(work: Path) -> dict[str, Any]:
     taps = _hand_taps(FLOOD_TAPS)
     sent: dict[int, float] = {}
     received: dict[int, float] = {}
+    placed: dict[int, float] = {}  # the x_mm each tap came with: its own motor state's, if it was paired
     rows: set[int] = set()
     cond = threading.Condition()
     app = Launched(app_file, endpoint, namespace, work)
@@ -114,12 +118,13 @@ def measure_module(work: Path) -> dict[str, Any]:
                 at = time.perf_counter()
                 with cond:
                     received[tap.command_id] = at
+                    placed[tap.command_id] = tap.x_mm
                     rows.add(tap.taxels.shape[0])
                     cond.notify_all()
 
             node.subscriber("/tactile_sensor/taps", Tap, Fifo(4096), callback=on_tap)
             skin = node.publisher(SKIN_PORT, SkinTap)
-            states = node.publisher("/motor_command/state", MotorState)
+            states = node.publisher(STATE_PORT, MotorState)
             watcher = NodeWatcher(node.session, namespace)
             if not watcher.wait_for(lambda alive: "tactile_sensor" in alive, timeout=60):
                 raise RuntimeError(f"the hand application did not come up; see {work / 'launch.log'}")
@@ -135,16 +140,7 @@ def measure_module(work: Path) -> dict[str, Any]:
             time.sleep(REST_S)  # the measurement window of the idle module, not a synchronisation
             rest = (cpu_seconds(pid) - rest_cpu) / (time.perf_counter() - rest_wall)
             flood_cpu, flood_wall = cpu_seconds(pid), time.perf_counter()
-            next_at = time.perf_counter()
-            for index, hand in enumerate(taps):
-                command_id = 100 + index
-                states.publish(MotorState(command_id=command_id, status="tapped", x_mm=0.0, y_mm=0.0))
-                sent[command_id] = time.perf_counter()
-                skin.publish(SkinTap(taxels=hand, command_id=command_id))
-                next_at += FRAME_PERIOD_S
-                pause = next_at - time.perf_counter()
-                if pause > 0:
-                    time.sleep(pause)  # the 50 Hz pace of the skin
+            _flood(skin, states, taps, sent)
             with cond:
                 cond.wait_for(lambda: all(c in received for c in sent), timeout=10.0)
             flood = (cpu_seconds(pid) - flood_cpu) / (time.perf_counter() - flood_wall)
@@ -155,10 +151,34 @@ def measure_module(work: Path) -> dict[str, Any]:
         "hand_tap_to_sliced_tap": _quantiles(latencies),
         "taps_sent": len(sent),
         "taps_received": len([c for c in sent if c in received]),
+        "taps_with_their_pose": len([c for c in sent if placed.get(c) == _pose_of(c)]),
         "sliced_rows": sorted(rows),
         "cpu_percent_of_a_core_at_50_taps_per_s": round(100 * flood, 2),
         "cpu_percent_of_a_core_at_rest": round(100 * rest, 2),
     }
+
+
+def _flood(
+    skin: Publisher[SkinTap], states: Publisher[MotorState], taps: list[np.ndarray], sent: dict[int, float]
+) -> None:
+    """Each hand tap after the motor state that places it, at the skin's 50 Hz; when each went: ``sent``."""
+    next_at = time.perf_counter()
+    for index, hand in enumerate(taps):
+        command_id = 100 + index
+        # A pose of its own for every tap, so that a tap paired with another's state would show.
+        states.publish(
+            MotorState(command_id=command_id, status="tapped", x_mm=_pose_of(command_id), y_mm=0.0)
+        )
+        sent[command_id] = time.perf_counter()
+        skin.publish(SkinTap(taxels=hand, command_id=command_id))
+        next_at += FRAME_PERIOD_S
+        pause = next_at - time.perf_counter()
+        if pause > 0:
+            time.sleep(pause)  # the 50 Hz pace of the skin
+
+
+def _pose_of(command_id: int) -> float:
+    return command_id / 10
 
 
 def _median_s(run: Any, repeats: int) -> float:
@@ -216,7 +236,8 @@ def main() -> None:
     print("whole iCub hand (192 taxels) through one tactile_sensor, five fingertips sliced for perception")
     print(
         f"  hand tap -> sliced tap: median {latency['median_ms']} ms, p99 {latency['p99_ms']} ms "
-        f"({module['taps_received']}/{module['taps_sent']} taps, rows {module['sliced_rows']}; "
+        f"({module['taps_received']}/{module['taps_sent']} taps, {module['taps_with_their_pose']} with their "
+        f"own pose, rows {module['sliced_rows']}; "
         f"target median <= {LATENCY_TARGET_MS} ms)"
     )
     print(
