@@ -34,7 +34,8 @@ lint: install ## ruff and mypy
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
 
-bench: install ## run the benchmarks; results in bench/results/
+bench: install ## run the benchmarks (installs the bench extra, eCAL, first); results in bench/results/
+	$(PY) -m pip install --quiet -e ".[dev,bench]" || echo "bench: eCAL could not be installed; its rows are skipped"
 	$(PY) -m bench
 
 demo: install ## the main job on the embedded single-machine default

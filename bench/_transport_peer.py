@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import resource
 import sys
 import threading
@@ -48,6 +49,7 @@ from bench.transport import (
     tap_taxels,
 )
 from tactile_mw.errors import ReadTimeout
+from tactile_mw.large_messages import keep_large_buffers
 from tactile_mw.messages import Message, encode
 from tactile_mw.network import NetworkConfig, open_session
 from tactile_mw.node import Node
@@ -393,6 +395,74 @@ def yarp_pong(carrier: str) -> Pong:
     return YarpPong()
 
 
+# ------------------------------------------------------------------------------------------------ eCAL
+
+
+class EcalPing:
+    """eCAL 6's Python API with its default (shared-memory) local transport: bytes made in the loop and
+    sent on a topic; the echo comes to a receive callback, eCAL's only way to read from Python, which
+    hands it over on a queue."""
+
+    def __init__(self, impl: str, large: bool) -> None:
+        import ecal.nanobind_core as ecal
+
+        self.ecal = ecal
+        keep_large_buffers()  # as every other pair's process does when it opens its session
+        ecal.initialize(f"bench-{impl}-ping")
+        self.echoes: queue.SimpleQueue[bytes] = queue.SimpleQueue()
+        self.pub = ecal.Publisher(f"bench_{impl}_ping")
+        self.sub = ecal.Subscriber(f"bench_{impl}_pong")
+        self.sub.set_receive_callback(self._on_echo)
+        # The same bytes the other pairs send: an encoded message, so all carry the same byte count.
+        base = BenchImage(taxels=np.zeros(IMAGE_SHAPE, np.uint8)) if large else BenchTap(taxels=tap_taxels())
+        self.template = encode(base, seq=1, stamp=time.time())
+
+    def _on_echo(self, topic_id: Any, data_type: Any, data: Any) -> None:
+        self.echoes.put(data.buffer)
+
+    def round_trip(self, tag: int, timeout: float) -> int | None:
+        start = time.perf_counter_ns()
+        deadline = time.monotonic() + timeout
+        self.pub.send(tagged_frame(self.template, tag))
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return None
+            try:
+                echoed = self.echoes.get(timeout=remaining)
+            except queue.Empty:
+                return None
+            if frame_tag(echoed) == tag:
+                return time.perf_counter_ns() - start
+
+    def stream(self, n: int) -> None:
+        raise RuntimeError("the eCAL pairs measure round trips only")
+
+    def close(self) -> None:
+        self.ecal.finalize()
+
+
+class EcalPong:
+    """Echoes in the receive callback (eCAL's thread), as the other pongs do on their library's."""
+
+    def __init__(self, impl: str) -> None:
+        import ecal.nanobind_core as ecal
+
+        self.ecal = ecal
+        self.counter = Counter()
+        keep_large_buffers()
+        ecal.initialize(f"bench-{impl}-pong")
+        self.pub = ecal.Publisher(f"bench_{impl}_pong")
+        self.sub = ecal.Subscriber(f"bench_{impl}_ping")
+        self.sub.set_receive_callback(self._echo)
+
+    def _echo(self, topic_id: Any, data_type: Any, data: Any) -> None:
+        self.pub.send(data.buffer)
+
+    def close(self) -> None:
+        self.ecal.finalize()
+
+
 # ---------------------------------------------------------------------------------------------- serving
 
 
@@ -477,6 +547,8 @@ PINGS: dict[str, Callable[[NetworkConfig], Ping]] = {
     "zenoh-image-shm": lambda net: ZenohPing(net, large=True),
     "yarp-tcp": lambda net: YarpPing("tcp"),
     "yarp-fast_tcp": lambda net: YarpPing("fast_tcp"),
+    "ecal": lambda net: EcalPing("ecal", large=False),
+    "ecal-image-shm": lambda net: EcalPing("ecalimage", large=True),
 }
 PONGS: dict[str, Callable[[NetworkConfig], Pong]] = {
     "tmw": lambda net: TmwPong(net, inline=True),
@@ -490,6 +562,8 @@ PONGS: dict[str, Callable[[NetworkConfig], Pong]] = {
     "zenoh-image-shm": ZenohPong,
     "yarp-tcp": lambda net: yarp_pong("tcp"),
     "yarp-fast_tcp": lambda net: yarp_pong("fast_tcp"),
+    "ecal": lambda net: EcalPong("ecal"),
+    "ecal-image-shm": lambda net: EcalPong("ecalimage"),
 }
 
 

@@ -30,6 +30,7 @@ measure, tests assert.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import os
 import platform
@@ -392,6 +393,13 @@ def run_stream(pair: Pair) -> None:
         pair.rates.append((got["count"] - 1) * 1e9 / window_ns)
 
 
+def ecal_unavailable() -> str | None:
+    """Why the eCAL rows cannot run here, or None: they need eCAL's Python package (the ``bench`` extra)."""
+    if importlib.util.find_spec("ecal") is None:
+        return "eCAL's Python package is not installed (pip install -e '.[bench]', or make bench)"
+    return None
+
+
 def yarp_unavailable() -> str | None:
     from tests.yarp.lab import yarp_unavailable_reason
 
@@ -473,20 +481,17 @@ class Comparison:
     label: str
     pair: str
     base: str
-    at_most: float
+    at_most: float | None  # None: a figure to compare with, no target
 
     def figures(self, by_name: dict[str, Pair]) -> dict[str, Any]:
         pair, base = by_name.get(self.pair), by_name.get(self.base)
+        target = "-" if self.at_most is None else f"<= {self.at_most:.2g}"
         if pair is None or base is None or not pair.rtt_ns or not base.rtt_ns:
-            return {"ratio": None, "rounds": [], "met": None, "target": f"<= {self.at_most:.2g}"}
+            return {"ratio": None, "rounds": [], "met": None, "target": target}
         rounds = [round(a / b, 3) for a, b in zip(pair.round_medians_us, base.round_medians_us, strict=False)]
         ratio = _ratio(pair.median_us(), base.median_us())
-        return {
-            "ratio": ratio,
-            "rounds": rounds,
-            "met": ratio is not None and ratio <= self.at_most,
-            "target": f"<= {self.at_most:.2g}",
-        }
+        met = None if self.at_most is None or ratio is None else ratio <= self.at_most
+        return {"ratio": ratio, "rounds": rounds, "met": met, "target": target}
 
 
 COMPARISONS = [
@@ -501,10 +506,16 @@ COMPARISONS = [
     Comparison("tmw-buffered / zenoh, peer", "tmw-buffered peer", "zenoh peer", 1.2),
     # A plain field that changes with every message writes and parses only the fields' JSON.
     Comparison("changing field / steady, peer", "tmw-fields peer", "tmw peer", 1.1),
+    # eCAL's own shared memory, where its Python package is installed: figures to compare with.
+    Comparison("300 KB shm, tmw / eCAL", "tmw-image-shm peer", "ecal-image-shm local", None),
+    Comparison("300 KB shm, raw zenoh / eCAL", "zenoh-image-shm peer", "ecal-image-shm local", None),
+    Comparison("tmw peer / eCAL, 1,200 B", "tmw peer", "ecal local", None),
 ]
 
 
-def _verdict(met: bool | None) -> str:
+def _verdict(met: bool | None, target: str = "") -> str:
+    if target == "-":
+        return "(to compare)"
     return "no figure" if met is None else ("target met" if met else "target missed")
 
 
@@ -540,7 +551,7 @@ def _print_ratios(ratios: dict[str, dict[str, Any]]) -> None:
     for label, r in ratios.items():
         rounds = f"rounds {min(r['rounds']):.2f}-{max(r['rounds']):.2f}" if r.get("rounds") else ""
         ratio = "-" if r["ratio"] is None else f"{r['ratio']:.2f}"
-        print(f"  {label:28}{ratio:>8}  {rounds:22} target {r['target']:8} {_verdict(r['met'])}")
+        print(f"  {label:28}{ratio:>8}  {rounds:22} target {r['target']:8} {_verdict(r['met'], r['target'])}")
     for label in ("300 KB shm / tcp", "300 KB shm / tcp, raw zenoh"):
         if ratios.get(label, {}).get("ratio"):
             speedup = 1 / ratios[label]["ratio"]
@@ -580,17 +591,23 @@ def main() -> None:
     )
     codec = bench_codec()
     pairs = _zenoh_pairs()
+    ecal_skipped = ecal_unavailable()
+    if ecal_skipped is None and not os.environ.get("BENCH_TRANSPORT_PAIRS"):
+        pairs += [Pair("ecal", "local"), Pair("ecal-image-shm", "local", IMAGE_RTT_PER_SLICE)]
     with yarp_namespace() as yarp:
         skipped = yarp if isinstance(yarp, str) else None
         if skipped is None:
             pairs += [Pair("yarp-tcp", "yarp"), Pair("yarp-fast_tcp", "yarp")]
         rounds, elapsed = measure(pairs, None if isinstance(yarp, str) else yarp)
     ratios = print_report(pairs, codec, skipped)
+    if ecal_skipped:
+        print(f"  eCAL rows skipped: {ecal_skipped}")
     result = {
         "pairs": {pair.name: pair.summary() for pair in pairs},
         "ratios": ratios,
         "codec": codec,
         "yarp_skipped": skipped,
+        "ecal_skipped": ecal_skipped,
         "config": {
             "rounds": rounds,
             "rtt_slices": RTT_SLICES,
