@@ -100,11 +100,11 @@ def _hand_taps(n: int) -> list[np.ndarray]:
     return taps
 
 
-def measure_module(work: Path) -> dict[str, Any]:
+def measure_module(work: Path, flood_taps: int = FLOOD_TAPS, rest_s: float = REST_S) -> dict[str, Any]:
     endpoint, namespace = f"tcp/127.0.0.1:{_free_port()}", f"bench{uuid.uuid4().hex[:6]}"
     app_file = work / "hand_bench.yaml"
     app_file.write_text(yaml.safe_dump(HAND_APP))
-    taps = _hand_taps(FLOOD_TAPS)
+    taps = _hand_taps(flood_taps)
     sent: dict[int, float] = {}
     received: dict[int, float] = {}
     placed: dict[int, float] = {}  # the x_mm each tap came with: its own motor state's, if it was paired
@@ -137,7 +137,7 @@ def measure_module(work: Path) -> dict[str, Any]:
             with cond:
                 cond.wait_for(lambda: len(received) >= 5, timeout=10.0)
             rest_cpu, rest_wall = cpu_seconds(pid), time.perf_counter()
-            time.sleep(REST_S)  # the measurement window of the idle module, not a synchronisation
+            time.sleep(rest_s)  # the measurement window of the idle module, not a synchronisation
             rest = (cpu_seconds(pid) - rest_cpu) / (time.perf_counter() - rest_wall)
             flood_cpu, flood_wall = cpu_seconds(pid), time.perf_counter()
             _flood(skin, states, taps, sent)
