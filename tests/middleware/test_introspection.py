@@ -360,7 +360,13 @@ def test_alive_tokens_see_nodes_there_before_and_after_they_open_and_forget_the_
             assert wait_until(lambda: "/early/ticks" in port_names(watched.nodes()), 10.0)
             with Node("late", network) as late:
                 late.subscriber("/early/ticks", Tick)
-                assert wait_until(lambda: "late" in watched.nodes(), 10.0)
+
+                def late_ports() -> list[tuple[str, str]]:
+                    node = watched.nodes().get("late")
+                    return [] if node is None else [(p.direction, p.port) for p in node.ports]
+
+                # The node's token and its port's are declared one after the other: wait for both.
+                assert wait_until(lambda: late_ports() == [("in", "/early/ticks")], 10.0)
                 queried = list_alive(observer.session, network.namespace)
                 merged = merge_alive(queried, watched.nodes())
                 assert sorted(merged) == ["early", "late"]
