@@ -657,7 +657,8 @@ class Controller(Module[ControllerConfig]):
                 [r.position_error_mm for r in scored if r.position_error_mm is not None]
             ),
             "reaction_time_taps": mean([float(r.taps) for r in self.records]),
-            "total_taps": sum(r.taps for r in self.records),
+            # A data collection records no perception steps: its taps are the ones it collected.
+            "total_taps": sum(r.taps for r in self.records) + len(self.collected),
             "path": [list(p) for p in self.path],
             "duration_s": round(time.time() - self.began_wall, 3),
             "stalls_recovered": self.stalls,

@@ -24,6 +24,7 @@ def test_collect_dataset_writes_a_dataset_the_perception_library_trains_on(tmp_p
         "params.taps_per_position=5",
     )
     assert results["completed"], results["reason"]
+    assert results["total_taps"] == 4 * 20
     dataset = load_dataset(tmp_path / "dataset.npz")
     assert dataset.taps.shape == (4, 20, 12, 100) and dataset.n_positions == 4
     assert dataset.angles_deg.tolist() == [0.0, 90.0, 180.0, 270.0]
