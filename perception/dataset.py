@@ -218,6 +218,13 @@ def _scalar(key: str, array: npt.NDArray[Any], dtype: type[np.generic]) -> Any:
 
 
 # --- file I/O ----------------------------------------------------------------------------------------------
+#: How a file numpy can read begins: a zip archive (.npz; an empty one), or a single array (.npy).
+_ZIP_MAGIC = b"PK\x03\x04"
+_EMPTY_ZIP_MAGIC = b"PK\x05\x06"
+_NPY_MAGIC = b"\x93NUM"
+_NUMPY_MAGICS = (_ZIP_MAGIC, _EMPTY_ZIP_MAGIC, _NPY_MAGIC)
+
+
 def load_dataset(path: str | os.PathLike[str]) -> TactileDataset:
     """Read and validate a dataset file; any defect raises :class:`DataError` naming the key."""
     path = Path(path)
@@ -226,6 +233,11 @@ def load_dataset(path: str | os.PathLike[str]) -> TactileDataset:
     try:
         # The file is opened here, so it is closed whatever numpy raises on a damaged archive.
         with path.open("rb") as stream:
+            start = stream.read(len(_ZIP_MAGIC))
+            if start not in _NUMPY_MAGICS:
+                # numpy would take it for a pickle and suggest loading it unsafely.
+                raise ValueError(f"not an .npz archive: it begins {start!r}" if start else "an empty file")
+            stream.seek(0)
             archive = np.load(stream, allow_pickle=False)
             if not isinstance(archive, np.lib.npyio.NpzFile):
                 raise ValueError("a single .npy array, not an .npz archive of named arrays")

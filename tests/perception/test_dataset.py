@@ -155,6 +155,14 @@ def test_missing_and_unreadable_files(tmp_path: Path) -> None:
     garbage.write_bytes(b"this is not a zip archive")
     with pytest.raises(DataError, match=r"is not a readable dataset .*regenerate it with `tmw dataset synth"):
         load_dataset(garbage)
+    # Text is no archive, and no pickle to load unsafely either, as numpy alone would suggest.
+    with pytest.raises(DataError, match=r"not an \.npz archive: it begins b'this'\)") as refused:
+        load_dataset(garbage)
+    assert "pickle" not in str(refused.value)
+    empty = tmp_path / "empty.npz"
+    empty.touch()
+    with pytest.raises(DataError, match=r"empty\.npz is not a readable dataset \(an empty file\)"):
+        load_dataset(empty)
 
 
 def flip_byte_in_member(path: Path, member: str, at: int = 0) -> Path:
