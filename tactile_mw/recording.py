@@ -231,11 +231,20 @@ class Recorded:
     frame: Frame
 
 
+def _require_recording(path: Path) -> None:
+    """Refuse a path that holds no file, or a file that is no MCAP recording at all. A file cut within
+    the magic (a recorder that has just begun, or was killed then) is a recording that holds nothing yet."""
+    if not path.is_file():
+        raise DataError(f"no recording at {path}")
+    with path.open("rb") as stream:
+        if not MCAP_MAGIC.startswith(stream.read(len(MCAP_MAGIC))):
+            raise DataError(f"{path} is not an MCAP recording (it does not start with the MCAP magic)")
+
+
 def read_messages(path: str | Path) -> Iterator[Recorded]:
     """Every message of a recording in log-time order; a truncated file is read up to its last whole chunk."""
     path = Path(path)
-    if not path.is_file():
-        raise DataError(f"no recording at {path}")
+    _require_recording(path)
     with path.open("rb") as stream:
         try:
             reader = make_reader(stream)
@@ -297,11 +306,7 @@ def recover(path: str | Path, out: str | Path) -> Recovery:
     message found into ``out`` (through a temporary file and a rename, so ``out`` is never half-written).
     """
     path, out = Path(path), Path(out)
-    if not path.is_file():
-        raise DataError(f"no recording at {path}")
-    with path.open("rb") as stream:
-        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-            raise DataError(f"{path} is not an MCAP recording (it does not start with the MCAP magic)")
+    _require_recording(path)
     with atomic_file(out, sync=False) as sink:
         return _copy_records(path, sink, out)
 
@@ -448,11 +453,7 @@ class RecordingSummary:
 def summarize(path: str | Path) -> RecordingSummary:
     """Channels, counts, times and metadata of a recording, complete or cut short (like ``ros2 bag info``)."""
     path = Path(path)
-    if not path.is_file():
-        raise DataError(f"no recording at {path}")
-    with path.open("rb") as stream:
-        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-            raise DataError(f"{path} is not an MCAP recording (it does not start with the MCAP magic)")
+    _require_recording(path)
     schemas: dict[int, str] = {}
     channels: dict[int, McapChannel] = {}
     counts: dict[int, list[int]] = {}  # channel id -> [messages, first log time, last log time]

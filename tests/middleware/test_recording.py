@@ -17,12 +17,14 @@ from typer.testing import CliRunner
 
 from tactile_mw.cli.main import app
 from tactile_mw.discovery import NodeWatcher
+from tactile_mw.errors import DataError
 from tactile_mw.examples import Tick
 from tactile_mw.messages import decode_frame, encode
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
 from tactile_mw.ports import Fifo
 from tactile_mw.recording import (
+    MCAP_MAGIC,
     Recorder,
     frame_from_json,
     frame_to_json,
@@ -30,6 +32,7 @@ from tactile_mw.recording import (
     play,
     read_messages,
     recover,
+    summarize,
 )
 from tests.conftest import Processes, wait_until
 
@@ -94,6 +97,22 @@ def test_a_recorder_killed_with_kill_9_leaves_a_readable_file(
     )
     recorded = list(read_messages(out))
     assert [r.frame.fields["count"] for r in recorded] == list(range(30))
+
+
+def test_a_file_that_is_no_recording_is_refused_and_one_cut_within_the_magic_holds_nothing(
+    tmp_path: Path,
+) -> None:
+    text = tmp_path / "notes.mcap"
+    text.write_text("not a recording")
+    with pytest.raises(DataError, match=r"notes\.mcap is not an MCAP recording"):
+        list(read_messages(text))
+    # A recorder that has just opened its file, or was killed before the magic was out: nothing yet,
+    # which a reader waiting for messages must be able to read again.
+    for cut in range(len(MCAP_MAGIC)):
+        begun = tmp_path / f"begun-{cut}.mcap"
+        begun.write_bytes(MCAP_MAGIC[:cut])
+        assert list(read_messages(begun)) == []
+        assert summarize(begun).messages == 0
 
 
 def test_replay_republishes_frames_in_order_with_remapping(network: NetworkConfig, tmp_path: Path) -> None:
