@@ -27,7 +27,7 @@ from tactile_mw.module import modules
 from tactile_mw.wiring import app_graph, offers
 
 if TYPE_CHECKING:
-    from tactile_mw.launcher import Application
+    from tactile_mw.application import Application
 
 #: What every login in the list may do, whatever it runs.
 COMMON_RULES: list[dict[str, Any]] = [

@@ -62,24 +62,23 @@ import uuid
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Literal
+from typing import IO, Any
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, field_validator
 
+from tactile_mw.application import LOCAL, Application, ModuleEntry, Policy, RouterEntry, module_config
 from tactile_mw.config import apply_overrides, did_you_mean, parse_override, read_yaml, validate_model
 from tactile_mw.discovery import NodeWatcher
 from tactile_mw.errors import ConfigError, LaunchError, NetworkError, RegistryError
 from tactile_mw.executors import FILES_MARK, STATE_MARK, LocalExecutor, ProcessHandle, RemoteExecutor
 from tactile_mw.module import modules as module_types
-from tactile_mw.names import check_module_name
-from tactile_mw.network import DEFAULT_ROUTER, NetworkConfig, load_network, with_files_from
+from tactile_mw.network import NetworkConfig, load_network, with_files_from
 from tactile_mw.node import Node
 from tactile_mw.signals import stop_signals
+from tactile_mw.wiring import app_graph
 
 log = logging.getLogger("tactile_mw.launcher")
 
-LOCAL = "local"
 STOP_GRACE_S = 3.0
 #: How long a restarted router may take to listen, and a restarted recorder to announce itself.
 HELPER_START_TIMEOUT_S = 30.0
@@ -88,107 +87,6 @@ RECORDER_MAX_RESTARTS = 3
 WORKDIR_PREFIX = "tmw-launch-"
 #: The file in a launcher's temporary folder that describes its launch, for ``tmw list``.
 LAUNCH_FILE = "launch.json"
-#: The environment variable naming the JSON file that describes the launch to every process it starts.
-Policy = Literal["never", "on-failure"]
-
-
-class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
-
-
-class ModuleEntry(_Strict):
-    module: str = Field(description="module type (tmw run's names) or package.module:Class")
-    host: str = LOCAL
-    config: dict[str, Any] = Field(default_factory=dict)
-    config_file: Path | None = None
-    restart: Policy = "never"
-    max_restarts: int = Field(default=3, ge=0)
-    ends_application: bool = Field(default=False, description="its clean exit stops the application")
-    start_timeout_s: float = Field(default=30.0, gt=0)
-    log_level: Literal["debug", "info", "warning", "error"] = Field(
-        default="info", description="the module's log level (tmw run --log-level)"
-    )
-    inputs: dict[str, str | None] = Field(
-        default_factory=dict, description="input -> MODULE/PORT it reads (null: unconnected)"
-    )
-    clients: dict[str, str | None] = Field(
-        default_factory=dict, description="RPC client -> MODULE/SERVICE it calls (null: unconnected)"
-    )
-
-
-class RouterEntry(_Strict):
-    host: str = LOCAL
-    listen: list[str] = Field(default_factory=lambda: [DEFAULT_ROUTER])
-    network: dict[str, Any] = Field(
-        default_factory=dict, description="the router's own profile: TLS, passwords, access control"
-    )
-    restart: Policy = Field(
-        default="on-failure", description="restart the router the launcher started when it exits"
-    )
-    max_restarts: int = Field(default=3, ge=0)
-
-
-class HostEntry(_Strict):
-    network: dict[str, Any] = Field(default_factory=dict, description="overrides of the application network")
-
-
-class Application(_Strict):
-    name: str
-    description: str = ""
-    params: dict[str, Any] = Field(default_factory=dict)
-    network: dict[str, Any] = Field(default_factory=dict)
-    router: RouterEntry | None = Field(default_factory=RouterEntry)
-    hosts: dict[str, HostEntry] = Field(default_factory=lambda: {LOCAL: HostEntry()})
-    modules: dict[str, ModuleEntry]
-    external: list[str] = Field(
-        default_factory=list,
-        description="names of nodes outside the application (a bench, a bridge) whose ports it may read",
-    )
-    _unchecked: dict[str, str] = PrivateAttr(default_factory=dict)
-
-    @property
-    def unchecked(self) -> dict[str, str]:
-        """Modules of other hosts whose config this machine cannot check, by name: what it lacks."""
-        return self._unchecked
-
-    @field_validator("modules")
-    @classmethod
-    def _names(cls, value: dict[str, ModuleEntry]) -> dict[str, ModuleEntry]:
-        if not value:
-            raise ValueError("an application needs at least one module")
-        for name in value:
-            check_module_name(name)
-        return value
-
-    def host_network(self, host: str) -> NetworkConfig:
-        """The network a process on ``host`` uses: the application's, with the host's overrides."""
-        if host not in self.hosts:
-            raise ConfigError(f"host {host!r} is not in the application's hosts ({', '.join(self.hosts)})")
-        data = dict(self.network)
-        data.update(self.hosts[host].network)
-        if "connect" not in data and self.router is not None:
-            data["connect"] = self.router.listen
-        return load_network(data)
-
-    def launcher_network(self) -> NetworkConfig:
-        """The network of a launcher that runs the whole application from a machine outside its hosts:
-        the application's, dialling the router."""
-        data = dict(self.network)
-        if "connect" not in data and self.router is not None:
-            data["connect"] = self.router.listen
-        return load_network(data)
-
-    def check_hosts(self) -> None:
-        for name, entry in self.modules.items():
-            if entry.host not in self.hosts:
-                raise ConfigError(
-                    f"modules.{name}.host: {entry.host!r} is not one of hosts ({', '.join(self.hosts)})"
-                )
-        if self.router is not None and self.router.host not in self.hosts:
-            raise ConfigError(
-                f"router.host: {self.router.host!r} is not one of hosts ({', '.join(self.hosts)})"
-            )
-
 
 _PARAM = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 
@@ -262,8 +160,6 @@ def load_application(
                 raise
             # Its own host has what it needs (an SDK, a driver); its launcher there checks it.
             app.unchecked[name] = str(exc)
-    from tactile_mw.wiring import app_graph
-
     app_graph(app)  # every connection names an output (or service) of the application, of its type
     return app
 
@@ -299,18 +195,6 @@ def check_overrides(raw: dict[str, Any], overrides: Iterable[str], params: dict[
             raise ConfigError(f"--set {text}: an application has no section {section!r}{hint}")
 
 
-def module_config(name: str, entry: ModuleEntry) -> dict[str, Any]:
-    """What the module is started with: its ``config_file``, the entry's ``config`` over it, its name."""
-    config: dict[str, Any] = read_yaml(entry.config_file) if entry.config_file else {}
-    config.update(entry.config)
-    config["name"] = name
-    for section in ("inputs", "clients"):  # the application's connections, over any in the config
-        given = getattr(entry, section)
-        if given:
-            config[section] = {**(config.get(section) or {}), **given}
-    return config
-
-
 def check_module_config(name: str, entry: ModuleEntry) -> None:
     """Validate a module's config against its module type's model, as ``tmw run`` will."""
     try:
@@ -329,8 +213,6 @@ def check_application(app: Application) -> list[str]:
         app.host_network(host)
     if app.router is not None and app.router.network:
         load_network(app.router.network)
-    from tactile_mw.wiring import app_graph
-
     graph = app_graph(app)
     defaults = sum(link.default for link in graph.links)
     lines = [f"{app.name}: {len(app.modules)} modules, hosts {', '.join(app.hosts)}"]

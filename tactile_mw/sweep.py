@@ -29,8 +29,9 @@ from typing import Any
 
 import yaml
 
+from tactile_mw.application import LOCAL
 from tactile_mw.errors import ConfigError
-from tactile_mw.launcher import LOCAL, free_endpoint, load_application
+from tactile_mw.launcher import free_endpoint, load_application
 
 RESULTS = "results.json"
 

@@ -16,16 +16,14 @@ import difflib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
+from tactile_mw.application import Application, module_config
 from tactile_mw.config import validate_model
 from tactile_mw.discovery import NodeInfo
 from tactile_mw.errors import ConfigError, RegistryError
 from tactile_mw.module import Client, Command, Input, Module, modules
 from tactile_mw.names import port_module
-
-if TYPE_CHECKING:
-    from tactile_mw.launcher import Application
 
 Kind = Literal["topic", "rpc"]
 
@@ -81,8 +79,6 @@ def app_graph(app: Application) -> Graph:
 
     Modules in ``app.unchecked`` (their type cannot be loaded on this machine) are left out of the check:
     their own inputs are not known, and a connection to them is taken as written."""
-    from tactile_mw.launcher import module_config  # the launcher imports this module lazily: no cycle
-
     classes: dict[str, type[Module[Any]]] = {}
     for name, entry in app.modules.items():
         if name in app.unchecked:

@@ -9,11 +9,10 @@ from typing import Annotated, Any
 
 import typer
 
+from tactile_mw.application import LOCAL, Application
 from tactile_mw.cli.common import network_from, setup_logging, user_errors
 from tactile_mw.cli.run import Sets
 from tactile_mw.launcher import (
-    LOCAL,
-    Application,
     Launcher,
     check_application,
     isolate,

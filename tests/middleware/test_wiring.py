@@ -9,11 +9,12 @@ import yaml
 from typer.testing import CliRunner
 
 from tactile_mw.acl import access_control, permissions
+from tactile_mw.application import module_config
 from tactile_mw.cli.main import app as cli
 from tactile_mw.config import read_yaml
 from tactile_mw.discovery import NodeInfo, NodeWatcher, list_alive
 from tactile_mw.errors import ConfigError
-from tactile_mw.launcher import load_application, module_config
+from tactile_mw.launcher import load_application
 from tactile_mw.module import Command, CommandReply
 from tactile_mw.network import NetworkConfig
 from tactile_mw.node import Node
