@@ -186,8 +186,21 @@ def test_rpc_clients_are_announced_and_the_live_graph_shows_their_calls(network:
             alive = list_alive(me.session, network.namespace, timeout=1.0)
             return {name: info for name, info in alive.items() if name in ("server", "caller")}
 
-        assert wait_until(lambda: len(both().get("caller", NodeInfo("caller")).ports) == 2, 30.0)
-        alive = both()
+        def announced(found: dict[str, NodeInfo]) -> bool:
+            # Each port is a token of its own, declared after its node's: wait for the service's too.
+            return (
+                len(found.get("caller", NodeInfo("caller")).ports) == 2
+                and len(found.get("server", NodeInfo("server")).ports) == 1
+            )
+
+        seen: list[dict[str, NodeInfo]] = [{}]
+
+        def all_announced() -> bool:
+            seen[0] = both()
+            return announced(seen[0])
+
+        assert wait_until(all_announced, 30.0), seen[0]
+        alive = seen[0]
     calls = sorted((p.direction, p.port) for p in alive["caller"].ports)
     assert calls == [("call", "/gone/rpc"), ("call", "/server/rpc")]
     graph = live_graph(alive)

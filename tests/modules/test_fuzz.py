@@ -18,7 +18,7 @@ from tactile_mw.errors import DecodeError
 from tactile_mw.messages import MAGIC, decode_frame, encode
 from tactile_mw.module import Command, CommandReply
 from tactile_mw.node import Node
-from tests.conftest import REPO
+from tests.conftest import REPO, wait_until
 from tests.modules.apps import running_app
 from tests.modules.test_distributed import in_process
 
@@ -88,16 +88,24 @@ def test_fuzzing_every_port_changes_nothing(tmp_path_factory, batch: list[bytes]
             watcher = NodeWatcher(node.session, run.namespace)
             assert watcher.wait_for(lambda alive: alive >= MODULES, timeout=60), run.log
             watcher.close()
-            ports = sorted(
-                {
-                    (p.direction, p.port, p.schema)
-                    for info in list_alive(node.session, run.namespace).values()
-                    for p in info.ports
-                }
-            )
+            found: list[list[tuple[str, str, str]]] = [[]]
+
+            def every_service_announced() -> bool:
+                # A port's token is declared after its node's: wait for every module's service.
+                found[0] = sorted(
+                    {
+                        (p.direction, p.port, p.schema)
+                        for info in list_alive(node.session, run.namespace).values()
+                        for p in info.ports
+                    }
+                )
+                return sum(direction == "rpc" for direction, _, _ in found[0]) == len(MODULES) + 1
+
+            assert wait_until(every_service_announced, 30.0), found[0]  # and the world's robot port
+            ports = found[0]
             inputs = [(port, schema) for direction, port, schema in ports if direction == "in"]
             rpcs = [port for direction, port, _ in ports if direction == "rpc"]
-            assert len(inputs) >= 8 and len(rpcs) == len(MODULES) + 1  # and the world's robot port
+            assert len(inputs) >= 8
             for i, payload in enumerate(batch):
                 # A whole frame of a port's own type is not bad input there (a Reflex on motor command's
                 # reflex input withdraws the robot, as it must): it goes to the next port of another type.
