@@ -266,6 +266,14 @@ DeltaOption = Annotated[
         "--delta", help="forward model shift in angle classes per step, or adaptive (default: known)"
     ),
 ]
+AssessmentOption = Annotated[
+    str,
+    typer.Option(
+        "--assessment",
+        help="how an adaptive alpha judges the predictions (adaptive, and --alpha adaptive): evidence "
+        "(ours), posterior or as-written, the rejected readings of eqs. 6.11-6.15 to compare",
+    ),
+]
 DEFAULT_OUT = Path("out/experiments")
 
 
@@ -311,9 +319,15 @@ def write_results(result: experiments.ExperimentResult, out: Path) -> list[Path]
     return [json_path, *figures, report]
 
 
-def strategy_config(strategy: str, alpha: str, delta: str | None) -> StrategyConfig:
-    """The command line's ``--strategy --alpha --delta`` as a validated configuration."""
-    mapping: dict[str, Any] = {"strategy": strategy, "alpha": alpha if alpha == ADAPTIVE else _number(alpha)}
+def strategy_config(
+    strategy: str, alpha: str, delta: str | None, assessment: str = "evidence"
+) -> StrategyConfig:
+    """The command line's ``--strategy --alpha --delta --assessment`` as a validated configuration."""
+    mapping: dict[str, Any] = {
+        "strategy": strategy,
+        "alpha": alpha if alpha == ADAPTIVE else _number(alpha),
+        "assessment": assessment,
+    }
     if delta is not None:
         mapping["delta"] = delta if delta == ADAPTIVE else _integer(delta)
     return StrategyConfig.from_mapping(mapping)
@@ -396,6 +410,7 @@ def _experiment_command(name: str) -> Callable[..., None]:
         strategy_object: ObjectOption = "class-circle",
         landing: LandingOption = "random",
         calibration: CalibrationOption = None,
+        assessment: AssessmentOption = "evidence",
     ) -> None:
         names = [name, *(more or [])]
         unknown = [other for other in names if other not in experiments.EXPERIMENTS]
@@ -403,7 +418,7 @@ def _experiment_command(name: str) -> Callable[..., None]:
             choices = ", ".join(experiments.EXPERIMENTS)
             raise _fail(TmwError(f"experiment: unknown {', '.join(unknown)}; choose from {choices}"))
         try:
-            config = strategy_config(strategy, alpha, delta)
+            config = strategy_config(strategy, alpha, delta, assessment)
             run_experiments(
                 names,
                 train,

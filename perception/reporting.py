@@ -140,6 +140,9 @@ def _sweep_sections(result: SweepResult) -> list[str]:
 
 def _adaptive_sections(result: AdaptiveResult) -> list[str]:
     lines = [f"{_object_description(result)}.", ""]
+    assessment = result.config.get("strategy", {}).get("assessment", "evidence")
+    if assessment != "evidence":
+        lines += [f"alpha_t judged by the `{assessment}` reading of eqs. 6.11-6.15, not ours.", ""]
     for strategy, records in result.modes.items():
         along = result.along_exploration[strategy]
         correct = along.delta_correct_at_end

@@ -71,7 +71,9 @@ Readings of the thesis where it is loose (ours, and why)
   alpha_0 = 0: no confidence before the first assessment, so adaptive runs start as chapter 4 and earn
   their experience. t counts assessments (steps that had a prediction). So alpha_t settles where the
   evidence a step gathers before deciding supports the prediction: higher for higher thresholds, and for
-  SMC2 (which gathers chapter 4's evidence) than for SMC1 (which decides after 1-4 taps).
+  SMC2 (which gathers chapter 4's evidence) than for SMC1 (which decides after 1-4 taps). Two rejected
+  readings stay selectable, to compare (``StrategyConfig.assessment``): SMC1 judged by its own posterior,
+  and 6.12 as printed.
 
 One implementation, two drivers
 -------------------------------
@@ -114,6 +116,12 @@ IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 StrategyName = Literal["none", "smc1", "smc2"]
 STRATEGY_NAMES: tuple[StrategyName, ...] = ("none", "smc1", "smc2")
+#: How adaptive alpha_t judges a prediction (eqs. 6.11-6.15): ``evidence``, the probability the step's
+#: flat-started evidence gives the predicted class (ours); ``posterior``, the same by SMC1's own prior-biased
+#: posterior (SMC2's is its evidence already); ``as-written``, eq. 6.12 as printed, the prediction's own
+#: probability weighted (t-1)/t beside the evidence's 1/t. docs/perception-library.md gives their figures.
+Assessment = Literal["evidence", "posterior", "as-written"]
+ASSESSMENTS: tuple[Assessment, ...] = ("evidence", "posterior", "as-written")
 ADAPTIVE: Literal["adaptive"] = "adaptive"
 #: Angle classes the known forward model shifts per exploration step: one (5 degrees) on the circle.
 KNOWN_DELTA_CLASSES = 1
@@ -140,12 +148,14 @@ class StrategyConfig:
     ``alpha``: a number in [0, 1] (chapter 5) or ``"adaptive"`` (chapter 6, eqs. 6.11-6.17).
     ``delta_classes``: the forward model's shift in angle classes per exploration step, or ``"adaptive"``
     (PIG and DBN, eqs. 6.1-6.9); ``None`` means :data:`KNOWN_DELTA_CLASSES` with a numeric alpha and
-    ``"adaptive"`` with an adaptive alpha.
+    ``"adaptive"`` with an adaptive alpha. ``assessment``: how an adaptive alpha judges the predictions
+    (:data:`Assessment`; the default is ours, the others the rejected readings, to compare).
     """
 
     strategy: StrategyName = "none"
     alpha: float | Literal["adaptive"] = 0.0
     delta_classes: int | Literal["adaptive"] | None = None
+    assessment: Assessment = "evidence"
 
     def __post_init__(self) -> None:
         if self.strategy not in STRATEGY_NAMES:
@@ -165,17 +175,21 @@ class StrategyConfig:
             raise ConfigError(
                 f"delta: must be an integer number of angle classes or 'adaptive', got {delta!r}"
             )
+        if self.assessment not in ASSESSMENTS:
+            raise ConfigError(f"assessment: must be one of {', '.join(ASSESSMENTS)}, got {self.assessment!r}")
 
     @classmethod
     def from_mapping(cls, mapping: Mapping[str, Any]) -> StrategyConfig:
-        """From a configuration mapping with keys ``strategy``, ``alpha`` and ``delta`` (all optional)."""
-        unknown = set(mapping) - {"strategy", "alpha", "delta"}
+        """From a configuration mapping with keys ``strategy``, ``alpha``, ``delta`` and ``assessment`` (all
+        optional)."""
+        unknown = set(mapping) - {"strategy", "alpha", "delta", "assessment"}
         if unknown:
             raise ConfigError(f"strategy config: unknown keys {', '.join(sorted(unknown))}")
         return cls(
             strategy=mapping.get("strategy", "none"),
             alpha=mapping.get("alpha", 0.0),
             delta_classes=mapping.get("delta"),
+            assessment=mapping.get("assessment", "evidence"),
         )
 
     @property
@@ -200,7 +214,10 @@ class StrategyConfig:
         if self.strategy == "none":
             return "none"
         delta = "adaptive" if self.adaptive_delta else f"{self.known_delta_classes}"
-        return f"{self.strategy}, alpha {self.alpha}, delta {delta}"
+        described = f"{self.strategy}, alpha {self.alpha}, delta {delta}"
+        if self.adaptive_alpha and self.assessment != "evidence":
+            described += f", assessment {self.assessment}"
+        return described
 
 
 def circle_delta_classes(radius_mm: float, step_mm: float, n_angles: int) -> int:
@@ -300,6 +317,8 @@ class RunStrategies:
     delta: IntArray
     """Known shift in angle classes (ignored where adaptive)."""
     adaptive_delta: BoolArray
+    assessment: npt.NDArray[np.int8]
+    """Index in :data:`ASSESSMENTS`."""
 
     @classmethod
     def from_configs(cls, configs: Sequence[StrategyConfig]) -> RunStrategies:
@@ -309,6 +328,7 @@ class RunStrategies:
             adaptive_alpha=np.array([c.adaptive_alpha for c in configs], dtype=bool),
             delta=np.array([c.known_delta_classes for c in configs], dtype=np.int64),
             adaptive_delta=np.array([c.adaptive_delta for c in configs], dtype=bool),
+            assessment=np.array([ASSESSMENTS.index(c.assessment) for c in configs], dtype=np.int8),
         )
 
     @property
@@ -338,6 +358,8 @@ class StrategyBatch:
         self.has_prediction = np.zeros(size, dtype=bool)
         self.prediction = np.zeros((size, n_angles, n_positions), dtype=bayes.DTYPE)
         self.predicted_angle = np.zeros(size, dtype=np.int64)
+        self.predicted_angle_belief = np.zeros((size, n_angles))
+        self.assessment = np.zeros(size, dtype=np.int8)
         self.assessments = np.zeros(size, dtype=np.int64)
         self.has_previous = np.zeros(size, dtype=bool)
         self.previous_angle = np.zeros((size, n_angles))
@@ -361,6 +383,7 @@ class StrategyBatch:
         self.adaptive_alpha[slots] = runs.adaptive_alpha[run_ids]
         self.adaptive_delta[slots] = runs.adaptive_delta[run_ids]
         self.alpha[slots] = runs.alpha[run_ids]
+        self.assessment[slots] = runs.assessment[run_ids]
         # The adaptive forward model starts at the maximum of a uniform P(X_0): shift 0.
         self.delta[slots] = np.where(runs.adaptive_delta[run_ids], 0, runs.delta[run_ids])
         self.has_prediction[slots] = False
@@ -477,7 +500,7 @@ class StrategyBatch:
             final = posterior.copy()
             final[mixing] = mixed
             final_angle[mixing] = angle
-        self._assess(s, perceived)
+        self._assess(s, perceived, own_angle)
         self._learn_delta(s, perceived)
         self._predict(s, final, final_angle)
         if shadowed.size:
@@ -506,14 +529,24 @@ class StrategyBatch:
         angle64 = np.asarray(angle, dtype=np.float64)
         return mixed, angle64 / angle64.sum(axis=1, keepdims=True), (a_map, p_map, confidence)
 
-    def _assess(self, s: IntArray, perceived: FloatArray) -> None:
+    def _assess(self, s: IntArray, perceived: FloatArray, own_angle: FloatArray) -> None:
         """Eqs. 6.11-6.15: how much this step's perception believed what the forward model predicted."""
         assessed = np.flatnonzero(self.has_prediction[s])
         self.last_assessment[s] = np.nan
         if not assessed.size:
             return
         slot = s[assessed]
-        score = perceived[assessed, self.predicted_angle[slot]]
+        predicted = self.predicted_angle[slot]
+        reading = self.assessment[slot]
+        by_posterior = reading == ASSESSMENTS.index("posterior")
+        judged = np.where(by_posterior[:, None], own_angle[assessed], perceived[assessed])
+        score = judged[np.arange(slot.size), predicted]
+        as_written = np.flatnonzero(reading == ASSESSMENTS.index("as-written"))
+        if as_written.size:
+            # Eq. 6.12 with the t of this assessment; both terms are distributions, so 6.13's eta is 1.
+            t = (self.assessments[slot[as_written]] + 1).astype(np.float64)
+            own = self.predicted_angle_belief[slot[as_written], predicted[as_written]]
+            score[as_written] = (t - 1.0) / t * own + score[as_written] / t
         self.last_assessment[slot] = score
         learn = self.adaptive_alpha[slot]
         if learn.any():
@@ -546,7 +579,9 @@ class StrategyBatch:
         self.has_previous[s] = True
         self.prediction[s] = bayes.shift_angles(final, self.delta[s])
         source = (np.arange(self.n_angles)[None, :] - self.delta[s][:, None]) % self.n_angles
-        self.predicted_angle[s] = np.take_along_axis(final_angle, source, axis=1).argmax(axis=1)
+        predicted = np.take_along_axis(final_angle, source, axis=1)
+        self.predicted_angle_belief[s] = predicted
+        self.predicted_angle[s] = predicted.argmax(axis=1)
         self.has_prediction[s] = True
 
 

@@ -31,7 +31,7 @@ from perception.episode import DEFAULT_MAX_TAPS, PerceptionEpisode, PerceptionSe
 from perception.fusion import FingertipOffset, FusedPerceiver
 from perception.infogain import InformationGainPolicy
 from perception.model import MeasurementModel
-from perception.strategies import Strategy, StrategyConfig
+from perception.strategies import Assessment, Strategy, StrategyConfig
 from tactile_mw.module import Input, Module, ModuleConfig, Output, rpc_command
 from tactile_mw.ports import COMMAND, Fifo
 
@@ -64,6 +64,11 @@ class ActivePerceptionConfig(ModuleConfig):
     )
     delta: int | Literal["adaptive"] | None = Field(
         default=None, description="forward-model shift in angle classes per step; default: known, or adaptive"
+    )
+    assessment: Assessment = Field(
+        default="evidence",
+        description="how an adaptive alpha judges the predictions: evidence (ours), or the rejected readings "
+        "posterior and as-written, to compare (docs/perception-library.md)",
     )
     fingertips: list[float | FingertipOffset] = Field(
         default_factory=list,
@@ -124,7 +129,10 @@ class ActivePerception(Module[ActivePerceptionConfig]):
         self.strategy = Strategy(
             self.model,
             StrategyConfig(
-                strategy=self.config.strategy, alpha=self.config.alpha, delta_classes=self.config.delta
+                strategy=self.config.strategy,
+                alpha=self.config.alpha,
+                delta_classes=self.config.delta,
+                assessment=self.config.assessment,
             ),
             decide_on=self.config.decide_on,
         )

@@ -39,12 +39,13 @@ def adaptive(ctx: Context, options: ExperimentOptions, progress: Progress | None
     """Adaptive SMC1 and SMC2 (Delta by PIG and DBN, alpha_t from the predictions' accuracy) against the
     non-adaptive (alpha 0: chapter 4) and ideal (known Delta, :func:`ideal_alpha`) curves of chapter 5's
     sweeps, on the same circle runs; and the forward model's error and alpha_t along the exploration, per
-    threshold. The sweeps come from ``ctx.sweeps`` when ``smc1`` and ``smc2`` ran first in this process,
-    and are run here otherwise (about twice the time)."""
+    threshold. alpha_t judges the predictions as ``options.strategy.assessment`` says. The sweeps come
+    from ``ctx.sweeps`` when ``smc1`` and ``smc2`` ran first in this process, and are run here otherwise
+    (about twice the time)."""
     progress = progress or Silent()
     sweeps = {strategy: strategy_sweep(ctx, options, strategy, progress) for strategy in STRATEGIES}
     configs = [
-        (StrategyConfig(strategy, ADAPTIVE), threshold)
+        (StrategyConfig(strategy, ADAPTIVE, assessment=options.strategy.assessment), threshold)
         for strategy in STRATEGIES
         for threshold in options.thresholds
     ]

@@ -147,11 +147,27 @@ def test_contour_following_runs_with_a_strategy_from_the_command_line(
     )
     assert result.exit_code == 0, result.output
     with_strategy = json.loads((tmp_path / "contour-following.json").read_text())
-    assert with_strategy["config"]["strategy"] == {"strategy": "smc1", "alpha": 0.7, "delta_classes": None}
+    assert with_strategy["config"]["strategy"] == {
+        "strategy": "smc1",
+        "alpha": 0.7,
+        "delta_classes": None,
+        "assessment": "evidence",
+    }
     plain = json.loads((results / "contour-following.json").read_text())
     assert plain["config"]["strategy"]["strategy"] == "none"
     faster = _record(with_strategy, "active", 0.9)["reaction_time_taps"]
     assert faster < _record(plain, "active", 0.9)["reaction_time_taps"]
+
+
+def test_adaptive_runs_a_rejected_reading_and_says_so(data: Path, tmp_path: Path) -> None:
+    datasets = ["--train", str(data / "train.npz"), "--test", str(data / "test.npz")]
+    common = [*datasets, "--trials", "300", "--seed", "1", "--out", str(tmp_path)]
+    result = CliRunner().invoke(experiment_app, ["adaptive", *common, "--assessment", "posterior"])
+    assert result.exit_code == 0, result.output
+    adaptive = json.loads((tmp_path / "adaptive.json").read_text())
+    assert adaptive["config"]["strategy"]["assessment"] == "posterior"
+    report = (tmp_path / "adaptive.md").read_text()
+    assert "alpha_t judged by the `posterior` reading of eqs. 6.11-6.15, not ours." in report
 
 
 def test_bad_strategy_options_are_a_user_error(data: Path, tmp_path: Path) -> None:
@@ -164,3 +180,6 @@ def test_bad_strategy_options_are_a_user_error(data: Path, tmp_path: Path) -> No
     result = CliRunner().invoke(experiment_app, ["smc1", *datasets, "--object", "square"])
     assert result.exit_code == 1
     assert "object" in result.output
+    result = CliRunner().invoke(experiment_app, ["adaptive", *datasets, "--assessment", "guess"])
+    assert result.exit_code == 1
+    assert "assessment: must be one of evidence, posterior, as-written, got 'guess'" in result.output

@@ -44,6 +44,7 @@ pytestmark = pytest.mark.usefixtures("small_chunks")
         ({"strategy": "smc2", "delta": "learned"}, "delta"),
         ({"strategy": "smc2", "delta": 1.5}, "delta"),
         ({"strategy": "smc2", "gamma": 1}, "gamma"),
+        ({"strategy": "smc1", "alpha": "adaptive", "assessment": "guess"}, "assessment"),
     ],
 )
 def test_bad_strategy_settings_name_the_field(fields: dict, named: str) -> None:
@@ -135,6 +136,8 @@ def _engine_inputs(  # type: ignore[no-untyped-def]
         StrategyConfig("smc1", "adaptive"),
         StrategyConfig("smc2", "adaptive"),
         StrategyConfig("smc2", 0.8, "adaptive"),
+        StrategyConfig("smc1", "adaptive", assessment="posterior"),
+        StrategyConfig("smc2", "adaptive", assessment="as-written"),
     ],
     ids=lambda c: c.describe(),
 )
@@ -337,17 +340,24 @@ def test_mix_of_batch_weights_equals_the_scalar_mix() -> None:
         np.testing.assert_array_equal(mixed[row], bayes.mix_log_beliefs(a[row], b[row], weight))
 
 
-def test_adaptive_weighted_prior_judges_the_forward_model_by_the_evidence_alone(setup) -> None:  # type: ignore[no-untyped-def]
-    """SMC1's posterior contains its prediction; the assessment must come from the taps from a flat prior."""
-    model = setup[0]
+def _third_step(
+    model: MeasurementModel, config: StrategyConfig
+) -> tuple[Strategy, Perceiver, Perceiver, float]:
+    """Two certain steps at angles 2 and 3 (a known Delta of 1), then a third of two weak taps around a
+    move: the strategy, its perceiver, the same taps from a flat prior, and the prediction's probability of
+    its own first class (4) before the third step."""
     rng = np.random.default_rng(4)
     perceiver = Perceiver(model)
-    strategy = Strategy(model, StrategyConfig("smc1", "adaptive", 1))
-    for angle in (2, 3):  # two certain steps: the third starts from a weighted prior
+    strategy = Strategy(model, config)
+    for angle in (2, 3):  # two certain steps: the third starts from a weighted prior (SMC1)
         strategy.start_step(perceiver)
         perceiver.update_log_likelihood(_certain(model, angle, 2))
         strategy.finish_step(perceiver, perceiver.decision(0.9))
     assert strategy.alpha > 0.5
+    prediction = strategy.prediction
+    assert prediction is not None
+    predicted_angle = prediction.sum(axis=1)
+    assert int(predicted_angle.argmax()) == 4
     strategy.start_step(perceiver)
     evidence = Perceiver(model)
     weak = [rng.normal(0.0, 0.3, model.class_shape) for _ in range(2)]
@@ -355,8 +365,36 @@ def test_adaptive_weighted_prior_judges_the_forward_model_by_the_evidence_alone(
         both.update_log_likelihood(weak[0])
         both.shift_position(model.position_width_mm)
         both.update_log_likelihood(weak[1])
-    predicted = 4
     strategy.finish_step(perceiver, perceiver.decision(0.9))
+    return strategy, perceiver, evidence, float(predicted_angle[4])
+
+
+def test_adaptive_weighted_prior_judges_the_forward_model_by_the_evidence_alone(setup) -> None:  # type: ignore[no-untyped-def]
+    """SMC1's posterior contains its prediction; the assessment must come from the taps from a flat prior."""
+    model = setup[0]
+    strategy, perceiver, evidence, _ = _third_step(model, StrategyConfig("smc1", "adaptive", 1))
+    predicted = 4
     assert strategy.last is not None and strategy.last.assessment is not None
     assert strategy.last.assessment == pytest.approx(evidence.angle_marginal[predicted], rel=1e-5)
     assert abs(perceiver.angle_marginal[predicted] - evidence.angle_marginal[predicted]) > 0.1
+
+
+def test_the_rejected_readings_judge_by_the_posterior_or_by_eq_6_12_as_printed(setup) -> None:  # type: ignore[no-untyped-def]
+    """``posterior``: SMC1 judged by its own prior-biased posterior; ``as-written``: eq. 6.12's (t-1)/t of
+    the prediction's own probability beside 1/t of the evidence's, t counting the assessments."""
+    model = setup[0]
+    predicted = 4
+    by_posterior, perceiver, _, _ = _third_step(
+        model, StrategyConfig("smc1", "adaptive", 1, assessment="posterior")
+    )
+    assert by_posterior.last is not None and by_posterior.last.assessment is not None
+    assert by_posterior.last.assessment == pytest.approx(perceiver.angle_marginal[predicted], rel=1e-5)
+    # SMC2 perceives from a flat prior, so both readings meet the same evidence at every step.
+    as_written, _, evidence, own = _third_step(
+        model, StrategyConfig("smc2", "adaptive", 1, assessment="as-written")
+    )
+    assert as_written.last is not None and as_written.last.assessment is not None
+    t = 2  # the second step was the first assessed, this one the second
+    expected = (t - 1) / t * own + evidence.angle_marginal[predicted] / t
+    assert as_written.last.assessment == pytest.approx(expected, rel=1e-5)
+    assert abs(expected - evidence.angle_marginal[predicted]) > 0.1
