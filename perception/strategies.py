@@ -538,9 +538,10 @@ class StrategyBatch:
         slot = s[assessed]
         predicted = self.predicted_angle[slot]
         reading = self.assessment[slot]
-        by_posterior = reading == ASSESSMENTS.index("posterior")
-        judged = np.where(by_posterior[:, None], own_angle[assessed], perceived[assessed])
-        score = judged[np.arange(slot.size), predicted]
+        score = perceived[assessed, predicted]
+        by_posterior = np.flatnonzero(reading == ASSESSMENTS.index("posterior"))
+        if by_posterior.size:
+            score[by_posterior] = own_angle[assessed[by_posterior], predicted[by_posterior]]
         as_written = np.flatnonzero(reading == ASSESSMENTS.index("as-written"))
         if as_written.size:
             # Eq. 6.12 with the t of this assessment; both terms are distributions, so 6.13's eta is 1.
